@@ -1,0 +1,31 @@
+# Set-up, run and test. `make run` and `make test` do all the set-up on a fresh machine.
+PYTHON ?= $(shell command -v python3.11 || command -v python3)
+VENV   := .venv
+PY     := $(VENV)/bin/python
+STAMP  := $(VENV)/.goc-setup
+PLUGINS := plugins/goc_solvers plugins/goc_kinematic
+export OMP_NUM_THREADS ?= 1
+export OPENBLAS_NUM_THREADS ?= 1
+
+.PHONY: setup run test lint clean
+
+setup: $(STAMP)
+
+$(STAMP): pyproject.toml constraints.txt Makefile $(addsuffix /pyproject.toml,$(PLUGINS))
+	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -c constraints.txt -e '.[dev]' $(addprefix -e ,$(PLUGINS))
+	@touch $(STAMP)
+	@echo "set-up done: $(VENV)/bin/goc"
+
+run: setup
+	$(VENV)/bin/goc run
+
+lint: setup
+	$(VENV)/bin/ruff check .
+
+test: setup lint
+	$(VENV)/bin/pytest -q
+
+clean:
+	rm -rf $(VENV) outputs

@@ -1,0 +1,27 @@
+# goc run: one episode. Every key is overridable on the command line (key=value).
+defaults:
+  - env: kinematic
+  - planner: goc_mpc
+  - solver/waypoint: slsqp
+  - solver/timing: varpro
+  - solver/horizon: piqp
+  - perception: ground_truth
+  - disturbance: none
+  - _self_
+
+task: block_stacking     # a name from tasks/ or a path to a task YAML file
+seed: 0
+max_time: 60.0           # [s] of world time
+
+hydra:
+  run:
+    dir: outputs/runs/${now:%Y-%m-%d}/${now:%H-%M-%S}-${hydra.job.override_dirname}
+  sweep:
+    dir: outputs/multirun/${now:%Y-%m-%d}/${now:%H-%M-%S}
+    subdir: ${hydra.job.num}-${hydra.job.override_dirname}
+  job:
+    chdir: false
+    config:
+      override_dirname:
+        kv_sep: "="
+        item_sep: ","

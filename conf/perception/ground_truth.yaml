@@ -1,0 +1,1 @@
+name: ground_truth

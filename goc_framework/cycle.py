@@ -1,0 +1,421 @@
+"""One GoC-MPC cycle (paper Algorithm 1) and the state it carries between cycles.
+
+Per cycle: backtrack on violated cut edges, take the subgraph of the remaining nodes
+``R``, solve the waypoints and assignment (slot 1), thread one spline per agent through
+its waypoints (slot 2: timing), progress phases whose next crossing is within the cutoff
+and whose constraints hold, and track the splines over a short horizon (slot 3).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from goc_framework.assignment import (
+    Candidate,
+    SearchOptions,
+    WaypointContext,
+    candidate,
+    search,
+    solve_candidate,
+)
+from goc_framework.constraints import Constraint
+from goc_framework.graph import TaskGraph
+from goc_framework.problems.horizon import build_horizon_problem
+from goc_framework.problems.timing import TimingProblem
+from goc_framework.problems.waypoint import WaypointOptions, tightened
+from goc_framework.slots import HorizonSolver, TimingSolution, TimingSolver, WaypointSolver
+from goc_framework.splines import HermiteSpline
+from goc_framework.world import Command, Observation
+
+HOME = "<home>"
+"""Path key of the final return-home waypoint."""
+
+
+@dataclass(frozen=True)
+class CycleOptions:
+    """Settings of the cycle.
+
+    Attributes:
+        cutoff: ``tau``: a node progresses when its crossing is at most this far [s].
+        epsilon: ``epsilon``: constraint tolerance of progression and backtracking.
+        horizon_steps: ``H``.
+        horizon_dt: ``dt`` of the horizon [s].
+        accel_weight: Weight of the acceleration cost in the timing problem.
+        sync_gap: Minimum time between two agents' ordered waypoints (``E<=`` rows) [s].
+        tau_min: Shortest segment [s].
+        tau_max: Longest segment [s].
+        v_max: Velocity limits of the horizon ``(x, y, z, theta)`` [m/s, rad/s].
+        a_max: Acceleration limits of the horizon [m/s^2, rad/s^2].
+        z_min: Lowest gripper height [m].
+        min_distance: Minimum distance between grippers in the horizon [m].
+        plan_tol_scale: Waypoints are planned with tolerances scaled by this.
+        reassign_period: Re-run the assignment search at least every this many cycles.
+        infeasible_patience: Give up after this many cycles without a feasible plan.
+        return_home: Agents return to their start after their last node.
+        theta_scale: Metres per radian of tilt in the waypoint objective [m/rad].
+        max_candidates: Enumerate assignments while there are at most this many.
+        solve_top: Solve only the best-ranked candidates (0 = all).
+    """
+
+    cutoff: float = 0.1
+    epsilon: float = 0.005
+    horizon_steps: int = 10
+    horizon_dt: float = 0.05
+    accel_weight: float = 1.0
+    sync_gap: float = 0.5
+    tau_min: float = 0.05
+    tau_max: float = 30.0
+    v_max: tuple[float, ...] = (0.5, 0.5, 0.5, 1.5)
+    a_max: tuple[float, ...] = (2.5, 2.5, 2.5, 8.0)
+    z_min: float = 0.0
+    min_distance: float = 0.08
+    plan_tol_scale: float = 0.5
+    reassign_period: int = 20
+    infeasible_patience: int = 40
+    return_home: bool = True
+    theta_scale: float = 0.1
+    max_candidates: int = 4096
+    solve_top: int = 0
+
+
+@dataclass
+class CycleRecord:
+    """What one cycle did (one row of ``cycles.csv``)."""
+
+    t: float
+    times: dict[str, float]
+    assign: tuple[int, ...]
+    remaining: tuple[str, ...]
+    events: list[dict[str, Any]] = field(default_factory=list)
+    failures: list[str] = field(default_factory=list)
+    solves: int = 0
+
+
+@dataclass
+class CycleOutput:
+    """The command for the world and the record of the cycle."""
+
+    command: Command
+    record: CycleRecord
+
+
+class GocMpc:
+    """The GoC-MPC controller: Algorithm 1 with its state between cycles.
+
+    Args:
+        task: The task graph.
+        waypoint_solver: Slot 1 backend.
+        timing_solver: Slot 2 backend.
+        horizon_solver: Slot 3 backend.
+        options: Cycle settings.
+    """
+
+    def __init__(
+        self,
+        task: TaskGraph,
+        waypoint_solver: WaypointSolver,
+        timing_solver: TimingSolver,
+        horizon_solver: HorizonSolver,
+        options: CycleOptions | None = None,
+    ) -> None:
+        self.task = task
+        self.opts = options or CycleOptions()
+        self.plan_task = tightened(task, self.opts.plan_tol_scale)
+        self.waypoint_solver = waypoint_solver
+        self.timing_solver = timing_solver
+        self.horizon_solver = horizon_solver
+        self.wp_options = WaypointOptions(theta_scale=self.opts.theta_scale, z_min=self.opts.z_min)
+        self.search_options = SearchOptions(self.opts.max_candidates, self.opts.solve_top)
+
+    # -- state --------------------------------------------------------------------------
+    def reset(self, obs: Observation) -> None:
+        """Start a new episode from the first observation."""
+        self.remaining: set[str] = set(self.task.nodes)
+        self.assign: tuple[int, ...] = tuple(k % self.task.num_agents for k in range(len(self.task.subtasks)))
+        self.home = np.asarray(obs.q, dtype=float).copy()
+        self.offsets: dict[str, np.ndarray] = {}
+        self.cand: Candidate | None = None
+        self.warm: dict[tuple[int, str], np.ndarray] = {}
+        self.arrivals: dict[tuple[int, str], float] = {}
+        self.previous_horizon: np.ndarray | None = None
+        self.need_search = True
+        self.cycles_since_search = 0
+        self.infeasible_cycles = 0
+        self.searched_once = False
+        self.status = "running"
+        self.reason = ""
+
+    @property
+    def done(self) -> bool:
+        """Whether the episode is over for the planner (finished or given up)."""
+        return self.status != "running"
+
+    @property
+    def ordered_remaining(self) -> tuple[str, ...]:
+        """``R`` in topological order."""
+        return tuple(v for v in self.task.order if v in self.remaining)
+
+    # -- Algorithm 1 ----------------------------------------------------------------------
+    def step(self, obs: Observation) -> CycleOutput:
+        """Run one cycle on an observation and return the command and its record."""
+        t_start = time.perf_counter()
+        rec = CycleRecord(t=obs.t, times={}, assign=self.assign, remaining=())
+        self._backtrack(obs, rec)
+        if not self.remaining:
+            self.status, rec.remaining = "done", ()
+            return CycleOutput(self._hold_command(obs), rec)
+        t0 = time.perf_counter()
+        cand = self._waypoints(obs, rec)
+        rec.times["waypoint"] = time.perf_counter() - t0
+        if cand is None:
+            rec.times["total"] = time.perf_counter() - t_start
+            rec.remaining = self.ordered_remaining
+            return CycleOutput(self._hold_command(obs), rec)
+        t0 = time.perf_counter()
+        keys, timing = self._timing(obs, cand, rec)
+        rec.times["timing"] = time.perf_counter() - t0
+        splines = self._splines(obs, cand, keys, timing)
+        self._progress(obs, cand, timing, rec)
+        t0 = time.perf_counter()
+        command = self._horizon(obs, splines, rec)
+        rec.times["horizon"] = time.perf_counter() - t0
+        rec.times["total"] = time.perf_counter() - t_start
+        rec.assign, rec.remaining = self.assign, self.ordered_remaining
+        return CycleOutput(command, rec)
+
+    # -- backtracking and progression -------------------------------------------------------
+    def _operands(
+        self, c: Constraint, actors: tuple[int, ...], obs: Observation
+    ) -> np.ndarray:
+        """The stacked operand vector of ``c`` on the observed state."""
+        parts = []
+        for op in c.operands:
+            if op.kind == "keypoint":
+                parts.append(np.asarray(obs.keypoints[op.ref], dtype=float))
+            elif op.kind == "agent":
+                parts.append(np.asarray(obs.q[actors[int(op.ref)]], dtype=float))
+            else:
+                parts.append(self.offsets.get(op.ref.split(":", 1)[1], np.zeros(op.dim)))
+        return np.concatenate(parts) if parts else np.zeros(0)
+
+    def _violation(self, c: Constraint, actors: tuple[int, ...], obs: Observation) -> float:
+        return c.violation(self._operands(c, actors, obs))
+
+    def _backtrack(self, obs: Observation, rec: CycleRecord) -> None:
+        """Lines 1-6: a violated cut-edge constraint returns its source node to ``R``."""
+        changed = True
+        while changed:
+            changed = False
+            for e in self.task.cut_edges(self.remaining):
+                actors = self.task.actors_of(self.task.nodes[e.source], self.assign)
+                for c in e.constraints:
+                    viol = self._violation(c, actors, obs)
+                    if viol >= self.opts.epsilon:
+                        self.remaining.add(e.source)
+                        self.need_search = True
+                        rec.events.append(
+                            {
+                                "type": "backtrack",
+                                "node": e.source,
+                                "edge": f"{e.source}->{e.target}",
+                                "agents": list(actors),
+                                "violation": viol,
+                                "t": obs.t,
+                            }
+                        )
+                        changed = True
+                        break
+                if changed:
+                    break
+
+    def _node_holds(self, node_id: str, obs: Observation) -> bool:
+        node = self.task.nodes[node_id]
+        actors = self.task.actors_of(node, self.assign)
+        return all(self._violation(c, actors, obs) <= self.opts.epsilon for c in node.constraints)
+
+    def _progress(
+        self, obs: Observation, cand: Candidate, timing: TimingSolution, rec: CycleRecord
+    ) -> None:
+        """Lines 13-20: a node whose crossing is within the cutoff and whose constraints hold."""
+        for v in {p[0] for p in cand.paths.paths if p}:
+            acting = cand.actors[v]
+            if any(
+                cand.paths.paths[j][0] != v or timing.taus[j][0] > self.opts.cutoff for j in acting
+            ):
+                continue
+            if not self._node_holds(v, obs):
+                continue
+            self.remaining.discard(v)
+            self.need_search = True
+            self._record_grasp(v, obs)
+            rec.events.append({"type": "progress", "node": v, "agents": list(acting), "t": obs.t})
+
+    def _record_grasp(self, v: str, obs: Observation) -> None:
+        """Remember ``r_k = p_k - q_p`` for the keypoints carried out of a completed grasp."""
+        for e in self.task.edges:
+            if e.source == v:
+                holder = self.task.actors_of(self.task.nodes[v], self.assign)[0]
+                for k in e.held_keypoints:
+                    self.offsets[k] = np.asarray(obs.keypoints[k], float) - obs.q[holder][:3]
+
+    # -- slot 1 ------------------------------------------------------------------------------
+    def _context(self, obs: Observation) -> WaypointContext:
+        return WaypointContext(
+            self.plan_task, self.ordered_remaining, np.asarray(obs.q, float), obs.keypoints,
+            self.offsets, self.wp_options,
+        )
+
+    def _waypoints(self, obs: Observation, rec: CycleRecord) -> Candidate | None:
+        ctx = self._context(obs)
+        self.cycles_since_search += 1
+        if self.need_search or self.cycles_since_search >= self.opts.reassign_period:
+            best, rec.solves = search(ctx, self.waypoint_solver, self.assign, self.warm, self.search_options)
+            self.need_search, self.cycles_since_search = False, 0
+        else:
+            best = candidate(ctx, self.assign)
+            if best is not None:
+                solve_candidate(best, self.waypoint_solver, self.warm)
+                rec.solves = 1
+                best = best if np.isfinite(best.cost) else None
+        if best is None:
+            return self._waypoint_failure(ctx, obs, rec)
+        self.infeasible_cycles = 0
+        if best.assign != self.assign and self.searched_once:
+            rec.events.append({"type": "reassign", "from": list(self.assign), "to": list(best.assign), "t": obs.t})
+        self.searched_once = True
+        self.assign, self.cand = best.assign, best
+        self.warm = {key: best.problem.waypoint(best.solution.w, *key).copy() for key in best.problem.index}  # type: ignore[union-attr]
+        return best
+
+    def _waypoint_failure(
+        self, ctx: WaypointContext, obs: Observation, rec: CycleRecord
+    ) -> Candidate | None:
+        """Keep the previous plan when it still fits ``R``; give up after the patience."""
+        rec.failures.append("waypoint")
+        self.infeasible_cycles += 1
+        self.need_search = True
+        if self.infeasible_cycles >= self.opts.infeasible_patience:
+            self.status = "infeasible"
+            self.reason = (
+                f"no feasible assignment for {self.infeasible_cycles} cycles "
+                f"(remaining nodes: {', '.join(self.ordered_remaining)})"
+            )
+            rec.events.append({"type": "infeasible", "reason": self.reason, "t": obs.t})
+            return None
+        fallback = self.cand if self.cand is not None and set(self.cand.problem.paths.order) == self.remaining else None
+        if fallback is None:
+            fallback = candidate(ctx, self.assign)
+            if fallback is not None:
+                fallback.solution = self.waypoint_solver.solve(fallback.problem, fallback.problem.w_guess)
+        return fallback
+
+    # -- slot 2 ------------------------------------------------------------------------------
+    def _timing(
+        self, obs: Observation, cand: Candidate, rec: CycleRecord
+    ) -> tuple[list[list[str]], TimingSolution]:
+        assert cand.solution is not None
+        wps = cand.problem.waypoints(cand.solution.w)
+        points, stops, keys = [], [], []
+        for j, path in enumerate(cand.paths.paths):
+            rows = [obs.q[j], *wps[j]]
+            stop = [self.task.nodes[v].gripper is not None for v in path]
+            key = list(path)
+            if self.opts.return_home:
+                rows.append(self.home[j])
+                stop.append(True)
+                key.append(HOME)
+            points.append(np.asarray(rows, float).reshape(-1, 4))
+            stops.append(np.asarray(stop, bool))
+            keys.append(key)
+        problem = TimingProblem(
+            points=tuple(points),
+            v0=tuple(np.asarray(obs.qd[j], float) for j in range(self.task.num_agents)),
+            stops=tuple(stops),
+            le=np.asarray(cand.paths.le, int).reshape(-1, 4),
+            eq=np.asarray(cand.paths.eq, int).reshape(-1, 4),
+            gap=self.opts.sync_gap,
+            accel_weight=self.opts.accel_weight,
+            dim_weights=np.array([1.0, 1.0, 1.0, self.opts.theta_scale**2]),
+            tau_min=self.opts.tau_min,
+            tau_max=self.opts.tau_max,
+            tau_init=self._tau_init(obs.t, keys),
+        )
+        sol = self.timing_solver.solve(problem)
+        if not sol.success:
+            rec.failures.append("timing")
+        self.arrivals = {
+            (j, k): obs.t + float(t)
+            for j, key in enumerate(keys)
+            for k, t in zip(key, np.cumsum(sol.taus[j]), strict=True)
+        }
+        return keys, sol
+
+    def _tau_init(self, t: float, keys: list[list[str]]) -> tuple[np.ndarray, ...] | None:
+        """Previous arrival times re-expressed as time deltas from ``t``, when all known."""
+        out = []
+        for j, key in enumerate(keys):
+            if not all((j, k) in self.arrivals for k in key):
+                return None
+            times = np.array([self.arrivals[(j, k)] - t for k in key])
+            taus = np.diff(np.concatenate([[0.0], times]))
+            out.append(np.clip(taus, self.opts.tau_min, self.opts.tau_max))
+        return tuple(out)
+
+    def _splines(
+        self, obs: Observation, cand: Candidate, keys: list[list[str]], timing: TimingSolution
+    ) -> list[HermiteSpline]:
+        assert cand.solution is not None
+        wps = cand.problem.waypoints(cand.solution.w)
+        splines = []
+        for j in range(self.task.num_agents):
+            rows = [obs.q[j], *wps[j]] + ([self.home[j]] if self.opts.return_home else [])
+            splines.append(
+                HermiteSpline(np.asarray(rows, float).reshape(-1, 4), timing.velocities[j], timing.taus[j])
+            )
+        return splines
+
+    # -- slot 3 ------------------------------------------------------------------------------
+    def _limits(self) -> tuple[np.ndarray, np.ndarray]:
+        lower = np.array([-np.inf, -np.inf, self.opts.z_min, -np.pi])
+        upper = np.array([np.inf, np.inf, np.inf, np.pi])
+        return lower, upper
+
+    def _horizon(self, obs: Observation, splines: list[HermiteSpline], rec: CycleRecord) -> Command:
+        h, dt = self.opts.horizon_steps, self.opts.horizon_dt
+        ts = dt * np.arange(1, h + 1)
+        samples = [s.evaluate(ts) for s in splines]
+        ref_pos = np.stack([p for p, _ in samples], axis=1)
+        ref_vel = np.stack([v for _, v in samples], axis=1)
+        lower, upper = self._limits()
+        problem = build_horizon_problem(
+            np.asarray(obs.q, float), np.asarray(obs.qd, float), ref_pos, ref_vel, dt,
+            np.asarray(self.opts.v_max, float), np.asarray(self.opts.a_max, float), lower, upper,
+            self.opts.min_distance, previous=self.previous_horizon,
+        )
+        sol = self.horizon_solver.solve(problem)
+        if sol.success:
+            positions, velocities = sol.positions, sol.velocities
+            self.previous_horizon = positions
+        else:
+            rec.failures.append("horizon")
+            positions, velocities = np.clip(ref_pos, lower, upper), ref_vel
+            self.previous_horizon = None
+        return Command(dt, positions, velocities, self.gripper_closed())
+
+    def gripper_closed(self) -> np.ndarray:
+        """Closed exactly for the agents inside a grasp-to-release interval."""
+        closed = np.zeros(self.task.num_agents, dtype=bool)
+        for e in self.task.cut_edges(self.remaining):
+            if e.held_keypoints:
+                closed[self.task.actors_of(self.task.nodes[e.source], self.assign)[0]] = True
+        return closed
+
+    def _hold_command(self, obs: Observation) -> Command:
+        h, dt = self.opts.horizon_steps, self.opts.horizon_dt
+        q = np.repeat(np.asarray(obs.q, float)[None], h, axis=0)
+        return Command(dt, q, np.zeros_like(q), self.gripper_closed())
+

@@ -1,0 +1,82 @@
+"""Planners: the small interface every planner plugin implements, and GoC-MPC's."""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from typing import Any
+
+from goc_framework.cycle import CycleOptions, CycleOutput, GocMpc
+from goc_framework.errors import ConfigError
+from goc_framework.graph import TaskGraph
+from goc_framework.slots import HorizonSolver, TimingSolver, WaypointSolver
+from goc_framework.world import Observation
+
+
+class Planner(ABC):
+    """A reactive planner: one :meth:`step` per control period.
+
+    Attributes:
+        status: ``"running"``, ``"done"`` (every node complete) or ``"infeasible"``.
+        reason: Why the planner gave up, when it did.
+    """
+
+    name: str = ""
+    status: str = "running"
+    reason: str = ""
+
+    @abstractmethod
+    def reset(self, task: TaskGraph, obs: Observation) -> None:
+        """Start an episode of ``task`` from its first observation."""
+
+    @abstractmethod
+    def step(self, obs: Observation) -> CycleOutput:
+        """Plan one cycle."""
+
+    @property
+    def done(self) -> bool:
+        """Whether the planner has finished or given up."""
+        return self.status != "running"
+
+
+class GocMpcPlanner(Planner):
+    """Graph-of-Constraints MPC (paper Algorithm 1).
+
+    Args:
+        waypoint_solver: Slot 1 backend.
+        timing_solver: Slot 2 backend.
+        horizon_solver: Slot 3 backend.
+        **options: Fields of :class:`~goc_framework.cycle.CycleOptions`.
+    """
+
+    name = "goc_mpc"
+
+    def __init__(
+        self,
+        waypoint_solver: WaypointSolver,
+        timing_solver: TimingSolver,
+        horizon_solver: HorizonSolver,
+        **options: Any,
+    ) -> None:
+        valid = set(CycleOptions.__dataclass_fields__)
+        unknown = set(options) - valid
+        if unknown:
+            raise ConfigError(f"planner goc_mpc has no option(s) {sorted(unknown)}; valid: {sorted(valid)}")
+        for key in ("v_max", "a_max"):
+            if key in options:
+                options[key] = tuple(float(x) for x in options[key])
+        self.options = CycleOptions(**options)
+        self.solvers = (waypoint_solver, timing_solver, horizon_solver)
+        self.mpc: GocMpc | None = None
+
+    def reset(self, task: TaskGraph, obs: Observation) -> None:
+        """Build the controller for ``task`` and reset its state."""
+        self.mpc = GocMpc(task, *self.solvers, options=self.options)
+        self.mpc.reset(obs)
+        self.status, self.reason = "running", ""
+
+    def step(self, obs: Observation) -> CycleOutput:
+        """Run one GoC-MPC cycle."""
+        assert self.mpc is not None, "reset() first"
+        out = self.mpc.step(obs)
+        self.status, self.reason = self.mpc.status, self.mpc.reason
+        return out

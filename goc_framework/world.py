@@ -1,0 +1,100 @@
+"""The interface between the planner and a world (kinematic, physics simulator, robot).
+
+Configurations are ``q = (x, y, z, theta)`` per agent: gripper position [m] and tilt [rad].
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+if TYPE_CHECKING:
+    from goc_framework.graph import TaskGraph
+
+
+@dataclass
+class Observation:
+    """What the planner sees at time ``t``.
+
+    Attributes:
+        t: World time [s].
+        q: ``(M, 4)`` agent configurations.
+        qd: ``(M, 4)`` agent velocities.
+        gripper_closed: ``(M,)`` whether each gripper is closed.
+        keypoints: Keypoint name -> 3-D position [m].
+        keypoint_age: Keypoint name -> age of its estimate [s] (0 = observed now).
+        frames: Raw sensor data (camera images, ...) for perception sources.
+    """
+
+    t: float
+    q: np.ndarray
+    qd: np.ndarray
+    gripper_closed: np.ndarray
+    keypoints: dict[str, np.ndarray]
+    keypoint_age: dict[str, float] = field(default_factory=dict)
+    frames: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass
+class Command:
+    """What the planner sends each control period.
+
+    Attributes:
+        dt: Spacing of the trajectory samples [s].
+        positions: ``(H, M, 4)`` configurations at ``t + k dt``, ``k = 1..H``.
+        velocities: ``(H, M, 4)`` velocities at those instants.
+        gripper_close: ``(M,)`` desired gripper state (``True`` = closed).
+    """
+
+    dt: float
+    positions: np.ndarray
+    velocities: np.ndarray
+    gripper_close: np.ndarray
+
+
+@dataclass
+class Evaluation:
+    """A world's own verdict on the episode, from its true state.
+
+    Attributes:
+        success: Whether the task's goal holds (objects at rest, nothing held).
+        reason: Why not, when ``success`` is false.
+        info: Extra measurements (e.g. per-constraint violations).
+    """
+
+    success: bool
+    reason: str = ""
+    info: dict[str, Any] = field(default_factory=dict)
+
+
+class World(ABC):
+    """A world the planner acts in.
+
+    Attributes:
+        control_dt: Time one :meth:`step` advances [s].
+    """
+
+    name: str = ""
+    control_dt: float = 0.05
+
+    @abstractmethod
+    def reset(self, task: TaskGraph, seed: int) -> Observation:
+        """Build the scene for ``task`` (randomised by ``seed``) and return the first observation."""
+
+    @abstractmethod
+    def step(self, command: Command) -> Observation:
+        """Apply ``command`` for ``control_dt`` and return the next observation."""
+
+    @abstractmethod
+    def evaluate(self) -> Evaluation:
+        """Judge success from the world's true state."""
+
+    @abstractmethod
+    def disturb(self, kind: str, **params: Any) -> dict[str, Any]:
+        """Apply a disturbance (``knock_out``, ``move_object``, ...); return the event record."""
+
+    def close(self) -> None:
+        """Release resources (renderers, files)."""

@@ -1,0 +1,1 @@
+"""Built-in solver backends of goc-framework."""
