@@ -1,0 +1,1 @@
+"""The kinematic multi-gripper world of goc-framework."""
