@@ -1,0 +1,84 @@
+"""The waypoint problem builder: derivatives, the rigid-motion model, and its optimum."""
+
+import importlib.metadata as md
+
+import numpy as np
+import pytest
+
+from goc_framework.assignment import WaypointContext, candidate, search, SearchOptions, solve_candidate
+from goc_framework.problems.waypoint import WaypointOptions
+from goc_framework.task_file import load_task
+
+Q0 = np.array([[0.0, -0.3, 0.2, 0.0], [0.0, 0.3, 0.2, 0.0]])
+KPS = {
+    "red": np.array([0.1, -0.25, 0.02]),
+    "green": np.array([0.1, 0.25, 0.02]),
+    "blue": np.array([-0.15, 0.0, 0.02]),
+    "goal": np.array([0.0, 0.0, 0.02]),
+}
+SOLVERS = [pytest.param(ep, id=ep.name) for ep in md.entry_points(group="goc_framework.waypoint_solvers")]
+
+
+def context(remaining=None, offsets=None, keypoints=None):
+    task = load_task("block_stacking")
+    rem = tuple(v for v in task.order if remaining is None or v in remaining)
+    return WaypointContext(task, rem, Q0, keypoints or KPS, offsets or {}, WaypointOptions())
+
+
+@pytest.mark.parametrize("assign", [(0, 1, 0), (1, 1, 1), (0, 0, 1)])
+def test_derivatives_match_finite_differences(assign) -> None:
+    prob = candidate(context(), assign).problem
+    rng = np.random.default_rng(1)
+    w = prob.w_guess + 0.05 * rng.normal(size=prob.n)
+    h = 1e-6
+    eye = np.eye(prob.n)
+    fd_grad = np.array([(prob.objective(w + h * e) - prob.objective(w - h * e)) / (2 * h) for e in eye])
+    np.testing.assert_allclose(prob.gradient(w), fd_grad, atol=1e-6)
+    fd_jac = np.array([(prob.constraints(w + h * e) - prob.constraints(w - h * e)) / (2 * h) for e in eye]).T
+    np.testing.assert_allclose(prob.jacobian(w), fd_jac, atol=1e-6)
+
+
+def test_rigid_model_carries_keypoints_with_the_holder() -> None:
+    prob = candidate(context(), (0, 1, 0)).problem
+    w = prob.w_guess
+    # at place_red the red keypoint is wherever the left gripper is; green sits on red
+    red_term = next(t for t in prob.terms if t.label == "place_red:at")
+    np.testing.assert_allclose(red_term.z(w)[:3], prob.waypoint(w, 0, "place_red")[:3])
+    green_term = next(t for t in prob.terms if t.label == "place_green:above")
+    np.testing.assert_allclose(green_term.z(w)[3:], prob.waypoint(w, 0, "place_red")[:3])
+    # the heuristic initial point already satisfies this problem
+    assert prob.violation(w) < 1e-9
+
+
+def test_held_keypoint_uses_recorded_offset() -> None:
+    offsets = {"red": np.array([0.0, 0.0, -0.01])}
+    remaining = {"place_red", "grasp_green", "place_green", "grasp_blue", "place_blue"}
+    prob = candidate(context(remaining, offsets), (0, 1, 0)).problem
+    term = next(t for t in prob.terms if t.label == "place_red:at")
+    w = prob.w_guess
+    np.testing.assert_allclose(term.z(w)[:3], prob.waypoint(w, 0, "place_red")[:3] + offsets["red"])
+    np.testing.assert_allclose(prob.waypoint(w, 0, "place_red")[:3], KPS["goal"] - offsets["red"])
+
+
+@pytest.mark.parametrize("ep", SOLVERS)
+def test_solution_is_feasible_and_no_worse_than_the_guess(ep) -> None:
+    solver = ep.load()()
+    cand = solve_candidate(candidate(context(), (0, 1, 0)), solver, None)
+    prob = cand.problem
+    assert cand.solution.success
+    assert prob.violation(cand.solution.w) <= 1e-4
+    assert cand.solution.objective <= prob.objective(prob.w_guess) + 1e-9
+
+
+@pytest.mark.parametrize("ep", SOLVERS)
+def test_search_prefers_the_near_agent_for_each_block(ep) -> None:
+    best, solves = search(context(), ep.load()(), (0, 0, 0), None, SearchOptions())
+    assert solves == 8
+    assert best.assign[:2] == (0, 1)  # red is near the left agent, green near the right
+
+
+@pytest.mark.parametrize("ep", SOLVERS)
+def test_out_of_reach_object_has_no_feasible_assignment(ep) -> None:
+    kps = dict(KPS, blue=np.array([3.0, 0.0, 0.02]))
+    best, _ = search(context(keypoints=kps), ep.load()(), (0, 0, 0), None, SearchOptions())
+    assert best is None
