@@ -44,8 +44,13 @@ class SlsqpWaypointSolver(WaypointSolver):
                     "jac": lambda w: -problem.jacobian(w),
                 }
             )
-        bounds = list(zip(np.where(np.isinf(problem.lower), None, problem.lower),
-                          np.where(np.isinf(problem.upper), None, problem.upper), strict=True))
+        bounds = list(
+            zip(
+                np.where(np.isinf(problem.lower), None, problem.lower),
+                np.where(np.isinf(problem.upper), None, problem.upper),
+                strict=True,
+            )
+        )
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
@@ -61,7 +66,9 @@ class SlsqpWaypointSolver(WaypointSolver):
         except (ValueError, np.linalg.LinAlgError) as exc:
             log.debug("SLSQP failed: %s", exc)
             viol = problem.violation(w0)
-            return WaypointSolution(False, w0, problem.objective(w0), viol, info={"error": str(exc)})
+            return WaypointSolution(
+                False, w0, problem.objective(w0), viol, info={"error": str(exc)}
+            )
         w = np.asarray(res.x, dtype=float)
         viol = problem.violation(w)
         return WaypointSolution(
