@@ -1,9 +1,34 @@
-"""goc-framework: Graph-of-Constraints MPC for reactive multi-agent task and motion planning."""
+"""goc-framework: Graph-of-Constraints MPC for reactive multi-agent task and motion planning.
 
-from goc_framework.traversal import AgentPaths, agent_paths
-from goc_framework.errors import GocError, TaskFileError
-from goc_framework.graph import TaskGraph
-from goc_framework.task_file import load_task
+The public names are imported lazily, so that ``goc`` can pin BLAS threads before numpy
+loads.
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from goc_framework.errors import GocError, TaskFileError
+    from goc_framework.graph import TaskGraph
+    from goc_framework.task_file import load_task
+    from goc_framework.traversal import AgentPaths, agent_paths
+
+_EXPORTS = {
+    "AgentPaths": "goc_framework.traversal",
+    "agent_paths": "goc_framework.traversal",
+    "GocError": "goc_framework.errors",
+    "TaskFileError": "goc_framework.errors",
+    "TaskGraph": "goc_framework.graph",
+    "load_task": "goc_framework.task_file",
+}
 
 __all__ = ["AgentPaths", "GocError", "TaskFileError", "TaskGraph", "agent_paths", "load_task"]
 __version__ = "0.1.0"
+
+
+def __getattr__(name: str) -> Any:
+    if name in _EXPORTS:
+        return getattr(importlib.import_module(_EXPORTS[name]), name)
+    raise AttributeError(f"module 'goc_framework' has no attribute {name!r}")

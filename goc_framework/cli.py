@@ -7,11 +7,13 @@ status 2, without a traceback.
 from __future__ import annotations
 
 import logging
+import os
 import sys
 from pathlib import Path
 from typing import Any
 
-from goc_framework.errors import GocError
+THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+"""Pinned to 1 unless set: threaded BLAS makes these small problems ~10x slower."""
 
 log = logging.getLogger("goc")
 
@@ -26,6 +28,8 @@ commands:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``goc`` script."""
+    for var in THREAD_VARS:
+        os.environ.setdefault(var, "1")
     args = list(sys.argv[1:] if argv is None else argv)
     if not args or args[0] in {"-h", "--help", "help"}:
         sys.stdout.write(USAGE)
@@ -40,6 +44,7 @@ def main(argv: list[str] | None = None) -> int:
 def _run_hydra(overrides: list[str]) -> int:
     import hydra
 
+    from goc_framework.errors import GocError
     from goc_framework.run import run_from_config
 
     @hydra.main(version_base=None, config_path=str(CONF_DIR), config_name="config")

@@ -33,6 +33,8 @@ from goc_framework.world import Command, Observation
 
 HOME = "<home>"
 """Path key of the final return-home waypoint."""
+WAIT = "<wait>"
+"""Path key of the wait point above a node that waits for another agent."""
 
 
 @dataclass(frozen=True)
@@ -56,6 +58,7 @@ class CycleOptions:
         reassign_period: Re-run the assignment search at least every this many cycles.
         infeasible_patience: Give up after this many cycles without a feasible plan.
         return_home: Agents return to their start after their last node.
+        wait_height: Height of the wait point above a node that waits for another agent [m].
         theta_scale: Metres per radian of tilt in the waypoint objective [m/rad].
         max_candidates: Enumerate assignments while there are at most this many.
         solve_top: Solve only the best-ranked candidates (0 = all).
@@ -77,6 +80,7 @@ class CycleOptions:
     reassign_period: int = 20
     infeasible_patience: int = 40
     return_home: bool = True
+    wait_height: float = 0.12
     theta_scale: float = 0.1
     max_candidates: int = 4096
     solve_top: int = 0
@@ -130,6 +134,9 @@ class GocMpc:
         self.horizon_solver = horizon_solver
         self.wp_options = WaypointOptions(theta_scale=self.opts.theta_scale, z_min=self.opts.z_min)
         self.search_options = SearchOptions(self.opts.max_candidates, self.opts.solve_top)
+        self.preds: dict[str, list[str]] = {v: [] for v in task.nodes}
+        for e in task.edges:
+            self.preds[e.target].append(e.source)
 
     # -- state --------------------------------------------------------------------------
     def reset(self, obs: Observation) -> None:
@@ -176,12 +183,15 @@ class GocMpc:
             rec.remaining = self.ordered_remaining
             return CycleOutput(self._hold_command(obs), rec)
         t0 = time.perf_counter()
-        keys, timing = self._timing(obs, cand, rec)
+        keys, points, timing = self._timing(obs, cand, rec)
         rec.times["timing"] = time.perf_counter() - t0
-        splines = self._splines(obs, cand, keys, timing)
-        self._progress(obs, cand, timing, rec)
+        splines = [
+            HermiteSpline(p, v, tau)
+            for p, v, tau in zip(points, timing.velocities, timing.taus, strict=True)
+        ]
+        self._progress(obs, cand, keys, timing, rec)
         t0 = time.perf_counter()
-        command = self._horizon(obs, splines, rec)
+        command = self._horizon(obs, splines, self._hold_times(keys, splines), rec)
         rec.times["horizon"] = time.perf_counter() - t0
         rec.times["total"] = time.perf_counter() - t_start
         rec.assign, rec.remaining = self.assign, self.ordered_remaining
@@ -238,16 +248,23 @@ class GocMpc:
         return all(self._violation(c, actors, obs) <= self.opts.epsilon for c in node.constraints)
 
     def _progress(
-        self, obs: Observation, cand: Candidate, timing: TimingSolution, rec: CycleRecord
+        self,
+        obs: Observation,
+        cand: Candidate,
+        keys: list[list[str]],
+        timing: TimingSolution,
+        rec: CycleRecord,
     ) -> None:
-        """Lines 13-20: a node whose crossing is within the cutoff and whose constraints hold."""
+        """Lines 13-20: progress a next node whose crossing is within the cutoff and holds.
+
+        Every agent acting at the node must have it next and reach it within ``cutoff``,
+        and the node must have no remaining predecessor.
+        """
         for v in {p[0] for p in cand.paths.paths if p}:
             acting = cand.actors[v]
-            if any(
-                cand.paths.paths[j][0] != v or timing.taus[j][0] > self.opts.cutoff for j in acting
-            ):
+            if any(keys[j][0] != v or timing.taus[j][0] > self.opts.cutoff for j in acting):
                 continue
-            if not self._node_holds(v, obs):
+            if any(u in self.remaining for u in self.preds[v]) or not self._node_holds(v, obs):
                 continue
             self.remaining.discard(v)
             self.need_search = True
@@ -314,16 +331,27 @@ class GocMpc:
         return fallback
 
     # -- slot 2 ------------------------------------------------------------------------------
-    def _timing(
-        self, obs: Observation, cand: Candidate, rec: CycleRecord
-    ) -> tuple[list[list[str]], TimingSolution]:
+    def _agent_rows(
+        self, obs: Observation, cand: Candidate
+    ) -> tuple[list[list[str]], list[np.ndarray], list[np.ndarray]]:
+        """Per agent: path keys, spline points ``(N_j + 1, 4)`` (row 0 = ``q0``) and stops.
+
+        An agent whose next node waits for another agent's node (an ``E<=`` row into it)
+        first goes to a wait point ``wait_height`` above that node's waypoint and holds
+        there; the ``E<=`` rows keep their meaning on the shifted indices.
+        """
         assert cand.solution is not None
         wps = cand.problem.waypoints(cand.solution.w)
-        points, stops, keys = [], [], []
+        blocked = {jb for _, _, jb, lb in cand.paths.le if lb == 0}
+        keys, points, stops = [], [], []
         for j, path in enumerate(cand.paths.paths):
             rows = [obs.q[j], *wps[j]]
             stop = [self.task.nodes[v].gripper is not None for v in path]
             key = list(path)
+            if j in blocked:
+                rows.insert(1, wps[j][0] + np.array([0.0, 0.0, self.opts.wait_height, 0.0]))
+                stop.insert(0, True)
+                key.insert(0, WAIT)
             if self.opts.return_home:
                 rows.append(self.home[j])
                 stop.append(True)
@@ -331,12 +359,24 @@ class GocMpc:
             points.append(np.asarray(rows, float).reshape(-1, 4))
             stops.append(np.asarray(stop, bool))
             keys.append(key)
+        return keys, points, stops
+
+    def _timing(
+        self, obs: Observation, cand: Candidate, rec: CycleRecord
+    ) -> tuple[list[list[str]], list[np.ndarray], TimingSolution]:
+        keys, points, stops = self._agent_rows(obs, cand)
+        shift = [int(bool(k) and k[0] == WAIT) for k in keys]
+
+        def shifted(rows: tuple[tuple[int, int, int, int], ...]) -> np.ndarray:
+            out = [(ja, la + shift[ja], jb, lb + shift[jb]) for ja, la, jb, lb in rows]
+            return np.asarray(out, int).reshape(-1, 4)
+
         problem = TimingProblem(
             points=tuple(points),
             v0=tuple(np.asarray(obs.qd[j], float) for j in range(self.task.num_agents)),
             stops=tuple(stops),
-            le=np.asarray(cand.paths.le, int).reshape(-1, 4),
-            eq=np.asarray(cand.paths.eq, int).reshape(-1, 4),
+            le=shifted(cand.paths.le),
+            eq=shifted(cand.paths.eq),
             gap=self.opts.sync_gap,
             accel_weight=self.opts.accel_weight,
             dim_weights=np.array([1.0, 1.0, 1.0, self.opts.theta_scale**2]),
@@ -352,7 +392,7 @@ class GocMpc:
             for j, key in enumerate(keys)
             for k, t in zip(key, np.cumsum(sol.taus[j]), strict=True)
         }
-        return keys, sol
+        return keys, points, sol
 
     def _tau_init(self, t: float, keys: list[list[str]]) -> tuple[np.ndarray, ...] | None:
         """Previous arrival times re-expressed as time deltas from ``t``, when all known."""
@@ -365,35 +405,38 @@ class GocMpc:
             out.append(np.clip(taus, self.opts.tau_min, self.opts.tau_max))
         return tuple(out)
 
-    def _splines(
-        self, obs: Observation, cand: Candidate, keys: list[list[str]], timing: TimingSolution
-    ) -> list[HermiteSpline]:
-        assert cand.solution is not None
-        wps = cand.problem.waypoints(cand.solution.w)
-        splines = []
-        for j in range(self.task.num_agents):
-            rows = [obs.q[j], *wps[j]] + ([self.home[j]] if self.opts.return_home else [])
-            splines.append(
-                HermiteSpline(np.asarray(rows, float).reshape(-1, 4), timing.velocities[j], timing.taus[j])
-            )
-        return splines
-
     # -- slot 3 ------------------------------------------------------------------------------
     def _limits(self) -> tuple[np.ndarray, np.ndarray]:
         lower = np.array([-np.inf, -np.inf, self.opts.z_min, -np.pi])
         upper = np.array([np.inf, np.inf, np.inf, np.pi])
         return lower, upper
 
-    def _horizon(self, obs: Observation, splines: list[HermiteSpline], rec: CycleRecord) -> Command:
+    def _hold_times(self, keys: list[list[str]], splines: list[HermiteSpline]) -> list[float]:
+        """Per agent, the arrival time at its first node still in ``R`` (``inf`` if none).
+
+        The horizon's reference stops there: an agent does not run past a node before the
+        node progresses (a pass-through reference would let the horizon cut the corner).
+        """
+        out = []
+        for key, spline in zip(keys, splines, strict=True):
+            i = next((i for i, k in enumerate(key) if k == WAIT or k in self.remaining), None)
+            out.append(float(spline.knot_times[i + 1]) if i is not None else np.inf)
+        return out
+
+    def _horizon(
+        self, obs: Observation, splines: list[HermiteSpline], hold: list[float], rec: CycleRecord
+    ) -> Command:
         h, dt = self.opts.horizon_steps, self.opts.horizon_dt
         ts = dt * np.arange(1, h + 1)
-        samples = [s.evaluate(ts) for s in splines]
+        samples = [_held(s, ts, t_hold) for s, t_hold in zip(splines, hold, strict=True)]
         ref_pos = np.stack([p for p, _ in samples], axis=1)
         ref_vel = np.stack([v for _, v in samples], axis=1)
         lower, upper = self._limits()
+        v_max = np.asarray(self.opts.v_max, float)
+        qd0 = np.clip(np.asarray(obs.qd, float), -v_max, v_max)
         problem = build_horizon_problem(
-            np.asarray(obs.q, float), np.asarray(obs.qd, float), ref_pos, ref_vel, dt,
-            np.asarray(self.opts.v_max, float), np.asarray(self.opts.a_max, float), lower, upper,
+            np.asarray(obs.q, float), qd0, ref_pos, ref_vel, dt,
+            v_max, np.asarray(self.opts.a_max, float), lower, upper,
             self.opts.min_distance, previous=self.previous_horizon,
         )
         sol = self.horizon_solver.solve(problem)
@@ -419,3 +462,9 @@ class GocMpc:
         q = np.repeat(np.asarray(obs.q, float)[None], h, axis=0)
         return Command(dt, q, np.zeros_like(q), self.gripper_closed())
 
+
+def _held(spline: HermiteSpline, ts: np.ndarray, t_hold: float) -> tuple[np.ndarray, np.ndarray]:
+    """Sample ``spline`` at ``ts`` [s], frozen (zero velocity) from ``t_hold`` on."""
+    pos, vel = spline.evaluate(np.minimum(ts, t_hold))
+    vel[ts >= t_hold] = 0.0
+    return pos, vel
