@@ -8,6 +8,7 @@ and whose constraints hold, and track the splines over a short horizon (slot 3).
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass, field
 from typing import Any
@@ -23,6 +24,7 @@ from goc_framework.assignment import (
     solve_candidate,
 )
 from goc_framework.constraints import Constraint
+from goc_framework.errors import GocError, choices
 from goc_framework.graph import TaskGraph
 from goc_framework.problems.horizon import build_horizon_problem
 from goc_framework.problems.timing import TimingProblem
@@ -144,6 +146,11 @@ class GocMpc:
         self.remaining: set[str] = set(self.task.nodes)
         self.assign: tuple[int, ...] = tuple(k % self.task.num_agents for k in range(len(self.task.subtasks)))
         self.home = np.asarray(obs.q, dtype=float).copy()
+        self.known: dict[str, np.ndarray] = {
+            k: np.asarray(spec.position, float)
+            for k, spec in self.task.keypoints.items()
+            if spec.position is not None
+        }
         self.offsets: dict[str, np.ndarray] = {}
         self.cand: Candidate | None = None
         self.warm: dict[tuple[int, str], np.ndarray] = {}
@@ -170,6 +177,7 @@ class GocMpc:
     def step(self, obs: Observation) -> CycleOutput:
         """Run one cycle on an observation and return the command and its record."""
         t_start = time.perf_counter()
+        obs = self._complete(obs)
         rec = CycleRecord(t=obs.t, times={}, assign=self.assign, remaining=())
         self._backtrack(obs, rec)
         if not self.remaining:
@@ -196,6 +204,14 @@ class GocMpc:
         rec.times["total"] = time.perf_counter() - t_start
         rec.assign, rec.remaining = self.assign, self.ordered_remaining
         return CycleOutput(command, rec)
+
+    def _complete(self, obs: Observation) -> Observation:
+        """Add fixed keypoints from the task and hold the last estimate of unseen ones."""
+        self.known.update(obs.keypoints)
+        missing = set(self.task.keypoints) - set(self.known)
+        if missing:
+            raise GocError(f"the observation has never shown keypoint(s) {choices(missing)}")
+        return dataclasses.replace(obs, keypoints=dict(self.known))
 
     # -- backtracking and progression -------------------------------------------------------
     def _operands(

@@ -1,0 +1,35 @@
+"""Shared fixtures: solver backends from the registry, small hand-made tasks."""
+
+from __future__ import annotations
+
+import os
+
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+from goc_framework import registry  # noqa: E402
+from goc_framework.world import Observation  # noqa: E402
+
+
+@pytest.fixture
+def solvers():
+    """The default backend of each slot."""
+    return (
+        registry.create("waypoint", "slsqp"),
+        registry.create("timing", "varpro"),
+        registry.create("horizon", "piqp"),
+    )
+
+
+def observe(q, keypoints, t=0.0, qd=None, closed=None) -> Observation:
+    q = np.atleast_2d(np.asarray(q, float))
+    return Observation(
+        t=t,
+        q=q,
+        qd=np.zeros_like(q) if qd is None else np.asarray(qd, float),
+        gripper_closed=np.zeros(len(q), bool) if closed is None else np.asarray(closed),
+        keypoints={k: np.asarray(v, float) for k, v in keypoints.items()},
+    )

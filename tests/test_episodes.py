@@ -1,0 +1,126 @@
+"""Whole episodes in the kinematic world: success judged by the world, disturbances, failures."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from goc_framework import load_task, registry
+from goc_framework.episode import Disturbance, run_episode
+from goc_framework.perception import GroundTruth
+from goc_framework.planner import GocMpcPlanner
+from goc_framework.slots import WaypointSolver
+
+pytestmark = pytest.mark.slow
+
+
+class Recording:
+    """Wraps a world and keeps every observation (to test motion, not bookkeeping)."""
+
+    def __init__(self, world):
+        self.world = world
+        self.observations = []
+
+    def reset(self, task, seed):
+        obs = self.world.reset(task, seed)
+        self.observations = [obs]
+        return obs
+
+    def step(self, command):
+        obs = self.world.step(command)
+        self.observations.append(obs)
+        return obs
+
+    def __getattr__(self, name):
+        return getattr(self.world, name)
+
+
+def episode(seed=0, disturbance=None, waypoint=None, task="block_stacking", max_time=40.0):
+    world = Recording(registry.create("env", "kinematic"))
+    planner = GocMpcPlanner(
+        waypoint or registry.create("waypoint", "slsqp"),
+        registry.create("timing", "varpro"),
+        registry.create("horizon", "piqp"),
+    )
+    result = run_episode(
+        world, GroundTruth(), planner, load_task(task), seed, max_time, [disturbance] if disturbance else []
+    )
+    return result, world
+
+
+@pytest.mark.parametrize("seed", range(10))
+def test_block_stacking_succeeds(seed) -> None:
+    result, world = episode(seed)
+    m = result.metrics
+    assert m["success"], m["reason"]
+    assert world.evaluate().success
+    assert m["backtracks"] == 0
+    assert m["total_path_length_m"] > 0.5
+
+
+def test_pickups_happen_in_parallel() -> None:
+    result, world = episode(0)
+    first_place = min(e["t"] for e in result.events if e["type"] == "progress" and e["node"].startswith("place"))
+    obs = [o for o in world.observations if o.t < first_place]
+    speeds = np.array([np.linalg.norm(o.qd[:, :3], axis=1) for o in obs])  # (T, M)
+    both = np.all(speeds > 0.05, axis=1)
+    assert both.sum() >= 10, "both agents should move at the same time before the first placement"
+    grasps = {e["node"]: e["agents"] for e in result.events if e["type"] == "progress" and e["node"].startswith("grasp")}
+    first_two = sorted(grasps, key=lambda n: next(e["t"] for e in result.events if e.get("node") == n))[:2]
+    assert {grasps[n][0] for n in first_two} == {0, 1}, "each agent picks up a block first"
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_knock_out_recovers_by_backtracking_only_the_disturbed_agent(seed) -> None:
+    dist = Disturbance(kind="knock_out", after_node="grasp", delay=0.5)
+    result, _ = episode(seed, dist)
+    m = result.metrics
+    assert m["success"], m["reason"]
+    assert m["backtracks"] >= 1
+    knocks = [e for e in result.events if e.get("kind") == "knock_out"]
+    assert len(knocks) == 1 and knocks[0]["applied"]
+    task = load_task("block_stacking")
+    disturbed = task.agent_index[knocks[0]["agent"]]
+    backtracks = [e for e in result.events if e["type"] == "backtrack"]
+    assert all(e["agents"] == [disturbed] for e in backtracks)
+    assert all(e["node"] == f"grasp_{knocks[0]['object']}" for e in backtracks)
+    # nodes the other agent completed before the knock stay completed
+    t_knock = knocks[0]["t"]
+    done_other = [e["node"] for e in result.events if e["type"] == "progress" and e["t"] < t_knock and disturbed not in e["agents"]]
+    assert not {e["node"] for e in backtracks} & set(done_other)
+
+
+def test_object_pushed_out_of_reach_ends_infeasible_with_reason() -> None:
+    dist = Disturbance(kind="move_object", at_time=0.5, params={"object": "blue", "position": [2.5, 0.0, 0.02]})
+    result, _ = episode(0, dist, max_time=30.0)
+    m = result.metrics
+    assert m["success"] is False
+    assert m["planner_status"] == "infeasible"
+    assert "no feasible assignment" in m["reason"]
+    assert m["solver_failures"]["waypoint"] >= 1
+
+
+class FlakyWaypoints(WaypointSolver):
+    """Reports failure for solves 40-43 (fault injection), else delegates."""
+
+    name = "flaky"
+
+    def __init__(self, inner):
+        self.inner = inner
+        self.calls = 0
+
+    def solve(self, problem, w0):
+        sol = self.inner.solve(problem, w0)
+        self.calls += 1
+        if 40 <= self.calls < 44:
+            sol.success = False
+        return sol
+
+
+def test_solver_failure_keeps_previous_plan_and_is_counted() -> None:
+    result, _ = episode(0, waypoint=FlakyWaypoints(registry.create("waypoint", "slsqp")))
+    m = result.metrics
+    assert m["success"], m["reason"]
+    assert m["solver_failures"]["waypoint"] >= 1
+    failed = [r for r in result.records if "waypoint" in r.failures]
+    assert all(r.times.get("horizon") is not None for r in failed), "a failed cycle still commands"
