@@ -15,13 +15,9 @@ max_time: 60.0           # [s] of world time
 
 hydra:
   run:
-    dir: outputs/runs/${now:%Y-%m-%d}/${now:%H-%M-%S}-${hydra.job.override_dirname}
+    dir: outputs/runs/${now:%Y-%m-%d}/${now:%H-%M-%S}
   sweep:
     dir: outputs/multirun/${now:%Y-%m-%d}/${now:%H-%M-%S}
-    subdir: ${hydra.job.num}-${hydra.job.override_dirname}
+    subdir: ${hydra.job.num}      # the job's overrides are in <subdir>/.hydra/overrides.yaml
   job:
     chdir: false
-    config:
-      override_dirname:
-        kv_sep: "="
-        item_sep: ","

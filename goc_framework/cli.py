@@ -64,3 +64,7 @@ def _run_hydra(overrides: list[str]) -> int:
     finally:
         sys.argv = saved
     return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

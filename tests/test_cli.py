@@ -1,0 +1,85 @@
+"""The ``goc`` command line, run as a user runs it."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from goc_framework.task_file import builtin_task_dir
+
+GOC = [sys.executable, "-m", "goc_framework.cli"]
+METRIC_KEYS = {
+    "success", "cycles", "avg_cycle_s", "max_cycle_s", "total_path_length_m", "makespan_s",
+    "backtracks", "reassignments", "subproblems", "reason",
+}
+
+
+def goc(*args: str, cwd: Path) -> subprocess.CompletedProcess:
+    env = dict(os.environ, HYDRA_FULL_ERROR="0")
+    return subprocess.run([*GOC, *args], cwd=cwd, capture_output=True, text=True, env=env, timeout=300)
+
+
+@pytest.mark.slow
+def test_run_writes_metrics_and_cycles(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    res = goc("run", "task=block_stacking", "env=kinematic", "seed=3", f"hydra.run.dir={out}", cwd=tmp_path)
+    assert res.returncode == 0, res.stderr
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert METRIC_KEYS <= set(metrics)
+    assert metrics["success"] is True
+    assert set(metrics["subproblems"]) == {"waypoint", "timing", "horizon"}
+    assert all({"avg_s", "max_s"} <= set(v) for v in metrics["subproblems"].values())
+    rows = list(csv.DictReader((out / "cycles.csv").open()))
+    assert len(rows) == metrics["cycles"]
+    assert {"t", "total_s", "waypoint_s", "assignment", "remaining", "events"} <= set(rows[0])
+    assert str(out) in res.stdout + res.stderr  # says where its outputs are
+
+
+@pytest.mark.slow
+def test_task_path_and_multirun(tmp_path: Path) -> None:
+    task = tmp_path / "mine.yaml"
+    task.write_text((builtin_task_dir() / "block_stacking.yaml").read_text().replace("name: block_stacking", "name: mine"))
+    res = goc("run", "-m", f"task={task}", "seed=0,1", f"hydra.sweep.dir={tmp_path / 'sweep'}", cwd=tmp_path)
+    assert res.returncode == 0, res.stderr
+    found = sorted((tmp_path / "sweep").glob("*/metrics.json"))
+    assert len(found) == 2
+    assert all(json.loads(p.read_text())["task"] == "mine" for p in found)
+
+
+@pytest.mark.parametrize(
+    ("override", "fragment"),
+    [
+        ("task=no_such_task", "unknown task; valid tasks:"),
+        ("solver.waypoint.bogus=1", "has no parameter(s) bogus"),
+        ("solver.waypoint.name=nope", "unknown waypoint plugin 'nope'; installed: slsqp"),
+    ],
+)
+def test_bad_input_exits_2_without_traceback(tmp_path: Path, override: str, fragment: str) -> None:
+    if override.startswith("solver.waypoint.bogus"):
+        override = "+" + override
+    res = goc("run", override, f"hydra.run.dir={tmp_path / 'r'}", cwd=tmp_path)
+    assert res.returncode == 2, (res.stdout, res.stderr)
+    assert fragment in res.stderr
+    assert "Traceback" not in res.stderr
+
+
+def test_bad_task_file_exits_2_naming_file_and_entry(tmp_path: Path) -> None:
+    bad = tmp_path / "bad.yaml"
+    text = (builtin_task_dir() / "block_stacking.yaml").read_text().replace("keypoint: red, target: goal", "keypoint: red, target: moon")
+    bad.write_text(text)
+    res = goc("run", f"task={bad}", f"hydra.run.dir={tmp_path / 'r'}", cwd=tmp_path)
+    assert res.returncode == 2
+    assert "bad.yaml" in res.stderr and "unknown keypoint 'moon'" in res.stderr and "place_red" in res.stderr
+    assert "Traceback" not in res.stderr
+
+
+def test_help_and_unknown_command(tmp_path: Path) -> None:
+    assert goc("--help", cwd=tmp_path).returncode == 0
+    res = goc("fly", cwd=tmp_path)
+    assert res.returncode == 2 and "valid: run" in res.stderr
