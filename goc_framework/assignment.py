@@ -17,10 +17,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from goc_framework.traversal import AgentPaths, agent_paths, sequence_holds
 from goc_framework.graph import TaskGraph
 from goc_framework.problems.waypoint import WaypointOptions, WaypointProblem, build_waypoint_problem
 from goc_framework.slots import WaypointSolution, WaypointSolver
+from goc_framework.traversal import AgentPaths, agent_paths, sequence_holds
 
 
 @dataclass
@@ -146,7 +146,9 @@ def _enumerate(
     warm: Mapping[tuple[int, str], np.ndarray] | None,
     options: SearchOptions,
 ) -> tuple[Candidate | None, int]:
-    cands = [c for a in _assignments(incumbent, free, ctx.task.num_agents) if (c := candidate(ctx, a))]
+    cands = [
+        c for a in _assignments(incumbent, free, ctx.task.num_agents) if (c := candidate(ctx, a))
+    ]
     cands.sort(key=lambda c: c.problem.objective(c.problem.w_guess))
     top = cands if options.solve_top <= 0 else cands[: options.solve_top]
     for c in top:

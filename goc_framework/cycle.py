@@ -144,7 +144,9 @@ class GocMpc:
     def reset(self, obs: Observation) -> None:
         """Start a new episode from the first observation."""
         self.remaining: set[str] = set(self.task.nodes)
-        self.assign: tuple[int, ...] = tuple(k % self.task.num_agents for k in range(len(self.task.subtasks)))
+        self.assign: tuple[int, ...] = tuple(
+            k % self.task.num_agents for k in range(len(self.task.subtasks))
+        )
         self.home = np.asarray(obs.q, dtype=float).copy()
         self.known: dict[str, np.ndarray] = {
             k: np.asarray(spec.position, float)
@@ -214,9 +216,7 @@ class GocMpc:
         return dataclasses.replace(obs, keypoints=dict(self.known))
 
     # -- backtracking and progression -------------------------------------------------------
-    def _operands(
-        self, c: Constraint, actors: tuple[int, ...], obs: Observation
-    ) -> np.ndarray:
+    def _operands(self, c: Constraint, actors: tuple[int, ...], obs: Observation) -> np.ndarray:
         """The stacked operand vector of ``c`` on the observed state."""
         parts = []
         for op in c.operands:
@@ -298,15 +298,21 @@ class GocMpc:
     # -- slot 1 ------------------------------------------------------------------------------
     def _context(self, obs: Observation) -> WaypointContext:
         return WaypointContext(
-            self.plan_task, self.ordered_remaining, np.asarray(obs.q, float), obs.keypoints,
-            self.offsets, self.wp_options,
+            self.plan_task,
+            self.ordered_remaining,
+            np.asarray(obs.q, float),
+            obs.keypoints,
+            self.offsets,
+            self.wp_options,
         )
 
     def _waypoints(self, obs: Observation, rec: CycleRecord) -> Candidate | None:
         ctx = self._context(obs)
         self.cycles_since_search += 1
         if self.need_search or self.cycles_since_search >= self.opts.reassign_period:
-            best, rec.solves = search(ctx, self.waypoint_solver, self.assign, self.warm, self.search_options)
+            best, rec.solves = search(
+                ctx, self.waypoint_solver, self.assign, self.warm, self.search_options
+            )
             self.need_search, self.cycles_since_search = False, 0
         else:
             best = candidate(ctx, self.assign)
@@ -318,10 +324,14 @@ class GocMpc:
             return self._waypoint_failure(ctx, obs, rec)
         self.infeasible_cycles = 0
         if best.assign != self.assign and self.searched_once:
-            rec.events.append({"type": "reassign", "from": list(self.assign), "to": list(best.assign), "t": obs.t})
+            rec.events.append(
+                {"type": "reassign", "from": list(self.assign), "to": list(best.assign), "t": obs.t}
+            )
         self.searched_once = True
         self.assign, self.cand = best.assign, best
-        self.warm = {key: best.problem.waypoint(best.solution.w, *key).copy() for key in best.problem.index}  # type: ignore[union-attr]
+        self.warm = {
+            key: best.problem.waypoint(best.solution.w, *key).copy() for key in best.problem.index
+        }  # type: ignore[union-attr]
         return best
 
     def _waypoint_failure(
@@ -339,11 +349,17 @@ class GocMpc:
             )
             rec.events.append({"type": "infeasible", "reason": self.reason, "t": obs.t})
             return None
-        fallback = self.cand if self.cand is not None and set(self.cand.problem.paths.order) == self.remaining else None
+        fallback = (
+            self.cand
+            if self.cand is not None and set(self.cand.problem.paths.order) == self.remaining
+            else None
+        )
         if fallback is None:
             fallback = candidate(ctx, self.assign)
             if fallback is not None:
-                fallback.solution = self.waypoint_solver.solve(fallback.problem, fallback.problem.w_guess)
+                fallback.solution = self.waypoint_solver.solve(
+                    fallback.problem, fallback.problem.w_guess
+                )
         return fallback
 
     # -- slot 2 ------------------------------------------------------------------------------
@@ -451,9 +467,17 @@ class GocMpc:
         v_max = np.asarray(self.opts.v_max, float)
         qd0 = np.clip(np.asarray(obs.qd, float), -v_max, v_max)
         problem = build_horizon_problem(
-            np.asarray(obs.q, float), qd0, ref_pos, ref_vel, dt,
-            v_max, np.asarray(self.opts.a_max, float), lower, upper,
-            self.opts.min_distance, previous=self.previous_horizon,
+            np.asarray(obs.q, float),
+            qd0,
+            ref_pos,
+            ref_vel,
+            dt,
+            v_max,
+            np.asarray(self.opts.a_max, float),
+            lower,
+            upper,
+            self.opts.min_distance,
+            previous=self.previous_horizon,
         )
         sol = self.horizon_solver.solve(problem)
         if sol.success:

@@ -125,7 +125,9 @@ def run_episode(
     if planner.status == "infeasible":
         reason = planner.reason
     elif planner.status == "running":
-        reason = f"time limit of {max_time} s reached" + (f"; {verdict.reason}" if verdict.reason else "")
+        reason = f"time limit of {max_time} s reached" + (
+            f"; {verdict.reason}" if verdict.reason else ""
+        )
     success = verdict.success and planner.status == "done"
     metrics = summarize(records, events)
     metrics.update(

@@ -161,7 +161,7 @@ class TaskGraph:
         return tuple(self.subtask_index[r.name] for r in node.actors if r.kind == "subtask")
 
     def cut_edges(self, remaining: Iterable[str]) -> list[Edge]:
-        """``E ∩ ((V \\ R) x R)``: edges from a completed node into a remaining one."""
+        """``E ∩ ((V - R) x R)``: edges from a completed node into a remaining one."""
         rem = set(remaining)
         return [e for e in self.edges if e.source not in rem and e.target in rem]
 
@@ -223,7 +223,7 @@ def find_cycle(nodes: Sequence[str], succ: Mapping[str, Sequence[str]]) -> list[
         stack.append(v)
         for w in succ[v]:
             if color[w] == 1:
-                return [*stack[stack.index(w):], w]
+                return [*stack[stack.index(w) :], w]
             if color[w] == 0 and (found := visit(w)):
                 return found
         stack.pop()

@@ -43,8 +43,18 @@ def summarize(records: Sequence[CycleRecord], events: Sequence[dict[str, Any]]) 
 
 
 CSV_FIELDS = (
-    "cycle", "t", "total_s", "waypoint_s", "timing_s", "horizon_s", "solves",
-    "assignment", "remaining", "n_remaining", "events", "failures",
+    "cycle",
+    "t",
+    "total_s",
+    "waypoint_s",
+    "timing_s",
+    "horizon_s",
+    "solves",
+    "assignment",
+    "remaining",
+    "n_remaining",
+    "events",
+    "failures",
 )
 
 
@@ -59,15 +69,17 @@ def record_row(i: int, r: CycleRecord) -> dict[str, Any]:
         "assignment": " ".join(map(str, r.assign)),
         "remaining": " ".join(r.remaining),
         "n_remaining": len(r.remaining),
-        "events": "; ".join(
-            f"{e['type']}:{e.get('node', '')}".rstrip(":") for e in r.events
-        ),
+        "events": "; ".join(f"{e['type']}:{e.get('node', '')}".rstrip(":") for e in r.events),
         "failures": " ".join(r.failures),
     }
 
 
-def write_outputs(out_dir: Path, metrics: dict[str, Any], records: Sequence[CycleRecord],
-                  events: Sequence[dict[str, Any]]) -> None:
+def write_outputs(
+    out_dir: Path,
+    metrics: dict[str, Any],
+    records: Sequence[CycleRecord],
+    events: Sequence[dict[str, Any]],
+) -> None:
     """Write ``metrics.json``, ``cycles.csv`` and ``events.json`` into ``out_dir``."""
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / "metrics.json").write_text(json.dumps(metrics, indent=2, default=_jsonable) + "\n")
@@ -76,7 +88,9 @@ def write_outputs(out_dir: Path, metrics: dict[str, Any], records: Sequence[Cycl
         writer.writeheader()
         for i, r in enumerate(records):
             writer.writerow(record_row(i, r))
-    (out_dir / "events.json").write_text(json.dumps(list(events), indent=2, default=_jsonable) + "\n")
+    (out_dir / "events.json").write_text(
+        json.dumps(list(events), indent=2, default=_jsonable) + "\n"
+    )
 
 
 def _jsonable(x: Any) -> Any:

@@ -60,7 +60,9 @@ class GocMpcPlanner(Planner):
         valid = set(CycleOptions.__dataclass_fields__)
         unknown = set(options) - valid
         if unknown:
-            raise ConfigError(f"planner goc_mpc has no option(s) {sorted(unknown)}; valid: {sorted(valid)}")
+            raise ConfigError(
+                f"planner goc_mpc has no option(s) {sorted(unknown)}; valid: {sorted(valid)}"
+            )
         for key in ("v_max", "a_max"):
             if key in options:
                 options[key] = tuple(float(x) for x in options[key])

@@ -43,7 +43,9 @@ def load(group: str, name: str) -> Any:
     try:
         return eps[name].load()
     except Exception as exc:  # a broken plugin must not break the others
-        raise PluginError(f"{group} plugin {name!r} ({eps[name].value}) fails to load: {exc}") from exc
+        raise PluginError(
+            f"{group} plugin {name!r} ({eps[name].value}) fails to load: {exc}"
+        ) from exc
 
 
 def create(group: str, name: str, **params: Any) -> Any:

@@ -19,7 +19,9 @@ log = logging.getLogger("goc.run")
 
 def _params(node: Any) -> tuple[str, dict[str, Any]]:
     """``(name, params)`` of a plugin config node ``{name: ..., **params}``."""
-    data = OmegaConf.to_container(node, resolve=True) if isinstance(node, DictConfig) else dict(node)
+    data = (
+        OmegaConf.to_container(node, resolve=True) if isinstance(node, DictConfig) else dict(node)
+    )
     assert isinstance(data, dict)
     if "name" not in data:
         raise ConfigError(f"plugin config {data} has no `name`")
@@ -42,7 +44,9 @@ def build(cfg: DictConfig) -> dict[str, Any]:
     try:
         disturbance = Disturbance(**dist)  # type: ignore[arg-type]
     except TypeError as exc:
-        raise ConfigError(f"disturbance: {exc}; valid keys: kind, at_time, after_node, delay, params") from None
+        raise ConfigError(
+            f"disturbance: {exc}; valid keys: kind, at_time, after_node, delay, params"
+        ) from None
     return {
         "task": task,
         "world": registry.create("env", env_name, **env_params),
@@ -65,8 +69,13 @@ def run_from_config(cfg: DictConfig, out_dir: Path | None = None) -> EpisodeResu
     world = parts["world"]
     try:
         result = run_episode(
-            world, parts["perception"], parts["planner"], parts["task"], int(cfg.seed),
-            float(cfg.max_time), parts["disturbances"],
+            world,
+            parts["perception"],
+            parts["planner"],
+            parts["task"],
+            int(cfg.seed),
+            float(cfg.max_time),
+            parts["disturbances"],
         )
     finally:
         world.close()
@@ -74,7 +83,13 @@ def run_from_config(cfg: DictConfig, out_dir: Path | None = None) -> EpisodeResu
     m = result.metrics
     log.info(
         "%s seed=%s: success=%s cycles=%d avg_cycle=%.1f ms max_cycle=%.1f ms backtracks=%d -> %s",
-        m["task"], m["seed"], m["success"], m["cycles"], 1e3 * m["avg_cycle_s"],
-        1e3 * m["max_cycle_s"], m["backtracks"], out_dir,
+        m["task"],
+        m["seed"],
+        m["success"],
+        m["cycles"],
+        1e3 * m["avg_cycle_s"],
+        1e3 * m["max_cycle_s"],
+        m["backtracks"],
+        out_dir,
     )
     return result

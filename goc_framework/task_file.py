@@ -181,9 +181,7 @@ class _Names:
         self.keypoints = keypoints
 
 
-def _check_keys(
-    ctx: _Ctx, entry: str, data: Any, required: set[str], allowed: set[str]
-) -> None:
+def _check_keys(ctx: _Ctx, entry: str, data: Any, required: set[str], allowed: set[str]) -> None:
     if not isinstance(data, Mapping):
         raise ctx.fail(entry or "<top>", f"must be a mapping, got {type(data).__name__}")
     missing = required - set(data)
@@ -192,7 +190,8 @@ def _check_keys(
     unknown = set(data) - allowed
     if unknown:
         raise ctx.fail(
-            entry or "<top>", f"unknown key(s) {choices(map(str, unknown))}; valid: {choices(allowed)}"
+            entry or "<top>",
+            f"unknown key(s) {choices(map(str, unknown))}; valid: {choices(allowed)}",
         )
 
 
@@ -208,7 +207,9 @@ def _typed(ctx: _Ctx, entry: str, value: Any, kind: type) -> Any:
 def _number(ctx: _Ctx, entry: str, value: Any, positive: bool = False) -> float:
     x = _typed(ctx, entry, value, float)
     if not np.isfinite(x) or (positive and x <= 0):
-        raise ctx.fail(entry, f"must be a {'positive ' if positive else ''}finite number, got {value!r}")
+        raise ctx.fail(
+            entry, f"must be a {'positive ' if positive else ''}finite number, got {value!r}"
+        )
     return float(x)
 
 
@@ -250,17 +251,25 @@ def _parse_agents(ctx: _Ctx, raw: Any) -> tuple[Agent, ...]:
 
 def _parse_keypoints(ctx: _Ctx, raw: Any) -> dict[str, KeypointSpec]:
     if not isinstance(raw, Mapping) or not raw:
-        raise ctx.fail("keypoints", "must be a non-empty mapping NAME: {object: ...} | {position: ...}")
+        raise ctx.fail(
+            "keypoints", "must be a non-empty mapping NAME: {object: ...} | {position: ...}"
+        )
     out: dict[str, KeypointSpec] = {}
     for name, spec in raw.items():
         entry = f"keypoints.{name}"
         if not isinstance(spec, Mapping) or len(set(spec) & {"object", "position"}) != 1:
-            raise ctx.fail(entry, "must have exactly one of `object: NAME` or `position: [x, y, z]`")
+            raise ctx.fail(
+                entry, "must have exactly one of `object: NAME` or `position: [x, y, z]`"
+            )
         _check_keys(ctx, entry, spec, required=set(), allowed={"object", "position"})
         if "object" in spec:
-            out[str(name)] = KeypointSpec(str(name), object=_typed(ctx, f"{entry}.object", spec["object"], str))
+            out[str(name)] = KeypointSpec(
+                str(name), object=_typed(ctx, f"{entry}.object", spec["object"], str)
+            )
         else:
-            out[str(name)] = KeypointSpec(str(name), position=_vec3(ctx, f"{entry}.position", spec["position"]))
+            out[str(name)] = KeypointSpec(
+                str(name), position=_vec3(ctx, f"{entry}.position", spec["position"])
+            )
     return out
 
 
@@ -273,10 +282,14 @@ def _parse_subtasks(ctx: _Ctx, raw: Any) -> tuple[str, ...]:
     return tuple(names)
 
 
-def _parse_actors(ctx: _Ctx, entry: str, node: Mapping[str, Any], names: _Names) -> tuple[ActorRef, ...]:
+def _parse_actors(
+    ctx: _Ctx, entry: str, node: Mapping[str, Any], names: _Names
+) -> tuple[ActorRef, ...]:
     given = [k for k in ("subtask", "agent", "subtasks", "agents") if k in node]
     if len(given) != 1:
-        raise ctx.fail(entry, "name who acts with exactly one of `subtask`, `agent`, `subtasks`, `agents`")
+        raise ctx.fail(
+            entry, "name who acts with exactly one of `subtask`, `agent`, `subtasks`, `agents`"
+        )
     key = given[0]
     kind = "subtask" if key.startswith("subtask") else "agent"
     raw = node[key] if key.endswith("s") else [node[key]]
@@ -316,9 +329,7 @@ def _parse_nodes(ctx: _Ctx, raw: Any, names: _Names) -> dict[str, Node]:
     return nodes
 
 
-def _parse_edges(
-    ctx: _Ctx, raw: Any, nodes: dict[str, Node], names: _Names
-) -> list[Edge]:
+def _parse_edges(ctx: _Ctx, raw: Any, nodes: dict[str, Node], names: _Names) -> list[Edge]:
     edges: list[Edge] = []
     seen: set[tuple[str, str]] = set()
     for i, e in enumerate(_list(ctx, "edges", raw)):
@@ -361,7 +372,8 @@ def _parse_goal(
         )
     items = _list(ctx, "goal", raw)
     return tuple(
-        _parse_constraint(ctx, f"goal[{k}]", c, names, (), where="goal") for k, c in enumerate(items)
+        _parse_constraint(ctx, f"goal[{k}]", c, names, (), where="goal")
+        for k, c in enumerate(items)
     )
 
 
@@ -381,22 +393,33 @@ def _parse_constraint(
     where: str,
 ) -> Constraint:
     if not isinstance(raw, Mapping) or "type" not in raw:
-        raise ctx.fail(entry, f"must be a mapping with a `type`; valid types: {choices(CONSTRAINT_TYPES)}")
+        raise ctx.fail(
+            entry, f"must be a mapping with a `type`; valid types: {choices(CONSTRAINT_TYPES)}"
+        )
     kind = raw["type"]
     if kind not in ARGS:
         raise ctx.fail(f"{entry}.type", f"unknown constraint type {kind!r}; valid: {choices(ARGS)}")
     entry = f"{entry} ({kind})"
     required, optional = ARGS[kind]
-    _check_keys(ctx, entry, raw, required=required | {"type"}, allowed=required | optional | {"type"})
+    _check_keys(
+        ctx, entry, raw, required=required | {"type"}, allowed=required | optional | {"type"}
+    )
     if where == "goal" and kind in AGENT_ONLY | {"hold"}:
         raise ctx.fail(entry, f"`{kind}` reads an agent; goal constraints may only read keypoints")
     if kind == "hold" and where != "edge":
         raise ctx.fail(entry, "`hold` is an edge constraint")
     if kind in AGENT_ONLY and len(actors) > 1 and "actor" not in raw and kind != "apart":
-        raise ctx.fail(entry, f"this node has several actors: say which with `actor:` ({choices(r.name for r in actors)})")
+        raise ctx.fail(
+            entry,
+            "this node has several actors: say which with `actor:` "
+            f"({choices(r.name for r in actors)})",
+        )
     for key in ("keypoint", "target", "other"):
         if key in raw and raw[key] not in names.keypoints:
-            raise ctx.fail(f"{entry}.{key}", f"unknown keypoint {raw[key]!r}; valid: {choices(names.keypoints)}")
+            raise ctx.fail(
+                f"{entry}.{key}",
+                f"unknown keypoint {raw[key]!r}; valid: {choices(names.keypoints)}",
+            )
     builder = _BUILDERS[kind]
     return builder(ctx, entry, raw, actors)
 

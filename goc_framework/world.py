@@ -82,7 +82,7 @@ class World(ABC):
 
     @abstractmethod
     def reset(self, task: TaskGraph, seed: int) -> Observation:
-        """Build the scene for ``task`` (randomised by ``seed``) and return the first observation."""
+        """Build the scene for ``task`` (randomised by ``seed``); return the first observation."""
 
     @abstractmethod
     def step(self, command: Command) -> Observation:
@@ -96,5 +96,5 @@ class World(ABC):
     def disturb(self, kind: str, **params: Any) -> dict[str, Any]:
         """Apply a disturbance (``knock_out``, ``move_object``, ...); return the event record."""
 
-    def close(self) -> None:
+    def close(self) -> None:  # noqa: B027 - optional hook, a no-op by default
         """Release resources (renderers, files)."""

@@ -15,23 +15,40 @@ from goc_framework.task_file import builtin_task_dir
 
 GOC = [sys.executable, "-m", "goc_framework.cli"]
 METRIC_KEYS = {
-    "success", "cycles", "avg_cycle_s", "max_cycle_s", "total_path_length_m", "makespan_s",
-    "backtracks", "reassignments", "subproblems", "reason",
+    "success",
+    "cycles",
+    "avg_cycle_s",
+    "max_cycle_s",
+    "total_path_length_m",
+    "makespan_s",
+    "backtracks",
+    "reassignments",
+    "subproblems",
+    "reason",
 }
 
 
 def goc(*args: str, cwd: Path) -> subprocess.CompletedProcess:
     env = dict(os.environ, HYDRA_FULL_ERROR="0")
-    return subprocess.run([*GOC, *args], cwd=cwd, capture_output=True, text=True, env=env, timeout=300)
+    return subprocess.run(
+        [*GOC, *args], cwd=cwd, capture_output=True, text=True, env=env, timeout=300
+    )
 
 
 @pytest.mark.slow
 def test_run_writes_metrics_and_cycles(tmp_path: Path) -> None:
     out = tmp_path / "run"
-    res = goc("run", "task=block_stacking", "env=kinematic", "seed=3", f"hydra.run.dir={out}", cwd=tmp_path)
+    res = goc(
+        "run",
+        "task=block_stacking",
+        "env=kinematic",
+        "seed=3",
+        f"hydra.run.dir={out}",
+        cwd=tmp_path,
+    )
     assert res.returncode == 0, res.stderr
     metrics = json.loads((out / "metrics.json").read_text())
-    assert METRIC_KEYS <= set(metrics)
+    assert set(metrics) >= METRIC_KEYS
     assert metrics["success"] is True
     assert set(metrics["subproblems"]) == {"waypoint", "timing", "horizon"}
     assert all({"avg_s", "max_s"} <= set(v) for v in metrics["subproblems"].values())
@@ -44,8 +61,19 @@ def test_run_writes_metrics_and_cycles(tmp_path: Path) -> None:
 @pytest.mark.slow
 def test_task_path_and_multirun(tmp_path: Path) -> None:
     task = tmp_path / "mine.yaml"
-    task.write_text((builtin_task_dir() / "block_stacking.yaml").read_text().replace("name: block_stacking", "name: mine"))
-    res = goc("run", "-m", f"task={task}", "seed=0,1", f"hydra.sweep.dir={tmp_path / 'sweep'}", cwd=tmp_path)
+    task.write_text(
+        (builtin_task_dir() / "block_stacking.yaml")
+        .read_text()
+        .replace("name: block_stacking", "name: mine")
+    )
+    res = goc(
+        "run",
+        "-m",
+        f"task={task}",
+        "seed=0,1",
+        f"hydra.sweep.dir={tmp_path / 'sweep'}",
+        cwd=tmp_path,
+    )
     assert res.returncode == 0, res.stderr
     found = sorted((tmp_path / "sweep").glob("*/metrics.json"))
     assert len(found) == 2
@@ -71,11 +99,19 @@ def test_bad_input_exits_2_without_traceback(tmp_path: Path, override: str, frag
 
 def test_bad_task_file_exits_2_naming_file_and_entry(tmp_path: Path) -> None:
     bad = tmp_path / "bad.yaml"
-    text = (builtin_task_dir() / "block_stacking.yaml").read_text().replace("keypoint: red, target: goal", "keypoint: red, target: moon")
+    text = (
+        (builtin_task_dir() / "block_stacking.yaml")
+        .read_text()
+        .replace("keypoint: red, target: goal", "keypoint: red, target: moon")
+    )
     bad.write_text(text)
     res = goc("run", f"task={bad}", f"hydra.run.dir={tmp_path / 'r'}", cwd=tmp_path)
     assert res.returncode == 2
-    assert "bad.yaml" in res.stderr and "unknown keypoint 'moon'" in res.stderr and "place_red" in res.stderr
+    assert (
+        "bad.yaml" in res.stderr
+        and "unknown keypoint 'moon'" in res.stderr
+        and "place_red" in res.stderr
+    )
     assert "Traceback" not in res.stderr
 
 

@@ -13,9 +13,14 @@ PICK_PLACE = {
     "keypoints": {"box": {"object": "box"}, "goal": {"position": [0.3, 0.0, 0.02]}},
     "nodes": [
         {"id": "grasp", "agent": "a", "constraints": [{"type": "grasp", "keypoint": "box"}]},
-        {"id": "place", "agent": "a", "constraints": [
-            {"type": "at", "keypoint": "box", "target": "goal", "tol": 0.01},
-            {"type": "release", "keypoint": "box"}]},
+        {
+            "id": "place",
+            "agent": "a",
+            "constraints": [
+                {"type": "at", "keypoint": "box", "target": "goal", "tol": 0.01},
+                {"type": "release", "keypoint": "box"},
+            ],
+        },
         {"id": "touch", "agent": "b", "constraints": [{"type": "grasp", "keypoint": "goal"}]},
     ],
     "edges": [
@@ -38,7 +43,7 @@ def at(p) -> list[float]:
 
 def reach_grasp(mpc: GocMpc) -> tuple:
     """Start next to the box, then observe agent a on its planned grasp waypoint."""
-    obs = observe([at(BOX + [0.0, -0.05, 0.0]), FAR_B], {"box": BOX})
+    obs = observe([at(BOX + np.array([0.0, -0.05, 0.0])), FAR_B], {"box": BOX})
     mpc.reset(obs)
     out = mpc.step(obs)
     assert "grasp" in mpc.remaining and not out.record.events
@@ -71,10 +76,12 @@ def test_violated_hold_edge_backtracks_only_its_source(solvers) -> None:
     mpc = controller(solvers)
     reach_grasp(mpc)
     assert "grasp" not in mpc.remaining
-    carried = observe([at(BOX + [0.1, 0, 0.1]), FAR_B], {"box": BOX + [0.1, 0, 0.1]}, t=0.1)
+    lifted = BOX + np.array([0.1, 0, 0.1])
+    carried = observe([at(lifted), FAR_B], {"box": lifted}, t=0.1)
     out = mpc.step(carried)
     assert not [e for e in out.record.events if e["type"] == "backtrack"]
-    knocked = observe([at(BOX + [0.1, 0, 0.1]), FAR_B], {"box": BOX + [0.2, 0.1, 0.0]}, t=0.15)
+    away = BOX + np.array([0.2, 0.1, 0.0])
+    knocked = observe([at(lifted), FAR_B], {"box": away}, t=0.15)
     out = mpc.step(knocked)
     backtracks = [e for e in out.record.events if e["type"] == "backtrack"]
     assert [(e["node"], e["agents"]) for e in backtracks] == [("grasp", [0])]

@@ -43,7 +43,13 @@ def episode(seed=0, disturbance=None, waypoint=None, task="block_stacking", max_
         registry.create("horizon", "piqp"),
     )
     result = run_episode(
-        world, GroundTruth(), planner, load_task(task), seed, max_time, [disturbance] if disturbance else []
+        world,
+        GroundTruth(),
+        planner,
+        load_task(task),
+        seed,
+        max_time,
+        [disturbance] if disturbance else [],
     )
     return result, world
 
@@ -60,13 +66,21 @@ def test_block_stacking_succeeds(seed) -> None:
 
 def test_pickups_happen_in_parallel() -> None:
     result, world = episode(0)
-    first_place = min(e["t"] for e in result.events if e["type"] == "progress" and e["node"].startswith("place"))
+    first_place = min(
+        e["t"] for e in result.events if e["type"] == "progress" and e["node"].startswith("place")
+    )
     obs = [o for o in world.observations if o.t < first_place]
     speeds = np.array([np.linalg.norm(o.qd[:, :3], axis=1) for o in obs])  # (T, M)
     both = np.all(speeds > 0.05, axis=1)
     assert both.sum() >= 10, "both agents should move at the same time before the first placement"
-    grasps = {e["node"]: e["agents"] for e in result.events if e["type"] == "progress" and e["node"].startswith("grasp")}
-    first_two = sorted(grasps, key=lambda n: next(e["t"] for e in result.events if e.get("node") == n))[:2]
+    grasps = {
+        e["node"]: e["agents"]
+        for e in result.events
+        if e["type"] == "progress" and e["node"].startswith("grasp")
+    }
+    first_two = sorted(
+        grasps, key=lambda n: next(e["t"] for e in result.events if e.get("node") == n)
+    )[:2]
     assert {grasps[n][0] for n in first_two} == {0, 1}, "each agent picks up a block first"
 
 
@@ -86,12 +100,18 @@ def test_knock_out_recovers_by_backtracking_only_the_disturbed_agent(seed) -> No
     assert all(e["node"] == f"grasp_{knocks[0]['object']}" for e in backtracks)
     # nodes the other agent completed before the knock stay completed
     t_knock = knocks[0]["t"]
-    done_other = [e["node"] for e in result.events if e["type"] == "progress" and e["t"] < t_knock and disturbed not in e["agents"]]
+    done_other = [
+        e["node"]
+        for e in result.events
+        if e["type"] == "progress" and e["t"] < t_knock and disturbed not in e["agents"]
+    ]
     assert not {e["node"] for e in backtracks} & set(done_other)
 
 
 def test_object_pushed_out_of_reach_ends_infeasible_with_reason() -> None:
-    dist = Disturbance(kind="move_object", at_time=0.5, params={"object": "blue", "position": [2.5, 0.0, 0.02]})
+    dist = Disturbance(
+        kind="move_object", at_time=0.5, params={"object": "blue", "position": [2.5, 0.0, 0.02]}
+    )
     result, _ = episode(0, dist, max_time=30.0)
     m = result.metrics
     assert m["success"] is False

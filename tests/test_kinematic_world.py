@@ -24,24 +24,36 @@ def v(*xs: float) -> np.ndarray:
     return np.array(xs, dtype=float)
 
 
-def cube(x: float, y: float, z: float = 0.0, size: Any = SIZE, jitter: float = 0.0,
-         kind: str = "cube") -> dict[str, Any]:
+def cube(
+    x: float, y: float, z: float = 0.0, size: Any = SIZE, jitter: float = 0.0, kind: str = "cube"
+) -> dict[str, Any]:
     return {"kind": kind, "size": size, "position": [x, y, z], "jitter": jitter}
 
 
-def make_task(objects: dict[str, Any] | None, *, goal: tuple = (),
-              agents: tuple[Agent, ...] = (LEFT, RIGHT),
-              keypoints: dict[str, KeypointSpec] | None = None) -> TaskGraph:
+def make_task(
+    objects: dict[str, Any] | None,
+    *,
+    goal: tuple = (),
+    agents: tuple[Agent, ...] = (LEFT, RIGHT),
+    keypoints: dict[str, KeypointSpec] | None = None,
+) -> TaskGraph:
     if keypoints is None:
         keypoints = {n: KeypointSpec(n, object=n) for n in objects or {}}
     scene = {"objects": objects} if objects is not None else {}
-    return TaskGraph(name="test", agents=agents, keypoints=keypoints, subtasks=(), nodes={},
-                     edges=(), scene=scene, goal=goal)
+    return TaskGraph(
+        name="test",
+        agents=agents,
+        keypoints=keypoints,
+        subtasks=(),
+        nodes={},
+        edges=(),
+        scene=scene,
+        goal=goal,
+    )
 
 
 def tower_task(goal: tuple = ()) -> TaskGraph:
-    return make_task({"a": cube(0.0, -0.1), "b": cube(0.1, 0.0), "c": cube(-0.1, 0.0)},
-                     goal=goal)
+    return make_task({"a": cube(0.0, -0.1), "b": cube(0.1, 0.0), "c": cube(-0.1, 0.0)}, goal=goal)
 
 
 class Driver:
@@ -55,8 +67,12 @@ class Driver:
 
     def send(self) -> Any:
         m = self.target.shape[0]
-        cmd = Command(dt=self.world.control_dt, positions=self.target[None].copy(),
-                      velocities=np.zeros((1, m, 4)), gripper_close=self.close.copy())
+        cmd = Command(
+            dt=self.world.control_dt,
+            positions=self.target[None].copy(),
+            velocities=np.zeros((1, m, 4)),
+            gripper_close=self.close.copy(),
+        )
         self.obs = self.world.step(cmd)
         return self.obs
 
@@ -118,8 +134,11 @@ def test_jitter_is_bounded_and_footprints_do_not_overlap() -> None:
 
 
 def test_initial_scene_stacks_objects_on_what_is_below() -> None:
-    objects = {"top": cube(0.0, 0.0, 0.3, size=0.04), "bottom": cube(0.0, 0.0, 0.0, size=0.06),
-               "plate": cube(0.3, 0.0, 0.0, size=[0.1, 0.1, 0.02], kind="box")}
+    objects = {
+        "top": cube(0.0, 0.0, 0.3, size=0.04),
+        "bottom": cube(0.0, 0.0, 0.0, size=0.06),
+        "plate": cube(0.3, 0.0, 0.0, size=[0.1, 0.1, 0.02], kind="box"),
+    }
     world = KinematicWorld(table_height=0.1, home_height=0.4)
     obs = world.reset(make_task(objects), 0)
     assert obs.keypoints["bottom"][2] == pytest.approx(0.1 + 0.03)
@@ -147,8 +166,10 @@ def test_agents_without_base_start_evenly_on_a_circle() -> None:
 
 
 def test_fixed_keypoints_are_reported() -> None:
-    kps = {"a": KeypointSpec("a", object="a"),
-           "spot": KeypointSpec("spot", position=np.array([0.2, 0.1, 0.0]))}
+    kps = {
+        "a": KeypointSpec("a", object="a"),
+        "spot": KeypointSpec("spot", position=np.array([0.2, 0.1, 0.0])),
+    }
     obs = fresh(make_task({"a": cube(0, 0)}, keypoints=kps)).obs
     np.testing.assert_array_equal(obs.keypoints["spot"], [0.2, 0.1, 0.0])
 
@@ -356,8 +377,9 @@ def test_knock_out_detaches_and_lands_at_the_displacement() -> None:
     gripper = d.obs.q[0, :3].copy()
     event = d.world.disturb("knock_out", displacement=[0.1, 0.05])
     assert event["applied"] and event["agent"] == "left" and event["object"] == "b"
-    np.testing.assert_allclose(event["position"], [gripper[0] + 0.1, gripper[1] + 0.05,
-                                                   SIZE / 2], atol=1e-12)
+    np.testing.assert_allclose(
+        event["position"], [gripper[0] + 0.1, gripper[1] + 0.05, SIZE / 2], atol=1e-12
+    )
     assert event["t"] == pytest.approx(d.world.time)
     assert d.world.held_by["b"] is None
     obs = d.send()

@@ -50,11 +50,20 @@ def test_block_stacking_structure() -> None:
 @pytest.mark.parametrize(
     ("data", "fragments"),
     [
-        (variant(nodes__0__constraints__0__keypoint="purple"), ["nodes[0] (grasp_red)", "unknown keypoint 'purple'", "blue, goal, green, red"]),
+        (
+            variant(nodes__0__constraints__0__keypoint="purple"),
+            ["nodes[0] (grasp_red)", "unknown keypoint 'purple'", "blue, goal, green, red"],
+        ),
         (variant(nodes__0__subtask="move_black"), ["unknown subtask 'move_black'", "move_blue"]),
-        (variant(nodes__0=dict(id="grasp_red", agent="middle", constraints=[])), ["unknown agent 'middle'", "left, right"]),
+        (
+            variant(nodes__0=dict(id="grasp_red", agent="middle", constraints=[])),
+            ["unknown agent 'middle'", "left, right"],
+        ),
         (variant(edges__3__to="nowhere"), ["edges[3].to", "unknown node 'nowhere'"]),
-        (variant(nodes__1__constraints__0__type="near"), ["unknown constraint type 'near'", "above, apart, at"]),
+        (
+            variant(nodes__1__constraints__0__type="near"),
+            ["unknown constraint type 'near'", "above, apart, at"],
+        ),
         (variant(nodes__1__constraints__0__target=DELETE), ["missing key(s): target"]),
         (variant(nodes__1__constraints__0__tol="tight"), ["tol", "must be a float"]),
         (variant(nodes__3__constraints__0__height=[1, 2]), ["height", "must be a float"]),
@@ -63,7 +72,10 @@ def test_block_stacking_structure() -> None:
         (variant(nodes__1__id="grasp_red"), ["duplicate node id"]),
         (variant(keypoints__goal={"position": [5.0, 0.0, 0.02]}), ["out of every agent's reach"]),
         (variant(edges__0__constraints=[{"type": "hold"}]), ["missing key(s): keypoint"]),
-        (variant(nodes__0__constraints=[{"type": "hold", "keypoint": "red"}]), ["`hold` is an edge constraint"]),
+        (
+            variant(nodes__0__constraints=[{"type": "hold", "keypoint": "red"}]),
+            ["`hold` is an edge constraint"],
+        ),
         (variant(flavour="x"), ["unknown key(s) flavour"]),
     ],
 )
@@ -78,23 +90,30 @@ def test_bad_input_names_the_entry(data, fragments) -> None:
 def test_cycle_is_named() -> None:
     data = variant()
     data["edges"].append({"from": "place_blue", "to": "grasp_red"})
-    with pytest.raises(TaskFileError, match="cycle: .*grasp_red -> place_red -> place_green -> place_blue -> grasp_red"):
+    with pytest.raises(
+        TaskFileError,
+        match=r"cycle: .*grasp_red -> place_red -> place_green -> place_blue -> grasp_red",
+    ):
         load_task(data)
 
 
 def test_file_errors_name_the_file(tmp_path: Path) -> None:
     bad = tmp_path / "bad.yaml"
     bad.write_text("name: [unclosed\n")
-    with pytest.raises(TaskFileError, match="bad.yaml: not valid YAML"):
+    with pytest.raises(TaskFileError, match=r"bad\.yaml: not valid YAML"):
         load_task(bad)
-    with pytest.raises(TaskFileError, match="unknown task; valid tasks: .*block_stacking"):
+    with pytest.raises(TaskFileError, match=r"unknown task; valid tasks: .*block_stacking"):
         load_task("no_such_task")
 
 
 def test_sync_node_needs_explicit_actor() -> None:
     data = variant()
     data["nodes"].append(
-        {"id": "both", "subtasks": ["move_red", "move_green"], "constraints": [{"type": "grasp", "keypoint": "red"}]}
+        {
+            "id": "both",
+            "subtasks": ["move_red", "move_green"],
+            "constraints": [{"type": "grasp", "keypoint": "red"}],
+        }
     )
     with pytest.raises(TaskFileError, match="several actors"):
         load_task(data)

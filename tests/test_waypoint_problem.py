@@ -5,7 +5,13 @@ import importlib.metadata as md
 import numpy as np
 import pytest
 
-from goc_framework.assignment import WaypointContext, candidate, search, SearchOptions, solve_candidate
+from goc_framework.assignment import (
+    SearchOptions,
+    WaypointContext,
+    candidate,
+    search,
+    solve_candidate,
+)
 from goc_framework.problems.waypoint import WaypointOptions
 from goc_framework.task_file import load_task
 
@@ -16,7 +22,9 @@ KPS = {
     "blue": np.array([-0.15, 0.0, 0.02]),
     "goal": np.array([0.0, 0.0, 0.02]),
 }
-SOLVERS = [pytest.param(ep, id=ep.name) for ep in md.entry_points(group="goc_framework.waypoint_solvers")]
+SOLVERS = [
+    pytest.param(ep, id=ep.name) for ep in md.entry_points(group="goc_framework.waypoint_solvers")
+]
 
 
 def context(remaining=None, offsets=None, keypoints=None):
@@ -32,9 +40,13 @@ def test_derivatives_match_finite_differences(assign) -> None:
     w = prob.w_guess + 0.05 * rng.normal(size=prob.n)
     h = 1e-6
     eye = np.eye(prob.n)
-    fd_grad = np.array([(prob.objective(w + h * e) - prob.objective(w - h * e)) / (2 * h) for e in eye])
+    fd_grad = np.array(
+        [(prob.objective(w + h * e) - prob.objective(w - h * e)) / (2 * h) for e in eye]
+    )
     np.testing.assert_allclose(prob.gradient(w), fd_grad, atol=1e-6)
-    fd_jac = np.array([(prob.constraints(w + h * e) - prob.constraints(w - h * e)) / (2 * h) for e in eye]).T
+    fd_jac = np.array(
+        [(prob.constraints(w + h * e) - prob.constraints(w - h * e)) / (2 * h) for e in eye]
+    ).T
     np.testing.assert_allclose(prob.jacobian(w), fd_jac, atol=1e-6)
 
 

@@ -147,7 +147,10 @@ class At(Constraint):
 
 @dataclass(repr=False)
 class Above(At):
-    """Keypoint directly above a target at ``height`` [m]: :class:`At` with offset ``(0, 0, height)``."""
+    """Keypoint directly above a target at ``height`` [m].
+
+    :class:`At` with offset ``(0, 0, height)``.
+    """
 
     type_name: ClassVar[str] = "above"
     height: float = 0.0
@@ -285,8 +288,7 @@ class Reach(Constraint):
 
 
 CONSTRAINT_TYPES: dict[str, type[Constraint]] = {
-    cls.type_name: cls
-    for cls in (Grasp, Release, Hold, At, Above, Distance, Height, Tilt, Apart)
+    cls.type_name: cls for cls in (Grasp, Release, Hold, At, Above, Distance, Height, Tilt, Apart)
 }
 """Constraint classes by their task-file ``type`` (``reach`` is implicit, not in files)."""
 

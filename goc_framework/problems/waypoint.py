@@ -25,9 +25,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from goc_framework.traversal import AgentPaths
 from goc_framework.constraints import AGENT_DIM, POINT_DIM, At, Constraint, Grasp, Reach
 from goc_framework.graph import Edge, TaskGraph
+from goc_framework.traversal import AgentPaths
 
 D = AGENT_DIM
 
@@ -151,7 +151,9 @@ class WaypointProblem:
     def violation(self, w: np.ndarray) -> float:
         """Max violation of constraints and bounds at ``w``."""
         g = self.constraints(w)
-        bound = max(float(np.max(self.lower - w, initial=0.0)), float(np.max(w - self.upper, initial=0.0)))
+        bound = max(
+            float(np.max(self.lower - w, initial=0.0)), float(np.max(w - self.upper, initial=0.0))
+        )
         return max(float(np.max(g, initial=0.0)), bound)
 
     def waypoint(self, w: np.ndarray, agent: int, node: str) -> np.ndarray:
@@ -204,6 +206,7 @@ def build_waypoint_problem(
         q0: ``(M, 4)`` current configurations.
         keypoints: Observed keypoint positions [m].
         offsets: Grasp offsets ``r_k`` of keypoints held now [m].
+        options: Settings; defaults when ``None``.
 
     Returns:
         The problem, with a heuristic initial point in ``w_guess``.
@@ -306,7 +309,7 @@ def _term(
     return Term(c, tuple(maps), label)
 
 
-def _node_terms(task, remaining, actors, index, model) -> list[Term]:  # noqa: ANN001
+def _node_terms(task, remaining, actors, index, model) -> list[Term]:
     terms = []
     for v in remaining:
         for c in task.nodes[v].constraints:
@@ -315,7 +318,7 @@ def _node_terms(task, remaining, actors, index, model) -> list[Term]:  # noqa: A
     return terms
 
 
-def _edge_terms(task, remaining, actors, index, model) -> list[Term]:  # noqa: ANN001
+def _edge_terms(task, remaining, actors, index, model) -> list[Term]:
     rem = set(remaining)
     terms = []
     for e in task.edges:
@@ -324,7 +327,15 @@ def _edge_terms(task, remaining, actors, index, model) -> list[Term]:  # noqa: A
         for c in _non_hold(e):
             for v in (e.source, e.target):
                 if v in rem and (
-                    t := _term(c, v, _edge_actors(e, actors), index, model, {}, f"{e.source}->{e.target}@{v}")
+                    t := _term(
+                        c,
+                        v,
+                        _edge_actors(e, actors),
+                        index,
+                        model,
+                        {},
+                        f"{e.source}->{e.target}@{v}",
+                    )
                 ):
                     terms.append(t)
     return terms

@@ -61,8 +61,9 @@ def _trajectory(name: str, value: Any, m: int) -> np.ndarray:
     if arr.ndim == 2:
         arr = arr[None]
     if arr.ndim != 3 or arr.shape[0] < 1 or arr.shape[1:] != (m, 4):
-        raise GocError(f"command.{name} must have shape (H, {m}, 4) with H >= 1 "
-                       f"(or ({m}, 4)), got {arr.shape}")
+        raise GocError(
+            f"command.{name} must have shape (H, {m}, 4) with H >= 1 (or ({m}, 4)), got {arr.shape}"
+        )
     if not np.all(np.isfinite(arr)):
         raise GocError(f"command.{name} has non-finite entries")
     return arr

@@ -10,8 +10,14 @@ CIRCLE_RADIUS = 0.5
 """Radius of the circle agents without a base are placed on [m]."""
 
 
-def track(q: np.ndarray, qd: np.ndarray, target: np.ndarray, v_max: np.ndarray,
-          a_max: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+def track(
+    q: np.ndarray,
+    qd: np.ndarray,
+    target: np.ndarray,
+    v_max: np.ndarray,
+    a_max: np.ndarray,
+    dt: float,
+) -> tuple[np.ndarray, np.ndarray]:
     """One step of tracking ``target`` (the configuration wanted at ``t + dt``).
 
     ``v* = clip((target - q) / dt, -v_max, v_max)``,
@@ -33,8 +39,9 @@ def track(q: np.ndarray, qd: np.ndarray, target: np.ndarray, v_max: np.ndarray,
     return q + v * dt, v
 
 
-def home_configurations(agents: tuple[Agent, ...], home_height: float,
-                        home_inset: float) -> tuple[np.ndarray, np.ndarray]:
+def home_configurations(
+    agents: tuple[Agent, ...], home_height: float, home_inset: float
+) -> tuple[np.ndarray, np.ndarray]:
     """Initial configurations and the effective base of every agent.
 
     An agent with a base starts ``home_inset`` [m] from it horizontally toward the table

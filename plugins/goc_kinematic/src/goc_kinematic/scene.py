@@ -134,8 +134,9 @@ def parse_objects(objects: Any) -> list[ObjectSpec]:
     return [parse_object(str(name), entry) for name, entry in objects.items()]
 
 
-def footprints_overlap(a_xy: np.ndarray, a_half: np.ndarray, b_xy: np.ndarray,
-                       b_half: np.ndarray) -> bool:
+def footprints_overlap(
+    a_xy: np.ndarray, a_half: np.ndarray, b_xy: np.ndarray, b_half: np.ndarray
+) -> bool:
     """Whether two footprints share an area (touching edges do not count)."""
     gap = np.abs(np.asarray(a_xy)[:2] - np.asarray(b_xy)[:2]) - (a_half[:2] + b_half[:2])
     return bool(np.all(gap < -_EPS))
@@ -166,8 +167,9 @@ def _jittered_xy(specs: list[ObjectSpec], rng: np.random.Generator) -> list[np.n
     return nominal
 
 
-def place_objects(specs: list[ObjectSpec], rng: np.random.Generator,
-                  table_height: float) -> dict[str, Body]:
+def place_objects(
+    specs: list[ObjectSpec], rng: np.random.Generator, table_height: float
+) -> dict[str, Body]:
     """Jitter the objects and stack them at rest, lowest nominal ``z`` first (ties: file order).
 
     Args:

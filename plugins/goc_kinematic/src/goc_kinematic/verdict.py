@@ -23,15 +23,23 @@ def check_goal(goal: Sequence[Constraint], keypoints: Mapping[str, object]) -> N
     for c in goal:
         for op in c.operands:
             if op.kind != "keypoint":
-                raise ConfigError(f"goal constraint {c!r}: the kinematic world judges keypoint "
-                                  f"operands only, got {op.kind}:{op.ref}")
+                raise ConfigError(
+                    f"goal constraint {c!r}: the kinematic world judges keypoint "
+                    f"operands only, got {op.kind}:{op.ref}"
+                )
             if op.ref not in keypoints:
-                raise ConfigError(f"goal constraint {c!r}: unknown keypoint {op.ref!r}; "
-                                  f"valid: {choices(keypoints)}")
+                raise ConfigError(
+                    f"goal constraint {c!r}: unknown keypoint {op.ref!r}; "
+                    f"valid: {choices(keypoints)}"
+                )
 
 
-def judge(goal: Sequence[Constraint], keypoints: Mapping[str, np.ndarray],
-          held: Sequence[tuple[str, str]], unsettled: Sequence[str]) -> Evaluation:
+def judge(
+    goal: Sequence[Constraint],
+    keypoints: Mapping[str, np.ndarray],
+    held: Sequence[tuple[str, str]],
+    unsettled: Sequence[str],
+) -> Evaluation:
     """The verdict on the true state.
 
     Args:

@@ -74,8 +74,14 @@ class KinematicWorld(World):
         self.home_height = checks.number("home_height", home_height, minimum=self.table_height)
         self.home_inset = checks.number("home_inset", home_inset, strict=False)
         self._task: TaskGraph | None = None
-        self._state = State(np.zeros((0, 4)), np.zeros((0, 4)), np.zeros(0, dtype=bool),
-                            np.zeros((0, 2)), {}, self.table_height)
+        self._state = State(
+            np.zeros((0, 4)),
+            np.zeros((0, 4)),
+            np.zeros(0, dtype=bool),
+            np.zeros((0, 2)),
+            {},
+            self.table_height,
+        )
         self._fixed: dict[str, np.ndarray] = {}
         self._tracked: dict[str, str] = {}
         self._steps = 0
@@ -157,8 +163,10 @@ class KinematicWorld(World):
             raise ConfigError(f"unknown disturbance {kind!r}; valid: {choices(DISTURBANCES)}")
         unknown = set(params) - set(DISTURBANCES[kind])
         if unknown:
-            raise ConfigError(f"disturbance {kind}: unknown parameter(s) {choices(unknown)}; "
-                              f"valid: {choices(DISTURBANCES[kind])}")
+            raise ConfigError(
+                f"disturbance {kind}: unknown parameter(s) {choices(unknown)}; "
+                f"valid: {choices(DISTURBANCES[kind])}"
+            )
         if kind == "knock_out":
             return self._knock_out(params.get("agent"), params.get("displacement"))
         return self._move_object(params.get("object"), params.get("position"), params.get("delta"))
@@ -175,9 +183,14 @@ class KinematicWorld(World):
 
     def _observe(self) -> Observation:
         st, kps = self._state, self._keypoints()
-        return Observation(t=self.time, q=st.q.copy(), qd=st.qd.copy(),
-                           gripper_closed=st.closed.copy(), keypoints=kps,
-                           keypoint_age=dict.fromkeys(kps, 0.0))
+        return Observation(
+            t=self.time,
+            q=st.q.copy(),
+            qd=st.qd.copy(),
+            gripper_closed=st.closed.copy(),
+            keypoints=kps,
+            keypoint_age=dict.fromkeys(kps, 0.0),
+        )
 
     def _agent(self, agent: Any) -> int:
         """An agent index from an index or a name."""
@@ -189,8 +202,10 @@ class KinematicWorld(World):
         if isinstance(agent, bool) or not isinstance(agent, int | np.integer):
             raise ConfigError(f"agent must be an index or a name, got {agent!r}")
         if not 0 <= agent < task.num_agents:
-            raise ConfigError(f"agent index {agent} out of range 0..{task.num_agents - 1}; "
-                              f"agents: {choices(task.agent_index)}")
+            raise ConfigError(
+                f"agent index {agent} out of range 0..{task.num_agents - 1}; "
+                f"agents: {choices(task.agent_index)}"
+            )
         return int(agent)
 
     def _event(self, kind: str, agent: int | None, name: str) -> dict[str, Any]:
@@ -234,22 +249,27 @@ def _object_specs(task: TaskGraph) -> list[scene.ObjectSpec]:
         return scene.parse_objects(objects)
     needed = sorted({k.object for k in task.keypoints.values() if k.object is not None})
     if needed:
-        raise ConfigError(f"task {task.name!r}: keypoints track objects {needed}, but the "
-                          "kinematic world needs `scene.objects` (name -> kind, size, "
-                          "position) to build them")
+        raise ConfigError(
+            f"task {task.name!r}: keypoints track objects {needed}, but the "
+            "kinematic world needs `scene.objects` (name -> kind, size, "
+            "position) to build them"
+        )
     return []
 
 
-def _resolve_keypoints(task: TaskGraph, bodies: dict[str, scene.Body]
-                       ) -> tuple[dict[str, np.ndarray], dict[str, str]]:
+def _resolve_keypoints(
+    task: TaskGraph, bodies: dict[str, scene.Body]
+) -> tuple[dict[str, np.ndarray], dict[str, str]]:
     """Split the task's keypoints into fixed points and object centroids (keypoint -> object)."""
     fixed: dict[str, np.ndarray] = {}
     tracked: dict[str, str] = {}
     for name, spec in task.keypoints.items():
         if spec.object is not None:
             if spec.object not in bodies:
-                raise ConfigError(f"keypoint {name!r} tracks unknown object {spec.object!r}; "
-                                  f"scene objects: {choices(bodies)}")
+                raise ConfigError(
+                    f"keypoint {name!r} tracks unknown object {spec.object!r}; "
+                    f"scene objects: {choices(bodies)}"
+                )
             tracked[name] = spec.object
         elif spec.position is not None:
             fixed[name] = scene.vector(spec.position, 3, f"keypoint {name!r} position")
