@@ -3,7 +3,6 @@ PYTHON ?= $(shell command -v python3.11 || command -v python3)
 VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.goc-setup
-PLUGINS := plugins/goc_solvers[all] plugins/goc_kinematic
 export OMP_NUM_THREADS ?= 1
 export OPENBLAS_NUM_THREADS ?= 1
 
@@ -14,7 +13,7 @@ setup: $(STAMP)
 $(STAMP): pyproject.toml constraints.txt Makefile plugins/goc_solvers/pyproject.toml plugins/goc_kinematic/pyproject.toml
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q -c constraints.txt -e '.[dev]' $(addprefix -e ,$(PLUGINS))
+	$(PY) -m pip install -q -c constraints.txt -e '.[dev]' -e 'plugins/goc_solvers[all]' -e plugins/goc_kinematic
 	@touch $(STAMP)
 	@echo "set-up done: $(VENV)/bin/goc"
 

@@ -407,3 +407,8 @@ def tightened(task: TaskGraph, scale: float) -> TaskGraph:
         for e in task.edges
     )
     return dataclasses.replace(task, nodes=nodes, edges=edges)
+
+
+def solution_quality(problem: WaypointProblem, w: np.ndarray) -> tuple[float, float]:
+    """``(f(w), max violation)`` of a waypoint solution, for comparisons across backends."""
+    return problem.objective(w), problem.violation(w)
