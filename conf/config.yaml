@@ -12,6 +12,7 @@ defaults:
 task: block_stacking     # a name from tasks/ or a path to a task YAML file
 seed: 0
 max_time: 60.0           # [s] of world time
+record_problems: false   # save every subproblem to problems.pkl.gz (for goc compare)
 
 hydra:
   run:

@@ -6,6 +6,7 @@ status 2, without a traceback.
 
 from __future__ import annotations
 
+import argparse
 import logging
 import os
 import sys
@@ -23,7 +24,12 @@ USAGE = """usage: goc COMMAND [ARGS]
 commands:
   run [overrides]   run one episode (Hydra overrides, e.g. task=block_stacking seed=3;
                     -m for a multirun sweep); outputs go to the Hydra run directory
+  plugins [--json]  list every registered plugin by group, with whether it loads
+  compare --problems FILE solver/SLOT=A,B,... [--out FILE.csv]
+                    re-solve the subproblems recorded by `goc run record_problems=true`
+                    with each backend and print a table
 """
+COMMANDS = ("run", "plugins", "compare")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -37,15 +43,59 @@ def main(argv: list[str] | None = None) -> int:
     command, rest = args[0], args[1:]
     if command == "run":
         return _run_hydra(rest)
-    sys.stderr.write(f"goc: unknown command {command!r}; valid: run\n")
-    return 2
+    if command not in COMMANDS:
+        sys.stderr.write(f"goc: unknown command {command!r}; valid: {', '.join(COMMANDS)}\n")
+        return 2
+    from goc_framework.errors import GocError
+
+    try:
+        return _plugins(rest) if command == "plugins" else _compare(rest)
+    except GocError as exc:
+        sys.stderr.write(f"error: {exc}\n")
+        return 2
+
+
+def _plugins(args: list[str]) -> int:
+    import json
+
+    from goc_framework.plugins_report import plugin_table, render
+
+    parser = argparse.ArgumentParser(prog="goc plugins")
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    ns = parser.parse_args(args)
+    table = plugin_table()
+    sys.stdout.write(json.dumps(table, indent=2) + "\n" if ns.json else render(table))
+    return 0
+
+
+def _compare(args: list[str]) -> int:
+    from goc_framework.compare import compare_slot, markdown, parse_selection, write_csv
+    from goc_framework.recording import load_problems
+
+    parser = argparse.ArgumentParser(prog="goc compare")
+    parser.add_argument("--problems", required=True, type=Path, help="problems.pkl.gz of a run")
+    parser.add_argument("selection", nargs="+", help="solver/SLOT=NAME[,NAME...]")
+    parser.add_argument("--out", type=Path, help="also write the table as CSV")
+    ns = parser.parse_args(args)
+    data = load_problems(ns.problems)
+    rows = []
+    for sel in ns.selection:
+        slot, names = parse_selection(sel)
+        rows += compare_slot(slot, names, data["instances"][slot])
+    sys.stdout.write(markdown(rows))
+    if ns.out:
+        write_csv(rows, ns.out)
+    return 0
 
 
 def _run_hydra(overrides: list[str]) -> int:
     import hydra
 
     from goc_framework.errors import GocError
+    from goc_framework.hydra_configs import register_plugin_configs
     from goc_framework.run import run_from_config
+
+    register_plugin_configs([CONF_DIR])
 
     @hydra.main(version_base=None, config_path=str(CONF_DIR), config_name="config")
     def _app(cfg: Any) -> None:

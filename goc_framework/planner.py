@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from abc import ABC, abstractmethod
 from typing import Any
 
@@ -69,6 +70,14 @@ class GocMpcPlanner(Planner):
         self.options = CycleOptions(**options)
         self.solvers = (waypoint_solver, timing_solver, horizon_solver)
         self.mpc: GocMpc | None = None
+
+    @classmethod
+    def default_config(cls) -> dict[str, Any]:
+        """The Hydra node defaults: every field of :class:`CycleOptions`."""
+        return {
+            k: list(v) if isinstance(v, tuple) else v
+            for k, v in dataclasses.asdict(CycleOptions()).items()
+        }
 
     def reset(self, task: TaskGraph, obs: Observation) -> None:
         """Build the controller for ``task`` and reset its state."""

@@ -12,6 +12,7 @@ from goc_framework import registry
 from goc_framework.episode import Disturbance, EpisodeResult, run_episode
 from goc_framework.errors import ConfigError
 from goc_framework.metrics import write_outputs
+from goc_framework.recording import SLOTS, ProblemRecorder
 from goc_framework.task_file import load_task
 
 log = logging.getLogger("goc.run")
@@ -32,10 +33,12 @@ def _params(node: Any) -> tuple[str, dict[str, Any]]:
 def build(cfg: DictConfig) -> dict[str, Any]:
     """Instantiate the task, world, perception source and planner a config names."""
     task = load_task(str(cfg.task))
+    recorder = ProblemRecorder() if cfg.get("record_problems", False) else None
     solvers = {}
-    for slot in ("waypoint", "timing", "horizon"):
+    for slot in SLOTS:
         name, params = _params(cfg.solver[slot])
-        solvers[f"{slot}_solver"] = registry.create(slot, name, **params)
+        solver = registry.create(slot, name, **params)
+        solvers[f"{slot}_solver"] = recorder.wrap(slot, solver) if recorder else solver
     env_name, env_params = _params(cfg.env)
     perc_name, perc_params = _params(cfg.perception)
     plan_name, plan_params = _params(cfg.planner)
@@ -53,6 +56,7 @@ def build(cfg: DictConfig) -> dict[str, Any]:
         "perception": registry.create("perception", perc_name, **perc_params),
         "planner": registry.create("planner", plan_name, **solvers, **plan_params),
         "disturbances": [disturbance],
+        "recorder": recorder,
     }
 
 
@@ -80,6 +84,8 @@ def run_from_config(cfg: DictConfig, out_dir: Path | None = None) -> EpisodeResu
     finally:
         world.close()
     write_outputs(out_dir, result.metrics, result.records, result.events)
+    if parts["recorder"] is not None:
+        parts["recorder"].save(out_dir / "problems.pkl.gz", meta={"task": parts["task"].name})
     m = result.metrics
     log.info(
         "%s seed=%s: success=%s cycles=%d avg_cycle=%.1f ms max_cycle=%.1f ms backtracks=%d -> %s",

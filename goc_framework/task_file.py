@@ -19,6 +19,7 @@ releases an object (where an object comes to rest).
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -50,6 +51,8 @@ from goc_framework.graph import (
     TaskGraph,
     topological_order,
 )
+
+log = logging.getLogger(__name__)
 
 TOP_KEYS = {"name", "agents", "scene", "keypoints", "subtasks", "nodes", "edges", "goal"}
 NODE_KEYS = {"id", "subtask", "agent", "subtasks", "agents", "constraints"}
@@ -95,7 +98,8 @@ def load_task(
     Args:
         spec: A task name (``tasks/<name>.yaml`` in a search directory), a path to a YAML
             file, or an already-parsed mapping.
-        search_dirs: Directories searched for task names; defaults to the built-in ``tasks/``.
+        search_dirs: Directories searched for task names; defaults to every registered
+            task directory (:func:`registered_task_dirs`).
 
     Returns:
         The validated :class:`TaskGraph`.
@@ -115,6 +119,23 @@ def load_task(
     return parse_task(data, str(path))
 
 
+def registered_task_dirs() -> list[Path]:
+    """Directories of task files registered under the ``goc_framework.tasks`` entry points.
+
+    Each entry point names a callable returning a directory (a package that ships task
+    graphs); one that fails is skipped with a warning.
+    """
+    from goc_framework import registry
+
+    dirs = []
+    for name, ep in registry.available("tasks").items():
+        try:
+            dirs.append(Path(ep.load()()))
+        except Exception as exc:  # a broken plugin must not break the others
+            log.warning("task plugin %r (%s) fails to load: %s", name, ep.value, exc)
+    return dirs or [builtin_task_dir()]
+
+
 def resolve_task_path(spec: str | Path, search_dirs: Sequence[Path] | None = None) -> Path:
     """Resolve a task name or path to an existing YAML file.
 
@@ -126,7 +147,7 @@ def resolve_task_path(spec: str | Path, search_dirs: Sequence[Path] | None = Non
         if path.is_file():
             return path
         raise TaskFileError(str(path), "", "no such task file")
-    dirs = list(search_dirs) if search_dirs is not None else [builtin_task_dir()]
+    dirs = list(search_dirs) if search_dirs is not None else registered_task_dirs()
     for d in dirs:
         for suffix in (".yaml", ".yml"):
             if (d / f"{spec}{suffix}").is_file():

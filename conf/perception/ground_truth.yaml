@@ -1,1 +1,0 @@
-name: ground_truth

@@ -1,0 +1,104 @@
+"""Hydra config groups fed by the plugin registry.
+
+Every registered plugin becomes a Hydra option of its group: ``solver/waypoint=NAME``,
+``solver/timing=NAME``, ``solver/horizon=NAME``, ``env=NAME``, ``perception=NAME``,
+``planner=NAME``. Its node is ``{name: NAME, **defaults}`` with the defaults of the plugin
+class's constructor (or its ``default_config()`` classmethod), so every constructor
+argument is overridable without ``+`` (``solver.horizon.eps_abs=1e-6``). A YAML file of
+the same name in a config directory on Hydra's search path (``conf/`` or a third party's
+package, see :mod:`hydra_plugins.goc_framework.searchpath`) takes precedence.
+"""
+
+from __future__ import annotations
+
+import inspect
+import logging
+from importlib import resources
+from importlib.metadata import entry_points
+from pathlib import Path
+from typing import Any
+
+from goc_framework import registry
+
+log = logging.getLogger(__name__)
+
+CONFIG_GROUPS = {
+    "solver/waypoint": "waypoint",
+    "solver/timing": "timing",
+    "solver/horizon": "horizon",
+    "env": "env",
+    "perception": "perception",
+    "planner": "planner",
+}
+"""Hydra config group -> registry group."""
+
+
+def plugin_defaults(cls: Any) -> dict[str, Any]:
+    """Constructor defaults of a plugin class, as plain config values.
+
+    Uses ``cls.default_config()`` when the class defines it; otherwise every keyword
+    parameter with a default (tuples become lists).
+    """
+    if hasattr(cls, "default_config"):
+        return dict(cls.default_config())
+    out: dict[str, Any] = {}
+    for p in inspect.signature(cls).parameters.values():
+        if p.kind in (p.VAR_POSITIONAL, p.VAR_KEYWORD) or p.default is p.empty:
+            continue
+        out[p.name] = _plain(p.default)
+    return out
+
+
+def _plain(value: Any) -> Any:
+    if isinstance(value, tuple):
+        return [_plain(v) for v in value]
+    if isinstance(value, int | float | str | bool | list | dict) or value is None:
+        return value
+    return str(value)
+
+
+def yaml_config_names(conf_dirs: list[Path]) -> set[str]:
+    """``"group/name"`` of every YAML config in ``conf_dirs`` and registered config packages."""
+    roots: list[Any] = list(conf_dirs)
+    for ep in entry_points(group="goc_framework.configs"):
+        try:
+            roots.append(resources.files(ep.value))
+        except (ModuleNotFoundError, TypeError) as exc:
+            log.warning("config package %r (%s) not found: %s", ep.name, ep.value, exc)
+    names = set()
+    for root in roots:
+        for group in CONFIG_GROUPS:
+            node = root.joinpath(*group.split("/"))
+            if node.is_dir():
+                names |= {
+                    f"{group}/{f.name[:-5]}" for f in node.iterdir() if f.name.endswith(".yaml")
+                }
+    return names
+
+
+def register_plugin_configs(conf_dirs: list[Path] | None = None) -> list[str]:
+    """Store one Hydra node per registered plugin that has no YAML config of its own.
+
+    Args:
+        conf_dirs: Primary config directories (their YAML files take precedence).
+
+    Returns:
+        The plugins that failed to load (reported as warnings, never fatal).
+    """
+    from hydra.core.config_store import ConfigStore
+
+    store = ConfigStore.instance()
+    has_yaml = yaml_config_names(conf_dirs or [])
+    broken = []
+    for group, slot in CONFIG_GROUPS.items():
+        for name, ep in registry.available(slot).items():
+            if f"{group}/{name}" in has_yaml:
+                continue
+            try:
+                defaults = plugin_defaults(ep.load())
+            except Exception as exc:  # a broken plugin must not break the others
+                log.warning("%s plugin %r (%s) fails to load: %s", slot, name, ep.value, exc)
+                broken.append(f"{slot}/{name}")
+                continue
+            store.store(group=group, name=name, node={"name": name, **defaults})
+    return broken

@@ -1,0 +1,45 @@
+"""``goc plugins``: every registered plugin by group, with its distribution and whether it loads."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from goc_framework import registry
+
+
+def plugin_table() -> dict[str, list[dict[str, Any]]]:
+    """``{group: [{"name", "distribution", "version", "loads", "error"}]}`` for every group."""
+    table: dict[str, list[dict[str, Any]]] = {}
+    for group in registry.GROUPS.values():
+        rows = []
+        for name, ep in sorted(registry.available(group).items()):
+            dist = ep.dist
+            try:
+                ep.load()
+                loads, error = True, None
+            except Exception as exc:  # reported, never fatal
+                loads, error = False, f"{type(exc).__name__}: {exc}"
+            rows.append(
+                {
+                    "name": name,
+                    "distribution": dist.name if dist else None,
+                    "version": dist.version if dist else None,
+                    "loads": loads,
+                    "error": error,
+                }
+            )
+        table[group] = rows
+    return table
+
+
+def render(table: dict[str, list[dict[str, Any]]]) -> str:
+    """The table as text, one block per group."""
+    lines = []
+    for group, rows in table.items():
+        lines.append(f"{group}:")
+        if not rows:
+            lines.append("  (none)")
+        for r in rows:
+            status = "ok" if r["loads"] else f"FAILS: {r['error']}"
+            lines.append(f"  {r['name']:<16} {r['distribution']} {r['version']:<10} {status}")
+    return "\n".join(lines) + "\n"

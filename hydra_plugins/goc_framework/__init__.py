@@ -1,0 +1,1 @@
+"""Hydra plugins of goc-framework (found through the ``hydra_plugins`` namespace)."""
