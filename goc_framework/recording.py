@@ -55,7 +55,7 @@ def load_problems(path: Path) -> dict[str, Any]:
     """
     try:
         with gzip.open(path, "rb") as f:
-            data = pickle.load(f)  # noqa: S301 - files this tool wrote
+            data = pickle.load(f)  # only files this tool wrote
     except FileNotFoundError:
         raise GocError(f"{path}: no such problems file") from None
     except (OSError, EOFError, pickle.UnpicklingError) as exc:

@@ -30,12 +30,12 @@ def goc(*args: str, cwd: Path) -> subprocess.CompletedProcess:
 
 
 def test_unknown_plugin_lists_installed() -> None:
-    with pytest.raises(PluginError, match="unknown horizon plugin 'nope'; installed: .*piqp"):
+    with pytest.raises(PluginError, match=r"unknown horizon plugin 'nope'; installed: .*piqp"):
         registry.load("horizon", "nope")
 
 
 def test_unknown_parameter_lists_valid_ones() -> None:
-    with pytest.raises(ConfigError, match="no parameter\\(s\\) bogus; valid: .*max_iter"):
+    with pytest.raises(ConfigError, match=r"no parameter\(s\) bogus; valid: .*max_iter"):
         registry.create("waypoint", "slsqp", bogus=1)
 
 

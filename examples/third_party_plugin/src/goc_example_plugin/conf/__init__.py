@@ -1,0 +1,1 @@
+"""YAML configs of the example plugin (on Hydra's search path)."""
