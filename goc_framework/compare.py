@@ -116,20 +116,37 @@ def compare_slot(
     return rows
 
 
+HEADER = (
+    "backend",
+    "instances",
+    "median ms",
+    "p95 ms",
+    "max ms",
+    "failures",
+    "max violation",
+    "median gap",
+    "max gap",
+)
+
+
 def markdown(rows: Sequence[Row]) -> str:
     """The table as Markdown, one section per slot."""
     out = []
     for slot in dict.fromkeys(r.slot for r in rows):
-        out.append(f"### {slot}\n")
-        out.append(
-            "| backend | instances | median ms | p95 ms | max ms | failures | max violation | median gap | max gap |"
-        )
-        out.append("|---|---|---|---|---|---|---|---|---|")
+        out += [f"### {slot}\n", "| " + " | ".join(HEADER) + " |", "|" + "---|" * len(HEADER)]
         for r in (r for r in rows if r.slot == slot):
-            out.append(
-                f"| {r.backend} | {r.instances} | {r.median_ms:.3f} | {r.p95_ms:.3f} | {r.max_ms:.3f} "
-                f"| {r.failures} | {r.max_violation:.2e} | {r.median_gap:.2e} | {r.max_gap:.2e} |"
-            )
+            cells = [
+                r.backend,
+                str(r.instances),
+                f"{r.median_ms:.3f}",
+                f"{r.p95_ms:.3f}",
+                f"{r.max_ms:.3f}",
+                str(r.failures),
+                f"{r.max_violation:.2e}",
+                f"{r.median_gap:.2e}",
+                f"{r.max_gap:.2e}",
+            ]
+            out.append("| " + " | ".join(cells) + " |")
         out.append("")
     return "\n".join(out)
 

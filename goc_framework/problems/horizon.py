@@ -35,11 +35,15 @@ from __future__ import annotations
 import itertools
 from dataclasses import dataclass, field, fields
 from functools import lru_cache
+from typing import TYPE_CHECKING
 
 import numpy as np
 import scipy.sparse as sp
 
 from goc_framework.errors import GocError, choices
+
+if TYPE_CHECKING:
+    from goc_framework.slots import HorizonSolution
 
 POSITION_DIM = 3
 """Leading entries of a configuration that are a position [m] (used for separation)."""
@@ -741,3 +745,63 @@ def fallback_trajectory(problem: HorizonProblem) -> tuple[np.ndarray, np.ndarray
     """
     positions = np.clip(problem.ref_pos, problem.lower, problem.upper)
     return positions_velocities(problem, positions.ravel())
+
+
+def implied_slack(problem: HorizonProblem, positions: np.ndarray) -> np.ndarray:
+    """The smallest slacks ``s >= 0`` that make every separation row hold at ``positions``.
+
+    Args:
+        problem: The problem.
+        positions: ``(H, M, d)`` configurations ``x_k``.
+
+    Returns:
+        ``(H P,)`` slacks ``s_{k,p} = max(0, min_distance - n_{k,p} . (x_k[i] - x_k[j])[:3])``,
+        stacked ``[k][p]`` like the decision vector's slack block.
+    """
+    i, j = agent_pairs(problem.num_agents)
+    diff = positions[:, i, :POSITION_DIM] - positions[:, j, :POSITION_DIM]  # (H, P, 3)
+    separation = np.einsum("kpc,kpc->kp", problem.normals, diff)
+    return np.maximum(problem.min_distance - separation, 0.0).ravel()
+
+
+def solution_quality(problem: HorizonProblem, solution: HorizonSolution) -> tuple[float, float]:
+    """How optimal and how feasible a backend's solution is, from the problem alone.
+
+    Only ``solution.positions`` is read (not its velocities, slacks or objective), so every
+    backend is measured the same way. The decision vector is completed with
+    :func:`implied_slack`, the smallest nonnegative slacks that make each separation row
+    hold: separation is soft in this QP, and a shortfall is priced in the objective (by
+    ``w_slack`` and ``w_slack_quad``) rather than counted as a violation.
+
+    Args:
+        problem: The problem.
+        solution: A solution of ``problem`` (anything with ``positions`` of shape
+            ``(H, M, d)``).
+
+    Returns:
+        ``(objective, violation)``. ``objective`` is the QP objective (the modelled cost,
+        offset included, as in :class:`HorizonSolution`) at ``(positions, implied slack)``.
+        ``violation`` is the largest amount by which a row of the neutral form
+        ``l <= C w <= u`` is violated at that point, in the row's units: the velocity limits
+        ``|v_k| <= v_max`` [m/s], acceleration limits ``|a_k| <= a_max`` [m/s^2] (with
+        ``x_0 = q0``, ``v_0 = qd0``) and bounds ``lower <= x_k <= upper`` [m]; the separation
+        and slack rows hold by construction. It is 0 for a feasible point. Both are ``inf``
+        if a position is not finite.
+
+    Raises:
+        HorizonProblemError: If the positions do not have shape ``(H, M, d)``.
+    """
+    positions = np.asarray(solution.positions, dtype=float)
+    if positions.shape != problem.ref_pos.shape:
+        raise HorizonProblemError(
+            f"positions must have shape {problem.ref_pos.shape}, got {positions.shape}"
+        )
+    if not np.all(np.isfinite(positions)):
+        return float("inf"), float("inf")
+    qp = horizon_qp(problem)
+    w = np.concatenate([positions.ravel(), implied_slack(problem, positions)])
+    rows = qp.C @ w
+    with np.errstate(invalid="ignore"):  # inf - inf cannot occur: l < inf and u > -inf
+        excess = np.maximum(qp.l - rows, rows - qp.u)
+    violation = float(np.max(excess, initial=0.0))
+    return qp.objective(w), max(violation, 0.0)
