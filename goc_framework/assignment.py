@@ -1,12 +1,14 @@
 """Search over assignments ``A`` (paper Sec. III-C a): who does which subtask.
 
-For each candidate assignment the waypoint problem is built and, when the candidate
-survives, solved; the cheapest feasible solution wins. Subtasks with progress (some of
-their nodes complete) stay with their agent. Candidates are enumerated while there are
-at most ``max_candidates`` of them (``M ** K_free``) and ranked by the objective at the
-problem's heuristic initial point; the ``solve_top`` best (or all, when ``solve_top`` is
-0) are solved. Larger problems use coordinate descent from the incumbent: one subtask at
-a time moves to the agent that lowers the cost most.
+Subtasks with progress (some of their nodes complete) stay with their agent; the free
+ones are searched. The default ``model`` strategy ranks assignments with the cheap cost
+model of :mod:`goc_framework.assignment_cost` (every assignment while there are few,
+else steepest descent from the incumbent and from a greedy start), then builds and
+solves the waypoint NLP of the best few plus the incumbent. The ``exhaustive`` strategy
+solves the NLP of every feasible assignment (the paper's method; the reference the model
+strategy is measured against). Solved candidates are compared by their score
+``sum_j L_j + balance * max_j L_j`` (per-agent path lengths of the solved waypoints); the
+incumbent is kept unless another beats it by ``hysteresis``.
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ import numpy as np
 from goc_framework.graph import TaskGraph
 from goc_framework.problems.waypoint import WaypointOptions, WaypointProblem, build_waypoint_problem
 from goc_framework.slots import WaypointSolution, WaypointSolver
+from goc_framework.assignment_cost import AssignmentCostModel
 from goc_framework.traversal import AgentPaths, agent_paths, sequence_holds
 
 
@@ -45,12 +48,23 @@ class SearchOptions:
     """Settings of the assignment search.
 
     Attributes:
-        max_candidates: Enumerate while ``M ** K_free`` is at most this.
-        solve_top: Solve this many best-ranked candidates (0 = all).
+        strategy: ``"model"`` (rank with the cheap cost model, solve the best few) or
+            ``"exhaustive"`` (solve the NLP of every feasible candidate: the reference).
+        solve_top: NLP solves per search in the ``model`` strategy.
+        enumerate_below: The ``model`` strategy scores every assignment while there are at
+            most this many (``M ** K_free``); beyond, local search from the incumbent and a
+            greedy start.
+        balance: Weight of the longest agent path in the score (a makespan proxy).
+        hysteresis: A new assignment must beat the incumbent's score by this fraction.
+        max_candidates: The ``exhaustive`` strategy falls back to ``model`` above this.
     """
 
+    strategy: str = "model"
+    solve_top: int = 3
+    enumerate_below: int = 512
+    balance: float = 0.5
+    hysteresis: float = 0.02
     max_candidates: int = 4096
-    solve_top: int = 0
 
 
 @dataclass
@@ -121,13 +135,21 @@ def search(
         options: Search settings.
 
     Returns:
-        The best candidate (``None`` when none is feasible) and the number of solves.
+        The best candidate (``None`` when none is feasible) and the number of NLP solves.
     """
     free, _ = free_subtasks(ctx.task, ctx.remaining)
     m = ctx.task.num_agents
-    if m ** len(free) <= options.max_candidates:
-        return _enumerate(ctx, solver, incumbent, free, warm, options)
-    return _descend(ctx, solver, incumbent, free, warm)
+    if options.strategy == "exhaustive" and m ** len(free) <= options.max_candidates:
+        return _exhaustive(ctx, solver, incumbent, free, warm, options)
+    return _model_search(ctx, solver, incumbent, free, warm, options)
+
+
+def score(cand: Candidate, balance: float) -> float:
+    """``sum_j L_j + balance * max_j L_j`` of a solved candidate (``inf`` if infeasible)."""
+    if not np.isfinite(cand.cost):
+        return float("inf")
+    lengths = cand.problem.agent_lengths(cand.solution.w)  # type: ignore[union-attr]
+    return float(lengths.sum() + balance * lengths.max()) if lengths.size else 0.0
 
 
 def _assignments(incumbent: Sequence[int], free: list[int], m: int) -> Iterator[tuple[int, ...]]:
@@ -138,7 +160,7 @@ def _assignments(incumbent: Sequence[int], free: list[int], m: int) -> Iterator[
         yield tuple(a)
 
 
-def _enumerate(
+def _exhaustive(
     ctx: WaypointContext,
     solver: WaypointSolver,
     incumbent: Sequence[int],
@@ -149,40 +171,70 @@ def _enumerate(
     cands = [
         c for a in _assignments(incumbent, free, ctx.task.num_agents) if (c := candidate(ctx, a))
     ]
-    cands.sort(key=lambda c: c.problem.objective(c.problem.w_guess))
-    top = cands if options.solve_top <= 0 else cands[: options.solve_top]
-    for c in top:
+    for c in cands:
         solve_candidate(c, solver, warm)
-    feasible = [c for c in top if np.isfinite(c.cost)]
-    return (min(feasible, key=lambda c: c.cost) if feasible else None), len(top)
+    return _select(cands, tuple(incumbent), options), len(cands)
 
 
-def _descend(
+def _select(
+    cands: Sequence[Candidate], incumbent: tuple[int, ...], options: SearchOptions
+) -> Candidate | None:
+    """The best-scoring feasible candidate; the incumbent wins within the hysteresis."""
+    scored = [(score(c, options.balance), c) for c in cands]
+    scored = [(s, c) for s, c in scored if np.isfinite(s)]
+    if not scored:
+        return None
+    best_score, best = min(scored, key=lambda sc: sc[0])
+    for s, c in scored:
+        if c.assign == incumbent and s <= best_score * (1 + options.hysteresis) + 1e-9:
+            return c
+    return best
+
+
+def reference_positions(
+    ctx: WaypointContext, tries: Sequence[Sequence[int]]
+) -> dict[str, np.ndarray] | None:
+    """Node id -> position of the heuristic initial point of the first buildable candidate."""
+    for assign in tries:
+        c = candidate(ctx, assign)
+        if c is None:
+            continue
+        pos: dict[str, np.ndarray] = {}
+        for (_, v), s in c.problem.index.items():
+            pos.setdefault(v, c.problem.w_guess[s : s + 3])
+        return pos
+    return None
+
+
+def _model_search(
     ctx: WaypointContext,
     solver: WaypointSolver,
     incumbent: Sequence[int],
     free: list[int],
     warm: Mapping[tuple[int, str], np.ndarray] | None,
+    options: SearchOptions,
 ) -> tuple[Candidate | None, int]:
-    best = candidate(ctx, incumbent)
-    solves = 0
-    if best is not None:
-        solve_candidate(best, solver, warm)
-        solves += 1
-    improved = True
-    while improved:
-        improved = False
-        for k in free:
-            for j in range(ctx.task.num_agents):
-                a = list(best.assign if best else incumbent)
-                if a[k] == j:
-                    continue
-                a[k] = j
-                c = candidate(ctx, a)
-                if c is None:
-                    continue
-                solve_candidate(c, solver, warm)
-                solves += 1
-                if c.cost < (best.cost if best else float("inf")) - 1e-9:
-                    best, improved = c, True
-    return (best if best is not None and np.isfinite(best.cost) else None), solves
+    m = ctx.task.num_agents
+    spread = list(incumbent)
+    for i, k in enumerate(free):
+        spread[k] = i % m
+    positions = reference_positions(ctx, [incumbent, spread])
+    if positions is None:
+        return None, 0
+    model = AssignmentCostModel(ctx.task, ctx.remaining, ctx.q0, positions, options.balance)
+    pool: dict[tuple[int, ...], float] = {tuple(incumbent): model.cost(incumbent)}
+    if m ** len(free) <= options.enumerate_below:
+        for a in _assignments(incumbent, free, m):
+            pool[a] = model.cost(a)
+    else:
+        for start in (list(incumbent), model.greedy(incumbent, free)):
+            a, c = model.local_search(start, free)
+            pool[tuple(a)] = c
+    ranked = sorted((c, a) for a, c in pool.items() if np.isfinite(c))
+    chosen = [a for _, a in ranked[: options.solve_top]]
+    if tuple(incumbent) not in chosen and np.isfinite(pool[tuple(incumbent)]):
+        chosen.append(tuple(incumbent))
+    cands = [c for a in chosen if (c := candidate(ctx, a))]
+    for c in cands:
+        solve_candidate(c, solver, warm)
+    return _select(cands, tuple(incumbent), options), len(cands)

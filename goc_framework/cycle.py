@@ -45,7 +45,10 @@ class CycleOptions:
 
     Attributes:
         cutoff: ``tau``: a node progresses when its crossing is at most this far [s].
-        epsilon: ``epsilon``: constraint tolerance of progression and backtracking.
+        epsilon: ``epsilon`` of progression: a node's constraints must hold to this (on top
+            of their own ``tol``).
+        backtrack_epsilon: ``epsilon`` of backtracking: a cut edge's constraint must be
+            violated by at least this to send its source back into ``R``.
         horizon_steps: ``H``.
         horizon_dt: ``dt`` of the horizon [s].
         accel_weight: Weight of the acceleration cost in the timing problem.
@@ -62,12 +65,15 @@ class CycleOptions:
         return_home: Agents return to their start after their last node.
         wait_height: Height of the wait point above a node that waits for another agent [m].
         theta_scale: Metres per radian of tilt in the waypoint objective [m/rad].
-        max_candidates: Enumerate assignments while there are at most this many.
-        solve_top: Solve only the best-ranked candidates (0 = all).
+        assignment: Assignment search strategy: ``"model"`` or ``"exhaustive"``.
+        solve_top: NLP solves per assignment search (``model`` strategy).
+        balance: Weight of the longest agent path in the assignment score.
+        hysteresis: Relative improvement needed to change the assignment.
     """
 
     cutoff: float = 0.1
-    epsilon: float = 0.005
+    epsilon: float = 0.0
+    backtrack_epsilon: float = 0.005
     horizon_steps: int = 10
     horizon_dt: float = 0.05
     accel_weight: float = 1.0
@@ -84,8 +90,10 @@ class CycleOptions:
     return_home: bool = True
     wait_height: float = 0.12
     theta_scale: float = 0.1
-    max_candidates: int = 4096
-    solve_top: int = 0
+    assignment: str = "model"
+    solve_top: int = 3
+    balance: float = 0.5
+    hysteresis: float = 0.02
 
 
 @dataclass
@@ -135,7 +143,12 @@ class GocMpc:
         self.timing_solver = timing_solver
         self.horizon_solver = horizon_solver
         self.wp_options = WaypointOptions(theta_scale=self.opts.theta_scale, z_min=self.opts.z_min)
-        self.search_options = SearchOptions(self.opts.max_candidates, self.opts.solve_top)
+        self.search_options = SearchOptions(
+            strategy=self.opts.assignment,
+            solve_top=self.opts.solve_top,
+            balance=self.opts.balance,
+            hysteresis=self.opts.hysteresis,
+        )
         self.preds: dict[str, list[str]] = {v: [] for v in task.nodes}
         for e in task.edges:
             self.preds[e.target].append(e.source)
@@ -240,7 +253,7 @@ class GocMpc:
                 actors = self.task.actors_of(self.task.nodes[e.source], self.assign)
                 for c in e.constraints:
                     viol = self._violation(c, actors, obs)
-                    if viol >= self.opts.epsilon:
+                    if viol >= self.opts.backtrack_epsilon:
                         self.remaining.add(e.source)
                         self.need_search = True
                         rec.events.append(

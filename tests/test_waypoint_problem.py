@@ -84,7 +84,7 @@ def test_solution_is_feasible_and_no_worse_than_the_guess(ep) -> None:
 
 @pytest.mark.parametrize("ep", SOLVERS)
 def test_search_prefers_the_near_agent_for_each_block(ep) -> None:
-    best, solves = search(context(), ep.load()(), (0, 0, 0), None, SearchOptions())
+    best, solves = search(context(), ep.load()(), (0, 0, 0), None, SearchOptions("exhaustive"))
     assert solves == 8
     assert best.assign[:2] == (0, 1)  # red is near the left agent, green near the right
 

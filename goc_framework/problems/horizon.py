@@ -801,7 +801,5 @@ def solution_quality(problem: HorizonProblem, solution: HorizonSolution) -> tupl
     qp = horizon_qp(problem)
     w = np.concatenate([positions.ravel(), implied_slack(problem, positions)])
     rows = qp.C @ w
-    with np.errstate(invalid="ignore"):  # inf - inf cannot occur: l < inf and u > -inf
-        excess = np.maximum(qp.l - rows, rows - qp.u)
-    violation = float(np.max(excess, initial=0.0))
-    return qp.objective(w), max(violation, 0.0)
+    excess = np.maximum(qp.l - rows, rows - qp.u)  # open sides give -inf
+    return qp.objective(w), max(float(np.max(excess, initial=0.0)), 0.0)

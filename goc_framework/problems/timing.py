@@ -24,11 +24,15 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import cached_property
+from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy.linalg import lapack
 
 from goc_framework.errors import GocError
+
+if TYPE_CHECKING:
+    from goc_framework.slots import TimingSolution
 
 __all__ = [
     "TimingModel",
@@ -40,6 +44,7 @@ __all__ = [
     "objective_and_gradient",
     "objective_gradient_hessian",
     "optimal_velocities",
+    "solution_quality",
     "stack_taus",
     "timing_model",
     "total_objective",
@@ -91,6 +96,10 @@ class TimingProblem:
         tau_min: Lower bound of every time delta [s], ``> 0``.
         tau_max: Upper bound of every time delta [s].
         tau_init: Optional warm start, per agent ``(N_j,)`` [s].
+        v_max: Optional per-dimension velocity limits ``(d,)``, ``> 0`` [m/s, rad/s], for
+            backends that respect kinematic limits (not part of ``structure_key``).
+        a_max: Optional per-dimension acceleration limits ``(d,)``, ``> 0``
+            [m/s^2, rad/s^2] (not part of ``structure_key``).
     """
 
     points: tuple[np.ndarray, ...]
@@ -104,6 +113,8 @@ class TimingProblem:
     tau_min: float = 0.05
     tau_max: float = 30.0
     tau_init: tuple[np.ndarray, ...] | None = None
+    v_max: np.ndarray | None = None
+    a_max: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         """Normalise the fields to read-only arrays and validate them.
@@ -154,6 +165,16 @@ class TimingProblem:
         tau_init = None
         if self.tau_init is not None:
             tau_init = tuple(_frozen(np.array(t, dtype=float).reshape(-1)) for t in self.tau_init)
+        limits: dict[str, np.ndarray | None] = {}
+        for name in ("v_max", "a_max"):
+            value = getattr(self, name)
+            if value is None:
+                limits[name] = None
+                continue
+            arr = _frozen(np.array(value, dtype=float).reshape(-1))
+            if arr.shape != (dim,) or not np.all(np.isfinite(arr) & (arr > 0.0)):
+                raise TimingProblemError(f"{name} must be ({dim},) finite and > 0")
+            limits[name] = arr
         object.__setattr__(self, "points", points)
         object.__setattr__(self, "v0", v0)
         object.__setattr__(self, "stops", stops)
@@ -165,6 +186,8 @@ class TimingProblem:
         object.__setattr__(self, "tau_min", float(self.tau_min))
         object.__setattr__(self, "tau_max", float(self.tau_max))
         object.__setattr__(self, "tau_init", tau_init)
+        object.__setattr__(self, "v_max", limits["v_max"])
+        object.__setattr__(self, "a_max", limits["a_max"])
 
     @property
     def num_agents(self) -> int:
@@ -651,3 +674,50 @@ def objective_gradient_hessian(
         ``(f, grad, hess)`` of shapes ``()``, ``(n,)``, ``(n, n)``; ``hess`` in [1/s].
     """
     return problem.model.objective_gradient_hessian(_checked(problem, taus))
+
+
+def solution_quality(problem: TimingProblem, solution: TimingSolution) -> tuple[float, float]:
+    """The paper objective and the largest constraint violation of a timing solution.
+
+    The objective is :func:`total_objective` at the solution's taus *and* velocities (no
+    re-optimisation of the velocities). The violation is the largest of: the tau bounds,
+    the ``le`` rows (with ``gap``) and the ``eq`` rows (:func:`constraint_violation`),
+    ``|V_j(0) - v0_j|``, ``|V_j(N_j)|`` (agents with ``N_j > 0``) and ``|V_j(l + 1)|`` at
+    every stop ``l`` (max norm per knot).
+
+    Args:
+        problem: The timing problem.
+        solution: A solution of ``problem`` (any object with ``taus`` and ``velocities``).
+
+    Returns:
+        ``(J, violation)``; ``J`` is ``inf`` when some tau is non-finite or ``<= 0`` and the
+        violation is ``inf`` when some value is non-finite.
+
+    Raises:
+        TimingProblemError: When the taus or velocities have the wrong shapes.
+    """
+    x = stack_taus(problem, solution.taus)
+    velocities = [np.asarray(v, dtype=float) for v in solution.velocities]
+    if len(velocities) != problem.num_agents:
+        raise TimingProblemError(
+            f"need velocities for {problem.num_agents} agents, got {len(velocities)}"
+        )
+    for j, (v, n_j) in enumerate(zip(velocities, problem.sizes, strict=True)):
+        if v.shape != (n_j + 1, problem.dim):
+            raise TimingProblemError(
+                f"velocities[{j}] must have shape ({n_j + 1}, {problem.dim}), got {v.shape}"
+            )
+    parts = [0.0]
+    for j, v in enumerate(velocities):
+        parts.append(float(np.max(np.abs(v[0] - problem.v0[j]))))
+        if problem.sizes[j]:
+            parts.append(float(np.max(np.abs(v[-1]))))
+            at_stops = v[1:][problem.stops[j]]
+            parts.append(float(np.max(np.abs(at_stops), initial=0.0)))
+    finite = bool(np.all(np.isfinite(x))) and all(np.all(np.isfinite(v)) for v in velocities)
+    if not finite:
+        return float("inf"), float("inf")
+    violation = max(max(parts), constraint_violation(problem, x))
+    if not np.all(x > 0.0):
+        return float("inf"), violation
+    return total_objective(problem, x, velocities), violation

@@ -129,6 +129,15 @@ class WaypointProblem:
         r = float(np.sqrt(d @ d + self.delta**2))
         return r - self.delta, d * self.scale / r
 
+    def agent_lengths(self, w: np.ndarray) -> np.ndarray:
+        """``(M,)`` smoothed path length of each agent along its waypoints [m]."""
+        out = np.zeros(len(self.q0))
+        segs = self._segments()
+        owners = [j for j, path in enumerate(self.paths.paths) for _ in path]
+        for (a, b, c), j in zip(segs, owners, strict=True):
+            out[j] += self._seg_value(w, a, b, c)[0]
+        return out
+
     def constraints(self, w: np.ndarray) -> np.ndarray:
         """``g(w)``, shape ``(m,)``; ``<= 0`` is feasible."""
         vals = [t.constraint.value(t.z(w)) for t in self.terms]
