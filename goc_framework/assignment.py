@@ -19,10 +19,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from goc_framework.assignment_cost import AssignmentCostModel
 from goc_framework.graph import TaskGraph
 from goc_framework.problems.waypoint import WaypointOptions, WaypointProblem, build_waypoint_problem
 from goc_framework.slots import WaypointSolution, WaypointSolver
-from goc_framework.assignment_cost import AssignmentCostModel
 from goc_framework.traversal import AgentPaths, agent_paths, sequence_holds
 
 

@@ -1,4 +1,4 @@
-"""Task graph generators (plain dictionaries that :func:`~goc_framework.task_file.parse_task` loads).
+"""Task graph generators: plain dictionaries that :func:`~goc_framework.task_file.parse_task` loads.
 
 ``multi_arm_stacking(n_objects, n_agents)``: the scalability study of the paper (Table IV):
 ``M`` agents evenly around a round table, facing its centre; ``N`` cubes on a ring between
