@@ -25,11 +25,13 @@ commands:
   run [overrides]   run one episode (Hydra overrides, e.g. task=block_stacking seed=3;
                     -m for a multirun sweep); outputs go to the Hydra run directory
   plugins [--json]  list every registered plugin by group, with whether it loads
+  bench [--scenarios A,B|all] [--seeds N] [--out FILE.json]
+                    fixed scenarios, single-threaded; prints cycle-time statistics
   compare --problems FILE solver/SLOT=A,B,... [--out FILE.csv]
                     re-solve the subproblems recorded by `goc run record_problems=true`
                     with each backend and print a table
 """
-COMMANDS = ("run", "plugins", "compare")
+COMMANDS = ("run", "plugins", "compare", "bench")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -49,7 +51,8 @@ def main(argv: list[str] | None = None) -> int:
     from goc_framework.errors import GocError
 
     try:
-        return _plugins(rest) if command == "plugins" else _compare(rest)
+        handler = {"plugins": _plugins, "compare": _compare, "bench": _bench}[command]
+        return handler(rest)
     except GocError as exc:
         sys.stderr.write(f"error: {exc}\n")
         return 2
@@ -65,6 +68,21 @@ def _plugins(args: list[str]) -> int:
     ns = parser.parse_args(args)
     table = plugin_table()
     sys.stdout.write(json.dumps(table, indent=2) + "\n" if ns.json else render(table))
+    return 0
+
+
+def _bench(args: list[str]) -> int:
+    from goc_framework.bench import bench, machine
+
+    parser = argparse.ArgumentParser(prog="goc bench")
+    parser.add_argument("--scenarios", help="comma-separated scenario names, or all")
+    parser.add_argument("--seeds", type=int, default=5, help="episodes per scenario")
+    parser.add_argument("--out", type=Path, help="write the results as JSON")
+    ns = parser.parse_args(args)
+    logging.basicConfig(level=logging.INFO, format="%(message)s")
+    info = machine()
+    sys.stdout.write(f"machine: {info['cpu']}, {info['cores']} cores, threads {info['threads']}\n")
+    sys.stdout.write(bench(ns.scenarios, ns.seeds, ns.out))
     return 0
 
 

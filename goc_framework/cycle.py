@@ -427,7 +427,7 @@ class GocMpc:
             dim_weights=np.array([1.0, 1.0, 1.0, self.opts.theta_scale**2]),
             tau_min=self.opts.tau_min,
             tau_max=self.opts.tau_max,
-            tau_init=self._tau_init(obs.t, keys),
+            tau_init=self._tau_init(obs.t, keys, points),
         )
         sol = self.timing_solver.solve(problem)
         if not sol.success:
@@ -439,15 +439,28 @@ class GocMpc:
         }
         return keys, points, sol
 
-    def _tau_init(self, t: float, keys: list[list[str]]) -> tuple[np.ndarray, ...] | None:
-        """Previous arrival times re-expressed as time deltas from ``t``, when all known."""
+    def _tau_init(
+        self, t: float, keys: list[list[str]], points: list[np.ndarray]
+    ) -> tuple[np.ndarray, ...]:
+        """Warm start: previous arrival times as time deltas from ``t`` where known.
+
+        A segment into a waypoint without a previous arrival gets the rest-to-rest optimum
+        ``(36 w L^2)^(1/4)`` of its length ``L``.
+        """
         out = []
+        w = self.opts.accel_weight
         for j, key in enumerate(keys):
-            if not all((j, k) in self.arrivals for k in key):
-                return None
-            times = np.array([self.arrivals[(j, k)] - t for k in key])
-            taus = np.diff(np.concatenate([[0.0], times]))
-            out.append(np.clip(taus, self.opts.tau_min, self.opts.tau_max))
+            lengths = np.linalg.norm(np.diff(points[j][:, :3], axis=0), axis=1)
+            rest = (36.0 * w * lengths**2) ** 0.25
+            taus, prev = [], 0.0
+            for i, k in enumerate(key):
+                arrival = self.arrivals.get((j, k))
+                if arrival is not None and arrival - t > prev:
+                    taus.append(arrival - t - prev)
+                else:
+                    taus.append(rest[i])
+                prev += taus[-1]
+            out.append(np.clip(np.asarray(taus, float), self.opts.tau_min, self.opts.tau_max))
         return tuple(out)
 
     # -- slot 3 ------------------------------------------------------------------------------
