@@ -46,7 +46,7 @@ def multi_arm_stacking(
         {"name": f"arm{j}", "base": _ring(base_radius, j, n_agents, 0.0), "reach": reach}
         for j in range(n_agents)
     ]
-    offset = math.pi / n_agents  # cubes between the arms
+    offset = math.pi / n_agents if n_agents > 1 else 0.0  # cubes between the arms
     objects = {
         f"c{i}": {
             "kind": "cube",
