@@ -184,3 +184,77 @@ def bench(names: str | None, seeds: int, out: Path | None) -> str:
 
 
 __all__ = ["Scenario", "bench", "run_scenario", "select", "table"]
+
+
+GAP_SCENARIOS = (
+    "block_stacking_3x2",
+    "stacking_5x2",
+    "stacking_5x3",
+    "stacking_8x2",
+    "stacking_5x4",
+)
+"""Scenarios where exhaustive assignment search is tractable (``M ** K <= 1024`` at the start)."""
+
+
+def assignment_gap(names: str | None, seeds: int, tolerance: float = 0.01) -> str:
+    """Compare every assignment search of the runs against exhaustive search.
+
+    At each search the cycle makes, the same context is also solved by the ``exhaustive``
+    strategy (every feasible assignment's NLP, no hysteresis); the gap is
+    ``(score_chosen - score_best) / score_best`` with the score of
+    :func:`goc_framework.assignment.score`.
+
+    Returns:
+        A Markdown table: searches, the fraction within ``tolerance``, median and max gap.
+    """
+    scenarios = select(names or ",".join(GAP_SCENARIOS))
+    lines = [
+        "| scenario | searches | within 1% | median gap | max gap |",
+        "|---|---|---|---|---|",
+    ]
+    for sc in scenarios:
+        gaps: list[float] = []
+
+        def factory() -> Any:
+            planner = make_planner()
+            return _GapProbe(planner, gaps)
+
+        run_scenario(sc, range(seeds), factory)
+        g = np.array(gaps) if gaps else np.zeros(1)
+        lines.append(
+            f"| {sc.name} | {len(gaps)} | {np.mean(g <= tolerance):.1%} | "
+            f"{np.median(g):.2e} | {g.max():.2e} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+class _GapProbe:
+    """Wraps a GoC-MPC planner and measures each search against exhaustive search."""
+
+    def __init__(self, planner: Any, gaps: list[float]) -> None:
+        self.planner, self.gaps = planner, gaps
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.planner, name)
+
+    def reset(self, task: Any, obs: Any) -> None:
+        self.planner.reset(task, obs)
+        self.planner.mpc.on_search = self._measure
+
+    def step(self, obs: Any) -> Any:
+        return self.planner.step(obs)
+
+    @property
+    def done(self) -> bool:
+        return self.planner.done
+
+    def _measure(self, ctx: Any, incumbent: Any, warm: Any, chosen: Any) -> None:
+        from goc_framework.assignment import SearchOptions, score, search
+
+        mpc = self.planner.mpc
+        opts = SearchOptions("exhaustive", balance=mpc.search_options.balance, hysteresis=0.0)
+        best, _ = search(ctx, mpc.waypoint_solver, incumbent, warm, opts)
+        if best is None or chosen is None:
+            return
+        ref = score(best, opts.balance)
+        self.gaps.append(max(0.0, (score(chosen, opts.balance) - ref) / max(ref, 1e-9)))

@@ -72,17 +72,25 @@ def _plugins(args: list[str]) -> int:
 
 
 def _bench(args: list[str]) -> int:
-    from goc_framework.bench import bench, machine
+    from goc_framework.bench import assignment_gap, bench, machine
 
     parser = argparse.ArgumentParser(prog="goc bench")
     parser.add_argument("--scenarios", help="comma-separated scenario names, or all")
     parser.add_argument("--seeds", type=int, default=5, help="episodes per scenario")
     parser.add_argument("--out", type=Path, help="write the results as JSON")
+    parser.add_argument(
+        "--assignment-gap",
+        action="store_true",
+        help="measure each assignment search against exhaustive search instead",
+    )
     ns = parser.parse_args(args)
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     info = machine()
     sys.stdout.write(f"machine: {info['cpu']}, {info['cores']} cores, threads {info['threads']}\n")
-    sys.stdout.write(bench(ns.scenarios, ns.seeds, ns.out))
+    if ns.assignment_gap:
+        sys.stdout.write(assignment_gap(ns.scenarios, ns.seeds))
+    else:
+        sys.stdout.write(bench(ns.scenarios, ns.seeds, ns.out))
     return 0
 
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -32,6 +33,11 @@ from goc_framework.problems.waypoint import WaypointOptions, tightened
 from goc_framework.slots import HorizonSolver, TimingSolution, TimingSolver, WaypointSolver
 from goc_framework.splines import HermiteSpline
 from goc_framework.world import Command, Observation
+
+SearchHook = Callable[
+    [WaypointContext, tuple[int, ...], dict[tuple[int, str], np.ndarray], Candidate | None], None
+]
+"""``hook(ctx, incumbent, warm, chosen)`` after an assignment search."""
 
 HOME = "<home>"
 """Path key of the final return-home waypoint."""
@@ -149,6 +155,8 @@ class GocMpc:
             balance=self.opts.balance,
             hysteresis=self.opts.hysteresis,
         )
+        self.on_search: SearchHook | None = None
+        """Called after every assignment search (for measurements; not on the hot path)."""
         self.preds: dict[str, list[str]] = {v: [] for v in task.nodes}
         for e in task.edges:
             self.preds[e.target].append(e.source)
@@ -327,6 +335,8 @@ class GocMpc:
                 ctx, self.waypoint_solver, self.assign, self.warm, self.search_options
             )
             self.need_search, self.cycles_since_search = False, 0
+            if self.on_search is not None:
+                self.on_search(ctx, self.assign, self.warm, best)
         else:
             best = candidate(ctx, self.assign)
             if best is not None:
