@@ -9,6 +9,7 @@ is installed.
 
 from __future__ import annotations
 
+import functools
 import json
 import logging
 import platform
@@ -214,18 +215,17 @@ def assignment_gap(names: str | None, seeds: int, tolerance: float = 0.01) -> st
     ]
     for sc in scenarios:
         gaps: list[float] = []
-
-        def factory() -> Any:
-            planner = make_planner()
-            return _GapProbe(planner, gaps)
-
-        run_scenario(sc, range(seeds), factory)
+        run_scenario(sc, range(seeds), functools.partial(_probe, gaps))
         g = np.array(gaps) if gaps else np.zeros(1)
         lines.append(
             f"| {sc.name} | {len(gaps)} | {np.mean(g <= tolerance):.1%} | "
             f"{np.median(g):.2e} | {g.max():.2e} |"
         )
     return "\n".join(lines) + "\n"
+
+
+def _probe(gaps: list[float]) -> _GapProbe:
+    return _GapProbe(make_planner(), gaps)
 
 
 class _GapProbe:
