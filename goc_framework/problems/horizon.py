@@ -802,4 +802,4 @@ def solution_quality(problem: HorizonProblem, solution: HorizonSolution) -> tupl
     w = np.concatenate([positions.ravel(), implied_slack(problem, positions)])
     rows = qp.C @ w
     excess = np.maximum(qp.l - rows, rows - qp.u)  # open sides give -inf
-    return qp.objective(w), max(float(np.max(excess, initial=0.0)), 0.0)
+    return qp.objective(w), float(np.max(excess, initial=0.0))

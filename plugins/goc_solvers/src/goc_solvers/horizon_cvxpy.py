@@ -1,0 +1,344 @@
+"""Horizon slot backend: cvxpy with Parameters (DPP), built once and re-solved every cycle.
+
+The neutral form ``min 1/2 w'Pw + q'w  s.t.  l <= Cw <= u`` of
+:mod:`goc_framework.problems.horizon` is written once per layout as the cvxpy problem
+
+    ``min  1/2 quad_form(w, P) + q' w``
+    ``s.t. A_eq w == b_eq,  A_in w <= b_in``
+
+over the rows whose bounds are finite: ``C[eq] w == l[eq]`` (the structure's equality
+rows), ``C[up] w <= u[up]`` and ``-C[lo] w <= -l[lo]``. ``q``, ``b`` and the data of every
+stored entry of ``A`` (velocity and acceleration rows scale with ``1/dt``, separation rows
+carry the normals) are cvxpy Parameters: ``A w`` is the DPP expression
+``scatter @ multiply(a, gather @ w)`` with constant 0/1 matrices ``gather`` (picks the
+variable of each stored entry) and ``scatter`` (sums the entries into their rows). ``P`` is
+a constant of the problem: it changes only with ``dt`` or the weights, and then the problem
+is rebuilt, as it is when the structure key or the finiteness pattern of the bounds
+changes. Otherwise a cycle only sets parameter values and calls ``Problem.solve``, which
+reuses cvxpy's cached canonicalisation.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import scipy.sparse as sp
+
+from goc_framework.errors import ConfigError, PluginError, choices
+from goc_framework.problems.horizon import (
+    HorizonProblem,
+    HorizonQPStructure,
+    HorizonQPValues,
+    RowSelection,
+    fallback_trajectory,
+    horizon_qp_structure,
+    horizon_qp_values,
+    positions_velocities,
+)
+from goc_framework.slots import HorizonSolution, HorizonSolver
+
+logger = logging.getLogger(__name__)
+
+MISSING_CVXPY = "horizon solver 'cvxpy' needs cvxpy: pip install 'goc-solvers[cvxpy]'"
+"""The :class:`~goc_framework.errors.PluginError` message when cvxpy is not installed."""
+RESERVED_OPTIONS = ("solver", "warm_start", "verbose", "ignore_dpp", "enforce_dpp", "gp", "qcp")
+"""``Problem.solve`` arguments that ``solver_options`` may not override."""
+
+
+def _import_cvxpy() -> Any:
+    """Import cvxpy on first use.
+
+    Returns:
+        The ``cvxpy`` module.
+
+    Raises:
+        PluginError: If cvxpy is not installed.
+    """
+    try:
+        import cvxpy
+    except ImportError as error:
+        raise PluginError(MISSING_CVXPY) from error
+    return cvxpy
+
+
+@dataclass(frozen=True)
+class _RowLayout:
+    """Which neutral rows become cvxpy constraints, for one structure and finiteness pattern.
+
+    Attributes:
+        key: Structure key plus the finiteness masks of ``l`` and ``u``.
+        eq_rows: Rows kept as equalities ``C w == l``.
+        up_rows: Rows with a finite upper bound, ``C w <= u``.
+        lo_rows: Rows with a finite lower bound, ``-C w <= -l``.
+        selection: The pattern of ``diag(sign) C[eq, up, lo]``.
+    """
+
+    key: tuple[Any, ...]
+    eq_rows: np.ndarray
+    up_rows: np.ndarray
+    lo_rows: np.ndarray
+    selection: RowSelection
+
+    @classmethod
+    def build(cls, structure: HorizonQPStructure, values: HorizonQPValues) -> _RowLayout:
+        """The layout of ``values``' finiteness pattern."""
+        is_eq = np.zeros(structure.num_rows, dtype=bool)
+        is_eq[structure.eq_rows] = True
+        up_rows = np.flatnonzero(~is_eq & np.isfinite(values.u))
+        lo_rows = np.flatnonzero(~is_eq & np.isfinite(values.l))
+        rows = np.concatenate([structure.eq_rows, up_rows, lo_rows])
+        num_plus = structure.eq_rows.size + up_rows.size
+        sign = np.concatenate([np.ones(num_plus), -np.ones(lo_rows.size)])
+        return cls(
+            key=_layout_key(structure, values),
+            eq_rows=np.asarray(structure.eq_rows, dtype=np.intp),
+            up_rows=up_rows,
+            lo_rows=lo_rows,
+            selection=structure.select_rows(rows, sign),
+        )
+
+    @property
+    def num_eq(self) -> int:
+        """Rows of ``A_eq``."""
+        return int(self.eq_rows.size)
+
+    def b(self, values: HorizonQPValues) -> np.ndarray:
+        """``(b_eq, b_in)`` stacked, for this cycle."""
+        return np.concatenate(
+            [values.l[self.eq_rows], values.u[self.up_rows], -values.l[self.lo_rows]]
+        )
+
+
+def _layout_key(structure: HorizonQPStructure, values: HorizonQPValues) -> tuple[Any, ...]:
+    """Structure key plus which row bounds are finite (both decide the constraint rows)."""
+    return (
+        structure.key,
+        np.packbits(np.isfinite(values.l)).tobytes(),
+        np.packbits(np.isfinite(values.u)).tobytes(),
+    )
+
+
+def _gather_scatter(selection: RowSelection) -> tuple[sp.csr_matrix, sp.csr_matrix]:
+    """0/1 matrices with ``selection`` times ``w`` = ``scatter @ (data * (gather @ w))``.
+
+    Args:
+        selection: A CSC pattern with ``nnz`` stored entries.
+
+    Returns:
+        ``(gather, scatter)``: ``(nnz, n)`` picking each entry's column of ``w`` and
+        ``(r, nnz)`` summing each entry into its row.
+    """
+    rows, n = selection.shape
+    nnz = selection.indices.size
+    entry = np.arange(nnz)
+    cols = np.repeat(np.arange(n), np.diff(selection.indptr))
+    ones = np.ones(nnz)
+    gather = sp.csr_matrix((ones, (entry, cols)), shape=(nnz, n))
+    scatter = sp.csr_matrix((ones, (selection.indices, entry)), shape=(rows, nnz))
+    return gather, scatter
+
+
+def _symmetric(structure: HorizonQPStructure, p_data: np.ndarray) -> sp.csc_matrix:
+    """The full symmetric ``P`` from its upper triangle."""
+    upper = structure.p_matrix(p_data)
+    return (upper + sp.triu(upper, k=1).T).tocsc()
+
+
+@dataclass
+class _Native:
+    """One cvxpy problem, the constant ``P`` data it was built with, and its parameters."""
+
+    layout: _RowLayout
+    p_data: np.ndarray
+    problem: Any
+    w: Any
+    q: Any
+    a: Any
+    b_eq: Any
+    b_in: Any
+
+
+class CvxpyHorizonSolver(HorizonSolver):
+    """The horizon QP through cvxpy, as a parametrised (DPP) problem re-solved every cycle.
+
+    Args:
+        solver: Any installed cvxpy solver name (``cvxpy.installed_solvers()``), e.g.
+            ``"CLARABEL"``, ``"PIQP"`` or ``"OSQP"``; case-insensitive.
+        warm_start: Ask the solver to warm-start from the previous solution (solvers that
+            cannot warm-start ignore it).
+        verbose: Let cvxpy and the solver print their progress.
+        solver_options: Extra keyword arguments passed through to ``Problem.solve`` (the
+            solver's own settings, e.g. ``{"eps_abs": 1e-9}`` for OSQP); none of
+            :data:`RESERVED_OPTIONS`.
+
+    Raises:
+        PluginError: If cvxpy is not installed.
+        ConfigError: If ``solver`` is not an installed cvxpy solver (the message lists them),
+            or ``solver_options`` is not a dictionary or sets a reserved argument.
+    """
+
+    name = "cvxpy"
+
+    def __init__(
+        self,
+        solver: str = "CLARABEL",
+        warm_start: bool = True,
+        verbose: bool = False,
+        solver_options: dict[str, Any] | None = None,
+    ) -> None:
+        self._cp: Any = _import_cvxpy()
+        installed = list(self._cp.installed_solvers())
+        if not isinstance(solver, str) or solver.upper() not in installed:
+            raise ConfigError(
+                f"horizon solver 'cvxpy': solver {solver!r} is not an installed cvxpy solver; "
+                f"installed: {choices(installed)}"
+            )
+        if solver_options is not None and not isinstance(solver_options, dict):
+            raise ConfigError(
+                "horizon solver 'cvxpy': solver_options must be a dictionary, "
+                f"got {type(solver_options).__name__}"
+            )
+        reserved = set(solver_options or {}) & set(RESERVED_OPTIONS)
+        if reserved:
+            raise ConfigError(
+                f"horizon solver 'cvxpy': solver_options may not set {choices(reserved)} "
+                "(they are constructor parameters or fixed by the backend)"
+            )
+        self.solver = solver.upper()
+        self.warm_start = bool(warm_start)
+        self.verbose = bool(verbose)
+        self.solver_options: dict[str, Any] = dict(solver_options or {})
+        self._native: _Native | None = None
+
+    def reset(self) -> None:
+        """Drop the cached cvxpy problem (the next solve builds it afresh)."""
+        self._native = None
+
+    def solve(self, problem: HorizonProblem) -> HorizonSolution:
+        """Set this cycle's parameter values and solve, rebuilding only on a new pattern.
+
+        Args:
+            problem: The horizon problem.
+
+        Returns:
+            The solution; ``success`` only for cvxpy's status ``optimal``
+            (``optimal_inaccurate``, infeasibility, limits and solver errors give
+            ``success=False`` with the reference clipped to the bounds). ``info`` holds
+            ``iterations``, ``status``, ``solve_time_s`` (the whole call), ``setup``
+            (whether the cvxpy problem was built) and ``solver``.
+        """
+        start = time.perf_counter()
+        structure = horizon_qp_structure(problem.structure_key)
+        values = horizon_qp_values(problem, structure)
+        if not values.is_finite():
+            return self._failure(problem, "non-finite problem data", start, setup=False)
+        native = self._native
+        setup = (
+            native is None
+            or native.layout.key != _layout_key(structure, values)
+            or not np.array_equal(native.p_data, values.p_data)
+        )
+        cp = self._cp
+        try:
+            if native is None or setup:
+                native = self._build(structure, values)
+            _set_parameters(native, values)
+            native.problem.solve(
+                solver=self.solver,
+                warm_start=self.warm_start,
+                verbose=self.verbose,
+                **self.solver_options,
+            )
+        except (cp.error.SolverError, ValueError, ArithmeticError, RuntimeError) as error:
+            self.reset()
+            return self._failure(problem, f"cvxpy error: {error}", start, setup=setup)
+        status = str(native.problem.status)
+        stats = native.problem.solver_stats
+        iterations = getattr(stats, "num_iters", None)
+        info: dict[str, Any] = {
+            "iterations": int(iterations) if iterations is not None else 0,
+            "status": status,
+            "solve_time_s": time.perf_counter() - start,
+            "setup": setup,
+            "solver": self.solver,
+        }
+        w = native.w.value
+        if status != cp.OPTIMAL or w is None or not np.all(np.isfinite(w)):
+            # The parametrised problem holds no state of the failed solve: keep it.
+            return self._failure(problem, status, start, setup=setup, info=info)
+        positions, velocities = positions_velocities(problem, np.asarray(w, dtype=float))
+        objective = float(native.problem.value) + values.offset
+        return HorizonSolution(True, positions, velocities, objective, info)
+
+    def _build(self, structure: HorizonQPStructure, values: HorizonQPValues) -> _Native:
+        """Build the parametrised cvxpy problem for one layout and one ``P``."""
+        logger.debug("cvxpy horizon build for structure %s", structure.key)
+        self._native = None
+        cp = self._cp
+        layout = _RowLayout.build(structure, values)
+        n = structure.num_vars
+        gather, scatter = _gather_scatter(layout.selection)
+        num_eq, num_in = layout.num_eq, layout.selection.shape[0] - layout.num_eq
+        w = cp.Variable(n, name="w")
+        q = cp.Parameter(n, name="q")
+        a = cp.Parameter(layout.selection.indices.size, name="a")
+        entries = cp.multiply(a, gather @ w)
+        constraints = []
+        b_eq = b_in = None
+        if num_eq:
+            b_eq = cp.Parameter(num_eq, name="b_eq")
+            constraints.append(scatter[:num_eq] @ entries == b_eq)
+        if num_in:
+            b_in = cp.Parameter(num_in, name="b_in")
+            constraints.append(scatter[num_eq:] @ entries <= b_in)
+        hessian = cp.psd_wrap(_symmetric(structure, values.p_data))
+        objective = cp.Minimize(0.5 * cp.quad_form(w, hessian) + q @ w)
+        native = _Native(
+            layout=layout,
+            p_data=values.p_data.copy(),
+            problem=cp.Problem(objective, constraints),
+            w=w,
+            q=q,
+            a=a,
+            b_eq=b_eq,
+            b_in=b_in,
+        )
+        self._native = native
+        return native
+
+    def _failure(
+        self,
+        problem: HorizonProblem,
+        reason: str,
+        start: float,
+        *,
+        setup: bool,
+        info: dict[str, Any] | None = None,
+    ) -> HorizonSolution:
+        logger.warning("cvxpy (%s) horizon solve failed: %s", self.solver, reason)
+        positions, velocities = fallback_trajectory(problem)
+        details: dict[str, Any] = {
+            "iterations": 0,
+            "status": reason,
+            "setup": setup,
+            "solver": self.solver,
+        }
+        details.update(info or {})
+        details["solve_time_s"] = time.perf_counter() - start
+        return HorizonSolution(False, positions, velocities, float("nan"), details)
+
+
+def _set_parameters(native: _Native, values: HorizonQPValues) -> None:
+    """Write this cycle's numbers into the problem's parameters."""
+    layout = native.layout
+    native.q.value = values.q
+    native.a.value = layout.selection.data(values.c_data)
+    b = layout.b(values)
+    if native.b_eq is not None:
+        native.b_eq.value = b[: layout.num_eq]
+    if native.b_in is not None:
+        native.b_in.value = b[layout.num_eq :]
