@@ -85,7 +85,7 @@ def test_task_path_and_multirun(tmp_path: Path) -> None:
     [
         ("task=no_such_task", "unknown task; valid tasks:"),
         ("solver.waypoint.bogus=1", "has no parameter(s) bogus"),
-        ("solver.waypoint.name=nope", "unknown waypoint plugin 'nope'; installed: slsqp"),
+        ("solver.waypoint.name=nope", "unknown waypoint plugin 'nope'; installed: "),
     ],
 )
 def test_bad_input_exits_2_without_traceback(tmp_path: Path, override: str, fragment: str) -> None:

@@ -26,7 +26,16 @@ from goc_framework.problems.timing import (
 from goc_framework.slots import TimingSolver
 from goc_framework.splines import HermiteSpline, segment_acceleration_cost
 
-TIMING_BACKENDS = sorted(entry_points(group="goc_framework.timing_solvers"), key=lambda ep: ep.name)
+# backends that minimise the paper's objective (time-optimal ones have their own oracles in
+# tests/conformance/test_timing_backends.py)
+TIMING_BACKENDS = sorted(
+    (
+        ep
+        for ep in entry_points(group="goc_framework.timing_solvers")
+        if getattr(ep.load(), "objective", "paper") == "paper"
+    ),
+    key=lambda ep: ep.name,
+)
 
 
 @pytest.fixture(params=TIMING_BACKENDS, ids=lambda ep: ep.name)

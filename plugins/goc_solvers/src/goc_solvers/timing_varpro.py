@@ -149,6 +149,7 @@ class VarProTimingSolver(TimingSolver):
     """
 
     name = "varpro"
+    objective = "paper"
 
     def __init__(
         self,
