@@ -438,6 +438,8 @@ class GocMpc:
             tau_min=self.opts.tau_min,
             tau_max=self.opts.tau_max,
             tau_init=self._tau_init(obs.t, keys, points),
+            v_max=np.asarray(self.opts.v_max, float),
+            a_max=np.asarray(self.opts.a_max, float),
         )
         sol = self.timing_solver.solve(problem)
         if not sol.success:
