@@ -25,7 +25,7 @@ from goc_framework.assignment import (
     solve_candidate,
 )
 from goc_framework.constraints import Constraint
-from goc_framework.errors import GocError, choices
+from goc_framework.errors import ConfigError, GocError, choices
 from goc_framework.graph import TaskGraph
 from goc_framework.problems.horizon import build_horizon_problem
 from goc_framework.problems.timing import TimingProblem
@@ -100,6 +100,26 @@ class CycleOptions:
     solve_top: int = 3
     balance: float = 0.5
     hysteresis: float = 0.02
+
+    def __post_init__(self) -> None:
+        if self.assignment not in ASSIGNMENT_STRATEGIES:
+            raise ConfigError(
+                f"planner.assignment={self.assignment!r}; valid: {choices(ASSIGNMENT_STRATEGIES)}"
+            )
+        positive = ("cutoff", "horizon_dt", "accel_weight", "tau_min", "tau_max", "plan_tol_scale")
+        for name in positive:
+            if not getattr(self, name) > 0:
+                raise ConfigError(f"planner.{name} must be positive, got {getattr(self, name)}")
+        for name in ("horizon_steps", "reassign_period", "infeasible_patience", "solve_top"):
+            if int(getattr(self, name)) < 1:
+                raise ConfigError(f"planner.{name} must be at least 1, got {getattr(self, name)}")
+        for name in ("v_max", "a_max"):
+            vec = getattr(self, name)
+            if len(vec) != 4 or min(vec) <= 0:
+                raise ConfigError(f"planner.{name} must be 4 positive numbers, got {list(vec)}")
+
+
+ASSIGNMENT_STRATEGIES = ("model", "exhaustive")
 
 
 @dataclass

@@ -86,6 +86,8 @@ def test_task_path_and_multirun(tmp_path: Path) -> None:
         ("task=no_such_task", "unknown task; valid tasks:"),
         ("solver.waypoint.bogus=1", "has no parameter(s) bogus"),
         ("solver.waypoint.name=nope", "unknown waypoint plugin 'nope'; installed: "),
+        ("planner.assignment=magic", "planner.assignment='magic'; valid: exhaustive, model"),
+        ("planner.tau_min=-1", "planner.tau_min must be positive"),
     ],
 )
 def test_bad_input_exits_2_without_traceback(tmp_path: Path, override: str, fragment: str) -> None:
