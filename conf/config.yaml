@@ -2,7 +2,7 @@
 defaults:
   - env: kinematic
   - planner: goc_mpc
-  - solver/waypoint: slsqp
+  - solver/waypoint: sqp
   - solver/timing: varpro
   - solver/horizon: piqp
   - perception: ground_truth

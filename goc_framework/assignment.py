@@ -230,9 +230,9 @@ def _model_search(
         for start in (list(incumbent), model.greedy(incumbent, free)):
             a, c = model.local_search(start, free)
             pool[tuple(a)] = c
-    ranked = sorted((c, a) for a, c in pool.items() if np.isfinite(c))
+    ranked = sorted((c, a) for a, c in pool.items() if model.feasible(a))
     chosen = [a for _, a in ranked[: options.solve_top]]
-    if tuple(incumbent) not in chosen and np.isfinite(pool[tuple(incumbent)]):
+    if tuple(incumbent) not in chosen and model.feasible(incumbent):
         chosen.append(tuple(incumbent))
     cands = [c for a in chosen if (c := candidate(ctx, a))]
     for c in cands:

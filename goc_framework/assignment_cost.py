@@ -6,7 +6,7 @@ grasps at their keypoints, placements at their targets). An agent does its units
 the other (a unit being carried comes first, the rest by topological rank), so its path
 length is ``L_j = sum |p_next - p_prev|`` from its current position ``q0_j``. The model cost
 of an assignment is ``sum_j L_j + balance * max_j L_j`` [m] (the balance term stands for
-the makespan), and ``inf`` when an agent gets a unit outside its reach.
+the makespan); each unit given to an agent that cannot reach it adds ``UNREACHABLE``.
 """
 
 from __future__ import annotations
@@ -18,8 +18,9 @@ import numpy as np
 
 from goc_framework.graph import TaskGraph
 
-REACH_MARGIN = 0.02
-"""Slack on the reach check of the cost model [m] (the NLP decides exactly)."""
+UNREACHABLE = 1e3
+"""Model cost of giving an agent a unit outside its reach [m]: large but finite, so that
+local search can walk out of an infeasible start."""
 
 
 @dataclass(frozen=True)
@@ -91,7 +92,7 @@ class AssignmentCostModel:
         ok = np.ones(self.task.num_agents, dtype=bool)
         for j, a in enumerate(self.task.agents):
             if a.base is not None and a.reach is not None:
-                ok[j] = bool(np.all(np.linalg.norm(pts - a.base, axis=1) <= a.reach + REACH_MARGIN))
+                ok[j] = bool(np.all(np.linalg.norm(pts - a.base, axis=1) <= a.reach))
         return ok
 
     @property
@@ -100,15 +101,19 @@ class AssignmentCostModel:
         return sorted(self.units)
 
     def agent_length(self, j: int, ks: Sequence[int]) -> float:
-        """``L_j`` of agent ``j`` doing the units ``ks``; ``inf`` if one is out of reach."""
+        """``L_j`` of agent ``j`` doing the units ``ks`` (plus penalties for unreachable ones)."""
         units = sorted((self.units[k] for k in ks), key=lambda u: u.key)
         pos, total = self.q0[j], 0.0
         for u in units:
             if not u.reachable[j]:
-                return float("inf")
+                total += UNREACHABLE
             total += float(np.linalg.norm(u.first - pos)) + u.internal
             pos = u.last
         return total
+
+    def feasible(self, assign: Sequence[int]) -> bool:
+        """Whether every unit's agent can reach it."""
+        return all(u.reachable[assign[k]] for k, u in self.units.items())
 
     def lengths(self, assign: Sequence[int]) -> np.ndarray:
         """``(M,)`` path lengths ``L_j`` under ``assign``."""
@@ -165,7 +170,7 @@ class AssignmentCostModel:
         for k in free:
             a = assign[k]
             for j in range(m):
-                if j == a or not self.units[k].reachable[j]:
+                if j == a:
                     continue
                 trial = lengths.copy()
                 trial[a] = self.agent_length(a, sorted(per_agent[a] - {k}))
@@ -176,7 +181,7 @@ class AssignmentCostModel:
         for i, k1 in enumerate(free):
             for k2 in free[i + 1 :]:
                 a, b = assign[k1], assign[k2]
-                if a == b or not (self.units[k1].reachable[b] and self.units[k2].reachable[a]):
+                if a == b:
                     continue
                 trial = lengths.copy()
                 trial[a] = self.agent_length(a, sorted(per_agent[a] - {k1} | {k2}))

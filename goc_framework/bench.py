@@ -30,6 +30,7 @@ from goc_framework.task_file import load_task
 log = logging.getLogger(__name__)
 
 SLOTS = ("waypoint", "timing", "horizon")
+WAYPOINT = "sqp"
 
 
 @dataclass(frozen=True)
@@ -61,7 +62,7 @@ DEFAULT = ("block_stacking_3x2", "stacking_11x4", "stacking_15x4", "stacking_20x
 def make_planner(planner: str = "goc_mpc", **options: Any) -> Any:
     """A planner with the default backend of every slot."""
     solvers = {
-        "waypoint_solver": registry.create("waypoint", "slsqp"),
+        "waypoint_solver": registry.create("waypoint", WAYPOINT),
         "timing_solver": registry.create("timing", "varpro"),
         "horizon_solver": registry.create("horizon", "piqp"),
     }
