@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
+from functools import cached_property
 from typing import ClassVar, Literal
 
 import numpy as np
@@ -74,9 +75,9 @@ class Constraint(ABC):
     operands: tuple[Operand, ...] = ()
     tol: float = 0.0
 
-    @property
+    @cached_property
     def rows(self) -> int:
-        """Number of rows of ``phi``."""
+        """Number of rows of ``phi`` (computed once: constraints do not change shape)."""
         return int(self.value(np.zeros(self.size)).shape[0])
 
     @property
@@ -84,10 +85,15 @@ class Constraint(ABC):
         """Length of the stacked operand vector ``z``."""
         return sum(op.dim for op in self.operands)
 
+    @cached_property
+    def _slices(self) -> tuple[slice, ...]:
+        ends = np.cumsum([0] + [op.dim for op in self.operands])
+        return tuple(slice(int(a), int(b)) for a, b in zip(ends[:-1], ends[1:], strict=True))
+
     def split(self, z: np.ndarray) -> list[np.ndarray]:
-        """Split a stacked operand vector into its operands' values."""
-        cuts = np.cumsum([op.dim for op in self.operands])[:-1]
-        return np.split(np.asarray(z, dtype=float), cuts)
+        """Split a stacked operand vector into its operands' values (views)."""
+        z = np.asarray(z, dtype=float)
+        return [z[s] for s in self._slices]
 
     @abstractmethod
     def value(self, z: np.ndarray) -> np.ndarray:
