@@ -34,6 +34,7 @@ class Candidate:
     actors: dict[str, tuple[int, ...]]
     paths: AgentPaths
     problem: WaypointProblem
+    remaining: tuple[str, ...] = ()
     solution: WaypointSolution | None = None
 
     @property
@@ -91,7 +92,7 @@ def candidate(ctx: WaypointContext, assign: Sequence[int]) -> Candidate | None:
     problem = build_waypoint_problem(
         task, ctx.remaining, assign, paths, actors, ctx.q0, ctx.keypoints, ctx.offsets, ctx.options
     )
-    return Candidate(tuple(int(a) for a in assign), actors, paths, problem)
+    return Candidate(tuple(int(a) for a in assign), actors, paths, problem, tuple(ctx.remaining))
 
 
 def solve_candidate(

@@ -358,7 +358,7 @@ class GocMpc:
             if self.on_search is not None:
                 self.on_search(ctx, self.assign, self.warm, best)
         else:
-            best = candidate(ctx, self.assign)
+            best = self._reuse(ctx) or candidate(ctx, self.assign)
             if best is not None:
                 solve_candidate(best, self.waypoint_solver, self.warm)
                 rec.solves = 1
@@ -376,6 +376,18 @@ class GocMpc:
             key: best.problem.waypoint(best.solution.w, *key).copy() for key in best.problem.index
         }  # type: ignore[union-attr]
         return best
+
+    def _reuse(self, ctx: WaypointContext) -> Candidate | None:
+        """The previous cycle's candidate, refreshed in place, when its structure still holds.
+
+        The structure (``R``, the assignment, the grasp offsets) changes only at events,
+        which trigger a search; in between only ``q0`` and the keypoints change.
+        """
+        cand = self.cand
+        if cand is None or cand.assign != self.assign or cand.remaining != ctx.remaining:
+            return None
+        cand.problem.refresh(ctx.q0, ctx.keypoints)
+        return cand
 
     def _waypoint_failure(
         self, ctx: WaypointContext, obs: Observation, rec: CycleRecord

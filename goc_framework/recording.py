@@ -8,6 +8,7 @@ made.
 
 from __future__ import annotations
 
+import copy
 import gzip
 import pickle
 from pathlib import Path
@@ -70,7 +71,8 @@ class _Waypoint(WaypointSolver):
         self.inner, self.sink, self.name = inner, sink, inner.name
 
     def solve(self, problem: Any, w0: np.ndarray) -> WaypointSolution:
-        self.sink.append((problem, np.array(w0, copy=True)))
+        # a copy: the cycle refreshes a waypoint problem in place between events
+        self.sink.append((copy.deepcopy(problem), np.array(w0, copy=True)))
         return self.inner.solve(problem, w0)
 
 

@@ -94,3 +94,19 @@ def test_out_of_reach_object_has_no_feasible_assignment(ep) -> None:
     kps = dict(KPS, blue=np.array([3.0, 0.0, 0.02]))
     best, _ = search(context(keypoints=kps), ep.load()(), (0, 0, 0), None, SearchOptions())
     assert best is None
+
+
+def test_refresh_in_place_equals_a_fresh_build() -> None:
+    moved = {k: v + np.array([0.01, -0.02, 0.0]) for k, v in KPS.items()}
+    q0 = Q0 + np.array([0.03, 0.01, -0.02, 0.1])
+    old = candidate(context(), (0, 1, 0)).problem
+    old.refresh(q0, moved)
+    ctx = context(keypoints=moved)
+    ctx.q0 = q0
+    new = candidate(ctx, (0, 1, 0)).problem
+    rng = np.random.default_rng(3)
+    for _ in range(5):
+        w = new.w_guess + 0.05 * rng.normal(size=new.n)
+        assert old.objective(w) == pytest.approx(new.objective(w))
+        np.testing.assert_allclose(old.constraints(w), new.constraints(w))
+        np.testing.assert_allclose(old.jacobian(w), new.jacobian(w))

@@ -85,6 +85,18 @@ class WaypointProblem:
     scale: np.ndarray
     delta: float
     w_guess: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    observed: list[tuple[OperandMap, str]] = field(default_factory=list)
+
+    def refresh(self, q0: np.ndarray, keypoints: Mapping[str, np.ndarray]) -> None:
+        """Update the numbers a new observation changes, in place (same structure).
+
+        ``q0`` and the observed keypoint positions are the only data of the problem that
+        change while ``R``, the assignment and the grasp offsets stay the same; the
+        heuristic point ``w_guess`` keeps the values of the build.
+        """
+        self.q0[...] = q0
+        for mp, k in self.observed:
+            mp.c[...] = keypoints[k]
 
     @property
     def n(self) -> int:
@@ -235,7 +247,7 @@ def build_waypoint_problem(
     prob = WaypointProblem(
         assign=tuple(int(a) for a in assign),
         paths=paths,
-        q0=np.asarray(q0, dtype=float),
+        q0=np.array(q0, dtype=float),
         index=index,
         terms=terms,
         lower=lower,
@@ -244,6 +256,7 @@ def build_waypoint_problem(
         delta=opts.delta,
     )
     prob.w_guess = _heuristic_guess(task, prob, model, actors)
+    prob.observed = model.observed
     return prob
 
 
@@ -264,6 +277,7 @@ class _KeypointModel:
         self.index = index
         self.keypoints = keypoints
         self.carried: dict[str, dict[str, int]] = {}
+        self.observed: list[tuple[OperandMap, str]] = []
         self.offset: dict[str, np.ndarray] = {}
         grasp_offsets = _grasp_offsets(task)
         for e in task.edges:
@@ -283,7 +297,9 @@ class _KeypointModel:
         if before:
             u = max(before, key=self.task.rank.__getitem__)
             return OperandMap(at[u], POINT_DIM, self.offset[k])
-        return OperandMap(-1, POINT_DIM, np.asarray(self.keypoints[k], dtype=float))
+        mp = OperandMap(-1, POINT_DIM, np.array(self.keypoints[k], dtype=float))
+        self.observed.append((mp, k))
+        return mp
 
 
 def _grasp_offsets(task: TaskGraph) -> dict[str, np.ndarray]:
