@@ -10,6 +10,7 @@ the constraint's Jacobian ``d phi / d z`` with the affine map from its decision 
 
 from __future__ import annotations
 
+import itertools
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from functools import cached_property
@@ -88,7 +89,7 @@ class Constraint(ABC):
     @cached_property
     def _slices(self) -> tuple[slice, ...]:
         ends = np.cumsum([0] + [op.dim for op in self.operands])
-        return tuple(slice(int(a), int(b)) for a, b in zip(ends[:-1], ends[1:], strict=True))
+        return tuple(slice(int(a), int(b)) for a, b in itertools.pairwise(ends))
 
     def split(self, z: np.ndarray) -> list[np.ndarray]:
         """Split a stacked operand vector into its operands' values (views)."""
