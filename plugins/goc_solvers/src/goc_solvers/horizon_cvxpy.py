@@ -21,7 +21,6 @@ reuses cvxpy's cached canonicalisation.
 from __future__ import annotations
 
 import logging
-import time
 from dataclasses import dataclass
 from typing import Any
 
@@ -29,17 +28,12 @@ import numpy as np
 import scipy.sparse as sp
 
 from goc_framework.errors import ConfigError, PluginError, choices
-from goc_framework.problems.horizon import (
-    HorizonProblem,
-    HorizonQPStructure,
-    HorizonQPValues,
-    RowSelection,
-    fallback_trajectory,
-    horizon_qp_structure,
-    horizon_qp_values,
-    positions_velocities,
+from goc_framework.problems.horizon import HorizonQPStructure, HorizonQPValues, RowSelection
+from goc_solvers.horizon_base import (
+    CachedHorizonSolver,
+    NativeOutcome,
+    SignedRowLayout,
 )
-from goc_framework.slots import HorizonSolution, HorizonSolver
 
 logger = logging.getLogger(__name__)
 
@@ -63,63 +57,6 @@ def _import_cvxpy() -> Any:
     except ImportError as error:
         raise PluginError(MISSING_CVXPY) from error
     return cvxpy
-
-
-@dataclass(frozen=True)
-class _RowLayout:
-    """Which neutral rows become cvxpy constraints, for one structure and finiteness pattern.
-
-    Attributes:
-        key: Structure key plus the finiteness masks of ``l`` and ``u``.
-        eq_rows: Rows kept as equalities ``C w == l``.
-        up_rows: Rows with a finite upper bound, ``C w <= u``.
-        lo_rows: Rows with a finite lower bound, ``-C w <= -l``.
-        selection: The pattern of ``diag(sign) C[eq, up, lo]``.
-    """
-
-    key: tuple[Any, ...]
-    eq_rows: np.ndarray
-    up_rows: np.ndarray
-    lo_rows: np.ndarray
-    selection: RowSelection
-
-    @classmethod
-    def build(cls, structure: HorizonQPStructure, values: HorizonQPValues) -> _RowLayout:
-        """The layout of ``values``' finiteness pattern."""
-        is_eq = np.zeros(structure.num_rows, dtype=bool)
-        is_eq[structure.eq_rows] = True
-        up_rows = np.flatnonzero(~is_eq & np.isfinite(values.u))
-        lo_rows = np.flatnonzero(~is_eq & np.isfinite(values.l))
-        rows = np.concatenate([structure.eq_rows, up_rows, lo_rows])
-        num_plus = structure.eq_rows.size + up_rows.size
-        sign = np.concatenate([np.ones(num_plus), -np.ones(lo_rows.size)])
-        return cls(
-            key=_layout_key(structure, values),
-            eq_rows=np.asarray(structure.eq_rows, dtype=np.intp),
-            up_rows=up_rows,
-            lo_rows=lo_rows,
-            selection=structure.select_rows(rows, sign),
-        )
-
-    @property
-    def num_eq(self) -> int:
-        """Rows of ``A_eq``."""
-        return int(self.eq_rows.size)
-
-    def b(self, values: HorizonQPValues) -> np.ndarray:
-        """``(b_eq, b_in)`` stacked, for this cycle."""
-        return np.concatenate(
-            [values.l[self.eq_rows], values.u[self.up_rows], -values.l[self.lo_rows]]
-        )
-
-
-def _layout_key(structure: HorizonQPStructure, values: HorizonQPValues) -> tuple[Any, ...]:
-    """Structure key plus which row bounds are finite (both decide the constraint rows)."""
-    return (
-        structure.key,
-        np.packbits(np.isfinite(values.l)).tobytes(),
-        np.packbits(np.isfinite(values.u)).tobytes(),
-    )
 
 
 def _gather_scatter(selection: RowSelection) -> tuple[sp.csr_matrix, sp.csr_matrix]:
@@ -152,7 +89,7 @@ def _symmetric(structure: HorizonQPStructure, p_data: np.ndarray) -> sp.csc_matr
 class _Native:
     """One cvxpy problem, the constant ``P`` data it was built with, and its parameters."""
 
-    layout: _RowLayout
+    layout: SignedRowLayout
     p_data: np.ndarray
     problem: Any
     w: Any
@@ -162,8 +99,13 @@ class _Native:
     b_in: Any
 
 
-class CvxpyHorizonSolver(HorizonSolver):
+class CvxpyHorizonSolver(CachedHorizonSolver[_Native]):
     """The horizon QP through cvxpy, as a parametrised (DPP) problem re-solved every cycle.
+
+    A solve succeeds only for cvxpy's status ``optimal`` (``optimal_inaccurate``,
+    infeasibility, limits and solver errors give ``success=False`` with the reference
+    clipped to the bounds). ``info`` holds ``iterations``, ``status``, ``solve_time_s`` (the
+    whole call), ``setup`` (whether the cvxpy problem was built) and ``solver``.
 
     Args:
         solver: Any installed cvxpy solver name (``cvxpy.installed_solvers()``), e.g.
@@ -182,6 +124,10 @@ class CvxpyHorizonSolver(HorizonSolver):
     """
 
     name = "cvxpy"
+    _logger = logger
+    # The parametrised problem holds no state of a solve that ended with a failure status:
+    # keep it (an exception still drops it).
+    _reset_after_failed_status = False
 
     def __init__(
         self,
@@ -190,6 +136,7 @@ class CvxpyHorizonSolver(HorizonSolver):
         verbose: bool = False,
         solver_options: dict[str, Any] | None = None,
     ) -> None:
+        super().__init__()
         self._cp: Any = _import_cvxpy()
         installed = list(self._cp.installed_solvers())
         if not isinstance(solver, str) or solver.upper() not in installed:
@@ -212,77 +159,31 @@ class CvxpyHorizonSolver(HorizonSolver):
         self.warm_start = bool(warm_start)
         self.verbose = bool(verbose)
         self.solver_options: dict[str, Any] = dict(solver_options or {})
-        self._native: _Native | None = None
 
-    def reset(self) -> None:
-        """Drop the cached cvxpy problem (the next solve builds it afresh)."""
-        self._native = None
-
-    def solve(self, problem: HorizonProblem) -> HorizonSolution:
-        """Set this cycle's parameter values and solve, rebuilding only on a new pattern.
-
-        Args:
-            problem: The horizon problem.
-
-        Returns:
-            The solution; ``success`` only for cvxpy's status ``optimal``
-            (``optimal_inaccurate``, infeasibility, limits and solver errors give
-            ``success=False`` with the reference clipped to the bounds). ``info`` holds
-            ``iterations``, ``status``, ``solve_time_s`` (the whole call), ``setup``
-            (whether the cvxpy problem was built) and ``solver``.
-        """
-        start = time.perf_counter()
-        structure = horizon_qp_structure(problem.structure_key)
-        values = horizon_qp_values(problem, structure)
-        if not values.is_finite():
-            return self._failure(problem, "non-finite problem data", start, setup=False)
-        native = self._native
-        setup = (
-            native is None
-            or native.layout.key != _layout_key(structure, values)
-            or not np.array_equal(native.p_data, values.p_data)
+    def _needs_setup(
+        self, native: _Native, structure: HorizonQPStructure, values: HorizonQPValues
+    ) -> bool:
+        return super()._needs_setup(native, structure, values) or not np.array_equal(
+            native.p_data, values.p_data
         )
-        cp = self._cp
-        try:
-            if native is None or setup:
-                native = self._build(structure, values)
-            _set_parameters(native, values)
-            native.problem.solve(
-                solver=self.solver,
-                warm_start=self.warm_start,
-                verbose=self.verbose,
-                **self.solver_options,
-            )
-        except (cp.error.SolverError, ValueError, ArithmeticError, RuntimeError) as error:
-            self.reset()
-            return self._failure(problem, f"cvxpy error: {error}", start, setup=setup)
-        status = str(native.problem.status)
-        stats = native.problem.solver_stats
-        iterations = getattr(stats, "num_iters", None)
-        info: dict[str, Any] = {
-            "iterations": int(iterations) if iterations is not None else 0,
-            "status": status,
-            "solve_time_s": time.perf_counter() - start,
-            "setup": setup,
-            "solver": self.solver,
-        }
-        w = native.w.value
-        if status != cp.OPTIMAL or w is None or not np.all(np.isfinite(w)):
-            # The parametrised problem holds no state of the failed solve: keep it.
-            return self._failure(problem, status, start, setup=setup, info=info)
-        positions, velocities = positions_velocities(problem, np.asarray(w, dtype=float))
-        objective = float(native.problem.value) + values.offset
-        return HorizonSolution(True, positions, velocities, objective, info)
 
-    def _build(self, structure: HorizonQPStructure, values: HorizonQPValues) -> _Native:
-        """Build the parametrised cvxpy problem for one layout and one ``P``."""
+    def _errors(self) -> tuple[type[BaseException], ...]:
+        return (self._cp.error.SolverError, ValueError, ArithmeticError, RuntimeError)
+
+    def _label(self) -> str:
+        return f"cvxpy ({self.solver})"
+
+    def _extra_info(self) -> dict[str, Any]:
+        return {"solver": self.solver}
+
+    def _setup(self, structure: HorizonQPStructure, values: HorizonQPValues) -> _Native:
+        """Build the parametrised cvxpy problem for one layout and one ``P``, set to ``values``."""
         logger.debug("cvxpy horizon build for structure %s", structure.key)
-        self._native = None
         cp = self._cp
-        layout = _RowLayout.build(structure, values)
+        layout = SignedRowLayout.build(structure, values)
         n = structure.num_vars
         gather, scatter = _gather_scatter(layout.selection)
-        num_eq, num_in = layout.num_eq, layout.selection.shape[0] - layout.num_eq
+        num_eq, num_in = layout.num_eq, layout.num_ineq
         w = cp.Variable(n, name="w")
         q = cp.Parameter(n, name="q")
         a = cp.Parameter(layout.selection.indices.size, name="a")
@@ -307,38 +208,32 @@ class CvxpyHorizonSolver(HorizonSolver):
             b_eq=b_eq,
             b_in=b_in,
         )
-        self._native = native
+        self._update(native, values)
         return native
 
-    def _failure(
-        self,
-        problem: HorizonProblem,
-        reason: str,
-        start: float,
-        *,
-        setup: bool,
-        info: dict[str, Any] | None = None,
-    ) -> HorizonSolution:
-        logger.warning("cvxpy (%s) horizon solve failed: %s", self.solver, reason)
-        positions, velocities = fallback_trajectory(problem)
-        details: dict[str, Any] = {
-            "iterations": 0,
-            "status": reason,
-            "setup": setup,
-            "solver": self.solver,
-        }
-        details.update(info or {})
-        details["solve_time_s"] = time.perf_counter() - start
-        return HorizonSolution(False, positions, velocities, float("nan"), details)
+    def _update(self, native: _Native, values: HorizonQPValues) -> None:
+        """Write this cycle's numbers into the problem's parameters."""
+        layout = native.layout
+        native.q.value = values.q
+        native.a.value = layout.selection.data(values.c_data)
+        b = layout.b(values)
+        if native.b_eq is not None:
+            native.b_eq.value = b[: layout.num_eq]
+        if native.b_in is not None:
+            native.b_in.value = b[layout.num_eq :]
 
-
-def _set_parameters(native: _Native, values: HorizonQPValues) -> None:
-    """Write this cycle's numbers into the problem's parameters."""
-    layout = native.layout
-    native.q.value = values.q
-    native.a.value = layout.selection.data(values.c_data)
-    b = layout.b(values)
-    if native.b_eq is not None:
-        native.b_eq.value = b[: layout.num_eq]
-    if native.b_in is not None:
-        native.b_in.value = b[layout.num_eq :]
+    def _solve_native(self, native: _Native) -> NativeOutcome:
+        native.problem.solve(
+            solver=self.solver,
+            warm_start=self.warm_start,
+            verbose=self.verbose,
+            **self.solver_options,
+        )
+        status = str(native.problem.status)
+        iterations = getattr(native.problem.solver_stats, "num_iters", None)
+        iterations = int(iterations) if iterations is not None else 0
+        w = native.w.value
+        if status != self._cp.OPTIMAL or w is None or not np.all(np.isfinite(w)):
+            return NativeOutcome(False, status, iterations)
+        x = np.asarray(w, dtype=float)
+        return NativeOutcome(True, status, iterations, x, float(native.problem.value))

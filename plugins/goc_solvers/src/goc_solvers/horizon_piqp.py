@@ -11,7 +11,6 @@ cycle only writes new numbers into the cached sparse matrices and vectors and ca
 from __future__ import annotations
 
 import logging
-import time
 from dataclasses import dataclass
 from typing import Any
 
@@ -19,17 +18,8 @@ import numpy as np
 import piqp
 import scipy.sparse as sp
 
-from goc_framework.problems.horizon import (
-    HorizonProblem,
-    HorizonQPStructure,
-    HorizonQPValues,
-    RowSelection,
-    fallback_trajectory,
-    horizon_qp_structure,
-    horizon_qp_values,
-    positions_velocities,
-)
-from goc_framework.slots import HorizonSolution, HorizonSolver
+from goc_framework.problems.horizon import HorizonQPStructure, HorizonQPValues, RowSelection
+from goc_solvers.horizon_base import CachedHorizonSolver, NativeOutcome
 
 logger = logging.getLogger(__name__)
 
@@ -94,7 +84,7 @@ class _Native:
     a: sp.csc_matrix | None
 
 
-class PiqpHorizonSolver(HorizonSolver):
+class PiqpHorizonSolver(CachedHorizonSolver[_Native]):
     """The horizon QP with ``piqp.SparseSolver``: setup once per structure, then update.
 
     Args:
@@ -105,6 +95,7 @@ class PiqpHorizonSolver(HorizonSolver):
     """
 
     name = "piqp"
+    _logger = logger
 
     def __init__(
         self,
@@ -113,58 +104,19 @@ class PiqpHorizonSolver(HorizonSolver):
         max_iter: int = 200,
         verbose: bool = False,
     ) -> None:
+        super().__init__()
         self.eps_abs = float(eps_abs)
         self.eps_rel = float(eps_rel)
         self.max_iter = int(max_iter)
         self.verbose = bool(verbose)
-        self._native: _Native | None = None
 
-    def reset(self) -> None:
-        """Drop the cached native solver (the next solve sets it up afresh)."""
-        self._native = None
-
-    def solve(self, problem: HorizonProblem) -> HorizonSolution:
-        """Solve, updating the cached solver in place when the structure is unchanged.
-
-        Args:
-            problem: The horizon problem.
-
-        Returns:
-            The solution; ``success=False`` (reference clipped to the bounds) on failure.
-        """
-        start = time.perf_counter()
-        structure = horizon_qp_structure(problem.structure_key)
-        values = horizon_qp_values(problem, structure)
-        if not values.is_finite():
-            return self._failure(problem, "non-finite problem data", start, setup=False)
-        native = self._native
-        setup = native is None or native.layout.key != _layout_key(structure, values)
-        try:
-            if native is None or setup:
-                native = self._setup(structure, values)
-            else:
-                _update(native, values)
-            status = native.solver.solve()
-        except (RuntimeError, ValueError) as error:
-            self.reset()
-            return self._failure(problem, f"piqp error: {error}", start, setup=setup)
-        result = native.solver.result
-        info = {
-            "iterations": int(result.info.iter),
-            "status": status.name,
-            "solve_time_s": time.perf_counter() - start,
-            "setup": setup,
-        }
-        if status != piqp.PIQP_SOLVED:
-            self.reset()
-            return self._failure(problem, status.name, start, setup=setup, info=info)
-        positions, velocities = positions_velocities(problem, np.array(result.x))
-        objective = float(result.info.primal_obj) + values.offset
-        return HorizonSolution(True, positions, velocities, objective, info)
+    def _layout_key(
+        self, structure: HorizonQPStructure, values: HorizonQPValues
+    ) -> tuple[Any, ...]:
+        return _layout_key(structure, values)
 
     def _setup(self, structure: HorizonQPStructure, values: HorizonQPValues) -> _Native:
         logger.debug("piqp horizon setup for structure %s", structure.key)
-        self._native = None
         layout = _PiqpLayout.build(structure, values)
         has_eq = layout.eq.rows.size > 0
         native = _Native(
@@ -191,45 +143,36 @@ class PiqpHorizonSolver(HorizonSolver):
             x_l,
             x_u,
         )
-        self._native = native
         return native
 
-    def _failure(
-        self,
-        problem: HorizonProblem,
-        reason: str,
-        start: float,
-        *,
-        setup: bool,
-        info: dict[str, Any] | None = None,
-    ) -> HorizonSolution:
-        logger.warning("piqp horizon solve failed: %s", reason)
-        positions, velocities = fallback_trajectory(problem)
-        details = {"iterations": 0, "status": reason, "setup": setup}
-        details.update(info or {})
-        details["solve_time_s"] = time.perf_counter() - start
-        return HorizonSolution(False, positions, velocities, float("nan"), details)
+    def _update(self, native: _Native, values: HorizonQPValues) -> None:
+        """Write this cycle's numbers into the cached matrices and ``SparseSolver.update``."""
+        layout = native.layout
+        changed: dict[str, Any] = {}
+        if not np.array_equal(native.p.data, values.p_data):
+            native.p.data[:] = values.p_data
+            changed["P"] = native.p
+        native.g.data[:] = layout.ineq.data(values.c_data)
+        if native.a is not None:
+            native.a.data[:] = layout.eq.data(values.c_data)
+            changed["A"] = native.a
+            changed["b"] = values.l[layout.eq.rows]
+        x_l, x_u = layout.bounds(values)
+        native.solver.update(
+            c=values.q,
+            G=native.g,
+            h_l=values.l[layout.ineq.rows],
+            h_u=values.u[layout.ineq.rows],
+            x_l=x_l,
+            x_u=x_u,
+            **changed,
+        )
 
-
-def _update(native: _Native, values: HorizonQPValues) -> None:
-    """Write this cycle's numbers into the cached matrices and ``SparseSolver.update``."""
-    layout = native.layout
-    changed: dict[str, Any] = {}
-    if not np.array_equal(native.p.data, values.p_data):
-        native.p.data[:] = values.p_data
-        changed["P"] = native.p
-    native.g.data[:] = layout.ineq.data(values.c_data)
-    if native.a is not None:
-        native.a.data[:] = layout.eq.data(values.c_data)
-        changed["A"] = native.a
-        changed["b"] = values.l[layout.eq.rows]
-    x_l, x_u = layout.bounds(values)
-    native.solver.update(
-        c=values.q,
-        G=native.g,
-        h_l=values.l[layout.ineq.rows],
-        h_u=values.u[layout.ineq.rows],
-        x_l=x_l,
-        x_u=x_u,
-        **changed,
-    )
+    def _solve_native(self, native: _Native) -> NativeOutcome:
+        status = native.solver.solve()
+        result = native.solver.result
+        iterations = int(result.info.iter)
+        if status != piqp.PIQP_SOLVED:
+            return NativeOutcome(False, status.name, iterations)
+        x = np.array(result.x)
+        return NativeOutcome(True, status.name, iterations, x, float(result.info.primal_obj))

@@ -52,6 +52,12 @@ from goc_framework.problems.timing import (
     unstack_taus,
 )
 from goc_framework.slots import TimingSolution, TimingSolver
+from goc_solvers._timing_common import (
+    empty_solution,
+    fallback_solution,
+    joint_value,
+    warm_guess,
+)
 
 __all__ = ["MISSING_CVXPY", "SqpTimingSolver"]
 
@@ -288,11 +294,6 @@ class _Local:
     convexified: bool
 
 
-def _joint_value(model: TimingModel, tau: np.ndarray, vel: np.ndarray) -> float:
-    """``J(tau, V)`` for stacked taus and node velocities ``(n_nodes, d)``."""
-    return float(np.sum(tau) + np.sum(model.acceleration_costs(tau, vel)))
-
-
 def _flipped(mat: np.ndarray) -> tuple[np.ndarray, bool]:
     """``mat`` with its eigenvalues replaced by ``max(|lambda|, floor)``; whether any changed.
 
@@ -369,7 +370,7 @@ def _local(
     big_a = model.length_sq
     big_b = np.sum(dx * (va + vb) * w, axis=1)
     big_q = 4.0 * ((va * va + va * vb + vb * vb) @ w)
-    value = _joint_value(model, tau, vel)
+    value = joint_value(model, tau, vel)
     g_tau = 1.0 - 36.0 * big_a * inv3 * inv + 24.0 * big_b * inv3 - big_q * inv2
     h_tt = 144.0 * big_a * inv3 * inv2 - 72.0 * big_b * inv3 * inv + 2.0 * big_q * inv3
     # Unweighted first and mixed derivatives per segment and axis.
@@ -537,17 +538,6 @@ class SqpTimingSolver(TimingSolver):
     # -- starts ---------------------------------------------------------------------------
 
     @staticmethod
-    def _warm_guess(problem: TimingProblem) -> np.ndarray | None:
-        """The stacked ``tau_init`` when it has the right shapes and is finite."""
-        init = problem.tau_init
-        if init is None or len(init) != problem.num_agents:
-            return None
-        if not all(t.shape == (n_j,) for t, n_j in zip(init, problem.sizes, strict=True)):
-            return None
-        x = np.concatenate([*init, np.zeros(0)])
-        return x if np.all(np.isfinite(x)) else None
-
-    @staticmethod
     def _cold_guesses(problem: TimingProblem, model: TimingModel) -> list[np.ndarray]:
         """One start, or two when some agent's first segment has two basins.
 
@@ -629,42 +619,19 @@ class SqpTimingSolver(TimingSolver):
     def _fallback(
         self, problem: TimingProblem, best: dict[str, Any], reason: str
     ) -> TimingSolution:
-        """A ``success=False`` solution at the best point recorded so far."""
-        model = problem.model
-        x = best.get("x")
-        if x is None or not np.all(np.isfinite(x)) or not np.all(x > 0.0):
-            x = np.full(model.n, problem.tau_min)
-        try:
-            vel = model.velocities(x)
-            objective = _joint_value(model, x, vel)
-        except (ArithmeticError, ValueError, np.linalg.LinAlgError):
-            vel = model.fixed_values.copy()
-            objective = float("nan")
-        return TimingSolution(
-            success=False,
-            taus=unstack_taus(problem, x),
-            velocities=model.split_velocities(vel),
-            objective=objective,
-            iterations=int(best.get("iterations", 0)),
-            info={**best.get("info", {}), "reason": reason},
-        )
+        """A ``success=False`` solution at the best point recorded so far (taus ``> 0``)."""
+        return fallback_solution(problem, best, reason, require_positive=True)
 
     def _solve(self, problem: TimingProblem, best: dict[str, Any]) -> TimingSolution:
         """The solve proper (may raise on numerical trouble; :meth:`solve` catches)."""
         model = problem.model
         if model.n == 0:
-            return TimingSolution(
-                success=True,
-                taus=unstack_taus(problem, np.zeros(0)),
-                velocities=model.split_velocities(model.velocities(np.zeros(0))),
-                objective=0.0,
-                info={"warm": False, "qp_solves": 0},
-            )
+            return empty_solution(problem, {"warm": False, "qp_solves": 0})
         if not (np.all(np.isfinite(model.dx)) and np.all(np.isfinite(model.fixed_values))):
             logger.warning("timing problem has non-finite points or velocities")
             return self._fallback(problem, best, "non-finite input")
         struct = self._structure(problem)
-        warm_x = self._warm_guess(problem)
+        warm_x = warm_guess(problem)
         guesses = [warm_x] if warm_x is not None else self._cold_guesses(problem, model)
         best["x"] = np.clip(guesses[0], problem.tau_min, problem.tau_max)
         found: tuple[float, np.ndarray, dict[str, Any]] | None = None
@@ -708,7 +675,7 @@ class SqpTimingSolver(TimingSolver):
             success=True,
             taus=unstack_taus(problem, x),
             velocities=model.split_velocities(vel),
-            objective=_joint_value(model, x, vel),
+            objective=joint_value(model, x, vel),
             iterations=iterations,
             info=info,
         )
@@ -795,7 +762,7 @@ class SqpTimingSolver(TimingSolver):
             for _ in range(self.max_line_search):
                 x_new = x + alpha * d_tau
                 trial_v[np.ix_(free, axes)] = cur_v + alpha * d_vel
-                f_new = _joint_value(model, x_new, trial_v)
+                f_new = joint_value(model, x_new, trial_v)
                 if np.isfinite(f_new) and f_new <= local.value + 1e-4 * alpha * min(slope, 0.0) + (
                     f_tol
                 ):

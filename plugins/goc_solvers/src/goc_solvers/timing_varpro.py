@@ -39,6 +39,12 @@ from goc_framework.problems.timing import (
     unstack_taus,
 )
 from goc_framework.slots import TimingSolution, TimingSolver
+from goc_solvers._timing_common import (
+    empty_solution,
+    fallback_solution,
+    joint_value,
+    warm_guess,
+)
 
 __all__ = ["VarProTimingSolver"]
 
@@ -220,17 +226,6 @@ class VarProTimingSolver(TimingSolver):
         )
 
     @staticmethod
-    def _warm_guess(problem: TimingProblem) -> np.ndarray | None:
-        """The stacked ``tau_init`` when it has the right shapes and is finite, else ``None``."""
-        init = problem.tau_init
-        if init is None or len(init) != problem.num_agents:
-            return None
-        if not all(t.shape == (n_j,) for t, n_j in zip(init, problem.sizes, strict=True)):
-            return None
-        x = np.concatenate([*init, np.zeros(0)])
-        return x if np.all(np.isfinite(x)) else None
-
-    @staticmethod
     def _cold_guesses(problem: TimingProblem, model: TimingModel) -> list[np.ndarray]:
         """One or two heuristic starts.
 
@@ -306,44 +301,20 @@ class VarProTimingSolver(TimingSolver):
         self, problem: TimingProblem, best: dict[str, Any], reason: str
     ) -> TimingSolution:
         """A ``success=False`` solution at the best point recorded so far."""
-        model = problem.model
-        x = best.get("x")
-        if x is None or not np.all(np.isfinite(x)):
-            x = np.full(model.n, problem.tau_min)
-        try:
-            vel = model.velocities(x)
-            objective = float(np.sum(x) + np.sum(model.acceleration_costs(x, vel)))
-        except (ArithmeticError, ValueError, np.linalg.LinAlgError):
-            vel = model.fixed_values.copy()
-            objective = float("nan")
-        info = {**best.get("info", {}), "reason": reason}
-        return TimingSolution(
-            success=False,
-            taus=unstack_taus(problem, x),
-            velocities=model.split_velocities(vel),
-            objective=objective,
-            iterations=int(best.get("iterations", 0)),
-            info=info,
-        )
+        return fallback_solution(problem, best, reason)
 
     def _solve(self, problem: TimingProblem, best: dict[str, Any]) -> TimingSolution:
         """The solve proper (may raise on numerical trouble; :meth:`solve` catches)."""
         model = problem.model
         n = model.n
         if n == 0:
-            return TimingSolution(
-                success=True,
-                taus=unstack_taus(problem, np.zeros(0)),
-                velocities=model.split_velocities(model.velocities(np.zeros(0))),
-                objective=0.0,
-                info={"warm": False, "active": 0},
-            )
+            return empty_solution(problem, {"warm": False, "active": 0})
         if not (np.all(np.isfinite(model.dx)) and np.all(np.isfinite(model.fixed_values))):
             logger.warning("timing problem has non-finite points or velocities")
             return self._fallback(problem, best, "non-finite input")
         struct = self._structure(problem)
         h = self._rhs(problem, struct)
-        warm_x = self._warm_guess(problem)
+        warm_x = warm_guess(problem)
         warm = warm_x is not None
         guesses = [warm_x] if warm_x is not None else self._cold_guesses(problem, model)
         best["x"] = np.clip(guesses[0], problem.tau_min, problem.tau_max)
@@ -376,7 +347,7 @@ class VarProTimingSolver(TimingSolver):
             success=True,
             taus=unstack_taus(problem, x),
             velocities=model.split_velocities(vel),
-            objective=float(np.sum(x) + np.sum(model.acceleration_costs(x, vel))),
+            objective=joint_value(model, x, vel),
             iterations=iterations,
             info=info,
         )
