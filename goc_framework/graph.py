@@ -170,12 +170,6 @@ class TaskGraph:
         rem = set(remaining)
         return [e for e in self.edges if e.source in rem and e.target in rem]
 
-    def sources(self, remaining: Iterable[str]) -> list[str]:
-        """``V_next``: remaining nodes with no remaining predecessor, in topological order."""
-        rem = set(remaining)
-        blocked = {e.target for e in self.edges if e.source in rem and e.target in rem}
-        return [v for v in self.order if v in rem and v not in blocked]
-
 
 def topological_order(nodes: Sequence[str], edges: Iterable[tuple[str, str]]) -> tuple[str, ...]:
     """Breadth-first topological order (Kahn's algorithm with a FIFO queue).
