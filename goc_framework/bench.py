@@ -46,6 +46,7 @@ SCENARIOS = {
     s.name: s
     for s in [
         Scenario("block_stacking_3x2", "block_stacking", 60.0),
+        Scenario("pick_and_pour", "pick_and_pour", 60.0),
         *(
             Scenario(f"stacking_{n}x{m}", f"multi_stacking_{n}x{m}")
             for m in (2, 3, 4)
@@ -56,7 +57,7 @@ SCENARIOS = {
     ]
 }
 """Every scenario; the scalability cells of the paper's Table IV and two beyond."""
-DEFAULT = ("block_stacking_3x2", "stacking_11x4", "stacking_15x4", "stacking_20x6")
+DEFAULT = ("block_stacking_3x2", "pick_and_pour", "stacking_11x4", "stacking_15x4", "stacking_20x6")
 
 
 def make_planner(planner: str = "goc_mpc", **options: Any) -> Any:

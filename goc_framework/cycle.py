@@ -331,8 +331,8 @@ class GocMpc:
     def _record_grasp(self, v: str, obs: Observation) -> None:
         """Remember ``r_k = p_k - q_p`` for the keypoints carried out of a completed grasp."""
         for e in self.task.edges:
-            if e.source == v:
-                holder = self.task.actors_of(self.task.nodes[v], self.assign)[0]
+            if e.source == v and e.held_keypoints:
+                holder = self.task.holder(e, self.assign)
                 for k in e.held_keypoints:
                     self.offsets[k] = np.asarray(obs.keypoints[k], float) - obs.q[holder][:3]
 
@@ -564,7 +564,7 @@ class GocMpc:
         closed = np.zeros(self.task.num_agents, dtype=bool)
         for e in self.task.cut_edges(self.remaining):
             if e.held_keypoints:
-                closed[self.task.actors_of(self.task.nodes[e.source], self.assign)[0]] = True
+                closed[self.task.holder(e, self.assign)] = True
         return closed
 
     def _hold_command(self, obs: Observation) -> Command:

@@ -160,6 +160,20 @@ class TaskGraph:
         """Rows of ``A`` (subtask indices) that decide who acts at ``node``."""
         return tuple(self.subtask_index[r.name] for r in node.actors if r.kind == "subtask")
 
+    def hold_actor(self, edge: Edge) -> int:
+        """Position, among the *target* node's actors, of whoever carries along ``edge``.
+
+        The carrier is the actor of the source that the edge's ``hold`` names (its
+        ``actor_index``), which the task file checks also acts at the target.
+        """
+        hold = next(c for c in edge.constraints if isinstance(c, Hold))
+        ref = self.nodes[edge.source].actors[hold.actor_index]
+        return self.nodes[edge.target].actors.index(ref)
+
+    def holder(self, edge: Edge, assign: Sequence[int]) -> int:
+        """The agent that carries the keypoints of a ``hold`` edge under ``assign``."""
+        return self.actors_of(self.nodes[edge.target], assign)[self.hold_actor(edge)]
+
     def cut_edges(self, remaining: Iterable[str]) -> list[Edge]:
         """``E ∩ ((V - R) x R)``: edges from a completed node into a remaining one."""
         rem = set(remaining)

@@ -19,6 +19,7 @@ releases an object (where an object comes to rest).
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
@@ -372,12 +373,21 @@ def _parse_edges(ctx: _Ctx, raw: Any, nodes: dict[str, Node], names: _Names) -> 
             _parse_constraint(ctx, f"{entry}.constraints[{k}]", c, names, actors, where="edge")
             for k, c in enumerate(raw_cons)
         )
-        if any(isinstance(c, Hold) for c in cons) and nodes[a].actors[0] not in nodes[b].actors:
-            raise ctx.fail(
-                entry, "a `hold` edge must join nodes with the same actor (subtask or agent)"
-            )
+        cons = tuple(_hold_actor(ctx, entry, c, nodes[a], nodes[b]) for c in cons)
         edges.append(Edge(a, b, cons))
     return edges
+
+
+def _hold_actor(ctx: _Ctx, entry: str, c: Constraint, source: Node, target: Node) -> Constraint:
+    """Bind a ``hold`` to the first actor of the source that also acts at the target."""
+    if not isinstance(c, Hold):
+        return c
+    shared = [i for i, r in enumerate(source.actors) if r in target.actors]
+    if not shared:
+        raise ctx.fail(
+            entry, "a `hold` edge must join nodes that share an actor (subtask or agent)"
+        )
+    return dataclasses.replace(c, actor_index=shared[0])
 
 
 def _parse_goal(

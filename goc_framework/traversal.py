@@ -127,7 +127,7 @@ def hold_intervals(
         last = e.target
         while last in nxt:
             last = nxt[last]
-        out.append(HoldInterval(actors[e.target][0], first, last, ongoing))
+        out.append(HoldInterval(actors[e.target][task.hold_actor(e)], first, last, ongoing))
     return out
 
 

@@ -144,3 +144,26 @@ def test_solver_failure_keeps_previous_plan_and_is_counted() -> None:
     assert m["solver_failures"]["waypoint"] >= 1
     failed = [r for r in result.records if "waypoint" in r.failures]
     assert all(r.times.get("horizon") is not None for r in failed), "a failed cycle still commands"
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_pick_and_pour_meets_synchronised_and_tilted(seed) -> None:
+    result, world = episode(seed, task="pick_and_pour")
+    m = result.metrics
+    assert m["success"], m["reason"]
+    pour = [e for e in result.events if e["type"] == "progress" and e["node"] == "pour"]
+    assert len(pour) == 1 and sorted(pour[0]["agents"]) == [0, 1]
+    at_pour = next(o for o in world.observations if o.t >= pour[0]["t"] - 1e-9)
+    cup, container = at_pour.keypoints["cup"], at_pour.keypoints["container"]
+    assert np.linalg.norm(cup[:2] - container[:2]) <= 0.011  # above it ...
+    assert cup[2] - container[2] == pytest.approx(0.12, abs=0.011)
+    assert at_pour.q[0, 3] >= 1.2 - 1e-9  # ... and tilted by the pouring agent
+    # both agents arrive together (the E= row): each comes within 1 cm of where it pours
+    # no more than a control period after the other
+    arrive = [
+        next(
+            o.t for o in world.observations if np.linalg.norm(o.q[j, :3] - at_pour.q[j, :3]) < 0.01
+        )
+        for j in (0, 1)
+    ]
+    assert abs(arrive[0] - arrive[1]) <= 0.05 + 1e-9, arrive

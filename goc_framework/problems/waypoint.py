@@ -283,7 +283,7 @@ class _KeypointModel:
         for e in task.edges:
             for k in e.held_keypoints:
                 if e.target in self.rem:
-                    holder = actors[e.target][0]
+                    holder = actors[e.target][task.hold_actor(e)]
                     self.carried.setdefault(k, {})[e.target] = index[(holder, e.target)]
         for k in self.carried:
             self.offset[k] = np.asarray(offsets.get(k, -grasp_offsets.get(k, np.zeros(3))), float)
