@@ -27,11 +27,13 @@ commands:
   plugins [--json]  list every registered plugin by group, with whether it loads
   bench [--scenarios A,B|all] [--seeds N] [--out FILE.json]
                     fixed scenarios, single-threaded; prints cycle-time statistics
+  report DIR        aggregate a sweep's metrics.json files in the paper's table layout
+                    (DIR/report.md, DIR/report.csv)
   compare --problems FILE solver/SLOT=A,B,... [--out FILE.csv]
                     re-solve the subproblems recorded by `goc run record_problems=true`
                     with each backend and print a table
 """
-COMMANDS = ("run", "plugins", "compare", "bench")
+COMMANDS = ("run", "plugins", "compare", "bench", "report")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -51,7 +53,9 @@ def main(argv: list[str] | None = None) -> int:
     from goc_framework.errors import GocError
 
     try:
-        handler = {"plugins": _plugins, "compare": _compare, "bench": _bench}[command]
+        handler = {"plugins": _plugins, "compare": _compare, "bench": _bench, "report": _report}[
+            command
+        ]
         return handler(rest)
     except GocError as exc:
         sys.stderr.write(f"error: {exc}\n")
@@ -68,6 +72,16 @@ def _plugins(args: list[str]) -> int:
     ns = parser.parse_args(args)
     table = plugin_table()
     sys.stdout.write(json.dumps(table, indent=2) + "\n" if ns.json else render(table))
+    return 0
+
+
+def _report(args: list[str]) -> int:
+    from goc_framework.report import report
+
+    parser = argparse.ArgumentParser(prog="goc report")
+    parser.add_argument("dir", type=Path, help="a sweep directory (searched recursively)")
+    ns = parser.parse_args(args)
+    sys.stdout.write(report(ns.dir))
     return 0
 
 

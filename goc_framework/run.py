@@ -83,6 +83,12 @@ def run_from_config(cfg: DictConfig, out_dir: Path | None = None) -> EpisodeResu
         )
     finally:
         world.close()
+    result.metrics["config"] = {
+        "planner": str(cfg.planner.name),
+        "env": str(cfg.env.name),
+        "disturbance": str(cfg.disturbance.kind),
+        "solvers": {slot: str(cfg.solver[slot].name) for slot in SLOTS},
+    }
     write_outputs(out_dir, result.metrics, result.records, result.events)
     if parts["recorder"] is not None:
         parts["recorder"].save(out_dir / "problems.pkl.gz", meta={"task": parts["task"].name})

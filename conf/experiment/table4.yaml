@@ -1,0 +1,14 @@
+# @package _global_
+# Paper Table IV: scalability of GoC-MPC, (objects, agents) in {5,8,11} x {2,3,4}, 5 seeds.
+max_time: 180.0
+hydra:
+  sweep:
+    dir: outputs/experiments/table4
+    subdir: ${task}-${seed}
+  sweeper:
+    params:
+      task: >-
+        multi_stacking_5x2,multi_stacking_8x2,multi_stacking_11x2,multi_stacking_5x3,
+        multi_stacking_8x3,multi_stacking_11x3,multi_stacking_5x4,multi_stacking_8x4,
+        multi_stacking_11x4
+      seed: range(0,5)

@@ -1,0 +1,152 @@
+"""``goc report DIR``: a sweep's ``metrics.json`` files in the paper's table layout.
+
+Runs are grouped by condition (task, disturbance, planner); per group: Success (k/n), Max
+Time and Avg. Time (mean +- std over runs of each run's max / average cycle time [s]) and
+Total Length (mean +- std of the path length [m]), with the paper's figures beside ours
+where the condition matches one of its tables. Written to ``DIR/report.md`` and
+``DIR/report.csv`` (one row per condition) and returned for printing.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from goc_framework.errors import GocError
+from goc_framework.paper_results import paper_row
+
+FIELDS = (
+    "task",
+    "disturbance",
+    "planner",
+    "runs",
+    "success",
+    "max_time_mean",
+    "max_time_std",
+    "avg_time_mean",
+    "avg_time_std",
+    "length_mean",
+    "length_std",
+    "paper_table",
+    "paper_success",
+    "paper_max_time",
+    "paper_avg_time",
+    "paper_length",
+)
+
+
+def load_runs(root: Path) -> list[dict[str, Any]]:
+    """Every readable ``metrics.json`` below ``root`` (unreadable ones are skipped).
+
+    Raises:
+        GocError: ``root`` is missing or holds no runs.
+    """
+    if not root.is_dir():
+        raise GocError(f"{root}: no such directory")
+    runs = []
+    for path in sorted(root.rglob("metrics.json")):
+        try:
+            runs.append(json.loads(path.read_text()))
+        except (OSError, json.JSONDecodeError):
+            continue
+    if not runs:
+        raise GocError(f"{root}: no metrics.json below it (run a sweep into it first)")
+    return runs
+
+
+def _key(run: dict[str, Any]) -> tuple[str, str, str]:
+    cfg = run.get("config", {})
+    return run.get("task", "?"), cfg.get("disturbance", "none"), cfg.get("planner", "goc_mpc")
+
+
+def _pm(values: Sequence[float]) -> tuple[float, float]:
+    x = np.asarray(values, float)
+    return float(x.mean()), float(x.std())
+
+
+def _fmt(pair: Any) -> str:
+    return "" if pair is None else f"{pair[0]:.3g} +- {pair[1]:.3g}"
+
+
+def aggregate(runs: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
+    """One row per condition."""
+    groups: dict[tuple[str, str, str], list[dict[str, Any]]] = {}
+    for r in runs:
+        groups.setdefault(_key(r), []).append(r)
+    rows = []
+    for (task, dist, planner), rs in sorted(groups.items()):
+        mt, avg, length = (
+            _pm([r[k] for r in rs]) for k in ("max_cycle_s", "avg_cycle_s", "total_path_length_m")
+        )
+        paper = paper_row(task, dist, planner)
+        table, pr = paper if paper else ("", {})
+        rows.append(
+            {
+                "task": task,
+                "disturbance": dist,
+                "planner": planner,
+                "runs": len(rs),
+                "success": f"{sum(bool(r['success']) for r in rs)}/{len(rs)}",
+                "max_time_mean": mt[0],
+                "max_time_std": mt[1],
+                "avg_time_mean": avg[0],
+                "avg_time_std": avg[1],
+                "length_mean": length[0],
+                "length_std": length[1],
+                "paper_table": table,
+                "paper_success": pr.get("success", ""),
+                "paper_max_time": _fmt(pr.get("max_time")),
+                "paper_avg_time": _fmt(pr.get("avg_time")),
+                "paper_length": _fmt(pr.get("length")),
+            }
+        )
+    return rows
+
+
+def markdown(rows: Sequence[dict[str, Any]]) -> str:
+    """The paper's layout: one line per condition, ours then the paper's figures."""
+    head = (
+        "| task | disturbance | planner | Success | Max Time (s) | Avg. Time (s) "
+        "| Total Length (m) | paper | paper Success | paper Max Time | paper Avg. Time "
+        "| paper Length |"
+    )
+    lines = [head, "|" + "---|" * 12]
+    for r in rows:
+        lines.append(
+            "| "
+            + " | ".join(
+                [
+                    r["task"],
+                    r["disturbance"],
+                    r["planner"],
+                    r["success"],
+                    _fmt((r["max_time_mean"], r["max_time_std"])),
+                    _fmt((r["avg_time_mean"], r["avg_time_std"])),
+                    _fmt((r["length_mean"], r["length_std"])),
+                    r["paper_table"] or "-",
+                    r["paper_success"],
+                    r["paper_max_time"],
+                    r["paper_avg_time"],
+                    r["paper_length"],
+                ]
+            )
+            + " |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def report(root: Path) -> str:
+    """Aggregate ``root``, write ``report.md`` and ``report.csv`` into it, return the table."""
+    rows = aggregate(load_runs(root))
+    text = markdown(rows)
+    (root / "report.md").write_text(text)
+    with (root / "report.csv").open("w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=FIELDS)
+        writer.writeheader()
+        writer.writerows(rows)
+    return text
