@@ -10,10 +10,10 @@ export OPENBLAS_NUM_THREADS ?= 1
 
 setup: $(STAMP)
 
-$(STAMP): pyproject.toml constraints.txt Makefile plugins/goc_solvers/pyproject.toml plugins/goc_kinematic/pyproject.toml
+$(STAMP): pyproject.toml constraints.txt Makefile plugins/goc_solvers/pyproject.toml plugins/goc_kinematic/pyproject.toml plugins/goc_rekep/pyproject.toml
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q -c constraints.txt -e '.[dev]' -e 'plugins/goc_solvers[all]' -e plugins/goc_kinematic
+	$(PY) -m pip install -q -c constraints.txt -e '.[dev]' -e 'plugins/goc_solvers[all]' -e plugins/goc_kinematic -e plugins/goc_rekep
 	@touch $(STAMP)
 	@echo "set-up done: $(VENV)/bin/goc"
 

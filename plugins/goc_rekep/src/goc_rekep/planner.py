@@ -1,0 +1,494 @@
+"""``planner=rekep``: a ReKep-style baseline (one sequence of stages, static assignment).
+
+The graph is linearised once, at reset, into a sequence of stages under a static assignment
+(:mod:`goc_rekep.stages`). Only the agents of the current stage act; the others hold still.
+Every ``replan_every`` control steps, from the current observation:
+
+1. *Backtracking*: when a path constraint of the current stage (an edge constraint spanning
+   it, e.g. ``hold``) is violated by more than ``backtrack_threshold``, the sequence goes back
+   to the stage of that edge's source (the grasp) and every stage from there is redone.
+2. *Subgoal*: the acting agents' configuration satisfying the stage's node constraints
+   (:mod:`goc_rekep.subgoal`).
+3. *Path*: intermediate waypoints to the subgoal, minimising length and roughness subject to
+   the stage's path constraints (:mod:`goc_rekep.path`).
+
+Both solves run dual annealing on the first iteration of a stage and warm-started SLSQP on
+later ones (:mod:`goc_rekep.optimize`). Between re-plans the path is followed at a
+trapezoidal speed profile. A stage completes when its agents are at the subgoal, at rest, and
+its node constraints hold on the observed state; then the node's gripper command is sent
+(a grasp closes, a release opens) and the next stage starts. Entering a grasp stage opens
+its gripper.
+
+Records use goc-framework's slot names so its metrics apply unchanged: ``waypoint`` is the
+subgoal solve, ``timing`` the path solve, ``horizon`` building the command.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import inspect
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from goc_framework.constraints import Constraint, Hold
+from goc_framework.cycle import CycleOutput, CycleRecord
+from goc_framework.errors import ConfigError, GocError, choices
+from goc_framework.graph import TaskGraph
+from goc_framework.planner import Planner
+from goc_framework.problems.waypoint import WaypointOptions, tightened
+from goc_framework.slots import HorizonSolver, TimingSolver, WaypointSolver
+from goc_framework.world import Command, Observation
+from goc_rekep import path as paths
+from goc_rekep import subgoal as subgoals
+from goc_rekep.optimize import SolveOptions, solve
+from goc_rekep.stages import Stage, linearise, static_assignment
+
+SOLVER_SLOTS = ("waypoint_solver", "timing_solver", "horizon_solver")
+"""Keywords ``goc run`` passes to every planner; this one ignores them."""
+
+
+@dataclass(frozen=True)
+class RekepOptions:
+    """Settings of the baseline (see :class:`RekepPlanner` for their meaning)."""
+
+    replan_every: int
+    horizon_steps: int
+    horizon_dt: float
+    v_max: tuple[float, ...]
+    a_max: tuple[float, ...]
+    path_points: int
+    smooth_weight: float
+    anneal_maxiter: int
+    anneal_maxfun: int
+    local_maxiter: int
+    penalty: float
+    feas_tol: float
+    subgoal_tol: float
+    settle_speed: float
+    backtrack_threshold: float
+    patience: int
+    finite_differences: bool
+    plan_tol_scale: float
+    theta_scale: float
+    z_min: float
+    seed: int
+
+    def __post_init__(self) -> None:
+        counts = (
+            "replan_every",
+            "horizon_steps",
+            "path_points",
+            "anneal_maxiter",
+            "anneal_maxfun",
+            "local_maxiter",
+            "patience",
+        )
+        for name in counts:
+            if int(getattr(self, name)) < 1:
+                raise ConfigError(f"planner.{name} must be at least 1, got {getattr(self, name)}")
+        positive = (
+            "horizon_dt",
+            "penalty",
+            "feas_tol",
+            "subgoal_tol",
+            "settle_speed",
+            "backtrack_threshold",
+            "plan_tol_scale",
+            "theta_scale",
+        )
+        for name in positive:
+            if not float(getattr(self, name)) > 0:
+                raise ConfigError(f"planner.{name} must be positive, got {getattr(self, name)}")
+        if self.smooth_weight < 0:
+            raise ConfigError(f"planner.smooth_weight must be >= 0, got {self.smooth_weight}")
+        for name in ("v_max", "a_max"):
+            vec = getattr(self, name)
+            if len(vec) != 4 or min(vec) <= 0:
+                raise ConfigError(f"planner.{name} must be 4 positive numbers, got {list(vec)}")
+
+
+class RekepPlanner(Planner):
+    """ReKep-style baseline: one sequence of stages, static assignment, backtracking.
+
+    Args:
+        waypoint_solver: Ignored (accepted because ``goc run`` passes every slot backend).
+        timing_solver: Ignored.
+        horizon_solver: Ignored.
+        replan_every: Re-plan (subgoal and path) every this many control steps.
+        horizon_steps: ``H``, samples of the command.
+        horizon_dt: ``dt`` of the command samples [s].
+        v_max: Velocity limits ``(x, y, z, theta)`` the command respects [m/s, rad/s].
+        a_max: Accelerations of the speed profile ``(x, y, z, theta)`` [m/s^2, rad/s^2].
+        path_points: ``N``, intermediate control points of the path.
+        smooth_weight: ``w_s``, weight of the path's smoothness term [1/m].
+        anneal_maxiter: Global-search iterations of dual annealing (first iteration of a
+            stage).
+        anneal_maxfun: Soft limit on the objective calls of one dual annealing run.
+        local_maxiter: Iteration limit of every SLSQP run.
+        penalty: Penalty weight of violated constraints in the global search.
+        feas_tol: Max violation of an accepted subgoal or path.
+        subgoal_tol: The agents are at the subgoal when every coordinate is within this [m]
+            (tilt within ``subgoal_tol / theta_scale`` [rad]).
+        settle_speed: ... and their speed is at most this [m/s].
+        backtrack_threshold: A path constraint violated by more than this (in its own units)
+            sends the sequence back to the stage of its edge's source (ReKep: 0.10).
+        patience: Give up after this many failed subgoal solves in a row.
+        finite_differences: Differentiate the subgoal and path problems by finite
+            differences, as ReKep does with its black-box constraint functions (``False``:
+            use the constraints' analytic Jacobians).
+        plan_tol_scale: Subgoals are planned with the tolerances scaled by this.
+        theta_scale: Metres per radian of tilt in the subgoal and path objectives [m/rad].
+        z_min: Lowest gripper height [m].
+        seed: Seed of the global search.
+
+    Raises:
+        ConfigError: An option is out of range.
+    """
+
+    name = "rekep"
+
+    def __init__(
+        self,
+        waypoint_solver: WaypointSolver | None = None,
+        timing_solver: TimingSolver | None = None,
+        horizon_solver: HorizonSolver | None = None,
+        replan_every: int = 5,
+        horizon_steps: int = 10,
+        horizon_dt: float = 0.05,
+        v_max: Sequence[float] = (0.5, 0.5, 0.5, 1.5),
+        a_max: Sequence[float] = (2.5, 2.5, 2.5, 8.0),
+        path_points: int = 4,
+        smooth_weight: float = 1.0,
+        anneal_maxiter: int = 50,
+        anneal_maxfun: int = 3000,
+        local_maxiter: int = 100,
+        penalty: float = 1e4,
+        feas_tol: float = 1e-3,
+        subgoal_tol: float = 0.01,
+        settle_speed: float = 0.02,
+        backtrack_threshold: float = 0.10,
+        patience: int = 40,
+        finite_differences: bool = True,
+        plan_tol_scale: float = 0.5,
+        theta_scale: float = 0.1,
+        z_min: float = 0.0,
+        seed: int = 0,
+    ) -> None:
+        self.options = RekepOptions(
+            replan_every=int(replan_every),
+            horizon_steps=int(horizon_steps),
+            horizon_dt=float(horizon_dt),
+            v_max=tuple(float(x) for x in v_max),
+            a_max=tuple(float(x) for x in a_max),
+            path_points=int(path_points),
+            smooth_weight=float(smooth_weight),
+            anneal_maxiter=int(anneal_maxiter),
+            anneal_maxfun=int(anneal_maxfun),
+            local_maxiter=int(local_maxiter),
+            penalty=float(penalty),
+            feas_tol=float(feas_tol),
+            subgoal_tol=float(subgoal_tol),
+            settle_speed=float(settle_speed),
+            backtrack_threshold=float(backtrack_threshold),
+            patience=int(patience),
+            finite_differences=bool(finite_differences),
+            plan_tol_scale=float(plan_tol_scale),
+            theta_scale=float(theta_scale),
+            z_min=float(z_min),
+            seed=int(seed),
+        )
+        opts = self.options
+        self.solve_options = SolveOptions(
+            anneal_maxiter=opts.anneal_maxiter,
+            anneal_maxfun=opts.anneal_maxfun,
+            local_maxiter=opts.local_maxiter,
+            penalty=opts.penalty,
+            feas_tol=opts.feas_tol,
+            finite_differences=opts.finite_differences,
+        )
+        self.wp_options = WaypointOptions(theta_scale=opts.theta_scale, z_min=opts.z_min)
+        self.v_max = np.asarray(opts.v_max, float)
+        self.speed = float(self.v_max[:3].min())
+        self.accel = float(min(opts.a_max[:3]))
+        self.metric = np.array([1.0, 1.0, 1.0, self.speed / self.v_max[3]])
+        """Arc-length metric of the speed profile: every axis within its limit."""
+        self.scale = np.array([1.0, 1.0, 1.0, opts.theta_scale])
+        self.stages: list[Stage] = []
+
+    @classmethod
+    def default_config(cls) -> dict[str, Any]:
+        """The Hydra node defaults: every keyword of the constructor but the solver slots."""
+        out: dict[str, Any] = {}
+        for p in inspect.signature(cls.__init__).parameters.values():
+            if p.name in SOLVER_SLOTS or p.default is p.empty:
+                continue
+            out[p.name] = list(p.default) if isinstance(p.default, tuple) else p.default
+        return out
+
+    # -- state ------------------------------------------------------------------------------
+    def reset(self, task: TaskGraph, obs: Observation) -> None:
+        """Decide the static assignment, linearise ``task`` and start at its first stage.
+
+        Raises:
+            GocError: No static assignment lets every agent hold one object at a time, or
+                the observation lacks a keypoint.
+        """
+        self.task = task
+        self.plan_task = tightened(task, self.options.plan_tol_scale)
+        self.known: dict[str, np.ndarray] = {
+            k: np.asarray(spec.position, float)
+            for k, spec in task.keypoints.items()
+            if spec.position is not None
+        }
+        obs = self._complete(obs)
+        q0 = np.asarray(obs.q, float)
+        self.assign = static_assignment(task, q0, obs.keypoints)
+        self.stages = linearise(task, self.assign)
+        self.rank = {s.node: s.index for s in self.stages}
+        self.closed = np.zeros(task.num_agents, dtype=bool)
+        self.offsets: dict[str, np.ndarray] = {}
+        self.held: dict[str, int] = {}
+        self.rng = np.random.default_rng(self.options.seed)
+        self.idx = 0
+        self.steps_since_plan = 0
+        self.status, self.reason = "running", ""
+        self._enter_stage()
+
+    @property
+    def remaining(self) -> tuple[str, ...]:
+        """The nodes of the current and later stages."""
+        return tuple(s.node for s in self.stages[self.idx :])
+
+    @property
+    def stage(self) -> Stage:
+        """The current stage."""
+        return self.stages[self.idx]
+
+    def _enter_stage(self) -> None:
+        """Start the current stage from scratch; a grasp stage opens its gripper first."""
+        self.first_iter = True
+        self.need_plan = True
+        self.subgoal: np.ndarray | None = None
+        self.subgoal_x: np.ndarray | None = None
+        self.traj: paths.Trajectory | None = None
+        self.fails = 0
+        if self.idx >= len(self.stages):
+            return
+        for c in self.task.nodes[self.stage.node].constraints:
+            if c.gripper == "close":
+                self._open(self.stage.agents[getattr(c, "actor_index", 0)])
+
+    def _open(self, j: int) -> None:
+        self.closed[j] = False
+        for k in [k for k, h in self.held.items() if h == j]:
+            del self.held[k]
+
+    def _complete(self, obs: Observation) -> Observation:
+        """Add fixed keypoints from the task and hold the last estimate of unseen ones."""
+        self.known.update({k: np.asarray(p, float) for k, p in obs.keypoints.items()})
+        missing = set(self.task.keypoints) - set(self.known)
+        if missing:
+            raise GocError(f"the observation has never shown keypoint(s) {choices(missing)}")
+        return dataclasses.replace(obs, keypoints=dict(self.known))
+
+    # -- one control step -------------------------------------------------------------------
+    def step(self, obs: Observation) -> CycleOutput:
+        """Progress, backtrack and re-plan when due, and follow the current path."""
+        t_start = time.perf_counter()
+        obs = self._complete(obs)
+        rec = CycleRecord(t=obs.t, times={}, assign=self.assign, remaining=self.remaining)
+        if self.status == "running":
+            self._progress(obs, rec)
+            if self.idx >= len(self.stages):
+                self.status = "done"
+            elif self.need_plan or self.steps_since_plan >= self.options.replan_every:
+                self._backtrack(obs, rec)
+                self._plan(obs, rec)
+        t0 = time.perf_counter()
+        command = self._command(obs)
+        rec.times["horizon"] = time.perf_counter() - t0
+        self.steps_since_plan += 1
+        rec.remaining = self.remaining
+        rec.times["total"] = time.perf_counter() - t_start
+        return CycleOutput(command, rec)
+
+    # -- stage progression and backtracking --------------------------------------------------
+    def _operands(self, c: Constraint, actors: tuple[int, ...], obs: Observation) -> np.ndarray:
+        """The stacked operand vector of ``c`` on the observed state."""
+        parts = []
+        for op in c.operands:
+            if op.kind == "keypoint":
+                parts.append(np.asarray(obs.keypoints[op.ref], float))
+            elif op.kind == "agent":
+                parts.append(np.asarray(obs.q[actors[int(op.ref)]], float))
+            else:
+                parts.append(self.offsets.get(op.ref.split(":", 1)[-1], np.zeros(op.dim)))
+        return np.concatenate(parts) if parts else np.zeros(0)
+
+    def _at_subgoal(self, obs: Observation) -> bool:
+        """The acting agents are within tolerance of the subgoal and at rest."""
+        if self.subgoal is None:
+            return False
+        agents = list(self.stage.agents)
+        err = np.abs(np.asarray(obs.q, float)[agents] - self.subgoal)
+        tol = self.options.subgoal_tol
+        speed = np.linalg.norm(np.asarray(obs.qd, float)[agents, :3], axis=1)
+        return bool(
+            err[:, :3].max() <= tol
+            and err[:, 3].max() <= tol / self.options.theta_scale
+            and speed.max() <= self.options.settle_speed
+        )
+
+    def _progress(self, obs: Observation, rec: CycleRecord) -> None:
+        """Complete the stage when its agents are at the subgoal and its node holds."""
+        if not self._at_subgoal(obs):
+            return
+        stage = self.stage
+        node = self.task.nodes[stage.node]
+        if any(c.violation(self._operands(c, stage.agents, obs)) > 0 for c in node.constraints):
+            return
+        for c in node.constraints:
+            if c.gripper == "close":
+                self.closed[stage.agents[getattr(c, "actor_index", 0)]] = True
+            elif c.gripper == "open":
+                self._open(stage.agents[getattr(c, "actor_index", 0)])
+        for e in self.task.edges:
+            if e.source != stage.node:
+                continue
+            for c in e.constraints:
+                if isinstance(c, Hold):
+                    holder = stage.agents[c.actor_index]
+                    kp = np.asarray(obs.keypoints[c.keypoint_name], float)
+                    self.offsets[c.keypoint_name] = kp - np.asarray(obs.q[holder][:3], float)
+                    self.held[c.keypoint_name] = holder
+        rec.events.append(
+            {"type": "progress", "node": stage.node, "agents": list(stage.agents), "t": obs.t}
+        )
+        self.idx += 1
+        self._enter_stage()
+
+    def _backtrack(self, obs: Observation, rec: CycleRecord) -> None:
+        """Go back to the source stage of the earliest violated path constraint."""
+        worst: tuple[int, str, tuple[int, ...], float, tuple[str, ...]] | None = None
+        for e in self.stage.path_edges:
+            actors = self.task.actors_of(self.task.nodes[e.source], self.assign)
+            for c in e.constraints:
+                viol = c.violation(self._operands(c, actors, obs))
+                if viol > self.options.backtrack_threshold and (
+                    worst is None or self.rank[e.source] < worst[0]
+                ):
+                    edge = f"{e.source}->{e.target}"
+                    worst = (self.rank[e.source], edge, actors, viol, e.held_keypoints)
+        if worst is None:
+            return
+        target, edge, actors, viol, keypoints = worst
+        for k in keypoints:
+            self.held.pop(k, None)
+        self.idx = target
+        rec.events.append(
+            {
+                "type": "backtrack",
+                "node": self.stage.node,
+                "edge": edge,
+                "agents": list(actors),
+                "violation": viol,
+                "t": obs.t,
+            }
+        )
+        self._enter_stage()
+
+    # -- subgoal and path --------------------------------------------------------------------
+    def _plan(self, obs: Observation, rec: CycleRecord) -> None:
+        """Solve the subgoal, then the path to it (``times["waypoint"]``, ``["timing"]``)."""
+        t0 = time.perf_counter()
+        self._solve_subgoal(obs, rec)
+        rec.times["waypoint"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        if self.subgoal is not None:
+            self._solve_path(obs, rec)
+        rec.times["timing"] = time.perf_counter() - t0
+        rec.solves = 2 if self.subgoal is not None else 1
+        self.first_iter = self.need_plan = False
+        self.steps_since_plan = 0
+
+    def _solve_subgoal(self, obs: Observation, rec: CycleRecord) -> None:
+        stage = self.stage
+        q = np.asarray(obs.q, float)
+        prob = subgoals.build_subgoal_problem(
+            self.plan_task, stage, self.assign, q, obs.keypoints, self.offsets, self.wp_options
+        )
+        x0 = prob.w_guess if self.first_iter or self.subgoal_x is None else self.subgoal_x
+        box = subgoals.search_box(self.task, prob, q, obs.keypoints)
+        res = solve(prob, x0, box, self.rng, self.solve_options, from_scratch=self.first_iter)
+        if res.success:
+            self.subgoal_x = res.x
+            self.subgoal = np.array([prob.waypoint(res.x, j, stage.node) for j in stage.agents])
+            self.fails = 0
+            return
+        rec.failures.append("waypoint")
+        self.fails += 1
+        if self.fails >= self.options.patience:
+            self.status = "infeasible"
+            self.reason = (
+                f"no feasible subgoal for stage {stage.index} ({stage.node}) in "
+                f"{self.fails} solves in a row (violation {res.violation:.3g})"
+            )
+            rec.events.append({"type": "infeasible", "reason": self.reason, "t": obs.t})
+
+    def _solve_path(self, obs: Observation, rec: CycleRecord) -> None:
+        assert self.subgoal is not None
+        stage = self.stage
+        q = np.asarray(obs.q, float)
+        prob = paths.build_path_problem(
+            self.plan_task,
+            stage,
+            self.assign,
+            q,
+            self.subgoal,
+            obs.keypoints,
+            self.offsets,
+            self.held,
+            self.options.path_points,
+            self.scale,
+            self.options.smooth_weight,
+            self.options.z_min,
+        )
+        previous = None if self.traj is None else self.traj.polylines
+        x0 = paths.initial_point(prob, previous, self.metric)
+        box = paths.search_box(prob)
+        res = solve(prob, x0, box, self.rng, self.solve_options, from_scratch=self.first_iter)
+        if not res.success:
+            rec.failures.append("timing")
+        points = prob.points(res.x if res.success else x0)
+        lines = [points[a] for a in range(len(stage.agents))]
+        v0 = np.array(
+            [
+                paths.start_speed(obs.qd[j], line, self.metric)
+                for j, line in zip(stage.agents, lines, strict=True)
+            ]
+        )
+        self.traj = paths.Trajectory(
+            obs.t, stage.agents, lines, v0, self.speed, self.accel, self.metric
+        )
+
+    # -- the command -------------------------------------------------------------------------
+    def _command(self, obs: Observation) -> Command:
+        """Follow the path (acting agents); hold still (everyone else); clip to ``v_max``."""
+        h, dt = self.options.horizon_steps, self.options.horizon_dt
+        q = np.asarray(obs.q, float)
+        pos = np.repeat(q[None], h, axis=0)
+        if self.status == "running" and self.traj is not None:
+            ts = obs.t + dt * np.arange(1, h + 1)
+            for a, j in enumerate(self.traj.agents):
+                pos[:, j] = self.traj.sample(a, ts)
+        step_max = self.v_max * dt
+        prev = q
+        for k in range(h):
+            pos[k] = prev + np.clip(pos[k] - prev, -step_max, step_max)
+            prev = pos[k]
+        vel = np.diff(np.concatenate([q[None], pos]), axis=0) / dt
+        return Command(dt, pos, vel, self.closed.copy())

@@ -1,0 +1,257 @@
+"""The ReKep-style baseline (``planner=rekep``): stages, its subproblems, whole episodes."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from goc_rekep import path as paths
+from goc_rekep.optimize import SolveOptions, solve
+from goc_rekep.planner import RekepPlanner
+from goc_rekep.stages import linearise, static_assignment
+from goc_rekep.subgoal import build_subgoal_problem, search_box
+
+from goc_framework import load_task, registry
+from goc_framework.episode import Disturbance, run_episode
+from goc_framework.errors import ConfigError
+from goc_framework.perception import GroundTruth
+from goc_framework.problems.waypoint import WaypointOptions
+
+MOVING = 0.05
+"""An agent moves when its speed exceeds this [m/s]."""
+
+
+class Recording:
+    """Wraps a world and keeps every observation (to test motion, not bookkeeping)."""
+
+    def __init__(self, world):
+        self.world = world
+        self.observations = []
+
+    def reset(self, task, seed):
+        obs = self.world.reset(task, seed)
+        self.observations = [obs]
+        return obs
+
+    def step(self, command):
+        obs = self.world.step(command)
+        self.observations.append(obs)
+        return obs
+
+    def __getattr__(self, name):
+        return getattr(self.world, name)
+
+
+def first_observation(seed=0):
+    world = registry.create("env", "kinematic")
+    task = load_task("block_stacking")
+    return task, world.reset(task, seed)
+
+
+def episode(seed=0, disturbance=None, max_time=120.0, **options):
+    world = Recording(registry.create("env", "kinematic"))
+    planner = registry.create(
+        "planner",
+        "rekep",
+        waypoint_solver=registry.create("waypoint", "slsqp"),
+        timing_solver=registry.create("timing", "varpro"),
+        horizon_solver=registry.create("horizon", "piqp"),
+        **options,
+    )
+    result = run_episode(
+        world,
+        GroundTruth(),
+        planner,
+        load_task("block_stacking"),
+        seed,
+        max_time,
+        [disturbance] if disturbance else [],
+    )
+    return result, world
+
+
+# -- stages ----------------------------------------------------------------------------------
+def test_static_assignment_sends_each_side_block_to_the_near_agent() -> None:
+    task, obs = first_observation()
+    assign = static_assignment(task, obs.q, obs.keypoints)
+    assert assign[task.subtask_index["move_red"]] == task.agent_index["left"]
+    assert assign[task.subtask_index["move_green"]] == task.agent_index["right"]
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_linearisation_is_one_topological_sequence_holding_one_object_at_a_time(seed) -> None:
+    task, obs = first_observation(seed)
+    assign = static_assignment(task, obs.q, obs.keypoints)
+    stages = linearise(task, assign)
+    order = [s.node for s in stages]
+    assert sorted(order) == sorted(task.nodes)
+    for e in task.edges:
+        assert order.index(e.source) < order.index(e.target)
+    holding = dict.fromkeys(range(task.num_agents), 0)
+    for s in stages:
+        gripper = task.nodes[s.node].gripper
+        (j,) = s.agents
+        holding[j] += {"close": 1, "open": -1, None: 0}[gripper]
+        assert holding[j] in (0, 1), f"agent {j} holds two objects at {s.node}"
+    # a hold edge constrains every stage after its grasp up to its release
+    for s in stages:
+        spanned = {(e.source, e.target) for e in s.path_edges}
+        for e in task.edges:
+            inside = order.index(e.source) < s.index <= order.index(e.target)
+            assert ((e.source, e.target) in spanned) == inside
+
+
+# -- subproblems -----------------------------------------------------------------------------
+def test_subgoal_from_scratch_reaches_the_grasp_keypoint() -> None:
+    task, obs = first_observation()
+    assign = static_assignment(task, obs.q, obs.keypoints)
+    stage = linearise(task, assign)[0]
+    prob = build_subgoal_problem(task, stage, assign, obs.q, obs.keypoints, {}, WaypointOptions())
+    box = search_box(task, prob, obs.q, obs.keypoints)
+    assert np.all(np.isfinite(box[0])) and np.all(np.isfinite(box[1]))
+    res = solve(prob, prob.w_guess, box, np.random.default_rng(0), SolveOptions(), True)
+    assert res.success and res.evaluations > 0
+    keypoint = task.nodes[stage.node].constraints[0].keypoint_name
+    assert np.allclose(res.x[:3], obs.keypoints[keypoint], atol=0.011)
+
+
+def test_path_problem_derivatives_match_finite_differences() -> None:
+    task, obs = first_observation()
+    assign = static_assignment(task, obs.q, obs.keypoints)
+    stages = linearise(task, assign)
+    place = next(s for s in stages if s.node == "place_red")
+    (j,) = place.agents
+    q = np.array(obs.q, float)
+    q[j, :3] = obs.keypoints["red"]
+    goal = np.array([[0.0, 0.0, 0.02, 0.1]])
+    prob = paths.build_path_problem(
+        task,
+        place,
+        assign,
+        q,
+        goal,
+        obs.keypoints,
+        {"red": np.zeros(3)},
+        {"red": j},
+        3,
+        np.array([1.0, 1.0, 1.0, 0.1]),
+        1.0,
+        0.0,
+    )
+    # per point: the held red block's hold row and the reach sphere (the other agent's hold
+    # rows do not depend on this path and are left out)
+    assert prob.constraints(np.zeros(prob.n)).size == 3 * 2
+    x = np.random.default_rng(1).normal(0.0, 0.2, prob.n)
+    eps = 1e-6
+    fd = np.array(
+        [
+            (prob.objective(x + eps * e) - prob.objective(x - eps * e)) / (2 * eps)
+            for e in np.eye(prob.n)
+        ]
+    )
+    assert np.allclose(prob.gradient(x), fd, atol=1e-5)
+    fdj = np.array(
+        [
+            (prob.constraints(x + eps * e) - prob.constraints(x - eps * e)) / (2 * eps)
+            for e in np.eye(prob.n)
+        ]
+    ).T
+    assert np.allclose(prob.jacobian(x), fdj, atol=1e-5)
+    # the held keypoint moves with the gripper: its hold rows are satisfied everywhere
+    held = [t for t in prob.terms if t.label.startswith("grasp_red->place_red")]
+    assert len(held) == 3
+    assert all(t.constraint.value(t.z(x)).max() <= 0 for t in held)
+
+
+def test_trapezoid_stops_at_the_end_within_speed_and_acceleration() -> None:
+    t = np.arange(0.0, 3.0, 0.01)
+    for length, v0 in [(0.6, 0.0), (0.6, 0.4), (0.05, 0.0), (0.01, 0.5)]:
+        s = paths.trapezoid(length, v0, 0.5, 2.5, t)
+        v = np.diff(s) / 0.01
+        assert s[-1] == pytest.approx(length)
+        assert np.all(v >= -1e-9) and v.max() <= max(0.5, v0) + 1e-6
+        if v0 == 0.0:
+            assert np.abs(np.diff(v) / 0.01).max() <= 2.5 + 1e-6
+
+
+def test_config_defaults_leave_out_the_solver_slots_and_options_are_checked() -> None:
+    cfg = RekepPlanner.default_config()
+    assert not {"waypoint_solver", "timing_solver", "horizon_solver"} & set(cfg)
+    assert cfg["replan_every"] == 5 and cfg["backtrack_threshold"] == pytest.approx(0.10)
+    assert cfg["v_max"] == [0.5, 0.5, 0.5, 1.5]
+    with pytest.raises(ConfigError, match="replan_every"):
+        RekepPlanner(replan_every=0)
+    with pytest.raises(ConfigError, match="v_max"):
+        RekepPlanner(v_max=[0.5, 0.5])
+
+
+# -- episodes --------------------------------------------------------------------------------
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", range(3))
+def test_block_stacking_succeeds_with_strictly_sequential_stages(seed) -> None:
+    result, world = episode(seed)
+    m = result.metrics
+    assert m["success"], m["reason"]
+    assert world.evaluate().success
+    assert m["backtracks"] == 0
+    assert m["total_path_length_m"] > 0.5
+    progressed = [e["node"] for e in result.events if e["type"] == "progress"]
+    assert sorted(progressed) == sorted(load_task("block_stacking").nodes)
+    speeds = np.array([np.linalg.norm(o.qd[:, :3], axis=1) for o in world.observations])
+    both = np.all(speeds > MOVING, axis=1)
+    assert both.sum() == 0, f"two agents moved at once in {both.sum()} cycles"
+    assert np.any(speeds > MOVING, axis=0).all(), "both agents take part"
+    replans = [r for r in result.records if "waypoint" in r.times]
+    assert 0 < len(replans) < len(result.records)
+
+
+@pytest.mark.slow
+def test_knock_out_backtracks_the_whole_sequence_and_still_succeeds() -> None:
+    dist = Disturbance(kind="knock_out", after_node="grasp", delay=0.5)
+    result, _ = episode(0, dist)
+    m = result.metrics
+    assert m["success"], m["reason"]
+    assert m["backtracks"] >= 1
+    knocks = [e for e in result.events if e.get("kind") == "knock_out"]
+    assert len(knocks) == 1 and knocks[0]["applied"]
+    i_back = next(i for i, e in enumerate(result.events) if e["type"] == "backtrack")
+    back = result.events[i_back]
+    assert back["node"] == f"grasp_{knocks[0]['object']}"
+    # every stage from the grasp on is redone: its node progresses again after the backtrack
+    again = [e["node"] for e in result.events[i_back:] if e["type"] == "progress"]
+    assert again[0] == back["node"]
+    assert sorted(set(again)) == sorted(load_task("block_stacking").nodes)
+
+
+@pytest.mark.slow
+def test_goc_run_planner_rekep_end_to_end(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    env = dict(os.environ, HYDRA_FULL_ERROR="0")
+    res = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "goc_framework.cli",
+            "run",
+            "planner=rekep",
+            "planner.replan_every=4",
+            "task=block_stacking",
+            "seed=1",
+            f"hydra.run.dir={out}",
+        ],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=300,
+    )
+    assert res.returncode == 0, res.stderr
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["success"] is True, metrics["reason"]
+    assert metrics["planner_status"] == "done"
+    assert metrics["subproblems"]["waypoint"]["max_s"] > 0
