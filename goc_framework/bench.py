@@ -78,11 +78,13 @@ def run_scenario(
 ) -> dict[str, Any]:
     """Run ``scenario`` for each seed and summarise the pooled cycles."""
     task = load_task(scenario.task)
+    planner_name = "goc_mpc"
     totals: list[float] = []
     subs: dict[str, list[float]] = {s: [] for s in SLOTS}
     successes = 0
     for seed in seeds:
         planner = planner_factory()
+        planner_name = getattr(planner, "name", planner_name)
         world = registry.create("env", "kinematic")
         result = run_episode(world, GroundTruth(), planner, task, seed, scenario.max_time)
         successes += bool(result.metrics["success"])
@@ -99,7 +101,7 @@ def run_scenario(
         "name": scenario.name,
         "objects": sum(1 for k in task.keypoints.values() if k.object is not None),
         "agents": task.num_agents,
-        "planner": "goc_mpc",
+        "planner": planner_name,
         "success": successes / len(seeds),
         "successes": successes,
         "seeds": len(seeds),
@@ -174,12 +176,30 @@ def select(names: str | None) -> list[Scenario]:
     return out
 
 
-def bench(names: str | None, seeds: int, out: Path | None) -> str:
-    """Run the selected scenarios and return the table (and write JSON to ``out``)."""
+def bench(names: str | None, seeds: int, out: Path | None, baseline: str | None = "rekep") -> str:
+    """Run the selected scenarios and return the table (and write JSON to ``out``).
+
+    Args:
+        names: Comma-separated scenario names, ``all``, or ``None`` for the default set.
+        seeds: Episodes per scenario.
+        out: Where to write the JSON results, if given.
+        baseline: Planner whose average cycle over ours is ``baseline_ratio``, measured on
+            the same scenarios and seeds in this run; ``None`` (or not installed): no ratio.
+    """
+    if baseline is not None and baseline not in registry.available("planner"):
+        log.info("baseline planner %r is not installed: no baseline ratio", baseline)
+        baseline = None
     rows = []
     t0 = time.perf_counter()
     for sc in select(names):
-        rows.append(run_scenario(sc, range(seeds)))
+        row = run_scenario(sc, range(seeds))
+        if baseline is not None:
+            base = run_scenario(sc, range(seeds), functools.partial(make_planner, baseline))
+            row["baseline_ratio"] = base["avg_cycle_s"] / row["avg_cycle_s"]
+            row["baseline"] = {
+                k: base[k] for k in ("planner", "success", "avg_cycle_s", "max_cycle_s")
+            }
+        rows.append(row)
         log.info("%s done (%.0f s so far)", sc.name, time.perf_counter() - t0)
     if out is not None:
         out.write_text(json.dumps({"machine": machine(), "scenarios": rows}, indent=2) + "\n")

@@ -93,6 +93,9 @@ def _bench(args: list[str]) -> int:
     parser.add_argument("--seeds", type=int, default=5, help="episodes per scenario")
     parser.add_argument("--out", type=Path, help="write the results as JSON")
     parser.add_argument(
+        "--baseline", default="rekep", help="planner for baseline_ratio ('none': skip it)"
+    )
+    parser.add_argument(
         "--assignment-gap",
         action="store_true",
         help="measure each assignment search against exhaustive search instead",
@@ -104,7 +107,8 @@ def _bench(args: list[str]) -> int:
     if ns.assignment_gap:
         sys.stdout.write(assignment_gap(ns.scenarios, ns.seeds))
     else:
-        sys.stdout.write(bench(ns.scenarios, ns.seeds, ns.out))
+        baseline = None if ns.baseline == "none" else ns.baseline
+        sys.stdout.write(bench(ns.scenarios, ns.seeds, ns.out, baseline))
     return 0
 
 
