@@ -1,4 +1,4 @@
-"""`goc bench` runs its scenarios and writes the documented JSON (a benchmark: no timings asserted)."""
+"""`goc bench` runs its scenarios and writes the documented JSON (no timings asserted)."""
 
 from __future__ import annotations
 
