@@ -227,6 +227,8 @@ def resample(polyline: np.ndarray, n: int, metric: np.ndarray) -> np.ndarray:
 
 def remaining_polyline(previous: np.ndarray, q0: np.ndarray, goal: np.ndarray) -> np.ndarray:
     """The part of ``previous`` ahead of ``q0``, from ``q0`` to the (new) ``goal``."""
+    if len(previous) < 2:
+        return np.vstack([q0[None], goal[None]])
     a, b = previous[:-1], previous[1:]
     ab = b - a
     den = np.maximum((ab * ab).sum(axis=1), 1e-12)
