@@ -33,3 +33,24 @@ def observe(q, keypoints, t=0.0, qd=None, closed=None) -> Observation:
         gripper_closed=np.zeros(len(q), bool) if closed is None else np.asarray(closed),
         keypoints={k: np.asarray(v, float) for k, v in keypoints.items()},
     )
+
+
+class Recording:
+    """Wraps a world and keeps every observation (to test motion, not bookkeeping)."""
+
+    def __init__(self, world):
+        self.world = world
+        self.observations = []
+
+    def reset(self, task, seed):
+        obs = self.world.reset(task, seed)
+        self.observations = [obs]
+        return obs
+
+    def step(self, command):
+        obs = self.world.step(command)
+        self.observations.append(obs)
+        return obs
+
+    def __getattr__(self, name):
+        return getattr(self.world, name)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import Recording
 
 from goc_framework import load_task, registry
 from goc_framework.episode import Disturbance, run_episode
@@ -12,27 +13,6 @@ from goc_framework.planner import GocMpcPlanner
 from goc_framework.slots import WaypointSolver
 
 pytestmark = pytest.mark.slow
-
-
-class Recording:
-    """Wraps a world and keeps every observation (to test motion, not bookkeeping)."""
-
-    def __init__(self, world):
-        self.world = world
-        self.observations = []
-
-    def reset(self, task, seed):
-        obs = self.world.reset(task, seed)
-        self.observations = [obs]
-        return obs
-
-    def step(self, command):
-        obs = self.world.step(command)
-        self.observations.append(obs)
-        return obs
-
-    def __getattr__(self, name):
-        return getattr(self.world, name)
 
 
 def episode(seed=0, disturbance=None, waypoint=None, task="block_stacking", max_time=40.0):

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import Recording
 from goc_rekep import path as paths
 from goc_rekep.optimize import SolveOptions, solve
 from goc_rekep.planner import RekepPlanner
@@ -24,27 +25,6 @@ from goc_framework.problems.waypoint import WaypointOptions
 
 MOVING = 0.05
 """An agent moves when its speed exceeds this [m/s]."""
-
-
-class Recording:
-    """Wraps a world and keeps every observation (to test motion, not bookkeeping)."""
-
-    def __init__(self, world):
-        self.world = world
-        self.observations = []
-
-    def reset(self, task, seed):
-        obs = self.world.reset(task, seed)
-        self.observations = [obs]
-        return obs
-
-    def step(self, command):
-        obs = self.world.step(command)
-        self.observations.append(obs)
-        return obs
-
-    def __getattr__(self, name):
-        return getattr(self.world, name)
 
 
 def first_observation(seed=0):
