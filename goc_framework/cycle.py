@@ -52,7 +52,7 @@ class CycleOptions:
     Attributes:
         cutoff: ``tau``: a node progresses when its crossing is at most this far [s].
         epsilon: ``epsilon`` of progression: a node's constraints must hold to this (on top
-            of their own ``tol``).
+            of their own ``tol``; the default only absorbs rounding on exact bounds).
         backtrack_epsilon: ``epsilon`` of backtracking: a cut edge's constraint must be
             violated by at least this to send its source back into ``R``.
         horizon_steps: ``H``.
@@ -78,7 +78,7 @@ class CycleOptions:
     """
 
     cutoff: float = 0.1
-    epsilon: float = 0.0
+    epsilon: float = 1e-9
     backtrack_epsilon: float = 0.005
     horizon_steps: int = 10
     horizon_dt: float = 0.05

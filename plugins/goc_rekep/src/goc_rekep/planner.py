@@ -48,6 +48,9 @@ from goc_rekep.optimize import SolveOptions, solve
 from goc_rekep.stages import Stage, linearise, static_assignment
 
 SOLVER_SLOTS = ("waypoint_solver", "timing_solver", "horizon_solver")
+NUMERICAL_SLACK = 1e-9
+"""A node's constraints hold when violated by at most this (a subgoal on a bound is reached
+up to rounding)."""
 """Keywords ``goc run`` passes to every planner; this one ignores them."""
 
 
@@ -349,7 +352,8 @@ class RekepPlanner(Planner):
             return
         stage = self.stage
         node = self.task.nodes[stage.node]
-        if any(c.violation(self._operands(c, stage.agents, obs)) > 0 for c in node.constraints):
+        slack = NUMERICAL_SLACK
+        if any(c.violation(self._operands(c, stage.agents, obs)) > slack for c in node.constraints):
             return
         for c in node.constraints:
             if c.gripper == "close":
