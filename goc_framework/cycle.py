@@ -8,7 +8,6 @@ and whose constraints hold, and track the splines over a short horizon (slot 3).
 
 from __future__ import annotations
 
-import dataclasses
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -25,8 +24,9 @@ from goc_framework.assignment import (
     solve_candidate,
 )
 from goc_framework.constraints import Constraint
-from goc_framework.errors import ConfigError, GocError, choices
+from goc_framework.errors import ConfigError, choices
 from goc_framework.graph import TaskGraph
+from goc_framework.observed import KeypointMemory, operand_vector
 from goc_framework.problems.horizon import build_horizon_problem
 from goc_framework.problems.timing import TimingProblem
 from goc_framework.problems.waypoint import WaypointOptions, tightened
@@ -189,11 +189,7 @@ class GocMpc:
             k % self.task.num_agents for k in range(len(self.task.subtasks))
         )
         self.home = np.asarray(obs.q, dtype=float).copy()
-        self.known: dict[str, np.ndarray] = {
-            k: np.asarray(spec.position, float)
-            for k, spec in self.task.keypoints.items()
-            if spec.position is not None
-        }
+        self.memory = KeypointMemory(self.task)
         self.offsets: dict[str, np.ndarray] = {}
         self.cand: Candidate | None = None
         self.warm: dict[tuple[int, str], np.ndarray] = {}
@@ -220,7 +216,7 @@ class GocMpc:
     def step(self, obs: Observation) -> CycleOutput:
         """Run one cycle on an observation and return the command and its record."""
         t_start = time.perf_counter()
-        obs = self._complete(obs)
+        obs = self.memory.complete(obs)
         rec = CycleRecord(t=obs.t, times={}, assign=self.assign, remaining=())
         self._backtrack(obs, rec)
         if not self.remaining:
@@ -248,29 +244,9 @@ class GocMpc:
         rec.assign, rec.remaining = self.assign, self.ordered_remaining
         return CycleOutput(command, rec)
 
-    def _complete(self, obs: Observation) -> Observation:
-        """Add fixed keypoints from the task and hold the last estimate of unseen ones."""
-        self.known.update(obs.keypoints)
-        missing = set(self.task.keypoints) - set(self.known)
-        if missing:
-            raise GocError(f"the observation has never shown keypoint(s) {choices(missing)}")
-        return dataclasses.replace(obs, keypoints=dict(self.known))
-
     # -- backtracking and progression -------------------------------------------------------
-    def _operands(self, c: Constraint, actors: tuple[int, ...], obs: Observation) -> np.ndarray:
-        """The stacked operand vector of ``c`` on the observed state."""
-        parts = []
-        for op in c.operands:
-            if op.kind == "keypoint":
-                parts.append(np.asarray(obs.keypoints[op.ref], dtype=float))
-            elif op.kind == "agent":
-                parts.append(np.asarray(obs.q[actors[int(op.ref)]], dtype=float))
-            else:
-                parts.append(self.offsets.get(op.ref.split(":", 1)[1], np.zeros(op.dim)))
-        return np.concatenate(parts) if parts else np.zeros(0)
-
     def _violation(self, c: Constraint, actors: tuple[int, ...], obs: Observation) -> float:
-        return c.violation(self._operands(c, actors, obs))
+        return c.violation(operand_vector(c, actors, obs, self.offsets))
 
     def _backtrack(self, obs: Observation, rec: CycleRecord) -> None:
         """Lines 1-6: a violated cut-edge constraint returns its source node to ``R``."""

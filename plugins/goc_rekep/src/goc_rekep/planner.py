@@ -25,7 +25,6 @@ subgoal solve, ``timing`` the path solve, ``horizon`` building the command.
 
 from __future__ import annotations
 
-import dataclasses
 import inspect
 import time
 from collections.abc import Sequence
@@ -34,10 +33,11 @@ from typing import Any
 
 import numpy as np
 
-from goc_framework.constraints import Constraint, Hold
+from goc_framework.constraints import Hold
 from goc_framework.cycle import CycleOutput, CycleRecord
-from goc_framework.errors import ConfigError, GocError, choices
+from goc_framework.errors import ConfigError
 from goc_framework.graph import TaskGraph
+from goc_framework.observed import KeypointMemory, operand_vector
 from goc_framework.planner import Planner
 from goc_framework.problems.waypoint import WaypointOptions, tightened
 from goc_framework.slots import HorizonSolver, TimingSolver, WaypointSolver
@@ -242,12 +242,8 @@ class RekepPlanner(Planner):
         """
         self.task = task
         self.plan_task = tightened(task, self.options.plan_tol_scale)
-        self.known: dict[str, np.ndarray] = {
-            k: np.asarray(spec.position, float)
-            for k, spec in task.keypoints.items()
-            if spec.position is not None
-        }
-        obs = self._complete(obs)
+        self.memory = KeypointMemory(task)
+        obs = self.memory.complete(obs)
         q0 = np.asarray(obs.q, float)
         self.assign = static_assignment(task, q0, obs.keypoints)
         self.stages = linearise(task, self.assign)
@@ -290,19 +286,11 @@ class RekepPlanner(Planner):
         for k in [k for k, h in self.held.items() if h == j]:
             del self.held[k]
 
-    def _complete(self, obs: Observation) -> Observation:
-        """Add fixed keypoints from the task and hold the last estimate of unseen ones."""
-        self.known.update({k: np.asarray(p, float) for k, p in obs.keypoints.items()})
-        missing = set(self.task.keypoints) - set(self.known)
-        if missing:
-            raise GocError(f"the observation has never shown keypoint(s) {choices(missing)}")
-        return dataclasses.replace(obs, keypoints=dict(self.known))
-
     # -- one control step -------------------------------------------------------------------
     def step(self, obs: Observation) -> CycleOutput:
         """Progress, backtrack and re-plan when due, and follow the current path."""
         t_start = time.perf_counter()
-        obs = self._complete(obs)
+        obs = self.memory.complete(obs)
         rec = CycleRecord(t=obs.t, times={}, assign=self.assign, remaining=self.remaining)
         if self.status == "running":
             self._progress(obs, rec)
@@ -320,18 +308,6 @@ class RekepPlanner(Planner):
         return CycleOutput(command, rec)
 
     # -- stage progression and backtracking --------------------------------------------------
-    def _operands(self, c: Constraint, actors: tuple[int, ...], obs: Observation) -> np.ndarray:
-        """The stacked operand vector of ``c`` on the observed state."""
-        parts = []
-        for op in c.operands:
-            if op.kind == "keypoint":
-                parts.append(np.asarray(obs.keypoints[op.ref], float))
-            elif op.kind == "agent":
-                parts.append(np.asarray(obs.q[actors[int(op.ref)]], float))
-            else:
-                parts.append(self.offsets.get(op.ref.split(":", 1)[-1], np.zeros(op.dim)))
-        return np.concatenate(parts) if parts else np.zeros(0)
-
     def _at_subgoal(self, obs: Observation) -> bool:
         """The acting agents are within tolerance of the subgoal and at rest."""
         if self.subgoal is None:
@@ -353,7 +329,10 @@ class RekepPlanner(Planner):
         stage = self.stage
         node = self.task.nodes[stage.node]
         slack = NUMERICAL_SLACK
-        if any(c.violation(self._operands(c, stage.agents, obs)) > slack for c in node.constraints):
+        if any(
+            c.violation(operand_vector(c, stage.agents, obs, self.offsets)) > slack
+            for c in node.constraints
+        ):
             return
         for c in node.constraints:
             if c.gripper == "close":
@@ -381,7 +360,7 @@ class RekepPlanner(Planner):
         for e in self.stage.path_edges:
             actors = self.task.actors_of(self.task.nodes[e.source], self.assign)
             for c in e.constraints:
-                viol = c.violation(self._operands(c, actors, obs))
+                viol = c.violation(operand_vector(c, actors, obs, self.offsets))
                 if viol > self.options.backtrack_threshold and (
                     worst is None or self.rank[e.source] < worst[0]
                 ):

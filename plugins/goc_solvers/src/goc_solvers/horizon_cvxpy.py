@@ -27,8 +27,9 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 
-from goc_framework.errors import ConfigError, PluginError, choices
+from goc_framework.errors import ConfigError, choices
 from goc_framework.problems.horizon import HorizonQPStructure, HorizonQPValues, RowSelection
+from goc_solvers._cvxpy import import_cvxpy
 from goc_solvers.horizon_base import (
     CachedHorizonSolver,
     NativeOutcome,
@@ -41,22 +42,6 @@ MISSING_CVXPY = "horizon solver 'cvxpy' needs cvxpy: pip install 'goc-solvers[cv
 """The :class:`~goc_framework.errors.PluginError` message when cvxpy is not installed."""
 RESERVED_OPTIONS = ("solver", "warm_start", "verbose", "ignore_dpp", "enforce_dpp", "gp", "qcp")
 """``Problem.solve`` arguments that ``solver_options`` may not override."""
-
-
-def _import_cvxpy() -> Any:
-    """Import cvxpy on first use.
-
-    Returns:
-        The ``cvxpy`` module.
-
-    Raises:
-        PluginError: If cvxpy is not installed.
-    """
-    try:
-        import cvxpy
-    except ImportError as error:
-        raise PluginError(MISSING_CVXPY) from error
-    return cvxpy
 
 
 def _gather_scatter(selection: RowSelection) -> tuple[sp.csr_matrix, sp.csr_matrix]:
@@ -137,7 +122,7 @@ class CvxpyHorizonSolver(CachedHorizonSolver[_Native]):
         solver_options: dict[str, Any] | None = None,
     ) -> None:
         super().__init__()
-        self._cp: Any = _import_cvxpy()
+        self._cp: Any = import_cvxpy(MISSING_CVXPY)
         installed = list(self._cp.installed_solvers())
         if not isinstance(solver, str) or solver.upper() not in installed:
             raise ConfigError(

@@ -44,7 +44,7 @@ import numpy as np
 import scipy.linalg
 import scipy.sparse as sp
 
-from goc_framework.errors import ConfigError, PluginError, choices
+from goc_framework.errors import ConfigError, choices
 from goc_framework.problems.timing import (
     TimingModel,
     TimingProblem,
@@ -52,6 +52,7 @@ from goc_framework.problems.timing import (
     unstack_taus,
 )
 from goc_framework.slots import TimingSolution, TimingSolver
+from goc_solvers._cvxpy import import_cvxpy
 from goc_solvers._timing_common import (
     empty_solution,
     fallback_solution,
@@ -73,22 +74,6 @@ _TRUST_GROW = 4.0
 """A step keeps every tau below this multiple of its current value."""
 _SHORTEN_PENALTY = 100.0
 """Relative weight of shortening (versus lengthening) a tau when projecting a start."""
-
-
-def _import_cvxpy() -> Any:
-    """Import cvxpy on first use.
-
-    Returns:
-        The ``cvxpy`` module.
-
-    Raises:
-        PluginError: If cvxpy is not installed.
-    """
-    try:
-        import cvxpy
-    except ImportError as error:
-        raise PluginError(MISSING_CVXPY) from error
-    return cvxpy
 
 
 @dataclass
@@ -465,7 +450,7 @@ class SqpTimingSolver(TimingSolver):
             PluginError: If cvxpy is not installed.
             ConfigError: If ``solver`` is not an installed cvxpy solver or a value is bad.
         """
-        self._cp = _import_cvxpy()
+        self._cp = import_cvxpy(MISSING_CVXPY)
         installed = self._cp.installed_solvers()
         if solver not in installed:
             raise ConfigError(

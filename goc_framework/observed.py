@@ -1,0 +1,66 @@
+"""The observed state as planners read it: keypoints held over gaps, constraint operands."""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping, Sequence
+
+import numpy as np
+
+from goc_framework.constraints import Constraint
+from goc_framework.errors import GocError, choices
+from goc_framework.graph import TaskGraph
+from goc_framework.world import Observation
+
+
+class KeypointMemory:
+    """The task's fixed points plus the last estimate of every observed keypoint.
+
+    Args:
+        task: The task graph (its fixed keypoints are known from the start).
+    """
+
+    def __init__(self, task: TaskGraph) -> None:
+        self.task = task
+        self.known: dict[str, np.ndarray] = {
+            k: np.asarray(spec.position, float)
+            for k, spec in task.keypoints.items()
+            if spec.position is not None
+        }
+
+    def complete(self, obs: Observation) -> Observation:
+        """``obs`` with every keypoint of the task (unseen ones at their last estimate).
+
+        Raises:
+            GocError: A keypoint has never been observed.
+        """
+        self.known.update({k: np.asarray(p, float) for k, p in obs.keypoints.items()})
+        missing = set(self.task.keypoints) - set(self.known)
+        if missing:
+            raise GocError(f"the observation has never shown keypoint(s) {choices(missing)}")
+        return dataclasses.replace(obs, keypoints=dict(self.known))
+
+
+def operand_vector(
+    c: Constraint,
+    actors: Sequence[int],
+    obs: Observation,
+    offsets: Mapping[str, np.ndarray],
+) -> np.ndarray:
+    """The stacked operand vector ``z`` of ``c`` on the observed state.
+
+    Args:
+        c: The constraint.
+        actors: Agent index of each of the node's (or edge source's) actors.
+        obs: A completed observation.
+        offsets: Grasp offsets by keypoint (the ``offset:<keypoint>`` parameters).
+    """
+    parts = []
+    for op in c.operands:
+        if op.kind == "keypoint":
+            parts.append(np.asarray(obs.keypoints[op.ref], float))
+        elif op.kind == "agent":
+            parts.append(np.asarray(obs.q[actors[int(op.ref)]], float))
+        else:
+            parts.append(offsets.get(op.ref.split(":", 1)[-1], np.zeros(op.dim)))
+    return np.concatenate(parts) if parts else np.zeros(0)
