@@ -1,0 +1,138 @@
+"""Scene descriptions shared by the worlds: parsing ``scene.objects`` and jittered layouts.
+
+A task file's ``scene.objects`` maps object names to ``{kind, size, position, jitter}``; every
+world builds its objects from these specs (the kinematic world as boxes, ManiSkill as rigid
+bodies). ``jittered_xy`` draws the randomised horizontal layout from a seeded generator, so the
+same seed gives the same layout in every world.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from numbers import Real
+from typing import Any
+
+import numpy as np
+
+from goc_framework.errors import ConfigError, choices
+
+logger = logging.getLogger(__name__)
+
+OBJECT_KINDS = ("box", "cube", "cup")
+"""The object kinds of ``scene.objects`` (all modelled as axis-aligned boxes)."""
+DEFAULT_SIZE = 0.05
+"""Edge length of an object whose ``size`` is not given [m]."""
+JITTER_TRIES = 100
+"""How many times a scene's jitter is resampled before falling back to the nominal layout."""
+_EPS = 1e-9
+
+
+@dataclass
+class ObjectSpec:
+    """One entry of ``scene.objects``.
+
+    Attributes:
+        name: Object name.
+        kind: ``cube``, ``cup`` or ``box``.
+        half: ``(3,)`` half extents [m].
+        position: ``(3,)`` nominal centre [m] (its ``z`` only orders stacking).
+        jitter: Half-width of the uniform ``x``/``y`` jitter [m].
+    """
+
+    name: str
+    kind: str
+    half: np.ndarray
+    position: np.ndarray
+    jitter: float = 0.0
+
+
+def vector(value: Any, length: int, what: str) -> np.ndarray:
+    """``value`` as ``length`` finite floats; a ConfigError names ``what``."""
+    try:
+        vec = np.array([float(v) for v in value], dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f"{what} must be a list of {length} numbers, got {value!r}") from exc
+    if vec.shape != (length,) or not np.all(np.isfinite(vec)):
+        raise ConfigError(f"{what} must be a list of {length} finite numbers, got {value!r}")
+    return vec
+
+
+def parse_object(name: str, entry: Any) -> ObjectSpec:
+    """Validate one ``scene.objects`` entry.
+
+    Args:
+        name: Object name.
+        entry: Mapping with ``kind``, ``size`` (scalar or ``[sx, sy, sz]`` [m]),
+            ``position`` (``[x, y]`` or ``[x, y, z]`` [m]) and optional ``jitter`` [m]
+            (``yaw`` is accepted and ignored).
+
+    Returns:
+        The parsed object.
+
+    Raises:
+        ConfigError: A field is missing or has a bad value.
+    """
+    where = f"scene.objects.{name}"
+    if not isinstance(entry, Mapping):
+        raise ConfigError(f"{where} must be a mapping, got {entry!r}")
+    kind = str(entry.get("kind", "cube"))
+    if kind not in OBJECT_KINDS:
+        raise ConfigError(f"{where}.kind: unknown kind {kind!r}; valid: {choices(OBJECT_KINDS)}")
+    size = entry.get("size", DEFAULT_SIZE)
+    if isinstance(size, Real):
+        size = [size] * 3
+    dims = vector(size, 3, f"{where}.size")
+    if np.any(dims <= 0):
+        raise ConfigError(f"{where}.size must be positive, got {size!r}")
+    if "position" not in entry:
+        raise ConfigError(f"{where}: missing 'position' ([x, y, z] [m])")
+    raw = entry["position"]
+    if isinstance(raw, Sequence) and not isinstance(raw, str) and len(raw) == 2:
+        raw = [*raw, 0.0]  # [x, y]: z only orders stacking
+    position = vector(raw, 3, f"{where}.position")
+    jitter = entry.get("jitter", 0.0)
+    if not isinstance(jitter, Real) or not np.isfinite(jitter) or jitter < 0:
+        raise ConfigError(f"{where}.jitter must be a non-negative number [m], got {jitter!r}")
+    return ObjectSpec(name, kind, dims / 2.0, position, float(jitter))
+
+
+def parse_objects(objects: Any) -> list[ObjectSpec]:
+    """Validate ``scene.objects`` (name -> entry) into object specs, in file order."""
+    if not isinstance(objects, Mapping):
+        raise ConfigError(f"scene.objects must map object names to entries, got {objects!r}")
+    return [parse_object(str(name), entry) for name, entry in objects.items()]
+
+
+def footprints_overlap(
+    a_xy: np.ndarray, a_half: np.ndarray, b_xy: np.ndarray, b_half: np.ndarray
+) -> bool:
+    """Whether two footprints share an area (touching edges do not count)."""
+    gap = np.abs(np.asarray(a_xy)[:2] - np.asarray(b_xy)[:2]) - (a_half[:2] + b_half[:2])
+    return bool(np.all(gap < -_EPS))
+
+
+def _overlap(specs: list[ObjectSpec], xy: list[np.ndarray], i: int, k: int) -> bool:
+    """Whether objects ``i`` and ``k`` overlap when centred at ``xy[i]`` and ``xy[k]``."""
+    return footprints_overlap(xy[i], specs[i].half, xy[k], specs[k].half)
+
+
+def jittered_xy(specs: list[ObjectSpec], rng: np.random.Generator) -> list[np.ndarray]:
+    """Jittered ``x, y`` of every object, resampled while new footprint overlaps appear.
+
+    Pairs whose nominal footprints overlap (an intended stack) are exempt. After
+    :data:`JITTER_TRIES` failed samples the nominal layout is used.
+    """
+    nominal = [s.position[:2].copy() for s in specs]
+    count = len(specs)
+    pairs = [(i, k) for i in range(count) for k in range(i + 1, count)]
+    pairs = [(i, k) for i, k in pairs if not _overlap(specs, nominal, i, k)]
+    if not any(s.jitter > 0 for s in specs):
+        return nominal
+    for _ in range(JITTER_TRIES):
+        xy = [c + rng.uniform(-s.jitter, s.jitter, 2) for c, s in zip(nominal, specs, strict=True)]
+        if not any(_overlap(specs, xy, i, k) for i, k in pairs):
+            return xy
+    logger.warning("no overlap-free jitter in %d tries; using the nominal layout", JITTER_TRIES)
+    return nominal
