@@ -1,0 +1,114 @@
+"""Keypoints bound to a ManiSkill env: ``{object: NAME}`` -> the actor named (or attributed) NAME.
+
+Fixed keypoints (``{position: [x, y, z]}``) are read from the env's ``fixed`` points when it
+has them (our task scenes, where a disturbance can move a goal), else from the task file.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from goc_framework.errors import ConfigError, choices
+
+if TYPE_CHECKING:
+    from goc_framework.graph import TaskGraph
+    from goc_maniskill.kinematics import ArmState
+
+HELD_RADIUS = 0.03
+"""A body whose centre lies this close to a closed gripper's TCP counts as held [m]."""
+
+
+def actor_names(env: Any) -> list[str]:
+    """Names of the env's actors (what ``{object: ...}`` may name)."""
+    return sorted(env.scene.actors)
+
+
+def find_actor(env: Any, name: str, keypoint: str) -> Any:
+    """The actor called ``name`` (by scene name, then by env attribute).
+
+    Raises:
+        ConfigError: No such actor; the message lists the env's actors.
+    """
+    if name in env.scene.actors:
+        return env.scene.actors[name]
+    attr = getattr(env, name, None)
+    if attr is not None and hasattr(attr, "pose") and hasattr(attr, "set_pose"):
+        return attr
+    raise ConfigError(
+        f"keypoint {keypoint!r} binds unknown actor {name!r} of {type(env).__name__}; "
+        f"valid: {choices(actor_names(env))}"
+    )
+
+
+def yaw_of(quat: np.ndarray) -> float:
+    """Rotation about ``z`` [rad] of a quaternion ``(w, x, y, z)``."""
+    w, x, y, z = (float(v) for v in quat)
+    return float(np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)))
+
+
+@dataclass
+class Binding:
+    """The task's keypoints resolved against one env.
+
+    Attributes:
+        actors: Keypoint name -> actor.
+        fixed: Keypoint name -> fixed position from the task file [m].
+        objects: Object name -> actor (the bodies keypoints track).
+    """
+
+    actors: dict[str, Any]
+    fixed: dict[str, np.ndarray]
+    objects: dict[str, Any]
+
+    def positions(self, env: Any) -> dict[str, np.ndarray]:
+        """Keypoint name -> current position [m]."""
+        live = getattr(env, "fixed", {})
+        out = {k: np.asarray(live.get(k, p), float).copy() for k, p in self.fixed.items()}
+        for k, actor in self.actors.items():
+            out[k] = np.asarray(actor.pose.p[0].cpu(), float)
+        return out
+
+    def poses(self) -> dict[str, tuple[np.ndarray, float]]:
+        """Object name -> (centre [m], yaw [rad])."""
+        out = {}
+        for name, actor in self.objects.items():
+            pose = actor.pose
+            out[name] = (np.asarray(pose.p[0].cpu(), float), yaw_of(np.asarray(pose.q[0].cpu())))
+        return out
+
+    def held(self, states: list[ArmState], closed: np.ndarray) -> set[str]:
+        """Objects near a closed gripper."""
+        tcps = [s.tcp for j, s in enumerate(states) if closed[j]]
+        return {
+            name
+            for name, (centre, _) in self.poses().items()
+            if any(np.linalg.norm(centre - tcp) < HELD_RADIUS for tcp in tcps)
+        }
+
+    def free_bodies(self, exclude: set[str]) -> dict[str, tuple[np.ndarray, float]]:
+        """Object name -> (``x, y`` [m], yaw [rad]) of the bodies nobody holds."""
+        return {n: (c[:2], yaw) for n, (c, yaw) in self.poses().items() if n not in exclude}
+
+
+def bind(env: Any, task: TaskGraph) -> Binding:
+    """Resolve every keypoint of ``task`` against ``env``.
+
+    Raises:
+        ConfigError: A keypoint names an actor the env does not have, or has neither an
+            object nor a position.
+    """
+    actors: dict[str, Any] = {}
+    fixed: dict[str, np.ndarray] = {}
+    objects: dict[str, Any] = {}
+    for name, spec in task.keypoints.items():
+        if spec.object is not None:
+            actors[name] = find_actor(env, spec.object, name)
+            objects[spec.object] = actors[name]
+        elif spec.position is not None:
+            fixed[name] = np.asarray(spec.position, float)
+        else:
+            raise ConfigError(f"keypoint {name!r} has neither an object nor a position")
+    return Binding(actors, fixed, objects)

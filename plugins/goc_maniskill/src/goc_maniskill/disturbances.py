@@ -1,0 +1,161 @@
+"""Disturbances of the ManiSkill world, each logged as an event.
+
+- ``knock_out`` (``agent``: index or name, default the first closed gripper holding a body;
+  ``displacement``: ``[dx, dy]`` [m] from the gripper, default 0.15 m sideways): the held
+  body lands on the table beside the gripper, which stays closed and empty.
+- ``push`` (``object``; ``velocity``: ``[vx, vy, vz]`` [m/s]): the body gets that velocity.
+- ``move_object`` (``object``; ``position`` ``[x, y, z]`` or ``delta`` ``[dx, dy, dz]`` [m]).
+- ``move_goal`` (``keypoint``: a fixed keypoint; ``position`` or ``delta`` [m]): the goal
+  moves (the env's marker and success check follow in our task scenes).
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+import torch
+
+from goc_framework.errors import ConfigError, choices
+from goc_framework.scene import vector
+
+if TYPE_CHECKING:
+    from goc_framework.graph import TaskGraph
+    from goc_maniskill.world import ManiSkillWorld
+
+DISTURBANCES: dict[str, tuple[str, ...]] = {
+    "knock_out": ("agent", "displacement"),
+    "push": ("object", "velocity"),
+    "move_object": ("object", "position", "delta"),
+    "move_goal": ("keypoint", "position", "delta"),
+}
+"""Disturbance kind -> its parameters."""
+KNOCK_DISTANCE = 0.15
+"""Default distance a knocked-out body lands from its gripper [m]."""
+HOLD_RADIUS = 0.04
+"""A body this close to a closed gripper's TCP is the one knocked out [m]."""
+
+
+def arm_agents(env: Any) -> list[Any]:
+    """The env's robot agents in order (one for a single-robot env)."""
+    return list(env.agent.agents) if hasattr(env.agent, "agents") else [env.agent]
+
+
+def apply(
+    world: ManiSkillWorld, task: TaskGraph, kind: str, params: dict[str, Any]
+) -> dict[str, Any]:
+    """Apply disturbance ``kind`` with ``params``; return the event record.
+
+    Raises:
+        ConfigError: Unknown kind, parameter, agent, object or keypoint, or a bad value.
+    """
+    if kind not in DISTURBANCES:
+        raise ConfigError(f"unknown disturbance {kind!r}; valid: {choices(DISTURBANCES)}")
+    unknown = set(params) - set(DISTURBANCES[kind])
+    if unknown:
+        raise ConfigError(
+            f"disturbance {kind}: unknown parameter(s) {choices(unknown)}; "
+            f"valid: {choices(DISTURBANCES[kind])}"
+        )
+    if kind == "knock_out":
+        return _knock_out(world, task, params.get("agent"), params.get("displacement"))
+    if kind == "move_goal":
+        return _move_goal(
+            world, params.get("keypoint"), params.get("position"), params.get("delta")
+        )
+    name = params.get("object")
+    objects = world.binding.objects
+    if name not in objects:
+        raise ConfigError(f"{kind}: unknown object {name!r}; valid: {choices(objects)}")
+    actor = objects[name]
+    if kind == "push":
+        vel = vector(params.get("velocity"), 3, "push velocity")
+        actor.set_linear_velocity(torch.tensor(vel[None], dtype=torch.float32))
+        return _event(True, None, name, actor)
+    centre = _new_position(np.asarray(actor.pose.p[0].cpu(), float), params, "move_object")
+    _teleport(actor, centre)
+    return _event(True, None, name, actor)
+
+
+def _new_position(current: np.ndarray, params: dict[str, Any], what: str) -> np.ndarray:
+    position, delta = params.get("position"), params.get("delta")
+    if (position is None) == (delta is None):
+        raise ConfigError(f"{what} needs exactly one of 'position' or 'delta'")
+    if position is not None:
+        return vector(position, 3, f"{what} position")
+    return current + vector(delta, 3, f"{what} delta")
+
+
+def _teleport(actor: Any, centre: np.ndarray) -> None:
+    p = torch.tensor(np.asarray(centre, float)[None], dtype=torch.float32)
+    actor.set_pose(type(actor.pose).create_from_pq(p=p, q=actor.pose.q))
+    actor.set_linear_velocity(torch.zeros((1, 3)))
+    actor.set_angular_velocity(torch.zeros((1, 3)))
+
+
+def _event(applied: bool, agent: str | None, name: str, actor: Any) -> dict[str, Any]:
+    pos = np.asarray(actor.pose.p[0].cpu(), float).tolist() if actor is not None else []
+    return {"applied": applied, "agent": agent, "object": name, "position": pos}
+
+
+def _agent_index(task: TaskGraph, agent: Any) -> int:
+    if isinstance(agent, str):
+        if agent not in task.agent_index:
+            raise ConfigError(f"unknown agent {agent!r}; valid: {choices(task.agent_index)}")
+        return task.agent_index[agent]
+    if isinstance(agent, bool) or not isinstance(agent, int | np.integer):
+        raise ConfigError(f"agent must be an index or a name, got {agent!r}")
+    if not 0 <= agent < task.num_agents:
+        raise ConfigError(f"agent index {agent} out of range 0..{task.num_agents - 1}")
+    return int(agent)
+
+
+def _knock_out(
+    world: ManiSkillWorld, task: TaskGraph, agent: Any, displacement: Any
+) -> dict[str, Any]:
+    states = [arm.state(q) for arm, q in zip(world.arms, world._qpos(), strict=True)]
+    poses = world.binding.poses()
+    candidates = [int(agent_j) for agent_j in np.flatnonzero(world.closed)]
+    order = [_agent_index(task, agent)] if agent is not None else candidates
+    for j in order:
+        tcp = states[j].tcp
+        near = [(float(np.linalg.norm(c - tcp)), n) for n, (c, _) in poses.items()]
+        near = [(d, n) for d, n in near if d < HOLD_RADIUS]
+        if not near:
+            continue
+        name = min(near)[1]
+        actor = world.binding.objects[name]
+        if displacement is None:
+            base = np.asarray(
+                task.agents[j].base if task.agents[j].base is not None else [0, 0, 0], float
+            )
+            toward = -base[:2] / max(float(np.linalg.norm(base[:2])), 1e-9)
+            shift = KNOCK_DISTANCE * np.array([-toward[1], toward[0]])
+        else:
+            shift = vector(displacement, 2, "displacement")
+        half = _half_height(world, name)
+        _teleport(actor, np.array([*(tcp[:2] + shift), half + 0.002]))
+        return _event(True, task.agents[j].name, name, actor)
+    return _event(False, None, "", None)
+
+
+def _half_height(world: ManiSkillWorld, name: str) -> float:
+    specs = getattr(world.env, "specs", [])
+    for s in specs:
+        if s.name == name:
+            return float(s.half[2])
+    return 0.02
+
+
+def _move_goal(world: ManiSkillWorld, keypoint: Any, position: Any, delta: Any) -> dict[str, Any]:
+    fixed = world.binding.fixed
+    if keypoint not in fixed:
+        raise ConfigError(
+            f"move_goal: unknown fixed keypoint {keypoint!r}; valid: {choices(fixed)}"
+        )
+    current = world.binding.positions(world.env)[keypoint]
+    new = _new_position(current, {"position": position, "delta": delta}, "move_goal")
+    if hasattr(world.env, "set_fixed"):
+        world.env.set_fixed(keypoint, new)
+    fixed[keypoint] = new
+    return {"applied": True, "agent": None, "object": keypoint, "position": new.tolist()}

@@ -1,0 +1,374 @@
+"""The ManiSkill world (``env=maniskill``): Panda arms in SAPIEN, driven by GoC-MPC.
+
+Each control period the planner's next task-space configuration ``q = (x, y, z, theta)`` of
+every agent becomes joint targets through the joint-space step of
+:mod:`goc_maniskill.joint_step` (joint limits, table clearance, arm-arm separation), sent in
+``pd_joint_pos``. The TCP points down, rotated about the vertical by a yaw the world chooses
+(aligned to the body the gripper approaches, kept while holding) and tilted by ``theta`` about
+its own ``x`` axis. A gripper transition holds the arm still for ``grip_steps`` periods while
+the fingers move. Success comes from the env's own ``evaluate()``.
+"""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from goc_framework.errors import ConfigError, GocError, choices
+from goc_framework.world import Command, Evaluation, Observation, World
+from goc_maniskill import disturbances
+from goc_maniskill.binding import Binding, bind
+from goc_maniskill.joint_step import JointStepOptions, JointStepSolver, build_joint_step
+from goc_maniskill.kinematics import PandaArm
+
+if TYPE_CHECKING:
+    from goc_framework.graph import TaskGraph
+
+logger = logging.getLogger(__name__)
+
+DOWN = np.diag([1.0, -1.0, -1.0])
+"""TCP orientation of a top-down grasp at yaw 0 (TCP ``z`` down, ``x`` along world ``x``)."""
+QUARTER = np.pi / 2
+
+
+def rot_z(a: float) -> np.ndarray:
+    """Rotation by ``a`` [rad] about ``z``."""
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def rot_x(a: float) -> np.ndarray:
+    """Rotation by ``a`` [rad] about ``x``."""
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+
+
+def tcp_rotation(yaw: float, theta: float) -> np.ndarray:
+    """``R = R_z(yaw) DOWN R_x(theta)``: top-down at ``yaw``, tilted by ``theta`` [rad]."""
+    return rot_z(yaw) @ DOWN @ rot_x(theta)
+
+
+def tcp_yaw_theta(rot: np.ndarray) -> tuple[float, float]:
+    """Inverse of :func:`tcp_rotation` (``yaw`` from the TCP ``x`` axis, then ``theta``)."""
+    yaw = float(np.arctan2(rot[1, 0], rot[0, 0]))
+    rest = (rot_z(yaw) @ DOWN).T @ rot
+    return yaw, float(np.arctan2(rest[2, 1], rest[1, 1]))
+
+
+def wrap(a: float) -> float:
+    """``a`` [rad] wrapped into ``(-pi, pi]``."""
+    return float(np.pi - (np.pi - a) % (2 * np.pi))
+
+
+def nearest_yaw(body_yaw: float, neutral: float) -> float:
+    """The grasp yaw ``body_yaw + k pi/2`` closest to ``neutral`` [rad] (boxes are symmetric).
+
+    The result lies within ``pi/4`` of ``neutral`` (the arm's yaw at home), so the wrist
+    never turns more than 45 degrees away from its home angle.
+    """
+    k = np.round(wrap(neutral - body_yaw) / QUARTER)
+    return neutral + wrap(body_yaw + k * QUARTER - neutral)
+
+
+class ManiSkillWorld(World):
+    """A ManiSkill environment with one Panda per agent (see the module docstring).
+
+    Args:
+        id: ManiSkill env id; ``None`` builds the task file's scene (``GocTaskScene-v1``).
+        max_episode_steps: Overrides the env's step limit; ``None`` keeps it.
+        control_mode: ``pd_joint_pos`` or ``pd_joint_pos_vel``.
+        grip_steps: Control periods the arm holds still while the fingers move.
+        yaw_radius: A gripper whose target lies within this horizontal distance of a free
+            body turns its yaw to the body's [m].
+        video: Record an mp4 of every episode (ManiSkill's ``RecordEpisode``).
+        video_dir: Where videos go (``run.py`` sets the run directory).
+        render_size: Video frame size [px] (our envs).
+        qd_max: Joint speed limit [rad/s].
+        table_clearance: Arm spheres' clearance above the table [m].
+        arm_clearance: Clearance between spheres of different arms [m].
+        sim_backend: SAPIEN simulation backend (``cpu``).
+        render_backend: SAPIEN render backend (``cpu``: Mesa lavapipe).
+
+    Raises:
+        ConfigError: A parameter has a bad value.
+    """
+
+    name = "maniskill"
+
+    def __init__(
+        self,
+        id: str | None = None,
+        max_episode_steps: int | None = None,
+        control_mode: str = "pd_joint_pos_vel",
+        grip_steps: int = 6,
+        yaw_radius: float = 0.06,
+        video: bool = False,
+        video_dir: str | None = None,
+        render_size: int = 384,
+        qd_max: float = 2.0,
+        table_clearance: float = 0.01,
+        arm_clearance: float = 0.02,
+        sim_backend: str = "cpu",
+        render_backend: str = "cpu",
+    ) -> None:
+        modes = ("pd_joint_pos", "pd_joint_pos_vel")
+        if control_mode not in modes:
+            raise ConfigError(f"env.control_mode={control_mode!r}; valid: {choices(modes)}")
+        if max_episode_steps is not None and int(max_episode_steps) < 1:
+            raise ConfigError(f"env.max_episode_steps must be positive, got {max_episode_steps}")
+        self.id = id
+        self.max_episode_steps = None if max_episode_steps is None else int(max_episode_steps)
+        self.control_mode = control_mode
+        self.grip_steps = int(grip_steps)
+        self.yaw_radius = float(yaw_radius)
+        self.video = bool(video)
+        self.video_dir = video_dir
+        self.render_size = int(render_size)
+        self.step_options = JointStepOptions(
+            qd_max=float(qd_max),
+            table_clearance=float(table_clearance),
+            arm_clearance=float(arm_clearance),
+        )
+        self.backends = (sim_backend, render_backend)
+        self._env: Any = None
+        self._key: tuple[Any, ...] | None = None
+        self._task: TaskGraph | None = None
+        self._over = False
+
+    # -- set-up -----------------------------------------------------------------------------
+    @property
+    def env(self) -> Any:
+        """The (unwrapped) ManiSkill env."""
+        if self._env is None:
+            raise GocError("the ManiSkill world has no env: call reset(task, seed) first")
+        return self._env.unwrapped
+
+    @property
+    def episode_over(self) -> bool:
+        """Whether the env's step limit ended the episode."""
+        return self._over
+
+    def enable_video(self, directory: str | Path) -> None:
+        """Record videos of the following episodes into ``directory``."""
+        self.video, self.video_dir = True, str(directory)
+        self.close()
+
+    def _make(self, task: TaskGraph) -> None:
+        from goc_maniskill.envs import make_env
+
+        key = (self.id, task.name, id(task), self.video, self.video_dir)
+        if self._env is not None and key == self._key:
+            return
+        self.close()
+        self._env = make_env(
+            self.id,
+            task,
+            control_mode=self.control_mode,
+            max_episode_steps=self.max_episode_steps,
+            backends=self.backends,
+            render_size=self.render_size,
+            video_dir=self.video_dir if self.video else None,
+        )
+        self._key = key
+        self.control_dt = 1.0 / float(self.env.control_freq)
+
+    def reset(self, task: TaskGraph, seed: int) -> Observation:
+        """Build (or reuse) the env for ``task`` and reset it with ``seed``.
+
+        Raises:
+            ConfigError: Unknown env id, robot count different from the task's agents, or
+                a keypoint naming an actor the env does not have.
+        """
+        self._make(task)
+        self._env.reset(seed=int(seed), options={"layout_seed": int(seed)})
+        env = self.env
+        agents = disturbances.arm_agents(env)
+        if len(agents) != task.num_agents:
+            raise ConfigError(
+                f"env {self.id or 'GocTaskScene-v1'} has {len(agents)} robot(s) but task "
+                f"{task.name!r} has {task.num_agents} agent(s) ({choices(task.agent_index)})"
+            )
+        self.binding: Binding = bind(env, task)
+        self.arms = [PandaArm(a.robot) for a in agents]
+        self.uids = list(env.agent.agents_dict) if hasattr(env.agent, "agents_dict") else None
+        qpos = self._qpos()
+        self.rest = qpos.copy()
+        states = [arm.state(q) for arm, q in zip(self.arms, qpos, strict=True)]
+        self.yaw = np.array([tcp_yaw_theta(s.rot)[0] for s in states])
+        self.neutral = self.yaw.copy()
+        self.closed = np.zeros(task.num_agents, dtype=bool)
+        self.freeze = np.zeros(task.num_agents, dtype=int)
+        self.hold_qpos = qpos.copy()
+        self.solver = JointStepSolver()
+        self._task, self._steps, self._over = task, 0, False
+        self.events: list[dict[str, Any]] = []
+        return self._observe(states)
+
+    # -- the loop ---------------------------------------------------------------------------
+    def _qpos(self) -> np.ndarray:
+        return np.stack(
+            [
+                np.asarray(a.robot.get_qpos()[0, :7], float)
+                for a in disturbances.arm_agents(self.env)
+            ]
+        )
+
+    def _qvel(self) -> np.ndarray:
+        return np.stack(
+            [
+                np.asarray(a.robot.get_qvel()[0, :7], float)
+                for a in disturbances.arm_agents(self.env)
+            ]
+        )
+
+    def _observe(self, states: list[Any]) -> Observation:
+        qvel = self._qvel()
+        q = np.zeros((len(states), 4))
+        qd = np.zeros((len(states), 4))
+        for j, s in enumerate(states):
+            _, theta = tcp_yaw_theta(s.rot)
+            q[j] = [*s.tcp, theta]
+            qd[j, :3] = s.jac[:3] @ qvel[j]
+        kps = self.binding.positions(self.env)
+        return Observation(
+            t=self._steps * self.control_dt,
+            q=q,
+            qd=qd,
+            gripper_closed=self.closed.copy(),
+            keypoints=kps,
+            keypoint_age=dict.fromkeys(kps, 0.0),
+        )
+
+    def _targets(self, command: Command, states: list[Any]) -> np.ndarray:
+        """Configurations wanted at ``t + control_dt`` (linear in the command's samples)."""
+        pos = np.asarray(command.positions, float)
+        cur = np.stack([[*s.tcp, tcp_yaw_theta(s.rot)[1]] for s in states])
+        times = command.dt * np.arange(0, pos.shape[0] + 1)
+        samples = np.concatenate([cur[None], pos], axis=0)
+        t = min(self.control_dt, times[-1])
+        out = np.zeros_like(cur)
+        for j in range(cur.shape[0]):
+            for d in range(4):
+                out[j, d] = np.interp(t, times, samples[:, j, d])
+        return out
+
+    def _update_yaw(self, targets: np.ndarray, states: list[Any]) -> None:
+        """Align an open gripper approaching a free body to the body's yaw."""
+        bodies = self.binding.free_bodies(self.binding.held(states, self.closed))
+        for j in range(len(states)):
+            if self.closed[j] or not bodies:
+                continue
+            xy, body_yaw = min(
+                bodies.values(), key=lambda b: float(np.linalg.norm(b[0] - targets[j, :2]))
+            )
+            if np.linalg.norm(xy - targets[j, :2]) <= self.yaw_radius:
+                self.yaw[j] = nearest_yaw(body_yaw, self.neutral[j])
+
+    def step(self, command: Command) -> Observation:
+        """Track the command for one control period (see the module docstring).
+
+        Raises:
+            GocError: Called before :meth:`reset`, or the command has wrong shapes.
+        """
+        task = self._require_task()
+        m = task.num_agents
+        pos = np.asarray(command.positions, float)
+        if pos.ndim != 3 or pos.shape[1:] != (m, 4):
+            raise GocError(f"command.positions must be (H, {m}, 4), got {pos.shape}")
+        qpos = self._qpos()
+        states = [arm.state(q) for arm, q in zip(self.arms, qpos, strict=True)]
+        close = np.asarray(command.gripper_close, bool).reshape(m)
+        for j in np.flatnonzero(close != self.closed):
+            self.closed[j] = close[j]
+            self.freeze[j] = self.grip_steps
+            self.hold_qpos[j] = qpos[j]
+        targets = self._targets(command, states)
+        self._update_yaw(targets, states)
+        rots = np.stack([tcp_rotation(self.yaw[j], targets[j, 3]) for j in range(m)])
+        qp = build_joint_step(
+            states,
+            self.arms[0].radii,
+            targets[:, :3],
+            rots,
+            (self.arms[0].q_min, self.arms[0].q_max),
+            self.rest,
+            self.control_dt,
+            self.step_options,
+        )
+        try:
+            goal = qpos + self.solver.solve(qp).reshape(m, 7)
+        except GocError as exc:
+            logger.warning("%s; arms hold their positions", exc)
+            goal = qpos.copy()
+        frozen = self.freeze > 0
+        goal[frozen] = self.hold_qpos[frozen]
+        self.freeze = np.maximum(self.freeze - 1, 0)
+        self._send(goal, qpos)
+        self._steps += 1
+        states = [arm.state(q) for arm, q in zip(self.arms, self._qpos(), strict=True)]
+        return self._observe(states)
+
+    def _send(self, goal: np.ndarray, qpos: np.ndarray) -> None:
+        grip = np.where(self.closed, -1.0, 1.0)
+        rows = []
+        for j in range(goal.shape[0]):
+            row = [goal[j]]
+            if self.control_mode == "pd_joint_pos_vel":
+                row.append((goal[j] - qpos[j]) / self.control_dt)
+            rows.append(np.concatenate([*row, [grip[j]]]).astype(np.float32))
+        action: Any = dict(zip(self.uids, rows, strict=True)) if self.uids else rows[0]
+        _, _, _, truncated, _ = self._env.step(action)
+        self._over = bool(np.asarray(truncated).any())
+
+    # -- verdict and disturbances -------------------------------------------------------------
+    def evaluate(self) -> Evaluation:
+        """The env's own ``evaluate()``."""
+        self._require_task()
+        info = {k: _plain(v) for k, v in self.env.evaluate().items()}
+        success = bool(info.get("success", False))
+        reason = "" if success else _reason(info)
+        return Evaluation(success, reason, info)
+
+    def disturb(self, kind: str, **params: Any) -> dict[str, Any]:
+        """Apply a disturbance (``knock_out``, ``push``, ``move_object``, ``move_goal``).
+
+        See :mod:`goc_maniskill.disturbances` for the parameters.
+
+        Raises:
+            ConfigError: Unknown kind, parameter, agent, object or keypoint.
+        """
+        task = self._require_task()
+        event = disturbances.apply(self, task, kind, params)
+        event.update(t=self._steps * self.control_dt, kind=kind)
+        logger.info("disturbance %s", event)
+        return event
+
+    def _require_task(self) -> TaskGraph:
+        if self._task is None:
+            raise GocError("the ManiSkill world has no task: call reset(task, seed) first")
+        return self._task
+
+    def close(self) -> None:
+        """Close the env (and finish its video)."""
+        if self._env is not None:
+            self._env.close()
+        self._env, self._key = None, None
+
+
+def _plain(value: Any) -> Any:
+    """A tensor of one element as a Python number or bool; other values unchanged."""
+    try:
+        arr = np.asarray(value.cpu() if hasattr(value, "cpu") else value)
+    except (TypeError, ValueError):
+        return value
+    if arr.size == 1:
+        return arr.reshape(()).item()
+    return arr.tolist()
+
+
+def _reason(info: dict[str, Any]) -> str:
+    failed = [k for k, v in info.items() if isinstance(v, bool) and not v and k != "success"]
+    return "env evaluate(): " + (", ".join(f"{k}=False" for k in failed) or "success=False")

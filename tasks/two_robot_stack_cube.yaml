@@ -1,0 +1,25 @@
+# ManiSkill's own TwoRobotStackCube-v1, driven from a task graph: the keypoints bind the env's
+# actors by name (cubeA blue, cubeB green, goal_region the red/white target). Success is the
+# env's evaluate(): cubeA on cubeB, cubeB on the target, neither grasped.
+#   goc run env=maniskill env.id=TwoRobotStackCube-v1 env.max_episode_steps=600 task=two_robot_stack_cube
+# No `scene`: the env builds its own, so this task runs in the ManiSkill world only.
+name: two_robot_stack_cube
+agents:
+  - {name: left,  base: [0.0, -0.75, 0.0], reach: 0.95}
+  - {name: right, base: [0.0,  0.75, 0.0], reach: 0.95}
+keypoints:
+  cubeA: {object: cubeA}
+  cubeB: {object: cubeB}
+  goal:  {object: goal_region}
+subtasks: [move_b, move_a]
+nodes:
+  - {id: grasp_b, subtask: move_b, constraints: [{type: grasp, keypoint: cubeB}]}
+  - {id: place_b, subtask: move_b, constraints: [{type: at, keypoint: cubeB, target: goal, offset: [0.0, 0.0, 0.019], tol: 0.04},
+                                                 {type: release, keypoint: cubeB}]}
+  - {id: grasp_a, subtask: move_a, constraints: [{type: grasp, keypoint: cubeA}]}
+  - {id: place_a, subtask: move_a, constraints: [{type: above, keypoint: cubeA, target: cubeB, height: 0.04, tol: 0.008},
+                                                 {type: release, keypoint: cubeA}]}
+edges:
+  - {from: grasp_b, to: place_b, constraints: [{type: hold, keypoint: cubeB}]}
+  - {from: grasp_a, to: place_a, constraints: [{type: hold, keypoint: cubeA}]}
+  - {from: place_b, to: place_a}

@@ -1,0 +1,82 @@
+"""Our ManiSkill envs: a task file's scene, its seeded layout, its success check, disturbances."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from goc_maniskill.envs import layout
+
+from goc_framework.scene import jittered_xy, parse_objects
+from goc_framework.world import Command
+
+
+def _place(env, name, xyz):
+    body = env.bodies[name]
+    body.set_pose(type(body.pose).create_from_pq(p=torch.tensor([xyz], dtype=torch.float32)))
+    body.set_linear_velocity(torch.zeros((1, 3)))
+
+
+def _settle(world, steps=10):
+    """Step the world with the arms holding still and the grippers open."""
+    q = world._observe([a.state(x) for a, x in zip(world.arms, world._qpos(), strict=True)]).q
+    hold = Command(0.05, q[None], np.zeros_like(q)[None], np.zeros(len(q), bool))
+    for _ in range(steps):
+        world.step(hold)
+
+
+def test_layout_matches_the_kinematic_world(stacking_world):
+    _, task = stacking_world
+    specs = parse_objects(task.scene["objects"])
+    xy = jittered_xy(specs, np.random.default_rng(3))
+    placed = layout(specs, 3, yaw_jitter=0.4)
+    for (centre, yaw), ref, spec in zip(placed, xy, specs, strict=True):
+        assert np.allclose(centre[:2], ref)
+        assert centre[2] == pytest.approx(spec.half[2])
+        assert abs(yaw) <= 0.4
+
+
+def test_reset_builds_the_scene_at_the_seeded_layout(stacking_world):
+    world, task = stacking_world
+    obs = world.reset(task, 3)
+    specs = parse_objects(task.scene["objects"])
+    for (centre, _), spec in zip(layout(specs, 3, 0.4), specs, strict=True):
+        assert np.allclose(obs.keypoints[spec.name], centre, atol=2e-3)
+    assert np.allclose(obs.keypoints["goal"], [0.0, 0.0, 0.02])
+
+
+def test_success_needs_the_tower_at_the_goal(stacking_world):
+    world, task = stacking_world
+    world.reset(task, 0)
+    env = world.env
+    assert not world.evaluate().success
+    _place(env, "red", [0.0, 0.0, 0.02])
+    _place(env, "green", [0.0, 0.0, 0.0605])
+    _place(env, "blue", [0.0, 0.0, 0.101])
+    _settle(world, 30)
+    verdict = world.evaluate()
+    assert verdict.success, verdict.info
+    _place(env, "blue", [0.03, 0.0, 0.101])  # blue 3 cm off the tower's axis
+    _settle(world, 30)
+    verdict = world.evaluate()
+    assert not verdict.success and "goal_holds" in verdict.reason
+
+
+def test_push_move_object_and_move_goal(stacking_world):
+    world, task = stacking_world
+    world.reset(task, 0)
+    before = world.binding.positions(world.env)
+    event = world.disturb("push", object="blue", velocity=[0.3, 0.0, 0.0])
+    assert event["applied"] and event["object"] == "blue"
+    _settle(world, 20)
+    assert world.binding.positions(world.env)["blue"][0] > before["blue"][0] + 0.01
+    world.disturb("move_object", object="red", delta=[0.0, 0.05, 0.0])
+    assert np.allclose(
+        world.binding.positions(world.env)["red"][:2],
+        before["red"][:2] + np.array([0.0, 0.05]),
+        atol=1e-3,
+    )
+    event = world.disturb("move_goal", keypoint="goal", position=[0.05, 0.02, 0.02])
+    assert np.allclose(world.binding.positions(world.env)["goal"], [0.05, 0.02, 0.02])
+    assert np.allclose(world.env.fixed["goal"], [0.05, 0.02, 0.02])
+    assert event["kind"] == "move_goal"

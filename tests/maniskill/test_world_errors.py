@@ -1,0 +1,78 @@
+"""Bad input to the ManiSkill world fails early with messages that list the valid choices."""
+
+from __future__ import annotations
+
+import pytest
+import yaml
+from goc_maniskill.world import ManiSkillWorld
+
+from goc_framework.errors import ConfigError
+from goc_framework.task_file import load_task
+
+TWO_CUBES = {
+    "name": "probe",
+    "agents": [
+        {"name": "left", "base": [0.0, -0.75, 0.0], "reach": 0.95},
+        {"name": "right", "base": [0.0, 0.75, 0.0], "reach": 0.95},
+    ],
+    "keypoints": {"a": {"object": "cubeA"}},
+    "subtasks": ["s"],
+    "nodes": [{"id": "g", "subtask": "s", "constraints": [{"type": "grasp", "keypoint": "a"}]}],
+    "edges": [],
+}
+
+
+def _task(tmp_path, **changes):
+    data = {**TWO_CUBES, **changes}
+    path = tmp_path / "probe.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return load_task(str(path))
+
+
+def test_unknown_env_id_lists_registered_envs(tmp_path):
+    world = ManiSkillWorld(id="NoSuchEnv-v9")
+    with pytest.raises(ConfigError, match="NoSuchEnv-v9") as err:
+        world.reset(_task(tmp_path), 0)
+    assert "TwoRobotStackCube-v1" in str(err.value)
+    assert "GocBlockStacking-v1" in str(err.value)
+
+
+def test_unknown_actor_lists_the_env_actors(tmp_path):
+    task = _task(tmp_path, keypoints={"a": {"object": "cubeZ"}})
+    world = ManiSkillWorld(id="TwoRobotStackCube-v1")
+    try:
+        with pytest.raises(ConfigError, match="cubeZ") as err:
+            world.reset(task, 0)
+    finally:
+        world.close()
+    assert "cubeA" in str(err.value) and "goal_region" in str(err.value)
+
+
+def test_robot_count_must_match_the_agents(tmp_path):
+    agents = [*TWO_CUBES["agents"], {"name": "third", "base": [0.7, 0.0, 0.0]}]
+    world = ManiSkillWorld(id="TwoRobotStackCube-v1")
+    try:
+        with pytest.raises(ConfigError, match="2 robot"):
+            world.reset(_task(tmp_path, agents=agents), 0)
+    finally:
+        world.close()
+
+
+def test_task_scene_needs_scene_objects(tmp_path):
+    with pytest.raises(ConfigError, match="scene"):
+        ManiSkillWorld().reset(_task(tmp_path), 0)
+
+
+def test_bad_control_mode_lists_the_valid_ones():
+    with pytest.raises(ConfigError, match="pd_joint_pos_vel"):
+        ManiSkillWorld(control_mode="pd_ee_pose")
+
+
+def test_unknown_disturbance_and_object(stacking_world):
+    world, _ = stacking_world
+    with pytest.raises(ConfigError, match="knock_out"):
+        world.disturb("earthquake")
+    with pytest.raises(ConfigError, match="red"):
+        world.disturb("push", object="purple", velocity=[0.1, 0, 0])
+    with pytest.raises(ConfigError, match="valid"):
+        world.disturb("push", object="red", speed=1.0)
