@@ -10,10 +10,11 @@ export OPENBLAS_NUM_THREADS ?= 1
 
 setup: $(STAMP)
 
-$(STAMP): pyproject.toml constraints.txt Makefile plugins/goc_solvers/pyproject.toml plugins/goc_kinematic/pyproject.toml plugins/goc_rekep/pyproject.toml
+$(STAMP): pyproject.toml constraints.txt Makefile plugins/goc_solvers/pyproject.toml plugins/goc_kinematic/pyproject.toml plugins/goc_rekep/pyproject.toml plugins/goc_maniskill/pyproject.toml tools/install-vulkan-driver.sh
+	bash tools/install-vulkan-driver.sh
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q -c constraints.txt -e '.[dev]' -e 'plugins/goc_solvers[all]' -e plugins/goc_kinematic -e plugins/goc_rekep
+	$(PY) -m pip install -q -c constraints.txt -e '.[dev,experiments]' -e 'plugins/goc_solvers[all]' -e plugins/goc_kinematic -e plugins/goc_rekep -e plugins/goc_maniskill
 	@touch $(STAMP)
 	@echo "set-up done: $(VENV)/bin/goc"
 
