@@ -13,6 +13,10 @@ task: block_stacking     # a name from tasks/ or a path to a task YAML file
 seed: 0
 max_time: 60.0           # [s] of world time
 record_problems: false   # save every subproblem to problems.pkl.gz (for goc compare)
+skip_finished: null      # skip a job whose run dir holds a finished run of the same config
+                         #   (null: true in a multirun, false in a single run)
+progress: null           # progress bars on stderr (null: when stderr is a terminal; an
+                         #   episode's bar only outside multiruns)
 
 hydra:
   run:
@@ -22,3 +26,6 @@ hydra:
     subdir: ${hydra.job.num}      # the job's overrides are in <subdir>/.hydra/overrides.yaml
   job:
     chdir: false
+  callbacks:
+    goc_sweep:                    # absolute sweep dir, jobs progress bar, failure summary
+      _target_: goc_framework.sweep.SweepCallback

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -85,11 +86,26 @@ def run_episode(
     seed: int,
     max_time: float,
     disturbances: list[Disturbance] | None = None,
+    on_step: Callable[[float, int], None] | None = None,
 ) -> EpisodeResult:
     """Run one episode until the planner finishes or gives up, or ``max_time`` passes.
 
     The verdict comes from ``world.evaluate()`` (the world's own state), never from the
     planner's bookkeeping.
+
+    Args:
+        world: The world to act in.
+        perception: Turns the world's observations into keypoints.
+        planner: The planner under test.
+        task: The task graph.
+        seed: Seed of the world's reset.
+        max_time: World time limit [s].
+        disturbances: Disturbances to apply during the episode.
+        on_step: Called after every cycle with the world time [s] and the number of
+            cycles so far (a progress bar, for instance).
+
+    Returns:
+        The episode's metrics, per-cycle records and events.
     """
     triggers = [_Trigger(d, task) for d in disturbances or [] if d.kind != "none"]
     obs = world.reset(task, seed)
@@ -117,6 +133,8 @@ def run_episode(
         obs = perception.observe(obs)
         length += float(np.linalg.norm(np.asarray(obs.q)[:, :3] - q_prev[:, :3], axis=1).sum())
         q_prev = np.asarray(obs.q, float).copy()
+        if on_step is not None:
+            on_step(float(obs.t), len(records))
         if planner.done:
             makespan = obs.t
             break

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import os
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -80,17 +81,32 @@ def write_outputs(
     records: Sequence[CycleRecord],
     events: Sequence[dict[str, Any]],
 ) -> None:
-    """Write ``metrics.json``, ``cycles.csv`` and ``events.json`` into ``out_dir``."""
+    """Write ``cycles.csv``, ``events.json`` and, last, ``metrics.json`` into ``out_dir``.
+
+    ``metrics.json`` is written last and atomically, so a run directory holding a
+    readable ``metrics.json`` holds the other files too (sweeps rely on this to skip
+    finished jobs).
+    """
     out_dir.mkdir(parents=True, exist_ok=True)
-    (out_dir / "metrics.json").write_text(json.dumps(metrics, indent=2, default=_jsonable) + "\n")
     with (out_dir / "cycles.csv").open("w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=CSV_FIELDS)
         writer.writeheader()
         for i, r in enumerate(records):
             writer.writerow(record_row(i, r))
-    (out_dir / "events.json").write_text(
-        json.dumps(list(events), indent=2, default=_jsonable) + "\n"
-    )
+    write_json(out_dir / "events.json", list(events))
+    write_json(out_dir / "metrics.json", metrics)
+
+
+def write_json(path: Path, data: Any) -> None:
+    """Write ``data`` as indented JSON atomically (a temporary file, then a rename).
+
+    Args:
+        path: The file to write.
+        data: JSON-serialisable data (numpy arrays and scalars are converted).
+    """
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_text(json.dumps(data, indent=2, default=_jsonable) + "\n")
+    os.replace(tmp, path)
 
 
 def _jsonable(x: Any) -> Any:

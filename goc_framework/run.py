@@ -8,10 +8,12 @@ from typing import Any
 
 from omegaconf import DictConfig, OmegaConf
 
-from goc_framework import registry
+from goc_framework import jobs, progress, registry
 from goc_framework.episode import Disturbance, EpisodeResult, run_episode
-from goc_framework.errors import ConfigError
-from goc_framework.metrics import write_outputs
+from goc_framework.errors import ConfigError, GocError
+from goc_framework.graph_figure import graph_record
+from goc_framework.metrics import write_json, write_outputs
+from goc_framework.progress import episode_bar
 from goc_framework.recording import SLOTS, ProblemRecorder
 from goc_framework.task_file import load_task
 
@@ -60,10 +62,21 @@ def build(cfg: DictConfig) -> dict[str, Any]:
     }
 
 
-def run_from_config(cfg: DictConfig, out_dir: Path | None = None) -> EpisodeResult:
-    """Run one episode as configured and write ``metrics.json``/``cycles.csv`` to ``out_dir``.
+def run_from_config(
+    cfg: DictConfig, out_dir: Path | None = None, progress: bool = False
+) -> EpisodeResult:
+    """Run one episode as configured and write its outputs to ``out_dir``.
 
-    ``out_dir`` defaults to Hydra's run directory.
+    Writes ``graph.json``, ``cycles.csv``, ``events.json`` and, last, ``metrics.json``
+    (with ``status: "ok"`` and the configuration's fingerprint ``config_sha256``).
+
+    Args:
+        cfg: The run's configuration.
+        out_dir: Where to write; defaults to Hydra's run directory.
+        progress: Show a progress bar of the episode's world time on stderr.
+
+    Returns:
+        The episode's result.
     """
     parts = build(cfg)
     if out_dir is None:
@@ -71,16 +84,20 @@ def run_from_config(cfg: DictConfig, out_dir: Path | None = None) -> EpisodeResu
 
         out_dir = Path(HydraConfig.get().runtime.output_dir)
     world = parts["world"]
+    max_time = float(cfg.max_time)
+    desc = f"{parts['task'].name} seed={cfg.seed}"
     try:
-        result = run_episode(
-            world,
-            parts["perception"],
-            parts["planner"],
-            parts["task"],
-            int(cfg.seed),
-            float(cfg.max_time),
-            parts["disturbances"],
-        )
+        with episode_bar(progress, desc, max_time) as on_step:
+            result = run_episode(
+                world,
+                parts["perception"],
+                parts["planner"],
+                parts["task"],
+                int(cfg.seed),
+                max_time,
+                parts["disturbances"],
+                on_step=on_step,
+            )
     finally:
         world.close()
     result.metrics["config"] = {
@@ -89,9 +106,13 @@ def run_from_config(cfg: DictConfig, out_dir: Path | None = None) -> EpisodeResu
         "disturbance": str(cfg.disturbance.kind),
         "solvers": {slot: str(cfg.solver[slot].name) for slot in SLOTS},
     }
-    write_outputs(out_dir, result.metrics, result.records, result.events)
+    result.metrics["status"] = "ok"
+    result.metrics["config_sha256"] = jobs.fingerprint(cfg)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    write_json(out_dir / "graph.json", graph_record(parts["task"], result.records))
     if parts["recorder"] is not None:
         parts["recorder"].save(out_dir / "problems.pkl.gz", meta={"task": parts["task"].name})
+    write_outputs(out_dir, result.metrics, result.records, result.events)
     m = result.metrics
     log.info(
         "%s seed=%s: success=%s cycles=%d avg_cycle=%.1f ms max_cycle=%.1f ms backtracks=%d -> %s",
@@ -105,3 +126,65 @@ def run_from_config(cfg: DictConfig, out_dir: Path | None = None) -> EpisodeResu
         out_dir,
     )
     return result
+
+
+def run_job(cfg: DictConfig) -> str:
+    """The Hydra task function of ``goc run``: one run or one job of a sweep.
+
+    Skips the job when ``skip_finished`` (default: true in a multirun, false in a single
+    run) and its run directory already holds a finished job of the same configuration
+    (see :func:`goc_framework.jobs.finished`). An exception inside the job is recorded
+    in its ``metrics.json`` (status ``"error"``); in a multirun it is logged and the
+    sweep goes on, in a single run it is raised again. In a multirun the job also drops
+    its marker for the launching process (:func:`goc_framework.jobs.mark_job`).
+
+    Args:
+        cfg: The job's configuration.
+
+    Returns:
+        The job's status: ``"ok"``, ``"skipped"``, ``"error"`` or ``"config_error"``.
+
+    Raises:
+        Exception: Whatever the run raised, in a single (not multirun) run.
+    """
+    from hydra.core.hydra_config import HydraConfig
+    from hydra.types import RunMode
+
+    hydra_cfg = HydraConfig.get()
+    out_dir = Path(hydra_cfg.runtime.output_dir)
+    multirun = hydra_cfg.mode == RunMode.MULTIRUN
+    config_sha256 = jobs.fingerprint(cfg)
+    status, error = "ok", ""
+    if _skip(cfg, multirun, out_dir, config_sha256):
+        status = "skipped"
+    else:
+        try:
+            run_from_config(cfg, out_dir, progress=wanted(cfg.get("progress"), multirun))
+        except Exception as exc:
+            jobs.record_failure(out_dir, cfg, exc, config_sha256)
+            if not multirun:
+                raise
+            status = "config_error" if isinstance(exc, GocError) else "error"
+            error = f"{type(exc).__name__}: {exc}"
+            log.error("job failed (%s), recorded in %s", error, out_dir / "metrics.json")
+    if multirun:
+        jobs.mark_job(Path(hydra_cfg.sweep.dir), int(hydra_cfg.job.num), out_dir, status, error)
+    return status
+
+
+def _skip(cfg: DictConfig, multirun: bool, out_dir: Path, config_sha256: str) -> bool:
+    """Whether to skip the job (and log why it runs again when it had run before)."""
+    setting = cfg.get("skip_finished")
+    if not (multirun if setting is None else bool(setting)):
+        return False
+    done, why = jobs.finished(out_dir, config_sha256)
+    if done:
+        log.info("skipped %s: already finished (skip_finished=false runs it again)", out_dir)
+    elif (out_dir / "metrics.json").exists():
+        log.info("running %s again: %s", out_dir, why)
+    return done
+
+
+def wanted(setting: bool | None, multirun: bool) -> bool:
+    """Whether an episode shows its bar: never in a sweep (that has its own), else as set."""
+    return not multirun and progress.wanted(setting)
