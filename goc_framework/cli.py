@@ -1,7 +1,9 @@
 """The ``goc`` command line: ``goc run [Hydra overrides]``.
 
 Errors in the user's input (task files, configuration) print one message and exit with
-status 2, without a traceback.
+status 2, without a traceback. A sweep (``goc run -m``) runs all its jobs whatever some of
+them raise; it exits 1 when a job raised, 2 when jobs failed only on bad input, and lists
+the failed jobs on stderr.
 """
 
 from __future__ import annotations
@@ -28,12 +30,15 @@ commands:
   bench [--scenarios A,B|all] [--seeds N] [--out FILE.json]
                     fixed scenarios, single-threaded; prints cycle-time statistics
   report DIR        aggregate a sweep's metrics.json files in the paper's table layout
-                    (DIR/report.md, DIR/report.csv)
+                    (DIR/report.md, DIR/report.csv) and plot them (DIR/*.png)
+  graph RUN_DIR [--cycle K] [--out FILE.png]
+                    draw a run's graph of constraints: completion and assigned agents
+                    at its end (or after cycle K); default RUN_DIR/graph.png
   compare --problems FILE solver/SLOT=A,B,... [--out FILE.csv]
                     re-solve the subproblems recorded by `goc run record_problems=true`
                     with each backend and print a table
 """
-COMMANDS = ("run", "plugins", "compare", "bench", "report")
+COMMANDS = ("run", "plugins", "compare", "bench", "report", "graph")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -53,9 +58,13 @@ def main(argv: list[str] | None = None) -> int:
     from goc_framework.errors import GocError
 
     try:
-        handler = {"plugins": _plugins, "compare": _compare, "bench": _bench, "report": _report}[
-            command
-        ]
+        handler = {
+            "plugins": _plugins,
+            "compare": _compare,
+            "bench": _bench,
+            "report": _report,
+            "graph": _graph,
+        }[command]
         return handler(rest)
     except GocError as exc:
         sys.stderr.write(f"error: {exc}\n")
@@ -82,6 +91,21 @@ def _report(args: list[str]) -> int:
     parser.add_argument("dir", type=Path, help="a sweep directory (searched recursively)")
     ns = parser.parse_args(args)
     sys.stdout.write(report(ns.dir))
+    return 0
+
+
+def _graph(args: list[str]) -> int:
+    from goc_framework.graph_figure import draw_graph, load_graph, run_state
+
+    parser = argparse.ArgumentParser(prog="goc graph")
+    parser.add_argument("run_dir", type=Path, help="a run directory (holding graph.json)")
+    parser.add_argument("--cycle", type=int, help="draw the state after this cycle (default: end)")
+    parser.add_argument("--out", type=Path, help="PNG file (default: RUN_DIR/graph.png)")
+    ns = parser.parse_args(args)
+    graph = load_graph(ns.run_dir)
+    state = run_state(graph, ns.run_dir, ns.cycle)
+    out = draw_graph(graph, state, ns.out or ns.run_dir / "graph.png")
+    sys.stdout.write(f"{out}\n")
     return 0
 
 
@@ -135,29 +159,42 @@ def _compare(args: list[str]) -> int:
 def _run_hydra(overrides: list[str]) -> int:
     import hydra
 
+    from goc_framework import sweep
     from goc_framework.errors import GocError
     from goc_framework.hydra_configs import register_plugin_configs
-    from goc_framework.run import run_from_config
+    from goc_framework.run import run_job
 
     register_plugin_configs([CONF_DIR])
 
     @hydra.main(version_base=None, config_path=str(CONF_DIR), config_name="config")
     def _app(cfg: Any) -> None:
         try:
-            run_from_config(cfg)
-        except GocError as exc:
+            run_job(cfg)
+        except GocError as exc:  # only a single run raises: a sweep records its failures
             sys.stderr.write(f"error: {exc}\n")
             sys.exit(2)
 
     saved = sys.argv
     sys.argv = ["goc run", *overrides]
+    sweep.reset()
     try:
         _app()
     except SystemExit as exc:
         return int(exc.code or 0)
     finally:
         sys.argv = saved
-    return 0
+        sweep.stop_bar()
+    return _sweep_status(sweep.last_summary())
+
+
+def _sweep_status(summary: Any) -> int:
+    """Exit status of ``goc run``: 0, or the sweep's when some of its jobs failed."""
+    if summary is None or not summary.failed:
+        return 0
+    sys.stderr.write(f"error: {len(summary.failed)} job(s) failed; {summary.text()}\n")
+    for m in summary.failed:
+        sys.stderr.write(f"  job {m['num']}: {m['error']} ({m['dir']}/metrics.json)\n")
+    return int(summary.exit_code)
 
 
 if __name__ == "__main__":

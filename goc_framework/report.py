@@ -4,7 +4,11 @@ Runs are grouped by condition (task, disturbance, planner); per group: Success (
 Time and Avg. Time (mean +- std over runs of each run's max / average cycle time [s]) and
 Total Length (mean +- std of the path length [m]), with the paper's figures beside ours
 where the condition matches one of its tables. Written to ``DIR/report.md`` and
-``DIR/report.csv`` (one row per condition) and returned for printing.
+``DIR/report.csv`` (one row per condition) and returned for printing, with the figures of
+:mod:`goc_framework.plots` written beside them as PNG files.
+
+A job that failed (``status: "error"`` in its ``metrics.json``) counts as a run that did
+not succeed, is left out of the time and length statistics, and is counted in ``errors``.
 """
 
 from __future__ import annotations
@@ -37,11 +41,14 @@ FIELDS = (
     "paper_max_time",
     "paper_avg_time",
     "paper_length",
+    "errors",
 )
 
 
-def load_runs(root: Path) -> list[dict[str, Any]]:
-    """Every readable ``metrics.json`` below ``root`` (unreadable ones are skipped).
+def load_run_dirs(root: Path) -> list[tuple[Path, dict[str, Any]]]:
+    """Every readable ``metrics.json`` below ``root`` with its run directory.
+
+    Unreadable files (and files that are not a JSON object) are skipped.
 
     Raises:
         GocError: ``root`` is missing or holds no runs.
@@ -51,12 +58,19 @@ def load_runs(root: Path) -> list[dict[str, Any]]:
     runs = []
     for path in sorted(root.rglob("metrics.json")):
         try:
-            runs.append(json.loads(path.read_text()))
+            metrics = json.loads(path.read_text())
         except (OSError, json.JSONDecodeError):
             continue
+        if isinstance(metrics, dict):
+            runs.append((path.parent, metrics))
     if not runs:
         raise GocError(f"{root}: no metrics.json below it (run a sweep into it first)")
     return runs
+
+
+def load_runs(root: Path) -> list[dict[str, Any]]:
+    """Every readable ``metrics.json`` below ``root`` (see :func:`load_run_dirs`)."""
+    return [metrics for _, metrics in load_run_dirs(root)]
 
 
 def _key(run: dict[str, Any]) -> tuple[str, str, str]:
@@ -66,11 +80,22 @@ def _key(run: dict[str, Any]) -> tuple[str, str, str]:
 
 def _pm(values: Sequence[float]) -> tuple[float, float]:
     x = np.asarray(values, float)
+    if not x.size:
+        return float("nan"), float("nan")
     return float(x.mean()), float(x.std())
 
 
 def _fmt(pair: Any) -> str:
-    return "" if pair is None else f"{pair[0]:.3g} +- {pair[1]:.3g}"
+    if pair is None:
+        return ""
+    if np.isnan(pair[0]):
+        return "-"
+    return f"{pair[0]:.3g} +- {pair[1]:.3g}"
+
+
+def _success(runs: Sequence[dict[str, Any]], errors: int) -> str:
+    text = f"{sum(bool(r.get('success')) for r in runs)}/{len(runs)}"
+    return text + (f" ({errors} failed to run)" if errors else "")
 
 
 def aggregate(runs: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
@@ -80,8 +105,10 @@ def aggregate(runs: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
         groups.setdefault(_key(r), []).append(r)
     rows = []
     for (task, dist, planner), rs in sorted(groups.items()):
+        ran = [r for r in rs if r.get("status", "ok") != "error"]
+        errors = len(rs) - len(ran)
         mt, avg, length = (
-            _pm([r[k] for r in rs]) for k in ("max_cycle_s", "avg_cycle_s", "total_path_length_m")
+            _pm([r[k] for r in ran]) for k in ("max_cycle_s", "avg_cycle_s", "total_path_length_m")
         )
         paper = paper_row(task, dist, planner)
         table, pr = paper if paper else ("", {})
@@ -91,7 +118,7 @@ def aggregate(runs: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
                 "disturbance": dist,
                 "planner": planner,
                 "runs": len(rs),
-                "success": f"{sum(bool(r['success']) for r in rs)}/{len(rs)}",
+                "success": _success(rs, errors),
                 "max_time_mean": mt[0],
                 "max_time_std": mt[1],
                 "avg_time_mean": avg[0],
@@ -103,6 +130,7 @@ def aggregate(runs: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
                 "paper_max_time": _fmt(pr.get("max_time")),
                 "paper_avg_time": _fmt(pr.get("avg_time")),
                 "paper_length": _fmt(pr.get("length")),
+                "errors": errors,
             }
         )
     return rows
@@ -140,10 +168,26 @@ def markdown(rows: Sequence[dict[str, Any]]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def figures(pngs: Sequence[Path], root: Path) -> str:
+    """A Markdown section showing the PNG files (paths relative to ``root``)."""
+    if not pngs:
+        return ""
+    lines = ["", "## Figures", ""]
+    lines += [f"![{p.stem}]({p.relative_to(root).as_posix()})" for p in pngs]
+    return "\n".join(lines) + "\n"
+
+
 def report(root: Path) -> str:
-    """Aggregate ``root``, write ``report.md`` and ``report.csv`` into it, return the table."""
-    rows = aggregate(load_runs(root))
-    text = markdown(rows)
+    """Aggregate ``root``, write ``report.md``, ``report.csv`` and the figures into it.
+
+    Returns:
+        The text of ``report.md``: the table, then links to the figures.
+    """
+    from goc_framework.plots import write_plots
+
+    runs = load_run_dirs(root)
+    rows = aggregate([metrics for _, metrics in runs])
+    text = markdown(rows) + figures(write_plots(root, runs), root)
     (root / "report.md").write_text(text)
     with (root / "report.csv").open("w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=FIELDS)
