@@ -107,3 +107,151 @@ def test_table4_sweep_then_report(tmp_path: Path) -> None:
     assert res.returncode == 0, res.stderr
     assert "| multi_stacking_5x2 | none | goc_mpc | 2/2 |" in res.stdout
     assert "table4" in res.stdout and "0.319 +- 0.055" in res.stdout
+
+
+# --- failed jobs and figures ---------------------------------------------------------------
+
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+
+
+def image(path: Path) -> np.ndarray:
+    """RGB pixels of a PNG file written by the report (after checking it is one)."""
+    from matplotlib.image import imread
+
+    assert path.read_bytes()[:8] == PNG_MAGIC, path
+    pixels = imread(path)[..., :3]
+    assert pixels.shape[0] > 100 and pixels.shape[1] > 100
+    assert pixels.std() > 0.05  # not a blank canvas
+    return pixels
+
+
+def count_color(pixels: np.ndarray, rgb: tuple[int, int, int], tol: float = 0.04) -> int:
+    return int((np.abs(pixels - np.asarray(rgb) / 255.0).max(axis=-1) < tol).sum())
+
+
+def has_color(pixels: np.ndarray, rgb: tuple[int, int, int]) -> bool:
+    return count_color(pixels, rgb) > 0
+
+
+def write_cycles(run_dir: Path, totals_s: list[float]) -> None:
+    lines = ["cycle,t,total_s"] + [f"{i},{0.05 * i},{t}" for i, t in enumerate(totals_s)]
+    (run_dir / "cycles.csv").write_text("\n".join(lines) + "\n")
+
+
+def scaling(root: Path) -> None:
+    """Table IV cells: 5x2 always succeeds, 8x3 never; one 8x3 job crashed."""
+    for n, m, ok in ((5, 2, True), (8, 3, False)):
+        for seed in range(2):
+            name = f"multi_stacking_{n}x{m}-{seed}"
+            write_run(
+                root,
+                name,
+                task=f"multi_stacking_{n}x{m}",
+                success=ok,
+                status="ok",
+                max_cycle_s=0.02,
+                avg_cycle_s=0.004 * m,
+                total_path_length_m=float(n),
+                config={"planner": "goc_mpc", "disturbance": "none"},
+            )
+            write_cycles(root / name, [0.003, 0.004 * m, 0.02])
+    write_run(
+        root,
+        "multi_stacking_8x3-2",
+        task="multi_stacking_8x3",
+        success=False,
+        status="error",
+        error="boom",
+        config={"planner": "goc_mpc", "disturbance": "none"},
+    )
+
+
+def test_failed_jobs_count_as_failures_outside_the_statistics(tmp_path: Path) -> None:
+    scaling(tmp_path)
+    rows = {r["task"]: r for r in aggregate(load_runs(tmp_path))}
+    bad = rows["multi_stacking_8x3"]
+    assert bad["runs"] == 3 and bad["errors"] == 1
+    assert bad["success"] == "0/3 (1 failed to run)"
+    assert bad["avg_time_mean"] == pytest.approx(0.012)  # the crashed job has no times
+    assert (
+        rows["multi_stacking_5x2"]["success"] == "2/2" and rows["multi_stacking_5x2"]["errors"] == 0
+    )
+
+
+def test_report_draws_distributions_and_scalability_grid(tmp_path: Path) -> None:
+    scaling(tmp_path)
+    text = report(tmp_path)
+    for name in ("cycle_times", "path_lengths", "scalability"):
+        assert f"![{name}]({name}.png)" in text
+        image(tmp_path / f"{name}.png")
+    grid = image(tmp_path / "scalability.png")
+    # success rate 100 % (5x2) is drawn dark green and 0 % (8x3) dark red in RdYlGn
+    assert has_color(grid, (0, 104, 55)) and has_color(grid, (165, 0, 38))
+    assert not (tmp_path / "graph_").exists() and not list(tmp_path.glob("graph_*.png"))
+
+
+def test_report_without_scaling_tasks_has_no_grid(tmp_path: Path) -> None:
+    fake(tmp_path)
+    for name in ("goc-0", "goc-1", "rk-0"):
+        write_cycles(tmp_path / name, [0.002, 0.003, 0.01])
+    text = report(tmp_path)
+    assert not (tmp_path / "scalability.png").exists() and "scalability" not in text
+    image(tmp_path / "cycle_times.png")
+
+
+@pytest.fixture(scope="module")
+def short_run(tmp_path_factory) -> Path:
+    """A real block-stacking run cut off after 3 s: some nodes complete, some not."""
+    from hydra import compose, initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+
+    from goc_framework.cli import CONF_DIR
+    from goc_framework.hydra_configs import register_plugin_configs
+    from goc_framework.run import run_from_config
+
+    out = tmp_path_factory.mktemp("sweep") / "goc_mpc-0"
+    register_plugin_configs([CONF_DIR])
+    GlobalHydra.instance().clear()
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base=None):
+        cfg = compose("config", overrides=["task=block_stacking", "env=kinematic", "max_time=3"])
+    GlobalHydra.instance().clear()
+    run_from_config(cfg, out_dir=out)
+    return out
+
+
+def test_run_saves_its_graph_and_final_state(short_run: Path) -> None:
+    graph = json.loads((short_run / "graph.json").read_text())
+    assert [n["id"] for n in graph["nodes"]][:2] == ["grasp_red", "grasp_green"]
+    assert {e["source"] for e in graph["edges"]} <= {n["id"] for n in graph["nodes"]}
+    rows = list(csv.DictReader((short_run / "cycles.csv").open()))
+    final = graph["final"]
+    assert final["cycle"] == len(rows) - 1
+    assert final["remaining"] == rows[-1]["remaining"].split()
+    assert 0 < len(final["remaining"]) < len(graph["nodes"])  # cut off midway
+    assert metrics_of(short_run)["status"] == "ok"
+
+
+def metrics_of(run_dir: Path) -> dict:
+    return json.loads((run_dir / "metrics.json").read_text())
+
+
+def test_graph_picture_colours_nodes_by_agent(short_run: Path, tmp_path: Path) -> None:
+    from goc_framework.cli import main
+
+    out = tmp_path / "g.png"
+    assert main(["graph", str(short_run), "--out", str(out)]) == 0
+    pixels = image(out)
+    blue, orange = (31, 119, 180), (255, 127, 14)  # tab10: the two agents
+    assert main(["graph", str(short_run), "--cycle", "0", "--out", str(tmp_path / "c0.png")]) == 0
+    start = image(tmp_path / "c0.png")
+    # complete nodes are filled at full strength: at the end, both agents have some; at
+    # cycle 0 none is complete and only the legend's markers have those colours
+    for rgb in (blue, orange):
+        assert count_color(pixels, rgb) > 3 * count_color(start, rgb) > 0
+    assert main(["graph", str(short_run), "--cycle", "100000"]) == 2  # no such cycle
+
+
+def test_report_draws_a_representative_graph(short_run: Path) -> None:
+    text = report(short_run.parent)
+    assert "![graph_goc_mpc-0](graph_goc_mpc-0.png)" in text
+    image(short_run.parent / "graph_goc_mpc-0.png")
