@@ -39,7 +39,7 @@ def fingerprint(cfg: DictConfig) -> str:
     """
     data = OmegaConf.to_container(cfg, resolve=True)
     assert isinstance(data, dict)
-    for key in UNHASHED_KEYS:
+    for key in (*UNHASHED_KEYS, "hydra"):  # a config composed with Hydra's own node
         data.pop(key, None)
     text = json.dumps(data, sort_keys=True, default=str)
     return hashlib.sha256(text.encode()).hexdigest()

@@ -7,6 +7,7 @@ import importlib.util
 import json
 import os
 import pickle
+import secrets
 import shutil
 import signal
 import socket
@@ -102,6 +103,34 @@ def test_count_jobs_of_basic_sweeper(hydra_configs) -> None:
     assert count_jobs(cfg) == 2 * 3  # the command line's seed=... replaces the sweeper's
     cfg.hydra.sweeper._target_ = "some.other.Sweeper"
     assert count_jobs(cfg) is None
+
+
+def test_documented_launcher_configs_compose(hydra_configs) -> None:
+    ray = compose(
+        "config",
+        overrides=["hydra/launcher=ray_cluster", "hydra.launcher.ray.init.address=10.0.0.1:6379"],
+        return_hydra_config=True,
+    ).hydra.launcher
+    assert ray._target_.endswith("RayLauncher") and ray.ray.init.address == "10.0.0.1:6379"
+    assert ray.ray.init.object_store_memory is None and ray.ray.remote.num_cpus == 1
+    slurm = compose(
+        "config",
+        overrides=[
+            "hydra/launcher=submitit_slurm",
+            "hydra.launcher.partition=cpu",
+            "hydra.launcher.cpus_per_task=1",
+            "hydra.launcher.mem_gb=4",
+            "hydra.launcher.timeout_min=60",
+        ],
+        return_hydra_config=True,
+    ).hydra.launcher
+    assert slurm._target_.endswith("SlurmLauncher") and slurm.partition == "cpu"
+    joblib = compose(
+        "config",
+        overrides=["hydra/launcher=joblib", "hydra.launcher.n_jobs=2"],
+        return_hydra_config=True,
+    ).hydra.launcher
+    assert joblib.n_jobs == 2
 
 
 def test_summary_exit_codes(tmp_path: Path) -> None:
@@ -258,8 +287,15 @@ def test_submitit_local_sweep(tmp_path: Path) -> None:
 
 # --- Ray: a local head on 127.0.0.1 -------------------------------------------------------
 
-RAY_ENV = {"RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER": "0", "RAY_USAGE_STATS_ENABLED": "0"}
-"""Keep Ray on the loopback address (it otherwise swaps 127.0.0.1 for the host's address)."""
+RAY_ENV = {
+    "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER": "0",
+    "RAY_USAGE_STATS_ENABLED": "0",
+    "RAY_AUTH_MODE": "token",
+    "RAY_AUTH_TOKEN": secrets.token_hex(32),
+}
+"""For the head and its client: keep Ray on the loopback address (it otherwise swaps
+127.0.0.1 for the host's address), no usage reports, and token authentication with a token
+of this test run's own (whatever ``~/.ray/auth_token`` holds, and without writing it)."""
 
 
 def free_port() -> int:
