@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import logging
 import math
+import re
 import threading
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -130,8 +131,13 @@ def count_jobs(config: DictConfig) -> int | None:
 
 
 def _quote(text: str) -> str:
-    """``text`` as a quoted value of a Hydra override."""
-    return "'" + text.replace("\\", "\\\\").replace("'", "\\'") + "'"
+    """``text`` as a quoted value of a Hydra override.
+
+    In Hydra's quoted strings a backslash escapes only a quote or backslashes before one
+    (or before the closing quote), so only those are doubled.
+    """
+    doubled = re.sub(r"(\\+)(?='|$)", lambda m: 2 * m.group(1), text)
+    return "'" + doubled.replace("'", "\\'") + "'"
 
 
 def absolute_sweep_dir(config: DictConfig) -> Path:

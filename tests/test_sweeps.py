@@ -133,6 +133,16 @@ def test_documented_launcher_configs_compose(hydra_configs) -> None:
     assert joblib.n_jobs == 2
 
 
+@pytest.mark.parametrize("path", ["/tmp/a b/c", "/tmp/it's", "/tmp/x,y=z", "/tmp/b\\s", "c:\\"])
+def test_sweep_dir_override_round_trips(path: str) -> None:
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    from goc_framework.sweep import _quote
+
+    override = OverridesParser.create().parse_override(f"hydra.sweep.dir={_quote(path)}")
+    assert override.value() == path
+
+
 def test_summary_exit_codes(tmp_path: Path) -> None:
     def summary(*statuses: str) -> SweepSummary:
         marks = [{"num": i, "status": s, "dir": "d", "error": ""} for i, s in enumerate(statuses)]
