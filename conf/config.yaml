@@ -13,6 +13,7 @@ task: block_stacking     # a name from tasks/ or a path to a task YAML file
 seed: 0
 max_time: 60.0           # [s] of world time
 record_problems: false   # save every subproblem to problems.pkl.gz (for goc compare)
+video: false             # record the episode as <run dir>/video.mp4 (rendering worlds: maniskill)
 skip_finished: null      # skip a job whose run dir holds a finished run of the same config
                          #   (null: true in a multirun, false in a single run)
 progress: null           # progress bars on stderr (null: when stderr is a terminal; an

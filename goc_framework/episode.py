@@ -138,12 +138,15 @@ def run_episode(
         if planner.done:
             makespan = obs.t
             break
+        if world.episode_over:
+            break
     verdict = world.evaluate()
     reason = verdict.reason
     if planner.status == "infeasible":
         reason = planner.reason
     elif planner.status == "running":
-        reason = f"time limit of {max_time} s reached" + (
+        limit = "the world's step limit" if world.episode_over else f"time limit of {max_time} s"
+        reason = f"{limit} reached" + (
             f"; {verdict.reason}" if verdict.reason else ""
         )
     success = verdict.success and planner.status == "done"

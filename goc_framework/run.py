@@ -84,6 +84,8 @@ def run_from_config(
 
         out_dir = Path(HydraConfig.get().runtime.output_dir)
     world = parts["world"]
+    if cfg.get("video", False):
+        world.enable_video(out_dir)
     max_time = float(cfg.max_time)
     desc = f"{parts['task'].name} seed={cfg.seed}"
     try:

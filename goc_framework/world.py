@@ -11,7 +11,11 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from goc_framework.errors import ConfigError
+
 if TYPE_CHECKING:
+    from pathlib import Path
+
     from goc_framework.graph import TaskGraph
 
 
@@ -95,6 +99,22 @@ class World(ABC):
     @abstractmethod
     def disturb(self, kind: str, **params: Any) -> dict[str, Any]:
         """Apply a disturbance (``knock_out``, ``move_object``, ...); return the event record."""
+
+    @property
+    def episode_over(self) -> bool:
+        """Whether the world ended the episode itself (e.g. a simulator's step limit)."""
+        return False
+
+    def enable_video(self, directory: Path) -> None:
+        """Record an mp4 of the following episodes into ``directory``.
+
+        Raises:
+            ConfigError: This world cannot record video (the default).
+        """
+        raise ConfigError(
+            f"env {self.name!r} cannot record video; video=true needs a rendering world "
+            "(env=maniskill)"
+        )
 
     def close(self) -> None:  # noqa: B027 - optional hook, a no-op by default
         """Release resources (renderers, files)."""

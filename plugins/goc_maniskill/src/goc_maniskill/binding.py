@@ -88,9 +88,18 @@ class Binding:
             if any(np.linalg.norm(centre - tcp) < HELD_RADIUS for tcp in tcps)
         }
 
-    def free_bodies(self, exclude: set[str]) -> dict[str, tuple[np.ndarray, float]]:
-        """Object name -> (``x, y`` [m], yaw [rad]) of the bodies nobody holds."""
-        return {n: (c[:2], yaw) for n, (c, yaw) in self.poses().items() if n not in exclude}
+    def free_bodies(
+        self, exclude: set[str], kinds: dict[str, str]
+    ) -> dict[str, tuple[np.ndarray, float, str]]:
+        """Object name -> (``x, y`` [m], yaw [rad], kind) of the bodies nobody holds.
+
+        ``kinds`` maps object names to ``scene.objects`` kinds (default ``cube``).
+        """
+        return {
+            n: (c[:2], yaw, kinds.get(n, "cube"))
+            for n, (c, yaw) in self.poses().items()
+            if n not in exclude
+        }
 
 
 def bind(env: Any, task: TaskGraph) -> Binding:

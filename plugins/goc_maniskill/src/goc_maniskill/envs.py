@@ -27,6 +27,7 @@ from goc_framework.graph import TaskGraph
 from goc_framework.scene import ObjectSpec, footprints_overlap, jittered_xy, parse_objects
 from goc_framework.task_file import load_task
 from goc_maniskill.kinematics import home_qpos
+from goc_maniskill.kinematics import quat_to_matrix as quat_matrix
 
 REST_QPOS = np.array(
     [0.0, np.pi / 8, 0.0, -5 * np.pi / 8, 0.0, 3 * np.pi / 4, np.pi / 4, 0.04, 0.04]
@@ -76,6 +77,27 @@ def _task(task: TaskGraph | str) -> TaskGraph:
             "mounts one Panda per agent at its base"
         )
     return graph
+
+
+def _liquid(raw: Any, specs: list[ObjectSpec]) -> dict[str, Any]:
+    """Validate ``scene.liquid`` (``{cup, container, count, radius}``); ``{}`` when absent.
+
+    Raises:
+        ConfigError: A field is missing or names an object that is not a cup.
+    """
+    if not raw:
+        return {}
+    cups = [s.name for s in specs if s.kind == "cup"]
+    where = "scene.liquid"
+    if not isinstance(raw, dict):
+        raise ConfigError(f"{where} must be a mapping {{cup, container, count, radius}}")
+    for key in ("cup", "container"):
+        if raw.get(key) not in cups:
+            raise ConfigError(f"{where}.{key}={raw.get(key)!r}; valid (cups): {choices(cups)}")
+    count, radius = int(raw.get("count", 8)), float(raw.get("radius", 0.008))
+    if count < 1 or radius <= 0:
+        raise ConfigError(f"{where}: count must be >= 1 and radius > 0, got {count}, {radius}")
+    return {"cup": raw["cup"], "container": raw["container"], "count": count, "radius": radius}
 
 
 def layout(specs: list[ObjectSpec], seed: int, yaw_jitter: float) -> list[tuple[np.ndarray, float]]:
@@ -179,6 +201,7 @@ class TaskSceneEnv(BaseEnv):
             if s.object is None and s.position is not None
         }
         self.bodies: dict[str, Any] = {}
+        self.liquid = _liquid(self.task.scene.get("liquid"), self.specs)
         uids = tuple(["panda"] * self.task.num_agents)
         super().__init__(*args, robot_uids=uids if len(uids) > 1 else uids[0], **kwargs)
 
@@ -190,7 +213,7 @@ class TaskSceneEnv(BaseEnv):
 
     @property
     def _default_human_render_camera_configs(self) -> CameraConfig:
-        pose = sapien_utils.look_at(eye=[1.0, 0.7, 0.75], target=[0.0, 0.0, 0.05])
+        pose = sapien_utils.look_at(eye=[0.8, -0.8, 1.0], target=[0.0, 0.0, 0.05])
         size = self.render_size
         return CameraConfig("render_camera", pose, size, size, 1.0, 0.01, 100)
 
@@ -223,6 +246,7 @@ class TaskSceneEnv(BaseEnv):
                     name=spec.name,
                     initial_pose=sapien.Pose(p=[0.0, 0.0, float(spec.half[2])]),
                 )
+        self.drops = self._build_liquid()
         self.markers = {
             k: actors.build_red_white_target(
                 self.scene,
@@ -236,6 +260,64 @@ class TaskSceneEnv(BaseEnv):
             for k, p in self.fixed.items()
             if p[2] <= 0.05
         }
+
+    def _build_liquid(self) -> list[Any]:
+        """``scene.liquid``: small spheres in a cup (``{cup, container, count, radius}``)."""
+        spec = self.liquid
+        if not spec:
+            return []
+        return [
+            actors.build_sphere(
+                self.scene,
+                radius=spec["radius"],
+                color=[0.2, 0.5, 1.0, 1.0],
+                name=f"drop{i}",
+                initial_pose=sapien.Pose(p=[0.0, 0.0, 1.0 + i]),
+            )
+            for i in range(spec["count"])
+        ]
+
+    def _fill_cup(self) -> None:
+        """Stack the drops in the cup: a 2 x 2 grid per layer, from its floor up."""
+        spec = self.liquid
+        cup = self.bodies[spec["cup"]]
+        centre = cup.pose.p[0].cpu().numpy().astype(float)
+        half = next(s.half for s in self.specs if s.name == spec["cup"])
+        r = spec["radius"]
+        step = min(half[0], half[1]) - CUP_WALL - r
+        offsets = [(-1, -1), (1, 1), (-1, 1), (1, -1)]
+        for i, drop in enumerate(self.drops):
+            ox, oy = offsets[i % 4]
+            z = centre[2] - half[2] + CUP_WALL + r + 2.05 * r * (i // 4)
+            p = [centre[0] + 0.5 * ox * step, centre[1] + 0.5 * oy * step, z]
+            drop.set_pose(Pose.create_from_pq(p=torch.tensor([p], dtype=torch.float32)))
+            drop.set_linear_velocity(torch.zeros((1, 3)))
+
+    def liquid_state(self) -> dict[str, int]:
+        """How many drops are in the container, in the cup, and on the table."""
+        spec = self.liquid
+        if not spec:
+            return {}
+        counts = {"in_container": 0, "in_cup": 0, "on_table": 0}
+        boxes = {}
+        for key in ("container", "cup"):
+            name = spec[key]
+            pose = self.bodies[name].pose
+            c = pose.p[0].cpu().numpy().astype(float)
+            rot = quat_matrix(pose.q[0].cpu().numpy().astype(float))
+            boxes[key] = (c, rot, next(s.half for s in self.specs if s.name == name))
+        for drop in self.drops:
+            p = drop.pose.p[0].cpu().numpy().astype(float)
+            inside = [
+                k for k, (c, rot, h) in boxes.items() if np.all(np.abs(rot.T @ (p - c)) <= h + 1e-3)
+            ]
+            if "container" in inside:
+                counts["in_container"] += 1
+            elif "cup" in inside:
+                counts["in_cup"] += 1
+            elif p[2] < spec["radius"] + 0.01:
+                counts["on_table"] += 1
+        return counts
 
     def _initialize_episode(self, env_idx: torch.Tensor, options: dict) -> None:
         seed = int(options.get("layout_seed", int(self._episode_seed[0])))
@@ -251,6 +333,8 @@ class TaskSceneEnv(BaseEnv):
             )
             body.set_linear_velocity(torch.zeros((1, 3)))
             body.set_angular_velocity(torch.zeros((1, 3)))
+        if self.drops:
+            self._fill_cup()
         agents = self.arm_agents
         for agent, spec in zip(agents, self.task.agents, strict=True):
             agent.robot.set_pose(base_pose(np.asarray(spec.base, float)))

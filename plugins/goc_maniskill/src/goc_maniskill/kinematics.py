@@ -41,7 +41,7 @@ PANDA_SPHERES: tuple[Sphere, ...] = (
     Sphere("panda_link5", (0.0, 0.0, 0.0), 0.07),
     Sphere("panda_link6", (0.0, 0.0, 0.0), 0.07),
     Sphere("panda_link7", (0.0, 0.0, 0.08), 0.07),
-    Sphere("panda_hand", (0.0, 0.0, 0.04), 0.07),
+    Sphere("panda_hand", (0.0, 0.0, 0.04), 0.055),
 )
 """A coarse sphere cover of the Panda from the elbow to the hand (the fingers excluded)."""
 

@@ -23,54 +23,12 @@ from goc_maniskill import disturbances
 from goc_maniskill.binding import Binding, bind
 from goc_maniskill.joint_step import JointStepOptions, JointStepSolver, build_joint_step
 from goc_maniskill.kinematics import PandaArm
+from goc_maniskill.orientation import GraspOrientation
 
 if TYPE_CHECKING:
     from goc_framework.graph import TaskGraph
 
 logger = logging.getLogger(__name__)
-
-DOWN = np.diag([1.0, -1.0, -1.0])
-"""TCP orientation of a top-down grasp at yaw 0 (TCP ``z`` down, ``x`` along world ``x``)."""
-QUARTER = np.pi / 2
-
-
-def rot_z(a: float) -> np.ndarray:
-    """Rotation by ``a`` [rad] about ``z``."""
-    c, s = np.cos(a), np.sin(a)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-
-
-def rot_x(a: float) -> np.ndarray:
-    """Rotation by ``a`` [rad] about ``x``."""
-    c, s = np.cos(a), np.sin(a)
-    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
-
-
-def tcp_rotation(yaw: float, theta: float) -> np.ndarray:
-    """``R = R_z(yaw) DOWN R_x(theta)``: top-down at ``yaw``, tilted by ``theta`` [rad]."""
-    return rot_z(yaw) @ DOWN @ rot_x(theta)
-
-
-def tcp_yaw_theta(rot: np.ndarray) -> tuple[float, float]:
-    """Inverse of :func:`tcp_rotation` (``yaw`` from the TCP ``x`` axis, then ``theta``)."""
-    yaw = float(np.arctan2(rot[1, 0], rot[0, 0]))
-    rest = (rot_z(yaw) @ DOWN).T @ rot
-    return yaw, float(np.arctan2(rest[2, 1], rest[1, 1]))
-
-
-def wrap(a: float) -> float:
-    """``a`` [rad] wrapped into ``(-pi, pi]``."""
-    return float(np.pi - (np.pi - a) % (2 * np.pi))
-
-
-def nearest_yaw(body_yaw: float, neutral: float) -> float:
-    """The grasp yaw ``body_yaw + k pi/2`` closest to ``neutral`` [rad] (boxes are symmetric).
-
-    The result lies within ``pi/4`` of ``neutral`` (the arm's yaw at home), so the wrist
-    never turns more than 45 degrees away from its home angle.
-    """
-    k = np.round(wrap(neutral - body_yaw) / QUARTER)
-    return neutral + wrap(body_yaw + k * QUARTER - neutral)
 
 
 class ManiSkillWorld(World):
@@ -82,7 +40,7 @@ class ManiSkillWorld(World):
         control_mode: ``pd_joint_pos`` or ``pd_joint_pos_vel``.
         grip_steps: Control periods the arm holds still while the fingers move.
         yaw_radius: A gripper whose target lies within this horizontal distance of a free
-            body turns its yaw to the body's [m].
+            body takes that body's grasp orientation [m].
         video: Record an mp4 of every episode (ManiSkill's ``RecordEpisode``).
         video_dir: Where videos go (``run.py`` sets the run directory).
         render_size: Video frame size [px] (our envs).
@@ -192,13 +150,14 @@ class ManiSkillWorld(World):
                 f"{task.name!r} has {task.num_agents} agent(s) ({choices(task.agent_index)})"
             )
         self.binding: Binding = bind(env, task)
+        self.kinds = {spec.name: spec.kind for spec in getattr(env, "specs", [])}
         self.arms = [PandaArm(a.robot) for a in agents]
         self.uids = list(env.agent.agents_dict) if hasattr(env.agent, "agents_dict") else None
         qpos = self._qpos()
         self.rest = qpos.copy()
         states = [arm.state(q) for arm, q in zip(self.arms, qpos, strict=True)]
-        self.yaw = np.array([tcp_yaw_theta(s.rot)[0] for s in states])
-        self.neutral = self.yaw.copy()
+        bases = np.array([a.robot.pose.p[0, :2].cpu().numpy() for a in agents], float)
+        self.grasp = GraspOrientation(np.stack([s.rot for s in states]), bases, self.yaw_radius)
         self.closed = np.zeros(task.num_agents, dtype=bool)
         self.freeze = np.zeros(task.num_agents, dtype=int)
         self.hold_qpos = qpos.copy()
@@ -229,8 +188,7 @@ class ManiSkillWorld(World):
         q = np.zeros((len(states), 4))
         qd = np.zeros((len(states), 4))
         for j, s in enumerate(states):
-            _, theta = tcp_yaw_theta(s.rot)
-            q[j] = [*s.tcp, theta]
+            q[j] = [*s.tcp, self.grasp.theta(j, s.rot)]
             qd[j, :3] = s.jac[:3] @ qvel[j]
         kps = self.binding.positions(self.env)
         return Observation(
@@ -245,7 +203,7 @@ class ManiSkillWorld(World):
     def _targets(self, command: Command, states: list[Any]) -> np.ndarray:
         """Configurations wanted at ``t + control_dt`` (linear in the command's samples)."""
         pos = np.asarray(command.positions, float)
-        cur = np.stack([[*s.tcp, tcp_yaw_theta(s.rot)[1]] for s in states])
+        cur = np.stack([[*s.tcp, self.grasp.theta(j, s.rot)] for j, s in enumerate(states)])
         times = command.dt * np.arange(0, pos.shape[0] + 1)
         samples = np.concatenate([cur[None], pos], axis=0)
         t = min(self.control_dt, times[-1])
@@ -254,18 +212,6 @@ class ManiSkillWorld(World):
             for d in range(4):
                 out[j, d] = np.interp(t, times, samples[:, j, d])
         return out
-
-    def _update_yaw(self, targets: np.ndarray, states: list[Any]) -> None:
-        """Align an open gripper approaching a free body to the body's yaw."""
-        bodies = self.binding.free_bodies(self.binding.held(states, self.closed))
-        for j in range(len(states)):
-            if self.closed[j] or not bodies:
-                continue
-            xy, body_yaw = min(
-                bodies.values(), key=lambda b: float(np.linalg.norm(b[0] - targets[j, :2]))
-            )
-            if np.linalg.norm(xy - targets[j, :2]) <= self.yaw_radius:
-                self.yaw[j] = nearest_yaw(body_yaw, self.neutral[j])
 
     def step(self, command: Command) -> Observation:
         """Track the command for one control period (see the module docstring).
@@ -286,8 +232,9 @@ class ManiSkillWorld(World):
             self.freeze[j] = self.grip_steps
             self.hold_qpos[j] = qpos[j]
         targets = self._targets(command, states)
-        self._update_yaw(targets, states)
-        rots = np.stack([tcp_rotation(self.yaw[j], targets[j, 3]) for j in range(m)])
+        held = self.binding.held(states, self.closed)
+        self.grasp.update(targets, self.closed, self.binding.free_bodies(held, self.kinds))
+        rots = np.stack([self.grasp.rotation(j, targets[j, 3]) for j in range(m)])
         qp = build_joint_step(
             states,
             self.arms[0].radii,
@@ -352,10 +299,19 @@ class ManiSkillWorld(World):
         return self._task
 
     def close(self) -> None:
-        """Close the env (and finish its video)."""
+        """Close the env; a recorded video becomes ``<video_dir>/video.mp4``."""
         if self._env is not None:
             self._env.close()
+            if self.video and self.video_dir:
+                _name_video(Path(self.video_dir))
         self._env, self._key = None, None
+
+
+def _name_video(directory: Path) -> None:
+    """Rename RecordEpisode's numbered mp4 files: the last one to ``video.mp4``."""
+    numbered = sorted(directory.glob("[0-9]*.mp4"), key=lambda p: int(p.stem))
+    if numbered:
+        numbered[-1].replace(directory / "video.mp4")
 
 
 def _plain(value: Any) -> Any:

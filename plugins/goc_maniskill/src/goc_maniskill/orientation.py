@@ -1,0 +1,145 @@
+"""Which way each gripper points: the world's grasp-orientation policy.
+
+The planner plans the TCP position and a tilt ``theta`` [rad]; the orientation around them is
+the world's. Two grasps:
+
+- ``down`` (boxes and cubes): the TCP ``z`` axis points down, rotated about the vertical by a
+  yaw aligned to the body (``body_yaw + k pi/2`` nearest the arm's home yaw); ``theta`` turns
+  the gripper about its own ``y`` axis (the line through the fingers):
+  ``R = R_z(yaw) D R_y(theta)`` with ``D = diag(1, -1, -1)``.
+- ``side`` (cups): the TCP ``z`` axis points horizontally across the line from the arm's base
+  to the cup, the fingers close horizontally on its walls, the hand stays clear of the
+  opening, and
+  ``theta`` rolls the wrist about the approach axis (pouring sideways):
+  ``R = S(phi) R_z(theta)`` with ``S(phi)`` the side grasp at heading ``phi``.
+
+An open gripper whose target lies within ``radius`` of a free body takes that body's grasp;
+a closed gripper keeps the grasp it closed with; an open gripper far from every body keeps
+its last grasp. The observed ``theta`` is the rotation about the grasp's tilt axis that best
+matches the TCP's orientation (well defined while the wrist turns between grasps).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+import numpy as np
+
+DOWN = np.diag([1.0, -1.0, -1.0])
+"""TCP orientation of a top-down grasp at yaw 0."""
+QUARTER = np.pi / 2
+MODES = ("down", "side")
+SIDE_KINDS = ("cup",)
+"""Body kinds grasped from the side."""
+SIDE_TURN = -np.pi / 2
+"""Side grasps approach across the base -> body line: heading = bearing + this [rad].
+
+A Panda reaches a cup near its base from this side at every tilt in ``[-2, 2]`` rad; straight
+from the base the wrist runs into its limits when tilted."""
+
+
+def rot_z(a: float) -> np.ndarray:
+    """Rotation by ``a`` [rad] about ``z``."""
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def rot_y(a: float) -> np.ndarray:
+    """Rotation by ``a`` [rad] about ``y``."""
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+
+
+def side(phi: float) -> np.ndarray:
+    """The side grasp at heading ``phi`` [rad]: TCP ``z = (cos phi, sin phi, 0)``, ``x`` down."""
+    c, s = np.cos(phi), np.sin(phi)
+    return np.array([[0.0, -s, c], [0.0, c, s], [-1.0, 0.0, 0.0]])
+
+
+def nominal(mode: str, angle: float) -> np.ndarray:
+    """The untilted TCP orientation of a grasp (``angle``: yaw or heading [rad])."""
+    return rot_z(angle) @ DOWN if mode == "down" else side(angle)
+
+
+def tilted(mode: str, angle: float, theta: float) -> np.ndarray:
+    """The TCP orientation of a grasp tilted by ``theta`` [rad] (see the module docstring)."""
+    tilt = rot_y(theta) if mode == "down" else rot_z(theta)
+    return nominal(mode, angle) @ tilt
+
+
+def tilt_of(mode: str, angle: float, rot: np.ndarray) -> float:
+    """The tilt [rad] about the grasp's tilt axis closest to ``rot`` (least squares)."""
+    m = nominal(mode, angle).T @ rot
+    if mode == "down":
+        return float(np.arctan2(m[0, 2] - m[2, 0], m[0, 0] + m[2, 2]))
+    return float(np.arctan2(m[1, 0] - m[0, 1], m[0, 0] + m[1, 1]))
+
+
+def down_yaw(rot: np.ndarray) -> float:
+    """Yaw [rad] of a top-down TCP orientation (from its ``y`` axis)."""
+    return float(np.arctan2(rot[0, 1], -rot[1, 1]))
+
+
+def wrap(a: float) -> float:
+    """``a`` [rad] wrapped into ``(-pi, pi]``."""
+    return float(np.pi - (np.pi - a) % (2 * np.pi))
+
+
+def nearest_yaw(body_yaw: float, neutral: float) -> float:
+    """The yaw ``body_yaw + k pi/2`` closest to ``neutral`` [rad] (within ``pi/4`` of it)."""
+    k = np.round(wrap(neutral - body_yaw) / QUARTER)
+    return neutral + wrap(body_yaw + k * QUARTER - neutral)
+
+
+class GraspOrientation:
+    """Per-agent grasp mode and angle (see the module docstring).
+
+    Args:
+        home_rots: ``(M, 3, 3)`` TCP orientations at home (top-down).
+        bases: ``(M, 2)`` arm base positions ``x, y`` [m].
+        radius: Horizontal distance at which an open gripper takes a body's grasp [m].
+    """
+
+    def __init__(self, home_rots: np.ndarray, bases: np.ndarray, radius: float) -> None:
+        m = len(home_rots)
+        self.neutral = np.array([down_yaw(r) for r in home_rots])
+        self.mode = ["down"] * m
+        self.angle = self.neutral.copy()
+        self.bases = np.asarray(bases, float).reshape(m, 2)
+        self.radius = float(radius)
+
+    def update(
+        self,
+        targets: np.ndarray,
+        closed: np.ndarray,
+        bodies: Mapping[str, tuple[np.ndarray, float, str]],
+    ) -> None:
+        """Choose each open gripper's grasp from the free body nearest its target.
+
+        Args:
+            targets: ``(M, >=2)`` target TCP positions [m].
+            closed: ``(M,)`` gripper states.
+            bodies: Free body name -> (``x, y`` [m], yaw [rad], kind).
+        """
+        for j in range(len(self.mode)):
+            if closed[j] or not bodies:
+                continue
+            xy, yaw, kind = min(
+                bodies.values(), key=lambda b: float(np.linalg.norm(b[0] - targets[j, :2]))
+            )
+            if np.linalg.norm(xy - targets[j, :2]) > self.radius:
+                continue
+            if kind in SIDE_KINDS:
+                rel = xy - self.bases[j]
+                heading = float(np.arctan2(rel[1], rel[0])) + SIDE_TURN
+                self.mode[j], self.angle[j] = "side", heading
+            else:
+                self.mode[j], self.angle[j] = "down", nearest_yaw(yaw, self.neutral[j])
+
+    def rotation(self, j: int, theta: float) -> np.ndarray:
+        """Target TCP orientation of agent ``j`` at tilt ``theta`` [rad]."""
+        return tilted(self.mode[j], self.angle[j], theta)
+
+    def theta(self, j: int, rot: np.ndarray) -> float:
+        """Observed tilt [rad] of agent ``j`` whose TCP orientation is ``rot``."""
+        return tilt_of(self.mode[j], self.angle[j], rot)

@@ -1,0 +1,63 @@
+"""The grasp-orientation policy: rotations, their inverse, yaw choice, mode switching."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from goc_maniskill.orientation import (
+    DOWN,
+    GraspOrientation,
+    down_yaw,
+    nearest_yaw,
+    nominal,
+    tilt_of,
+    tilted,
+)
+
+
+@pytest.mark.parametrize("mode", ["down", "side"])
+@pytest.mark.parametrize(("angle", "theta"), [(0.3, 0.2), (-2.0, 1.2), (3.0, -1.9)])
+def test_tilt_is_recovered_from_the_rotation(mode, angle, theta):
+    rot = tilted(mode, angle, theta)
+    assert np.allclose(rot.T @ rot, np.eye(3))
+    assert np.linalg.det(rot) == pytest.approx(1.0)
+    assert tilt_of(mode, angle, rot) == pytest.approx(theta)
+
+
+def test_down_points_down_and_side_points_horizontally():
+    assert np.allclose(nominal("down", 0.7)[:, 2], [0, 0, -1])
+    approach = nominal("side", 0.7)[:, 2]
+    assert np.allclose(approach, [np.cos(0.7), np.sin(0.7), 0.0])
+    fingers = tilted("side", 0.7, 1.0)[:, 2]
+    assert np.allclose(fingers, approach)  # the wrist roll keeps the approach axis
+
+
+def test_down_yaw_inverts_the_yaw():
+    for yaw in (-3.0, -0.4, 0.0, 1.3, 3.1):
+        rz = np.array([[np.cos(yaw), -np.sin(yaw), 0], [np.sin(yaw), np.cos(yaw), 0], [0, 0, 1]])
+        assert down_yaw(rz @ DOWN) == pytest.approx(yaw)
+
+
+@pytest.mark.parametrize("neutral", [-3.0, -1.0, 0.0, 1.6, 3.1])
+@pytest.mark.parametrize("body", [-2.5, -0.3, 0.4, 2.9])
+def test_nearest_yaw_is_a_symmetry_of_the_box_near_home(neutral, body):
+    yaw = nearest_yaw(body, neutral)
+    assert abs(yaw - neutral) <= np.pi / 4 + 1e-9
+    k = (yaw - body) / (np.pi / 2)
+    assert k == pytest.approx(round(k), abs=1e-9)
+
+
+def test_open_grippers_take_the_grasp_of_the_body_near_their_target():
+    home = np.stack([nominal("down", 0.0), nominal("down", np.pi)])
+    policy = GraspOrientation(home, np.array([[-0.6, 0.0], [0.6, 0.0]]), radius=0.06)
+    bodies = {
+        "cube": (np.array([0.0, 0.1]), 0.3, "cube"),
+        "cup": (np.array([0.0, -0.2]), 0.0, "cup"),
+    }
+    targets = np.array([[0.01, 0.1, 0.1], [0.0, -0.19, 0.1]])
+    policy.update(targets, np.array([False, False]), bodies)
+    assert policy.mode == ["down", "side"]
+    assert policy.angle[0] == pytest.approx(0.3)
+    # closed grippers keep their grasp whatever they pass
+    policy.update(targets[::-1], np.array([True, True]), bodies)
+    assert policy.mode == ["down", "side"]
