@@ -146,9 +146,7 @@ def run_episode(
         reason = planner.reason
     elif planner.status == "running":
         limit = "the world's step limit" if world.episode_over else f"time limit of {max_time} s"
-        reason = f"{limit} reached" + (
-            f"; {verdict.reason}" if verdict.reason else ""
-        )
+        reason = f"{limit} reached" + (f"; {verdict.reason}" if verdict.reason else "")
     success = verdict.success and planner.status == "done"
     metrics = summarize(records, events)
     metrics.update(
