@@ -19,7 +19,7 @@ $(STAMP): pyproject.toml constraints.txt Makefile plugins/goc_solvers/pyproject.
 	@echo "set-up done: $(VENV)/bin/goc"
 
 run: setup
-	$(VENV)/bin/goc run
+	$(VENV)/bin/goc run env=maniskill video=true
 
 lint: setup
 	$(VENV)/bin/ruff check .

@@ -111,6 +111,7 @@ def run_episode(
     obs = world.reset(task, seed)
     perception.reset(task)
     obs = perception.observe(obs)
+    planner.adopt_margins(world.margins)
     planner.reset(task, obs)
     records: list[CycleRecord] = []
     events: list[dict[str, Any]] = []

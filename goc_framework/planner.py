@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import dataclasses
+import logging
 from abc import ABC, abstractmethod
+from collections.abc import Mapping
 from typing import Any
 
 from goc_framework.cycle import CycleOptions, CycleOutput, GocMpc
@@ -11,6 +13,8 @@ from goc_framework.errors import ConfigError
 from goc_framework.graph import TaskGraph
 from goc_framework.slots import HorizonSolver, TimingSolver, WaypointSolver
 from goc_framework.world import Observation
+
+log = logging.getLogger(__name__)
 
 
 class Planner(ABC):
@@ -37,6 +41,12 @@ class Planner(ABC):
     def done(self) -> bool:
         """Whether the planner has finished or given up."""
         return self.status != "running"
+
+    def adopt_margins(self, margins: Mapping[str, float]) -> None:  # noqa: B027 - optional
+        """Raise safety margins to at least a world's :attr:`~goc_framework.world.World.margins`.
+
+        The default ignores them (a planner without such margins).
+        """
 
 
 class GocMpcPlanner(Planner):
@@ -78,6 +88,18 @@ class GocMpcPlanner(Planner):
             k: list(v) if isinstance(v, tuple) else v
             for k, v in dataclasses.asdict(CycleOptions()).items()
         }
+
+    def adopt_margins(self, margins: Mapping[str, float]) -> None:
+        """Raise the options a world names (``min_distance``, ...) to at least its values."""
+        fields = CycleOptions.__dataclass_fields__
+        raised = {
+            k: float(v)
+            for k, v in margins.items()
+            if k in fields and float(v) > float(getattr(self.options, k))
+        }
+        if raised:
+            log.info("planner goc_mpc: the world raises %s", raised)
+            self.options = dataclasses.replace(self.options, **raised)
 
     def reset(self, task: TaskGraph, obs: Observation) -> None:
         """Build the controller for ``task`` and reset its state."""

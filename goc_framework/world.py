@@ -101,6 +101,16 @@ class World(ABC):
         """Apply a disturbance (``knock_out``, ``move_object``, ...); return the event record."""
 
     @property
+    def margins(self) -> dict[str, float]:
+        """Lower bounds this world's bodies put on a planner's safety margins.
+
+        Keys name planner options (``min_distance``, ``clearance``, ``approach_height``
+        [m]); a planner raises its own setting to at least the value (arms are bulkier
+        than the points of the kinematic world). Empty by default.
+        """
+        return {}
+
+    @property
     def episode_over(self) -> bool:
         """Whether the world ended the episode itself (e.g. a simulator's step limit)."""
         return False

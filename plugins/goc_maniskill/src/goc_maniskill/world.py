@@ -31,6 +31,11 @@ if TYPE_CHECKING:
 logger = logging.getLogger(__name__)
 
 
+MARGINS = {"min_distance": 0.18, "clearance": 0.25, "approach_height": 0.06}
+"""Planner margins for Panda arms [m]: grippers 18 cm apart (two hands and wrists), waiting
+25 cm from another agent's waypoint, grasps and releases approached 6 cm from above."""
+
+
 class ManiSkillWorld(World):
     """A ManiSkill environment with one Panda per agent (see the module docstring).
 
@@ -47,6 +52,8 @@ class ManiSkillWorld(World):
         qd_max: Joint speed limit [rad/s].
         table_clearance: Arm spheres' clearance above the table [m].
         arm_clearance: Clearance between spheres of different arms [m].
+        margins: Lower bounds on the planner's margins (:attr:`World.margins`); ``None``
+            for :data:`MARGINS`.
         sim_backend: SAPIEN simulation backend (``cpu``).
         render_backend: SAPIEN render backend (``cpu``: Mesa lavapipe).
 
@@ -69,6 +76,7 @@ class ManiSkillWorld(World):
         qd_max: float = 2.0,
         table_clearance: float = 0.01,
         arm_clearance: float = 0.02,
+        margins: dict[str, float] | None = None,
         sim_backend: str = "cpu",
         render_backend: str = "cpu",
     ) -> None:
@@ -91,6 +99,7 @@ class ManiSkillWorld(World):
             arm_clearance=float(arm_clearance),
         )
         self.backends = (sim_backend, render_backend)
+        self._margins = dict(MARGINS if margins is None else margins)
         self._env: Any = None
         self._key: tuple[Any, ...] | None = None
         self._task: TaskGraph | None = None
@@ -103,6 +112,11 @@ class ManiSkillWorld(World):
         if self._env is None:
             raise GocError("the ManiSkill world has no env: call reset(task, seed) first")
         return self._env.unwrapped
+
+    @property
+    def margins(self) -> dict[str, float]:
+        """Planner margins for Panda arms (:data:`MARGINS` unless configured)."""
+        return dict(self._margins)
 
     @property
     def episode_over(self) -> bool:

@@ -1,0 +1,76 @@
+"""Whole ManiSkill episodes with GoC-MPC: success is the env's own evaluate()."""
+
+from __future__ import annotations
+
+import pytest
+
+from goc_framework import load_task, registry
+from goc_framework.episode import Disturbance, run_episode
+from goc_framework.perception import GroundTruth
+from goc_framework.planner import GocMpcPlanner
+
+pytestmark = pytest.mark.slow
+
+
+def episode(task, seed=0, max_time=40.0, disturbance=None, **world):
+    planner = GocMpcPlanner(
+        registry.create("waypoint", "sqp"),
+        registry.create("timing", "varpro"),
+        registry.create("horizon", "piqp"),
+    )
+    env = registry.create("env", "maniskill", **world)
+    try:
+        result = run_episode(
+            env,
+            GroundTruth(),
+            planner,
+            load_task(task),
+            seed,
+            max_time,
+            [disturbance] if disturbance else [],
+        )
+        verdict = env.evaluate()
+    finally:
+        env.close()
+    return result, verdict
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_block_stacking_succeeds(seed):
+    result, verdict = episode("block_stacking", seed)
+    assert result.metrics["success"], result.metrics["reason"]
+    assert verdict.success and verdict.info["goal_holds"] and verdict.info["released"]
+
+
+def test_knock_out_recovers_by_regrasping():
+    dist = Disturbance(kind="knock_out", after_node="grasp", delay=1.0)
+    result, _verdict = episode("block_stacking", 0, max_time=60.0, disturbance=dist)
+    m = result.metrics
+    assert m["success"], m["reason"]
+    knocked = [e for e in result.events if e.get("type") == "disturbance"]
+    assert knocked and knocked[0]["applied"]
+    backtracks = [e for e in result.events if e["type"] == "backtrack"]
+    assert backtracks and all(b["node"].startswith("grasp") for b in backtracks)
+    agent = knocked[0]["agent"]
+    assert all(b["agents"] == [load_task("block_stacking").agent_index[agent]] for b in backtracks)
+
+
+def test_two_robot_stack_cube_from_a_task_file():
+    result, verdict = episode(
+        "two_robot_stack_cube", 0, id="TwoRobotStackCube-v1", max_episode_steps=800
+    )
+    assert result.metrics["success"], result.metrics["reason"]
+    assert verdict.info["is_cubeA_on_cubeB"] and verdict.info["cubeB_placed"]
+
+
+def test_multi_arm_stacking_8_cubes_3_arms():
+    result, verdict = episode("multi_stacking_8x3", 0, max_time=120.0)
+    assert result.metrics["success"], result.metrics["reason"]
+    assert verdict.success
+
+
+def test_step_limit_ends_the_episode():
+    result, verdict = episode("block_stacking", 0, max_episode_steps=20)
+    m = result.metrics
+    assert not m["success"] and "step limit" in m["reason"]
+    assert m["cycles"] == 20 and not verdict.success
