@@ -27,6 +27,7 @@ from goc_framework.constraints import Constraint
 from goc_framework.errors import ConfigError, choices
 from goc_framework.graph import TaskGraph
 from goc_framework.observed import KeypointMemory, operand_vector
+from goc_framework.problems.clearance import first_clear, last_clear
 from goc_framework.problems.horizon import build_horizon_problem
 from goc_framework.problems.timing import TimingProblem
 from goc_framework.problems.waypoint import WaypointOptions, tightened
@@ -42,7 +43,11 @@ SearchHook = Callable[
 HOME = "<home>"
 """Path key of the final return-home waypoint."""
 WAIT = "<wait>"
-"""Path key of the wait point above a node that waits for another agent."""
+"""Path key of the wait point before a node that waits for another agent."""
+PARK = "<park>"
+"""Path key of the park point of an agent without remaining nodes."""
+MIN_SEGMENT = 1e-3
+"""A wait or park point closer than this to where it would be is left out [m]."""
 
 
 @dataclass(frozen=True)
@@ -51,12 +56,16 @@ class CycleOptions:
 
     Attributes:
         cutoff: ``tau``: a node progresses when its crossing is at most this far [s].
+        turn_speed: After a backtrack or a stop, an agent's spline leaves out its velocity
+            across its new direction until that part is at most this [m/s].
         epsilon: ``epsilon`` of progression: a node's constraints must hold to this (on top
             of their own ``tol``; the default only absorbs rounding on exact bounds).
         backtrack_epsilon: ``epsilon`` of backtracking: a cut edge's constraint must be
             violated by at least this to send its source back into ``R``.
         horizon_steps: ``H``.
         horizon_dt: ``dt`` of the horizon [s].
+        horizon_accel_weight: ``w_acc`` of the horizon's acceleration cost [s^4/m^2]; small,
+            so the horizon follows the splines closely (it brakes where they stop).
         accel_weight: Weight of the acceleration cost in the timing problem.
         sync_gap: Minimum time between two agents' ordered waypoints (``E<=`` rows) [s].
         tau_min: Shortest segment [s].
@@ -68,8 +77,11 @@ class CycleOptions:
         plan_tol_scale: Waypoints are planned with tolerances scaled by this.
         reassign_period: Re-run the assignment search at least every this many cycles.
         infeasible_patience: Give up after this many cycles without a feasible plan.
-        return_home: Agents return to their start after their last node.
-        wait_height: Height of the wait point above a node that waits for another agent [m].
+        return_home: Agents return to their start after their last node. Off, an agent
+            without remaining nodes stays where it is, or backs off towards its start just
+            far enough to keep the clearance from every other agent's remaining waypoint.
+        clearance: ``c``: wait and park points keep ``max(c, min_distance)`` from the other
+            agents' waypoints [m].
         theta_scale: Metres per radian of tilt in the waypoint objective [m/rad].
         assignment: Assignment search strategy: ``"model"`` or ``"exhaustive"``.
         solve_top: NLP solves per assignment search (``model`` strategy).
@@ -77,11 +89,13 @@ class CycleOptions:
         hysteresis: Relative improvement needed to change the assignment.
     """
 
-    cutoff: float = 0.1
+    cutoff: float = 0.2
+    turn_speed: float = 0.02
     epsilon: float = 1e-9
     backtrack_epsilon: float = 0.005
     horizon_steps: int = 10
     horizon_dt: float = 0.05
+    horizon_accel_weight: float = 1e-4
     accel_weight: float = 1.0
     sync_gap: float = 0.5
     tau_min: float = 0.05
@@ -93,9 +107,9 @@ class CycleOptions:
     plan_tol_scale: float = 0.5
     reassign_period: int = 20
     infeasible_patience: int = 40
-    return_home: bool = True
-    wait_height: float = 0.12
-    theta_scale: float = 0.1
+    return_home: bool = False
+    clearance: float = 0.08
+    theta_scale: float = 0.02
     assignment: str = "model"
     solve_top: int = 3
     balance: float = 0.5
@@ -110,6 +124,9 @@ class CycleOptions:
         for name in positive:
             if not getattr(self, name) > 0:
                 raise ConfigError(f"planner.{name} must be positive, got {getattr(self, name)}")
+        for name in ("turn_speed", "min_distance", "clearance", "horizon_accel_weight"):
+            if getattr(self, name) < 0:
+                raise ConfigError(f"planner.{name} must be >= 0, got {getattr(self, name)}")
         for name in ("horizon_steps", "reassign_period", "infeasible_patience", "solve_top"):
             if int(getattr(self, name)) < 1:
                 raise ConfigError(f"planner.{name} must be at least 1, got {getattr(self, name)}")
@@ -194,6 +211,7 @@ class GocMpc:
         self.cand: Candidate | None = None
         self.warm: dict[tuple[int, str], np.ndarray] = {}
         self.arrivals: dict[tuple[int, str], float] = {}
+        self.turning: set[int] = set()
         self.previous_horizon: np.ndarray | None = None
         self.need_search = True
         self.cycles_since_search = 0
@@ -206,6 +224,11 @@ class GocMpc:
     def done(self) -> bool:
         """Whether the episode is over for the planner (finished or given up)."""
         return self.status != "running"
+
+    @property
+    def clearance_m(self) -> float:
+        """Distance wait and park points keep from other agents' waypoints [m]."""
+        return max(self.opts.clearance, self.opts.min_distance)
 
     @property
     def ordered_remaining(self) -> tuple[str, ...]:
@@ -236,9 +259,14 @@ class GocMpc:
             HermiteSpline(p, v, tau)
             for p, v, tau in zip(points, timing.velocities, timing.taus, strict=True)
         ]
-        self._progress(obs, cand, keys, timing, rec)
+        stopped = self._progress(obs, cand, keys, timing, rec)
+        if not self.remaining:
+            self.status = "done"
+        hold = self._hold_times(keys, splines)
+        for j in stopped:
+            splines[j], hold[j] = _at_rest(obs.q[j]), np.inf
         t0 = time.perf_counter()
-        command = self._horizon(obs, splines, self._hold_times(keys, splines), rec)
+        command = self._horizon(obs, splines, hold, rec)
         rec.times["horizon"] = time.perf_counter() - t0
         rec.times["total"] = time.perf_counter() - t_start
         rec.assign, rec.remaining = self.assign, self.ordered_remaining
@@ -260,6 +288,7 @@ class GocMpc:
                     if viol >= self.opts.backtrack_epsilon:
                         self.remaining.add(e.source)
                         self.need_search = True
+                        self.turning.update(actors)
                         rec.events.append(
                             {
                                 "type": "backtrack",
@@ -287,12 +316,18 @@ class GocMpc:
         keys: list[list[str]],
         timing: TimingSolution,
         rec: CycleRecord,
-    ) -> None:
+    ) -> set[int]:
         """Lines 13-20: progress a next node whose crossing is within the cutoff and holds.
 
         Every agent acting at the node must have it next and reach it within ``cutoff``,
         and the node must have no remaining predecessor.
+
+        Returns:
+            The agents that just progressed a node passed at rest: they stop where they are
+            (their splines were about to stop them at its waypoint, which they need no
+            longer reach) and turn towards their next point (:meth:`_spline_v0`).
         """
+        stopped: set[int] = set()
         for v in {p[0] for p in cand.paths.paths if p}:
             acting = cand.actors[v]
             if any(keys[j][0] != v or timing.taus[j][0] > self.opts.cutoff for j in acting):
@@ -301,8 +336,12 @@ class GocMpc:
                 continue
             self.remaining.discard(v)
             self.need_search = True
+            if self._passed_at_rest(v, cand):
+                stopped.update(acting)
             self._record_grasp(v, obs)
             rec.events.append({"type": "progress", "node": v, "agents": list(acting), "t": obs.t})
+        self.turning |= stopped
+        return stopped
 
     def _record_grasp(self, v: str, obs: Observation) -> None:
         """Remember ``r_k = p_k - q_p`` for the keypoints carried out of a completed grasp."""
@@ -400,29 +439,91 @@ class GocMpc:
         """Per agent: path keys, spline points ``(N_j + 1, 4)`` (row 0 = ``q0``) and stops.
 
         An agent whose next node waits for another agent's node (an ``E<=`` row into it)
-        first goes to a wait point ``wait_height`` above that node's waypoint and holds
-        there; the ``E<=`` rows keep their meaning on the shifted indices.
+        first goes to a wait point on its straight approach (:meth:`_wait_point`) and holds
+        there; the ``E<=`` rows keep their meaning on the shifted indices. After its last
+        node an agent returns home (``return_home``) or parks (:meth:`_park_point`).
         """
         assert cand.solution is not None
         wps = cand.problem.waypoints(cand.solution.w)
-        blocked = {jb for _, _, jb, lb in cand.paths.le if lb == 0}
+        q = np.asarray(obs.q, float)
         keys, points, stops = [], [], []
         for j, path in enumerate(cand.paths.paths):
-            rows = [obs.q[j], *wps[j]]
-            stop = [self.task.nodes[v].gripper is not None for v in path]
+            rows = [q[j], *wps[j]]
+            stop = [self._passed_at_rest(v, cand) for v in path]
             key = list(path)
-            if j in blocked:
-                rows.insert(1, wps[j][0] + np.array([0.0, 0.0, self.opts.wait_height, 0.0]))
+            wait = self._wait_point(j, q[j], wps, cand.paths.le)
+            if wait is not None:
+                rows.insert(1, wait)
                 stop.insert(0, True)
                 key.insert(0, WAIT)
-            if self.opts.return_home:
-                rows.append(self.home[j])
+            tail = self._tail_point(j, q[j], wps)
+            if tail is not None:
+                rows.append(tail[1])
                 stop.append(True)
-                key.append(HOME)
+                key.append(tail[0])
             points.append(np.asarray(rows, float).reshape(-1, 4))
             stops.append(np.asarray(stop, bool))
             keys.append(key)
         return keys, points, stops
+
+    def _passed_at_rest(self, v: str, cand: Candidate) -> bool:
+        """Whether node ``v`` is a stop: it acts with the gripper or several agents meet there."""
+        return self.task.nodes[v].gripper is not None or len(cand.actors[v]) > 1
+
+    def _wait_point(
+        self,
+        j: int,
+        qj: np.ndarray,
+        wps: list[np.ndarray],
+        le: tuple[tuple[int, int, int, int], ...],
+    ) -> np.ndarray | None:
+        """Where agent ``j`` waits before its first node, or ``None`` (it waits at the node).
+
+        With ``W`` its first waypoint and ``b_i`` the waypoints of the ``E<=`` rows into it,
+        the wait point is the last point of the segment ``q_j -> W`` outside every ball
+        ``|p - b_i| < c`` with ``c`` = :attr:`clearance_m`
+        (:func:`~goc_framework.problems.clearance.last_clear`), with the tilt interpolated
+        along the segment. It is on the straight approach, so waiting there costs no path
+        length; when no ball meets the segment there is none.
+        """
+        blockers = [wps[ja][la][:3] for ja, la, jb, lb in le if jb == j and lb == 0]
+        if not blockers:
+            return None
+        node = wps[j][0]
+        wait = last_clear(node[:3], qj[:3], np.asarray(blockers), self.clearance_m)
+        span = float(np.linalg.norm(qj[:3] - node[:3]))
+        frac = float(np.linalg.norm(wait - node[:3])) / span if span > 0.0 else 0.0
+        if frac * span <= MIN_SEGMENT:
+            return None
+        return np.array([*wait, node[3] + frac * (qj[3] - node[3])])
+
+    def _tail_point(
+        self, j: int, qj: np.ndarray, wps: list[np.ndarray]
+    ) -> tuple[str, np.ndarray] | None:
+        """The point after agent ``j``'s last node: ``(HOME, start)``, ``(PARK, p)`` or none."""
+        if self.opts.return_home:
+            return HOME, self.home[j]
+        if len(wps[j]):
+            return None
+        park = self._park_point(j, qj, wps)
+        return None if park is None else (PARK, park)
+
+    def _park_point(self, j: int, qj: np.ndarray, wps: list[np.ndarray]) -> np.ndarray | None:
+        """Where an agent without remaining nodes goes, or ``None`` (it stays put).
+
+        The first point of the segment from ``q_j`` to its start that is at least
+        :attr:`clearance_m` from every remaining waypoint of the other agents
+        (:func:`~goc_framework.problems.clearance.first_clear`): the shortest retreat
+        along that segment, none when ``q_j`` is already clear.
+        """
+        others = [w[:, :3] for k, w in enumerate(wps) if k != j and len(w)]
+        if not others:
+            return None
+        home = self.home[j]
+        park = first_clear(qj[:3], home[:3], np.vstack(others), self.clearance_m)
+        if float(np.linalg.norm(park - qj[:3])) <= MIN_SEGMENT:
+            return None
+        return np.array([*park, qj[3]])
 
     def _timing(
         self, obs: Observation, cand: Candidate, rec: CycleRecord
@@ -436,7 +537,7 @@ class GocMpc:
 
         problem = TimingProblem(
             points=tuple(points),
-            v0=tuple(np.asarray(obs.qd[j], float) for j in range(self.task.num_agents)),
+            v0=self._spline_v0(obs, points),
             stops=tuple(stops),
             le=shifted(cand.paths.le),
             eq=shifted(cand.paths.eq),
@@ -458,6 +559,29 @@ class GocMpc:
             for k, t in zip(key, np.cumsum(sol.taus[j]), strict=True)
         }
         return keys, points, sol
+
+    def _spline_v0(self, obs: Observation, points: list[np.ndarray]) -> tuple[np.ndarray, ...]:
+        """Per agent, the initial velocity of its spline [m/s, rad/s].
+
+        The observed velocity ``v``, except for an agent turning: after a backtrack, or after
+        a node passed at rest progressed shortly before the agent stopped there, its motion
+        was meant for a point that is no longer next. Its spline then starts with only
+        ``max(v . u, 0) u``, the part along the direction ``u`` to its next point, so the
+        new path is straight and the horizon brakes the rest instead of the spline bending
+        around it. The turn ends once the rest is at most ``turn_speed``.
+        """
+        qd = np.asarray(obs.qd, float)
+        out = [qd[j].copy() for j in range(len(qd))]
+        for j in sorted(self.turning):
+            ahead = points[j][1, :3] - points[j][0, :3] if len(points[j]) > 1 else np.zeros(3)
+            norm = float(np.linalg.norm(ahead))
+            u = ahead / norm if norm > MIN_SEGMENT else np.zeros(3)
+            along = max(float(qd[j, :3] @ u), 0.0) * u
+            if float(np.linalg.norm(qd[j, :3] - along)) <= self.opts.turn_speed:
+                self.turning.discard(j)
+            else:
+                out[j][:3] = along
+        return tuple(out)
 
     def _tau_init(
         self, t: float, keys: list[list[str]], points: list[np.ndarray]
@@ -524,6 +648,7 @@ class GocMpc:
             upper,
             self.opts.min_distance,
             previous=self.previous_horizon,
+            w_acc=self.opts.horizon_accel_weight,
         )
         sol = self.horizon_solver.solve(problem)
         if sol.success:
@@ -547,6 +672,12 @@ class GocMpc:
         h, dt = self.opts.horizon_steps, self.opts.horizon_dt
         q = np.repeat(np.asarray(obs.q, float)[None], h, axis=0)
         return Command(dt, q, np.zeros_like(q), self.gripper_closed())
+
+
+def _at_rest(q: np.ndarray) -> HermiteSpline:
+    """The constant spline at ``q`` (a reference that stops an agent where it is)."""
+    point = np.asarray(q, float).reshape(1, -1)
+    return HermiteSpline(point, np.zeros_like(point), np.zeros(0))
 
 
 def _held(spline: HermiteSpline, ts: np.ndarray, t_hold: float) -> tuple[np.ndarray, np.ndarray]:

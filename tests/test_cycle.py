@@ -5,7 +5,7 @@ import pytest
 from conftest import observe
 
 from goc_framework import load_task
-from goc_framework.cycle import CycleOptions, GocMpc
+from goc_framework.cycle import HOME, PARK, WAIT, CycleOptions, GocMpc
 
 PICK_PLACE = {
     "name": "pick_place",
@@ -118,3 +118,112 @@ def test_cutoff_gates_progression(solvers, cutoff) -> None:
     mpc.reset(obs)
     mpc.step(obs)
     assert "grasp" in mpc.remaining
+
+
+# -- wait points, park points, stops and turns ----------------------------------------------
+def rows(mpc: GocMpc, obs) -> tuple[list[list[str]], list[np.ndarray], list[np.ndarray]]:
+    """The per-agent spline rows of the last cycle's plan, seen from ``obs``."""
+    return mpc._agent_rows(obs, mpc.cand)
+
+
+def distance_to_line(p, a, b) -> float:
+    u = (b - a) / np.linalg.norm(b - a)
+    r = p - a
+    return float(np.linalg.norm(r - (r @ u) * u))
+
+
+def test_wait_point_is_on_the_straight_approach_at_the_clearance(solvers) -> None:
+    # b's `touch` waits for a's `place`: b waits on its straight line to the goal, just
+    # outside min_distance of where a will place the box (not above the node)
+    mpc = controller(solvers)
+    obs = observe([[0.0, -0.3, 0.2, 0.0], FAR_B], {"box": BOX})
+    mpc.reset(obs)
+    mpc.step(obs)
+    keys, points, stops = rows(mpc, obs)
+    assert keys[1][0] == WAIT and stops[1][0]
+    wait, node = points[1][1, :3], points[1][2, :3]
+    assert distance_to_line(wait, obs.q[1, :3], node) < 1e-9
+    blocker = mpc.cand.problem.waypoint(mpc.cand.solution.w, 0, "place")[:3]
+    assert np.linalg.norm(wait - blocker) == pytest.approx(mpc.clearance_m)
+    path = np.linalg.norm(wait - obs.q[1, :3]) + np.linalg.norm(node - wait)
+    assert path == pytest.approx(np.linalg.norm(node - obs.q[1, :3]))  # no detour
+
+
+def test_no_wait_point_when_the_blocking_waypoint_is_far(solvers) -> None:
+    mpc = controller(solvers, min_distance=0.01, clearance=0.01)
+    obs = observe([[0.0, -0.3, 0.2, 0.0], FAR_B], {"box": BOX})
+    mpc.reset(obs)
+    mpc.step(obs)
+    keys, _, _ = rows(mpc, obs)
+    assert WAIT not in keys[1]
+
+
+def test_agent_without_nodes_parks_only_when_in_the_way(solvers) -> None:
+    # b is done; sitting on a's place waypoint it backs off towards its start just far
+    # enough, sitting far away it stays where it is; nobody returns home by default
+    mpc = controller(solvers)
+    start = observe([[0.0, -0.3, 0.2, 0.0], FAR_B], {"box": BOX})
+    mpc.reset(start)
+    mpc.remaining.discard("touch")
+    mpc.step(start)
+    keys, points, _ = rows(mpc, start)
+    assert keys[1] == [] and len(points[1]) == 1
+    place = mpc.cand.problem.waypoint(mpc.cand.solution.w, 0, "place")[:3]
+    in_the_way = observe(
+        [[0.0, -0.3, 0.2, 0.0], at(place + np.array([0.0, 0.0, 0.03]))], {"box": BOX}
+    )
+    mpc.step(in_the_way)
+    keys, points, stops = rows(mpc, in_the_way)
+    assert keys[1] == [PARK] and stops[1][-1]
+    park = points[1][1, :3]
+    others = np.array([w[:3] for w in mpc.cand.problem.waypoints(mpc.cand.solution.w)[0]])
+    assert np.linalg.norm(others - park, axis=1).min() == pytest.approx(mpc.clearance_m)
+    assert distance_to_line(park, in_the_way.q[1, :3], np.asarray(FAR_B[:3])) < 1e-9
+
+
+def test_return_home_appends_the_start(solvers) -> None:
+    mpc = controller(solvers, return_home=True)
+    obs = observe([[0.0, -0.3, 0.2, 0.0], FAR_B], {"box": BOX})
+    mpc.reset(obs)
+    mpc.step(obs)
+    keys, points, _ = rows(mpc, obs)
+    assert [k[-1] for k in keys] == [HOME, HOME]
+    np.testing.assert_allclose(points[1][-1], FAR_B)
+
+
+def test_meeting_nodes_and_gripper_nodes_are_passed_at_rest(solvers) -> None:
+    task = load_task("pick_and_pour")
+    world_obs = observe(
+        [[0.0, -0.3, 0.2, 0.0], [0.0, 0.3, 0.2, 0.0]],
+        {"cup": [0.15, -0.3, 0.05], "container": [0.15, 0.3, 0.05]},
+    )
+    mpc = GocMpc(task, *solvers)
+    mpc.reset(world_obs)
+    mpc.step(world_obs)
+    keys, _, stops = rows(mpc, world_obs)
+    at_rest = {
+        k: bool(s)
+        for key, stop in zip(keys, stops, strict=True)
+        for k, s in zip(key, stop, strict=True)
+    }
+    assert at_rest["pour"] and at_rest["grasp_cup"] and at_rest["put_container"]
+    assert not at_rest["upright"]
+
+
+def test_turning_agent_keeps_only_its_velocity_towards_its_next_point(solvers) -> None:
+    mpc = controller(solvers)
+    obs = observe([[0.0, -0.3, 0.2, 0.0], FAR_B], {"box": BOX})
+    mpc.reset(obs)
+    points = [np.array([[0.0, 0.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0]]), np.zeros((1, 4))]
+    moving = observe(
+        [[0.0, 0.0, 0.0, 0.0], FAR_B], {"box": BOX}, qd=[[0.1, 0.2, 0.0, 0.3], [0.0] * 4]
+    )
+    mpc.turning = {0}
+    v0 = mpc._spline_v0(moving, points)
+    np.testing.assert_allclose(v0[0], [0.1, 0.0, 0.0, 0.3])  # across part left out
+    assert mpc.turning == {0}
+    slow = observe(
+        [[0.0, 0.0, 0.0, 0.0], FAR_B], {"box": BOX}, qd=[[0.1, 0.01, 0.0, 0.0], [0.0] * 4]
+    )
+    np.testing.assert_allclose(mpc._spline_v0(slow, points)[0], [0.1, 0.01, 0.0, 0.0])
+    assert mpc.turning == set()
