@@ -18,6 +18,7 @@ from goc_rekep.stages import linearise, static_assignment
 from goc_rekep.subgoal import build_subgoal_problem, search_box
 
 from goc_framework import load_task, registry
+from goc_framework.cycle import CycleOptions
 from goc_framework.episode import Disturbance, run_episode
 from goc_framework.errors import ConfigError
 from goc_framework.perception import GroundTruth
@@ -168,6 +169,17 @@ def test_config_defaults_leave_out_the_solver_slots_and_options_are_checked() ->
         RekepPlanner(replan_every=0)
     with pytest.raises(ConfigError, match="v_max"):
         RekepPlanner(v_max=[0.5, 0.5])
+    with pytest.raises(ConfigError, match="clearance"):
+        RekepPlanner(clearance=-0.1)
+
+
+def test_clearance_matches_goc_mpc_and_follows_the_world() -> None:
+    planner = RekepPlanner()
+    assert planner.options.clearance == CycleOptions().clearance
+    planner.adopt_margins({"min_distance": 0.12})
+    assert planner.options.clearance == pytest.approx(0.12)
+    planner.adopt_margins({"clearance": 0.05})
+    assert planner.options.clearance == pytest.approx(0.12)
 
 
 # -- episodes --------------------------------------------------------------------------------

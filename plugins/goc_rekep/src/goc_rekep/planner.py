@@ -25,9 +25,10 @@ subgoal solve, ``timing`` the path solve, ``horizon`` building the command.
 
 from __future__ import annotations
 
+import dataclasses
 import inspect
 import time
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -39,6 +40,7 @@ from goc_framework.errors import ConfigError
 from goc_framework.graph import TaskGraph
 from goc_framework.observed import KeypointMemory, operand_vector
 from goc_framework.planner import Planner
+from goc_framework.problems.clearance import first_clear
 from goc_framework.problems.waypoint import WaypointOptions, tightened
 from goc_framework.slots import HorizonSolver, TimingSolver, WaypointSolver
 from goc_framework.world import Command, Observation
@@ -78,6 +80,7 @@ class RekepOptions:
     plan_tol_scale: float
     theta_scale: float
     z_min: float
+    clearance: float
     seed: int
 
     def __post_init__(self) -> None:
@@ -106,8 +109,9 @@ class RekepOptions:
         for name in positive:
             if not float(getattr(self, name)) > 0:
                 raise ConfigError(f"planner.{name} must be positive, got {getattr(self, name)}")
-        if self.smooth_weight < 0:
-            raise ConfigError(f"planner.smooth_weight must be >= 0, got {self.smooth_weight}")
+        for name in ("smooth_weight", "clearance"):
+            if float(getattr(self, name)) < 0:
+                raise ConfigError(f"planner.{name} must be >= 0, got {getattr(self, name)}")
         for name in ("v_max", "a_max"):
             vec = getattr(self, name)
             if len(vec) != 4 or min(vec) <= 0:
@@ -146,6 +150,9 @@ class RekepPlanner(Planner):
         plan_tol_scale: Subgoals are planned with the tolerances scaled by this.
         theta_scale: Metres per radian of tilt in the subgoal and path objectives [m/rad].
         z_min: Lowest gripper height [m].
+        clearance: Gripper clearance [m], as GoC-MPC's ``clearance``: before a stage's
+            agents move, every other agent closer than this to their subgoal backs off
+            towards its start until it is this far (GoC-MPC's park rule); 0: never.
         seed: Seed of the global search.
 
     Raises:
@@ -179,6 +186,7 @@ class RekepPlanner(Planner):
         plan_tol_scale: float = 0.5,
         theta_scale: float = 0.1,
         z_min: float = 0.0,
+        clearance: float = 0.08,
         seed: int = 0,
     ) -> None:
         self.options = RekepOptions(
@@ -202,6 +210,7 @@ class RekepPlanner(Planner):
             plan_tol_scale=float(plan_tol_scale),
             theta_scale=float(theta_scale),
             z_min=float(z_min),
+            clearance=float(clearance),
             seed=int(seed),
         )
         opts = self.options
@@ -221,6 +230,12 @@ class RekepPlanner(Planner):
         """Arc-length metric of the speed profile: every axis within its limit."""
         self.scale = np.array([1.0, 1.0, 1.0, opts.theta_scale])
         self.stages: list[Stage] = []
+
+    def adopt_margins(self, margins: Mapping[str, float]) -> None:
+        """Raise ``clearance`` to a world's ``clearance`` or ``min_distance``, as GoC-MPC's."""
+        wanted = max(float(margins.get(k, 0.0)) for k in ("clearance", "min_distance"))
+        if wanted > self.options.clearance:
+            self.options = dataclasses.replace(self.options, clearance=wanted)
 
     @classmethod
     def default_config(cls) -> dict[str, Any]:
@@ -246,6 +261,8 @@ class RekepPlanner(Planner):
         obs = self.memory.complete(obs)
         q0 = np.asarray(obs.q, float)
         self.assign = static_assignment(task, q0, obs.keypoints)
+        self.home = q0.copy()
+        self.retreat: paths.Trajectory | None = None
         self.stages = linearise(task, self.assign)
         self.rank = {s.node: s.index for s in self.stages}
         self.closed = np.zeros(task.num_agents, dtype=bool)
@@ -294,6 +311,7 @@ class RekepPlanner(Planner):
         rec = CycleRecord(t=obs.t, times={}, assign=self.assign, remaining=self.remaining)
         if self.status == "running":
             self._progress(obs, rec)
+            self._end_retreat(obs)
             if self.idx >= len(self.stages):
                 self.status = "done"
             elif self.need_plan or self.steps_since_plan >= self.options.replan_every:
@@ -393,6 +411,7 @@ class RekepPlanner(Planner):
         t0 = time.perf_counter()
         if self.subgoal is not None:
             self._solve_path(obs, rec)
+            self._start_retreat(obs)
         rec.times["timing"] = time.perf_counter() - t0
         rec.solves = 2 if self.subgoal is not None else 1
         self.first_iter = self.need_plan = False
@@ -458,16 +477,65 @@ class RekepPlanner(Planner):
             obs.t, stage.agents, lines, v0, self.speed, self.accel, self.metric
         )
 
+    # -- clearance ---------------------------------------------------------------------------
+    def _start_retreat(self, obs: Observation) -> None:
+        """Send the idle agents too close to the subgoal back towards their starts.
+
+        Agent ``j`` outside the stage goes straight to the first point of the segment from
+        its position to its start that is at least ``clearance`` from every acting
+        agent's subgoal (:func:`goc_framework.problems.clearance.first_clear`); the stage's
+        agents hold still until every such retreat is done, so the stages stay sequential.
+        """
+        if self.retreat is not None or self.options.clearance <= 0 or self.subgoal is None:
+            return
+        q = np.asarray(obs.q, float)
+        agents, lines = [], []
+        for j in range(self.task.num_agents):
+            if j in self.stage.agents:
+                continue
+            park = first_clear(
+                q[j, :3], self.home[j, :3], self.subgoal[:, :3], self.options.clearance
+            )
+            if float(np.linalg.norm(park - q[j, :3])) > self.options.subgoal_tol / 10.0:
+                agents.append(j)
+                lines.append(np.vstack([q[j], [*park, q[j, 3]]]))
+        if agents:
+            v0 = np.array(
+                [
+                    paths.start_speed(obs.qd[j], line, self.metric)
+                    for j, line in zip(agents, lines, strict=True)
+                ]
+            )
+            self.retreat = paths.Trajectory(
+                obs.t, tuple(agents), lines, v0, self.speed, self.accel, self.metric
+            )
+
+    def _end_retreat(self, obs: Observation) -> None:
+        """A retreat is done when its agents are at their park points and at rest."""
+        if self.retreat is None:
+            return
+        q = np.asarray(obs.q, float)
+        for a, j in enumerate(self.retreat.agents):
+            end = self.retreat.polylines[a][-1]
+            speed = float(np.linalg.norm(np.asarray(obs.qd[j], float)[:3]))
+            if np.abs(q[j, :3] - end[:3]).max() > self.options.subgoal_tol:
+                return
+            if speed > self.options.settle_speed:
+                return
+        self.retreat = None
+        self.need_plan = True
+
     # -- the command -------------------------------------------------------------------------
     def _command(self, obs: Observation) -> Command:
         """Follow the path (acting agents); hold still (everyone else); clip to ``v_max``."""
         h, dt = self.options.horizon_steps, self.options.horizon_dt
         q = np.asarray(obs.q, float)
         pos = np.repeat(q[None], h, axis=0)
-        if self.status == "running" and self.traj is not None:
+        moving = self.retreat if self.retreat is not None else self.traj
+        if self.status == "running" and moving is not None:
             ts = obs.t + dt * np.arange(1, h + 1)
-            for a, j in enumerate(self.traj.agents):
-                pos[:, j] = self.traj.sample(a, ts)
+            for a, j in enumerate(moving.agents):
+                pos[:, j] = moving.sample(a, ts)
         step_max = self.v_max * dt
         prev = q
         for k in range(h):
