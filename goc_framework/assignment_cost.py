@@ -18,6 +18,11 @@ import numpy as np
 
 from goc_framework.graph import TaskGraph
 
+REACH_SLACK = 0.05
+"""The model counts a node reachable when its representative point is within ``reach +
+REACH_SLACK`` [m] of the agent's base: the point stands for a region (a node's tolerance,
+an offset), and a false "unreachable" would drop the only feasible assignment from the
+solves while a false "reachable" only costs one NLP solve that fails."""
 UNREACHABLE = 1e3
 """Model cost of giving an agent a unit outside its reach [m]: large but finite, so that
 local search can walk out of an infeasible start."""
@@ -92,7 +97,7 @@ class AssignmentCostModel:
         ok = np.ones(self.task.num_agents, dtype=bool)
         for j, a in enumerate(self.task.agents):
             if a.base is not None and a.reach is not None:
-                ok[j] = bool(np.all(np.linalg.norm(pts - a.base, axis=1) <= a.reach))
+                ok[j] = bool(np.all(np.linalg.norm(pts - a.base, axis=1) <= a.reach + REACH_SLACK))
         return ok
 
     @property

@@ -5,8 +5,8 @@
 # No `scene`: the env builds its own, so this task runs in the ManiSkill world only.
 name: two_robot_stack_cube
 agents:
-  - {name: left,  base: [0.0, -0.75, 0.0], reach: 0.95}
-  - {name: right, base: [0.0,  0.75, 0.0], reach: 0.95}
+  - {name: left,  base: [0.0, -0.75, 0.0], reach: 0.85}
+  - {name: right, base: [0.0,  0.75, 0.0], reach: 0.85}
 keypoints:
   cubeA: {object: cubeA}
   cubeB: {object: cubeB}
