@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from goc_framework.approach import with_approach
 from goc_framework.assignment import (
     Candidate,
     SearchOptions,
@@ -46,6 +47,8 @@ WAIT = "<wait>"
 """Path key of the wait point before a node that waits for another agent."""
 PARK = "<park>"
 """Path key of the park point of an agent without remaining nodes."""
+SETTLE_JUMP = 0.01
+"""Largest change of a grasp offset in one cycle that settling follows [m]."""
 MIN_SEGMENT = 1e-3
 """A wait or park point closer than this to where it would be is left out [m]."""
 
@@ -82,6 +85,10 @@ class CycleOptions:
             far enough to keep the clearance from every other agent's remaining waypoint.
         clearance: ``c``: wait and park points keep ``max(c, min_distance)`` from the other
             agents' waypoints [m].
+        approach_height: ``h``: grasp and release waypoints are approached and left
+            vertically from ``h`` above them (0: straight lines) [m].
+        grasp_settle: For this long after a grasp, the grasp offset follows the observed
+            object while the fingers centre it [s].
         theta_scale: Metres per radian of tilt in the waypoint objective [m/rad].
         assignment: Assignment search strategy: ``"model"`` or ``"exhaustive"``.
         solve_top: NLP solves per assignment search (``model`` strategy).
@@ -109,6 +116,8 @@ class CycleOptions:
     infeasible_patience: int = 40
     return_home: bool = False
     clearance: float = 0.08
+    approach_height: float = 0.0
+    grasp_settle: float = 0.0
     theta_scale: float = 0.02
     assignment: str = "model"
     solve_top: int = 3
@@ -208,6 +217,8 @@ class GocMpc:
         self.home = np.asarray(obs.q, dtype=float).copy()
         self.memory = KeypointMemory(self.task)
         self.offsets: dict[str, np.ndarray] = {}
+        self.settling: dict[str, tuple[int, float]] = {}
+        self.last_gripper: dict[int, np.ndarray] = {}
         self.cand: Candidate | None = None
         self.warm: dict[tuple[int, str], np.ndarray] = {}
         self.arrivals: dict[tuple[int, str], float] = {}
@@ -240,6 +251,7 @@ class GocMpc:
         """Run one cycle on an observation and return the command and its record."""
         t_start = time.perf_counter()
         obs = self.memory.complete(obs)
+        self._settle_offsets(obs)
         rec = CycleRecord(t=obs.t, times={}, assign=self.assign, remaining=())
         self._backtrack(obs, rec)
         if not self.remaining:
@@ -338,6 +350,8 @@ class GocMpc:
             self.need_search = True
             if self._passed_at_rest(v, cand):
                 stopped.update(acting)
+            if self.task.nodes[v].gripper is not None:
+                self.last_gripper.update({j: np.asarray(obs.q[j], float).copy() for j in acting})
             self._record_grasp(v, obs)
             rec.events.append({"type": "progress", "node": v, "agents": list(acting), "t": obs.t})
         self.turning |= stopped
@@ -350,6 +364,23 @@ class GocMpc:
                 holder = self.task.holder(e, self.assign)
                 for k in e.held_keypoints:
                     self.offsets[k] = np.asarray(obs.keypoints[k], float) - obs.q[holder][:3]
+                    self.settling[k] = (holder, obs.t + self.opts.grasp_settle)
+
+    def _settle_offsets(self, obs: Observation) -> None:
+        """Follow ``r_k`` for ``grasp_settle`` seconds after a grasp, while the object moves little.
+
+        A closing gripper centres the object between its fingers, so the offset recorded at
+        the grasp is off by up to the grasp tolerance; during the settling time the offset
+        tracks the observation unless it moved more than :data:`SETTLE_JUMP` in one cycle
+        (then it is a disturbance, left to backtracking).
+        """
+        for k, (holder, until) in list(self.settling.items()):
+            if obs.t > until or k not in self.offsets or k not in obs.keypoints:
+                del self.settling[k]
+                continue
+            new = np.asarray(obs.keypoints[k], float) - np.asarray(obs.q[holder][:3], float)
+            if float(np.linalg.norm(new - self.offsets[k])) <= SETTLE_JUMP:
+                self.offsets[k] = new
 
     # -- slot 1 ------------------------------------------------------------------------------
     def _context(self, obs: Observation) -> WaypointContext:
@@ -435,18 +466,21 @@ class GocMpc:
     # -- slot 2 ------------------------------------------------------------------------------
     def _agent_rows(
         self, obs: Observation, cand: Candidate
-    ) -> tuple[list[list[str]], list[np.ndarray], list[np.ndarray]]:
-        """Per agent: path keys, spline points ``(N_j + 1, 4)`` (row 0 = ``q0``) and stops.
+    ) -> tuple[list[list[str]], list[np.ndarray], list[np.ndarray], list[list[int]]]:
+        """Per agent: path keys, spline points ``(N_j + 1, 4)`` (row 0 = ``q0``), stops, knots.
 
         An agent whose next node waits for another agent's node (an ``E<=`` row into it)
         first goes to a wait point on its straight approach (:meth:`_wait_point`) and holds
-        there; the ``E<=`` rows keep their meaning on the shifted indices. After its last
-        node an agent returns home (``return_home``) or parks (:meth:`_park_point`).
+        there. After its last node an agent returns home (``return_home``) or parks
+        (:meth:`_park_point`). With ``approach_height > 0`` grasp and release waypoints are
+        approached and left vertically (:func:`~goc_framework.approach.with_approach`). The
+        last list gives, per agent, the spline knot (0 = first point after ``q0``) of each
+        node of its path, so the ``E<=``/``E=`` rows keep their meaning.
         """
         assert cand.solution is not None
         wps = cand.problem.waypoints(cand.solution.w)
         q = np.asarray(obs.q, float)
-        keys, points, stops = [], [], []
+        keys, points, stops, knots = [], [], [], []
         for j, path in enumerate(cand.paths.paths):
             rows = [q[j], *wps[j]]
             stop = [self._passed_at_rest(v, cand) for v in path]
@@ -461,10 +495,21 @@ class GocMpc:
                 rows.append(tail[1])
                 stop.append(True)
                 key.append(tail[0])
-            points.append(np.asarray(rows, float).reshape(-1, 4))
-            stops.append(np.asarray(stop, bool))
-            keys.append(key)
-        return keys, points, stops
+            grip = [k in self.task.nodes and self.task.nodes[k].gripper is not None for k in key]
+            spline = with_approach(
+                key,
+                np.asarray(rows, float).reshape(-1, 4),
+                stop,
+                grip,
+                self.opts.approach_height,
+                self.last_gripper.get(j),
+            )
+            first = 1 + int(wait is not None)
+            knots.append([spline.index[first + i] - 1 for i in range(len(path))])
+            points.append(spline.points)
+            stops.append(np.asarray(spline.stops, bool))
+            keys.append(spline.keys)
+        return keys, points, stops, knots
 
     def _passed_at_rest(self, v: str, cand: Candidate) -> bool:
         """Whether node ``v`` is a stop: it acts with the gripper or several agents meet there."""
@@ -528,11 +573,10 @@ class GocMpc:
     def _timing(
         self, obs: Observation, cand: Candidate, rec: CycleRecord
     ) -> tuple[list[list[str]], list[np.ndarray], TimingSolution]:
-        keys, points, stops = self._agent_rows(obs, cand)
-        shift = [int(bool(k) and k[0] == WAIT) for k in keys]
+        keys, points, stops, knots = self._agent_rows(obs, cand)
 
         def shifted(rows: tuple[tuple[int, int, int, int], ...]) -> np.ndarray:
-            out = [(ja, la + shift[ja], jb, lb + shift[jb]) for ja, la, jb, lb in rows]
+            out = [(ja, knots[ja][la], jb, knots[jb][lb]) for ja, la, jb, lb in rows]
             return np.asarray(out, int).reshape(-1, 4)
 
         problem = TimingProblem(

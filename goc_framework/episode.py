@@ -138,6 +138,8 @@ def run_episode(
             on_step(float(obs.t), len(records))
         if planner.done:
             makespan = obs.t
+            if planner.status == "done":
+                world.settle()
             break
         if world.episode_over:
             break

@@ -110,6 +110,13 @@ class World(ABC):
         """
         return {}
 
+    def settle(self) -> None:  # noqa: B027 - optional hook, a no-op by default
+        """Finish what the last command started (grippers opening, objects coming to rest).
+
+        Called once when the planner is done, before :meth:`evaluate`; the agents hold
+        still. A no-op by default (the kinematic world acts at once).
+        """
+
     @property
     def episode_over(self) -> bool:
         """Whether the world ended the episode itself (e.g. a simulator's step limit)."""

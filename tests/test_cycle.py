@@ -123,7 +123,8 @@ def test_cutoff_gates_progression(solvers, cutoff) -> None:
 # -- wait points, park points, stops and turns ----------------------------------------------
 def rows(mpc: GocMpc, obs) -> tuple[list[list[str]], list[np.ndarray], list[np.ndarray]]:
     """The per-agent spline rows of the last cycle's plan, seen from ``obs``."""
-    return mpc._agent_rows(obs, mpc.cand)
+    keys, points, stops, _ = mpc._agent_rows(obs, mpc.cand)
+    return keys, points, stops
 
 
 def distance_to_line(p, a, b) -> float:
@@ -227,3 +228,21 @@ def test_turning_agent_keeps_only_its_velocity_towards_its_next_point(solvers) -
     )
     np.testing.assert_allclose(mpc._spline_v0(slow, points)[0], [0.1, 0.01, 0.0, 0.0])
     assert mpc.turning == set()
+
+
+def test_approach_height_adds_vertical_approach_and_retreat(solvers) -> None:
+    # with approach_height the grasp is approached from above and the sync rows still
+    # name the same nodes (their knots move with the inserted points)
+    h = 0.05
+    mpc = controller(solvers, approach_height=h)
+    obs = observe([[0.0, -0.3, 0.2, 0.0], FAR_B], {"box": BOX})
+    mpc.reset(obs)
+    mpc.step(obs)
+    keys, points, _, knots = mpc._agent_rows(obs, mpc.cand)
+    path = mpc.cand.paths.paths[0]
+    for i, v in enumerate(path):
+        assert keys[0][knots[0][i]] == v
+        if mpc.task.nodes[v].gripper is not None:
+            node = points[0][knots[0][i] + 1]
+            above = points[0][knots[0][i]]
+            assert np.allclose(above, node + np.array([0.0, 0.0, h, 0.0]))

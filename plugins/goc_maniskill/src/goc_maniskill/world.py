@@ -31,9 +31,10 @@ if TYPE_CHECKING:
 logger = logging.getLogger(__name__)
 
 
-MARGINS = {"min_distance": 0.18, "clearance": 0.25, "approach_height": 0.06}
+MARGINS = {"min_distance": 0.18, "clearance": 0.25, "approach_height": 0.06, "grasp_settle": 0.6}
 """Planner margins for Panda arms [m]: grippers 18 cm apart (two hands and wrists), waiting
-25 cm from another agent's waypoint, grasps and releases approached 6 cm from above."""
+25 cm from another agent's waypoint, grasps and releases approached 6 cm from above, grasp
+offsets following the cube for 0.6 s while the fingers centre it."""
 
 
 class ManiSkillWorld(World):
@@ -283,6 +284,19 @@ class ManiSkillWorld(World):
         action: Any = dict(zip(self.uids, rows, strict=True)) if self.uids else rows[0]
         _, _, _, truncated, _ = self._env.step(action)
         self._over = bool(np.asarray(truncated).any())
+
+    def settle(self, extra_steps: int = 10) -> None:
+        """Hold the arms still until pending gripper transitions end, plus ``extra_steps``."""
+        task = self._require_task()
+        steps = int(self.freeze.max(initial=0)) + int(extra_steps)
+        qpos = self._qpos()
+        for _ in range(steps):
+            if self._over:
+                break
+            self._send(qpos, qpos)
+            self._steps += 1
+        self.freeze[:] = 0
+        logger.debug("settled %s for %d steps", task.name, steps)
 
     # -- verdict and disturbances -------------------------------------------------------------
     def evaluate(self) -> Evaluation:
