@@ -511,19 +511,30 @@ class RekepPlanner(Planner):
             )
 
     def _end_retreat(self, obs: Observation) -> None:
-        """A retreat is done when its agents are at their park points and at rest."""
+        """A retreat is done when its agents are at rest at their park points.
+
+        Or at rest anywhere once its speed profile should long be over (``L / speed +
+        2 speed / accel`` plus one second, ``L`` the longest retreat), so a park point the
+        world does not let an agent reach cannot hold the sequence up.
+        """
         if self.retreat is None:
             return
         q = np.asarray(obs.q, float)
-        for a, j in enumerate(self.retreat.agents):
-            end = self.retreat.polylines[a][-1]
-            speed = float(np.linalg.norm(np.asarray(obs.qd[j], float)[:3]))
-            if np.abs(q[j, :3] - end[:3]).max() > self.options.subgoal_tol:
-                return
-            if speed > self.options.settle_speed:
-                return
-        self.retreat = None
-        self.need_plan = True
+        speed = np.linalg.norm(np.asarray(obs.qd, float)[list(self.retreat.agents), :3], axis=1)
+        if speed.max() > self.options.settle_speed:
+            return
+        ends = np.array([line[-1, :3] for line in self.retreat.polylines])
+        arrived = np.abs(q[list(self.retreat.agents), :3] - ends).max() <= self.options.subgoal_tol
+        longest = max(
+            float(np.linalg.norm(np.diff(line, axis=0) * self.metric, axis=1).sum())
+            for line in self.retreat.polylines
+        )
+        overdue = (
+            obs.t - self.retreat.t0 > longest / self.speed + 2.0 * self.speed / self.accel + 1.0
+        )
+        if arrived or overdue:
+            self.retreat = None
+            self.need_plan = True
 
     # -- the command -------------------------------------------------------------------------
     def _command(self, obs: Observation) -> Command:
