@@ -7,9 +7,11 @@ approach) and after it (the retreat), so the gripper goes down and comes up vert
 Right after a gripper node has completed, a lift point above the agent takes the place of
 that node's retreat (the node is no longer in the path).
 
-Points are passed without stopping. A point the agent has already passed is left out: an
-agent inside the column ``|q_xy - W_xy| < r`` between ``W_z`` and ``W_z + h`` is descending
-(or rising) and goes straight on.
+The agent stops at these points, so the segments between them and the gripper waypoint are
+straight vertical lines (a cubic Hermite segment with both ends at rest is straight). A
+point the agent has already passed is left out: an agent inside the column
+``|q_xy - W_xy| < r`` between ``W_z`` and ``W_z + h`` is descending (or rising) and goes
+straight on.
 """
 
 from __future__ import annotations
@@ -91,14 +93,15 @@ def with_approach(
 
     low = last_gripper is not None and q[2] < last_gripper[2] + height - _EPS
     if low and in_column(q, last_gripper, height):
-        add(LIFT, np.array([q[0], q[1], last_gripper[2] + height, q[3]]), False)
+        lift = last_gripper + up
+        add(LIFT, np.array([lift[0], lift[1], lift[2], q[3]]), True)
     for i, (key, stop, grip) in enumerate(zip(keys, stops, gripper, strict=True)):
         w = pts[i + 1]
         first = len(out_keys) == 0
         if grip and not (first and in_column(q, w, height)):
-            add(ABOVE, np.array([w[0], w[1], w[2] + height, w[3]]), False)
+            add(ABOVE, w + up, True)
         add(key, w, stop)
         index.append(len(out_pts) - 1)
         if grip:
-            add(ABOVE, w + up, False)
+            add(ABOVE, w + up, True)
     return AgentRows(out_keys, np.asarray(out_pts), out_stops, index)

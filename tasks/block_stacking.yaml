@@ -1,5 +1,7 @@
 # Three-block stacking (paper Sec. IV, Table I): parallel pickups, sequenced placements.
 # Two agents across the table; any agent may move any block (the assignment decides).
+# Blue lies 25 cm from the goal: closer, grasping it while the other arm places green put
+# two Panda hands within reach of each other over the tower (ManiSkill).
 name: block_stacking
 agents:
   - {name: left,  base: [0.0, -0.6, 0.0], reach: 0.85}
@@ -8,7 +10,7 @@ scene:
   objects:
     red:   {kind: cube, size: 0.04, position: [0.10, -0.25, 0.02], jitter: 0.03}
     green: {kind: cube, size: 0.04, position: [0.10,  0.25, 0.02], jitter: 0.03}
-    blue:  {kind: cube, size: 0.04, position: [-0.15, 0.00, 0.02], jitter: 0.03}
+    blue:  {kind: cube, size: 0.04, position: [-0.25, 0.00, 0.02], jitter: 0.03}
 keypoints:
   red:   {object: red}
   green: {object: green}

@@ -25,7 +25,7 @@ def test_every_gripper_waypoint_is_approached_and_left_vertically():
     pts = _rows([0, 0, 0.2, 0], GRASP, PLACE)
     out = with_approach(["g", "p"], pts, [True, True], [True, True], H)
     assert out.keys == [ABOVE, "g", ABOVE, ABOVE, "p", ABOVE]
-    assert out.stops == [False, True, False, False, True, False]
+    assert out.stops == [True] * 6
     for k in (1, 3, 4, 6):  # above, after, above, after
         node = out.points[2] if k in (1, 3) else out.points[5]
         assert np.allclose(out.points[k], node + np.array([0, 0, H, 0]))
@@ -43,6 +43,7 @@ def test_lift_after_a_completed_grasp_then_approach_the_place():
     out = with_approach(["p"], _rows(q, PLACE), [True], [True], H, last_gripper=GRASP)
     assert out.keys == [LIFT, ABOVE, "p", ABOVE]
     assert np.allclose(out.points[1], [GRASP[0], GRASP[1], GRASP[2] + H, 0.0])
+    assert out.stops[0]  # the lift ends at rest: a straight vertical segment
 
 
 def test_no_lift_once_above_the_column():

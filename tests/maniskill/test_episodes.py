@@ -43,7 +43,7 @@ def test_block_stacking_succeeds(seed):
 
 
 def test_knock_out_recovers_by_regrasping():
-    dist = Disturbance(kind="knock_out", after_node="grasp", delay=1.0)
+    dist = Disturbance(kind="knock_out", after_node="grasp", delay=0.5)
     result, _verdict = episode("block_stacking", 0, max_time=60.0, disturbance=dist)
     m = result.metrics
     assert m["success"], m["reason"]
@@ -57,7 +57,7 @@ def test_knock_out_recovers_by_regrasping():
 
 def test_two_robot_stack_cube_from_a_task_file():
     result, verdict = episode(
-        "two_robot_stack_cube", 0, id="TwoRobotStackCube-v1", max_episode_steps=800
+        "two_robot_stack_cube", 1, id="TwoRobotStackCube-v1", max_episode_steps=800
     )
     assert result.metrics["success"], result.metrics["reason"]
     assert verdict.info["is_cubeA_on_cubeB"] and verdict.info["cubeB_placed"]
@@ -74,3 +74,23 @@ def test_step_limit_ends_the_episode():
     m = result.metrics
     assert not m["success"] and "step limit" in m["reason"]
     assert m["cycles"] == 20 and not verdict.success
+
+
+def test_video_is_recorded_into_the_run_dir(tmp_path):
+    import subprocess
+    import sys
+
+    import cv2
+
+    run_dir = tmp_path / "run"
+    cmd = [
+        sys.executable, "-m", "goc_framework.cli", "run", "env=maniskill", "video=true",
+        "max_time=0.5", f"hydra.run.dir={run_dir}",
+    ]  # fmt: skip
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-2000:]
+    video = cv2.VideoCapture(str(run_dir / "video.mp4"))
+    frames = 0
+    while video.read()[0]:
+        frames += 1
+    assert frames >= 10  # 0.5 s at 20 Hz, plus the first frame

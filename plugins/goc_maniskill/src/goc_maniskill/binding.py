@@ -71,10 +71,12 @@ class Binding:
             out[k] = np.asarray(actor.pose.p[0].cpu(), float)
         return out
 
-    def poses(self) -> dict[str, tuple[np.ndarray, float]]:
-        """Object name -> (centre [m], yaw [rad])."""
+    def poses(self, dynamic_only: bool = False) -> dict[str, tuple[np.ndarray, float]]:
+        """Object name -> (centre [m], yaw [rad]) (only bodies that move: ``dynamic_only``)."""
         out = {}
         for name, actor in self.objects.items():
+            if dynamic_only and getattr(actor, "px_body_type", "dynamic") != "dynamic":
+                continue
             pose = actor.pose
             out[name] = (np.asarray(pose.p[0].cpu(), float), yaw_of(np.asarray(pose.q[0].cpu())))
         return out

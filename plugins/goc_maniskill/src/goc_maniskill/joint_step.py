@@ -10,12 +10,15 @@ arms at once (so arm-arm separation couples them):
          z_s + J_z,s dq >= z_table + r_s + c_table                           (table, spheres)
          z_tcp + J_z,tcp dq >= z_table + c_tcp                               (table, TCP)
          n^T (J_s dq_a - J_t dq_b) >= r_s + r_t + c_arm - d_st               (arm a vs arm b)
+         n^T J_s dq_j >= r_s + r_o + c_obj - d_so                            (arm j vs bodies)
 
 with ``e_p = p_ref - p_tcp`` [m] and ``e_o = log(R_ref R^T)`` [rad] (world frame). A separation
 row whose right-hand side exceeds ``v_push dt`` (already too close) is capped there, so the QP
 stays feasible and moves the pair apart at a bounded rate. The arm-arm rows are the
-``pairs_per_arm_pair`` closest sphere pairs of every pair of arms; unused rows are inactive,
-so the QP's shape never changes and the native solver is set up once.
+``pairs_per_arm_pair`` closest sphere pairs of every pair of arms, the body rows the
+``body_pairs_per_arm`` closest (sphere, body) pairs of each arm (bodies as spheres, without
+the ones an arm holds or reaches for); unused rows are inactive, so the QP's shape never
+changes and the native solver is set up once.
 """
 
 from __future__ import annotations
@@ -49,6 +52,8 @@ class JointStepOptions:
         push_speed: ``v_push``, fastest separation of an already too close pair [m/s].
         activation: Pairs farther apart than ``r_s + r_t + c_arm + activation`` are ignored [m].
         pairs_per_arm_pair: Separation rows per pair of arms.
+        body_clearance: ``c_obj`` between arm spheres and bodies [m].
+        body_pairs_per_arm: Body rows per arm.
         max_step: Longest TCP position error tracked in one period [m].
     """
 
@@ -65,7 +70,24 @@ class JointStepOptions:
     push_speed: float = 0.2
     activation: float = 0.1
     pairs_per_arm_pair: int = 6
+    body_clearance: float = 0.005
+    body_pairs_per_arm: int = 4
     max_step: float = 0.05
+
+
+@dataclass
+class Bodies:
+    """Free bodies the arms keep away from, as spheres.
+
+    Attributes:
+        centres: ``(K, 3)`` centres [m].
+        radii: ``(K,)`` radii [m].
+        ignore: ``(M, K)``: arm ``j`` may touch body ``k`` (it holds it or reaches for it).
+    """
+
+    centres: np.ndarray
+    radii: np.ndarray
+    ignore: np.ndarray
 
 
 @dataclass
@@ -100,7 +122,8 @@ def rotation_log(r: np.ndarray) -> np.ndarray:
 def num_rows(num_arms: int, num_spheres: int, opts: JointStepOptions) -> int:
     """Inequality rows of the QP for ``num_arms`` arms of ``num_spheres`` spheres each."""
     pairs = num_arms * (num_arms - 1) // 2
-    return num_arms * (num_spheres + 1) + pairs * opts.pairs_per_arm_pair
+    per_arm = num_spheres + 1 + opts.body_pairs_per_arm
+    return num_arms * per_arm + pairs * opts.pairs_per_arm_pair
 
 
 def build_joint_step(
@@ -112,6 +135,7 @@ def build_joint_step(
     rest: np.ndarray,
     dt: float,
     opts: JointStepOptions,
+    bodies: Bodies | None = None,
 ) -> JointStepQP:
     """Build the joint-space step (pure; see the module docstring).
 
@@ -124,6 +148,7 @@ def build_joint_step(
         rest: ``(M, 7)`` rest postures [rad].
         dt: Control period [s].
         opts: Weights and margins.
+        bodies: Bodies to keep away from (``None``: none).
 
     Returns:
         The QP in ``dq`` (``7 M`` variables, arm ``j`` at ``7j : 7j + 7``).
@@ -155,7 +180,7 @@ def build_joint_step(
         x_u[sl] = np.minimum(q_max - opts.limit_margin - arm.qpos, step)
         x_l[sl] = np.minimum(x_l[sl], 0.0)  # outside a limit: allowed to stay, not to go on
         x_u[sl] = np.maximum(x_u[sl], 0.0)
-    g, h_l = _rows(arms, radii, dt, opts)
+    g, h_l = _rows(arms, radii, dt, opts, bodies)
     return JointStepQP(p_mat, c_vec, g, h_l, np.full(len(h_l), -INACTIVE), x_l, x_u)
 
 
@@ -163,10 +188,45 @@ def _cap(rhs: float, dt: float, opts: JointStepOptions) -> float:
     return min(rhs, opts.push_speed * dt)
 
 
+def _body_rows(
+    g: np.ndarray,
+    h_l: np.ndarray,
+    row: int,
+    j: int,
+    arm: ArmState,
+    radii: np.ndarray,
+    bodies: Bodies | None,
+    dt: float,
+    opts: JointStepOptions,
+) -> None:
+    """Fill arm ``j``'s ``body_pairs_per_arm`` rows from ``row`` on (closest pairs first)."""
+    if bodies is None or len(bodies.radii) == 0:
+        return
+    keep = ~np.asarray(bodies.ignore[j], bool)
+    centres, body_r = bodies.centres[keep], bodies.radii[keep]
+    if len(body_r) == 0:
+        return
+    diff = arm.spheres[:, None, :] - centres[None, :, :]
+    dist = np.linalg.norm(diff, axis=2)
+    reach = radii.max() + body_r.max() + opts.body_clearance + opts.activation
+    n = ARM_DOF
+    for flat in np.argsort(dist, axis=None)[: opts.body_pairs_per_arm]:
+        u, v = np.unravel_index(flat, dist.shape)
+        d = float(dist[u, v])
+        if 1e-9 < d < reach:
+            g[row, j * n : (j + 1) * n] = (diff[u, v] / d) @ arm.sphere_jac[u]
+            h_l[row] = _cap(radii[u] + body_r[v] + opts.body_clearance - d, dt, opts)
+        row += 1
+
+
 def _rows(
-    arms: list[ArmState], radii: np.ndarray, dt: float, opts: JointStepOptions
+    arms: list[ArmState],
+    radii: np.ndarray,
+    dt: float,
+    opts: JointStepOptions,
+    bodies: Bodies | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Table and arm-arm rows ``G dq >= h_l``."""
+    """Table, body and arm-arm rows ``G dq >= h_l``."""
     m, n, s = len(arms), ARM_DOF, len(radii)
     g = np.zeros((num_rows(m, s, opts), m * n))
     h_l = np.full(g.shape[0], INACTIVE)
@@ -181,6 +241,8 @@ def _rows(
         g[row, sl] = arm.jac[2]
         h_l[row] = _cap(opts.table_z + opts.tcp_clearance - arm.tcp[2], dt, opts)
         row += 1
+        _body_rows(g, h_l, row, j, arm, radii, bodies, dt, opts)
+        row += opts.body_pairs_per_arm
     reach = 2 * radii.max() + opts.arm_clearance + opts.activation
     for a in range(m):
         for b in range(a + 1, m):

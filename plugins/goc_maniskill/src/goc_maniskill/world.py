@@ -21,7 +21,7 @@ from goc_framework.errors import ConfigError, GocError, choices
 from goc_framework.world import Command, Evaluation, Observation, World
 from goc_maniskill import disturbances
 from goc_maniskill.binding import Binding, bind
-from goc_maniskill.joint_step import JointStepOptions, JointStepSolver, build_joint_step
+from goc_maniskill.joint_step import Bodies, JointStepOptions, JointStepSolver, build_joint_step
 from goc_maniskill.kinematics import PandaArm
 from goc_maniskill.orientation import GraspOrientation
 
@@ -31,10 +31,19 @@ if TYPE_CHECKING:
 logger = logging.getLogger(__name__)
 
 
-MARGINS = {"min_distance": 0.18, "clearance": 0.25, "approach_height": 0.06, "grasp_settle": 0.6}
-"""Planner margins for Panda arms [m]: grippers 18 cm apart (two hands and wrists), waiting
+MARGINS = {"min_distance": 0.14, "clearance": 0.25, "approach_height": 0.06, "grasp_settle": 0.6}
+"""Planner margins for Panda arms [m]: grippers 14 cm apart (two hands), waiting
 25 cm from another agent's waypoint, grasps and releases approached 6 cm from above, grasp
 offsets following the cube for 0.6 s while the fingers centre it."""
+
+
+DEFAULT_BODY_RADIUS = 0.035
+"""Sphere radius of a body whose size the world does not know (not one of our scenes) [m]."""
+HOLD_RADIUS = 0.04
+"""A body this close to a closed gripper's TCP is the one it holds [m]."""
+TOUCH_RADIUS = 0.02
+"""An arm whose target is this close (horizontally) to a body is reaching down for it and
+may touch it; every other body is an obstacle for its spheres [m]."""
 
 
 class ManiSkillWorld(World):
@@ -165,7 +174,9 @@ class ManiSkillWorld(World):
                 f"{task.name!r} has {task.num_agents} agent(s) ({choices(task.agent_index)})"
             )
         self.binding: Binding = bind(env, task)
-        self.kinds = {spec.name: spec.kind for spec in getattr(env, "specs", [])}
+        specs = getattr(env, "specs", [])
+        self.kinds = {spec.name: spec.kind for spec in specs}
+        self.body_radius = {spec.name: float(np.linalg.norm(spec.half)) for spec in specs}
         self.arms = [PandaArm(a.robot) for a in agents]
         self.uids = list(env.agent.agents_dict) if hasattr(env.agent, "agents_dict") else None
         qpos = self._qpos()
@@ -259,6 +270,7 @@ class ManiSkillWorld(World):
             self.rest,
             self.control_dt,
             self.step_options,
+            self._bodies(targets, states),
         )
         try:
             goal = qpos + self.solver.solve(qp).reshape(m, 7)
@@ -272,6 +284,24 @@ class ManiSkillWorld(World):
         self._steps += 1
         states = [arm.state(q) for arm, q in zip(self.arms, self._qpos(), strict=True)]
         return self._observe(states)
+
+    def _bodies(self, targets: np.ndarray, states: list[Any]) -> Bodies:
+        """The dynamic bodies as spheres; each arm may touch what it holds or reaches down for."""
+        poses = self.binding.poses(dynamic_only=True)
+        names = list(poses)
+        centres = np.array([poses[n][0] for n in names]).reshape(-1, 3)
+        radii = np.array([self.body_radius.get(n, DEFAULT_BODY_RADIUS) for n in names])
+        ignore = np.zeros((len(states), len(names)), dtype=bool)
+        for j, s in enumerate(states):
+            if not names:
+                break
+            if self.closed[j]:
+                ignore[j] = np.linalg.norm(centres - s.tcp, axis=1) < HOLD_RADIUS
+            horizontal = np.linalg.norm(centres[:, :2] - targets[j, :2], axis=1)
+            nearest = int(np.argmin(horizontal))
+            if horizontal[nearest] <= TOUCH_RADIUS:
+                ignore[j, nearest] = True
+        return Bodies(centres, radii, ignore)
 
     def _send(self, goal: np.ndarray, qpos: np.ndarray) -> None:
         grip = np.where(self.closed, -1.0, 1.0)
