@@ -110,3 +110,31 @@ def test_refresh_in_place_equals_a_fresh_build() -> None:
         assert old.objective(w) == pytest.approx(new.objective(w))
         np.testing.assert_allclose(old.constraints(w), new.constraints(w))
         np.testing.assert_allclose(old.jacobian(w), new.jacobian(w))
+
+
+def test_constraints_no_waypoint_can_change_are_left_out() -> None:
+    # with red already placed, an edge constraint "red stays at the goal" reads only
+    # observed keypoints: it is a check for backtracking, not a term of the NLP (with the
+    # planning tolerance it would make a red 8 mm off the goal infeasible)
+    import dataclasses
+
+    from goc_framework.constraints.primitives import At
+
+    task = load_task("block_stacking")
+    guard = At("red", "goal", tol=0.01)
+    edges = tuple(
+        dataclasses.replace(e, constraints=(guard,))
+        if (e.source, e.target) == ("place_red", "place_green")
+        else e
+        for e in task.edges
+    )
+    task = dataclasses.replace(task, edges=edges)
+    kps = {**KPS, "red": np.array([-0.004, -0.008, 0.02])}
+    rem = tuple(v for v in task.order if v not in ("grasp_red", "place_red"))
+    ctx = WaypointContext(task, rem, Q0, kps, {}, WaypointOptions())
+    prob = candidate(ctx, (0, 1, 0)).problem
+    assert not [t for t in prob.terms if t.label.startswith("place_red->place_green")]
+    from goc_framework import registry
+
+    cand = solve_candidate(candidate(ctx, (0, 1, 0)), registry.create("waypoint", "sqp"), None)
+    assert cand.solution.success

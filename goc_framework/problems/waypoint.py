@@ -16,6 +16,10 @@ configuration ``q0_j``): ``f(w) = sum_j sum_l cbar(P_j[l-1], P_j[l])`` with ``P_
 and ``cbar(a, b) = sqrt(|S (a - b)|^2 + delta^2) - delta`` [m], ``S = diag(1, 1, 1, s_theta)``.
 Constraints ``g(w) <= 0``: every node constraint at its node, every edge constraint at both
 ends, the reach sphere of every agent with a base. Bounds: ``z >= z_min``, ``|theta| <= pi``.
+A constraint that reads no entry of ``w`` (every operand an observed keypoint nobody moves,
+or a parameter) is left out: no waypoint can change it, and with the planning tolerances it
+could only make the problem infeasible. The cycle still checks it on the observations, for
+progression at its node and for backtracking on its edge (e.g. a tower that must stay put).
 """
 
 from __future__ import annotations
@@ -331,6 +335,8 @@ def _term(
             maps.append(OperandMap(index[(j, v)], D, np.zeros(D)))
         else:
             maps.append(OperandMap(-1, op.dim, np.asarray(params.get(op.ref, np.zeros(op.dim)))))
+    if all(m.start < 0 for m in maps):
+        return None  # constant: no waypoint changes it (see the module docstring)
     return Term(c, tuple(maps), label)
 
 
