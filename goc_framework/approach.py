@@ -4,8 +4,8 @@ A gripper that descends onto a body sideways, or carries one low across the tabl
 through whatever stands there. With an approach height ``h > 0`` [m] every grasp and
 release waypoint ``W`` of an agent's spline gets a point ``W + (0, 0, h)`` before it (the
 approach) and after it (the retreat), so the gripper goes down and comes up vertically.
-Right after a gripper node has completed, a lift point above the agent takes the place of
-that node's retreat (the node is no longer in the path).
+Right after a gripper node has completed, a lift point straight above the agent takes the
+place of that node's retreat (the node is no longer in the path).
 
 The agent stops at these points, so the segments between them and the gripper waypoint are
 straight vertical lines (a cubic Hermite segment with both ends at rest is straight). A
@@ -26,6 +26,10 @@ LIFT = "<lift>"
 """Path key of the lift point after a completed gripper node."""
 COLUMN_RADIUS = 0.015
 """``r``: horizontal radius of the column above a gripper waypoint [m]."""
+LIFT_RADIUS = 0.05
+"""An agent this close (horizontally) to its last gripper waypoint and below ``h`` above it
+still lifts straight up from where it is before going on (pushed aside while low, it must
+not sweep sideways through what it just released) [m]."""
 _EPS = 1e-3
 
 
@@ -46,10 +50,10 @@ class AgentRows:
     index: list[int]
 
 
-def in_column(q: np.ndarray, w: np.ndarray, h: float) -> bool:
-    """Whether ``q`` lies in the column of height ``h`` above waypoint ``w``."""
+def in_column(q: np.ndarray, w: np.ndarray, h: float, radius: float = COLUMN_RADIUS) -> bool:
+    """Whether ``q`` lies in the column of height ``h`` and ``radius`` above waypoint ``w``."""
     horizontal = float(np.linalg.norm(q[:2] - w[:2]))
-    return horizontal < COLUMN_RADIUS and w[2] - _EPS <= q[2] <= w[2] + h + _EPS
+    return horizontal < radius and w[2] - _EPS <= q[2] <= w[2] + h + _EPS
 
 
 def with_approach(
@@ -92,9 +96,8 @@ def with_approach(
         out_stops.append(stop)
 
     low = last_gripper is not None and q[2] < last_gripper[2] + height - _EPS
-    if low and in_column(q, last_gripper, height):
-        lift = last_gripper + up
-        add(LIFT, np.array([lift[0], lift[1], lift[2], q[3]]), True)
+    if low and in_column(q, last_gripper, height, LIFT_RADIUS):
+        add(LIFT, np.array([q[0], q[1], last_gripper[2] + height, q[3]]), True)
     for i, (key, stop, grip) in enumerate(zip(keys, stops, gripper, strict=True)):
         w = pts[i + 1]
         first = len(out_keys) == 0

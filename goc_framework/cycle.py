@@ -47,8 +47,9 @@ WAIT = "<wait>"
 """Path key of the wait point before a node that waits for another agent."""
 PARK = "<park>"
 """Path key of the park point of an agent without remaining nodes."""
-SETTLE_JUMP = 0.01
-"""Largest change of a grasp offset in one cycle that settling follows [m]."""
+SETTLE_JUMP = 0.02
+"""Largest change of an observed grasp offset from one cycle to the next that settling
+follows [m]."""
 MIN_SEGMENT = 1e-3
 """A wait or park point closer than this to where it would be is left out [m]."""
 
@@ -88,7 +89,8 @@ class CycleOptions:
         approach_height: ``h``: grasp and release waypoints are approached and left
             vertically from ``h`` above them (0: straight lines) [m].
         grasp_settle: For this long after a grasp, the grasp offset follows the observed
-            object while the fingers centre it [s].
+            object while it moves with the gripper (fingers centre it, it slips); ``inf``:
+            as long as it is held [s].
         theta_scale: Metres per radian of tilt in the waypoint objective [m/rad].
         assignment: Assignment search strategy: ``"model"`` or ``"exhaustive"``.
         solve_top: NLP solves per assignment search (``model`` strategy).
@@ -217,7 +219,7 @@ class GocMpc:
         self.home = np.asarray(obs.q, dtype=float).copy()
         self.memory = KeypointMemory(self.task)
         self.offsets: dict[str, np.ndarray] = {}
-        self.settling: dict[str, tuple[int, float]] = {}
+        self.settling: dict[str, tuple[int, float, np.ndarray]] = {}
         self.last_gripper: dict[int, np.ndarray] = {}
         self.cand: Candidate | None = None
         self.warm: dict[tuple[int, str], np.ndarray] = {}
@@ -364,23 +366,27 @@ class GocMpc:
                 holder = self.task.holder(e, self.assign)
                 for k in e.held_keypoints:
                     self.offsets[k] = np.asarray(obs.keypoints[k], float) - obs.q[holder][:3]
-                    self.settling[k] = (holder, obs.t + self.opts.grasp_settle)
+                    self.settling[k] = (holder, obs.t + self.opts.grasp_settle, self.offsets[k])
 
     def _settle_offsets(self, obs: Observation) -> None:
-        """Follow ``r_k`` for ``grasp_settle`` seconds after a grasp, while the object moves little.
+        """Let ``r_k`` follow the observed object while it moves with its gripper after a grasp.
 
-        A closing gripper centres the object between its fingers, so the offset recorded at
-        the grasp is off by up to the grasp tolerance; during the settling time the offset
-        tracks the observation unless it moved more than :data:`SETTLE_JUMP` in one cycle
-        (then it is a disturbance, left to backtracking).
+        A closing gripper centres the object between its fingers and a held object may slip,
+        so the offset recorded at the grasp drifts from the true one; during the settling
+        time the offset is the observed one as long as it changes by at most
+        :data:`SETTLE_JUMP` from one cycle to the next. A larger jump (the object knocked
+        out) ends the settling, and backtracking takes over.
         """
-        for k, (holder, until) in list(self.settling.items()):
+        for k, (holder, until, last) in list(self.settling.items()):
             if obs.t > until or k not in self.offsets or k not in obs.keypoints:
                 del self.settling[k]
                 continue
             new = np.asarray(obs.keypoints[k], float) - np.asarray(obs.q[holder][:3], float)
-            if float(np.linalg.norm(new - self.offsets[k])) <= SETTLE_JUMP:
-                self.offsets[k] = new
+            if float(np.linalg.norm(new - last)) > SETTLE_JUMP:
+                del self.settling[k]
+                continue
+            self.offsets[k] = new
+            self.settling[k] = (holder, until, new)
 
     # -- slot 1 ------------------------------------------------------------------------------
     def _context(self, obs: Observation) -> WaypointContext:

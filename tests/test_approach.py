@@ -59,3 +59,10 @@ def test_non_gripper_points_are_kept_as_they_are():
     )
     assert out.keys == ["<wait>", ABOVE, "p", ABOVE]
     assert out.index == [0, 1, 3]
+
+
+def test_pushed_aside_while_low_still_lifts_straight_up():
+    q = GRASP + np.array([0.03, 0.0, 0.01, 0.0])  # 3 cm off the column, still low
+    out = with_approach([], _rows(q), [], [], H, last_gripper=GRASP)
+    assert out.keys == [LIFT]
+    assert np.allclose(out.points[1], [q[0], q[1], GRASP[2] + H, 0.0])

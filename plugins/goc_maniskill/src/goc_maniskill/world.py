@@ -31,10 +31,15 @@ if TYPE_CHECKING:
 logger = logging.getLogger(__name__)
 
 
-MARGINS = {"min_distance": 0.14, "clearance": 0.25, "approach_height": 0.06, "grasp_settle": 0.6}
+MARGINS = {
+    "min_distance": 0.1,
+    "clearance": 0.25,
+    "approach_height": 0.06,
+    "grasp_settle": float("inf"),
+}
 """Planner margins for Panda arms [m]: grippers 14 cm apart (two hands), waiting
 25 cm from another agent's waypoint, grasps and releases approached 6 cm from above, grasp
-offsets following the cube for 0.6 s while the fingers centre it."""
+offsets following the cube for as long as it is held (fingers centre it, it slips)."""
 
 
 DEFAULT_BODY_RADIUS = 0.035
@@ -42,8 +47,9 @@ DEFAULT_BODY_RADIUS = 0.035
 HOLD_RADIUS = 0.04
 """A body this close to a closed gripper's TCP is the one it holds [m]."""
 TOUCH_RADIUS = 0.02
-"""An arm whose target is this close (horizontally) to a body is reaching down for it and
-may touch it; every other body is an obstacle for its spheres [m]."""
+"""An arm whose target is this close (horizontally) to bodies is reaching down to them (a
+cube to grasp, a stack to place on) and may touch them; every other body is an obstacle
+for its spheres [m]."""
 
 
 class ManiSkillWorld(World):
@@ -298,9 +304,7 @@ class ManiSkillWorld(World):
             if self.closed[j]:
                 ignore[j] = np.linalg.norm(centres - s.tcp, axis=1) < HOLD_RADIUS
             horizontal = np.linalg.norm(centres[:, :2] - targets[j, :2], axis=1)
-            nearest = int(np.argmin(horizontal))
-            if horizontal[nearest] <= TOUCH_RADIUS:
-                ignore[j, nearest] = True
+            ignore[j] |= horizontal <= TOUCH_RADIUS  # the stack it reaches down to
         return Bodies(centres, radii, ignore)
 
     def _send(self, goal: np.ndarray, qpos: np.ndarray) -> None:
