@@ -80,3 +80,60 @@ def test_push_move_object_and_move_goal(stacking_world):
     assert np.allclose(world.binding.positions(world.env)["goal"], [0.05, 0.02, 0.02])
     assert np.allclose(world.env.fixed["goal"], [0.05, 0.02, 0.02])
     assert event["kind"] == "move_goal"
+
+
+def _pour_task(tmp_path, liquid):
+    import yaml
+
+    from goc_framework.task_file import builtin_task_dir, load_task
+
+    data = yaml.safe_load((builtin_task_dir() / "pick_and_pour.yaml").read_text())
+    data["scene"]["liquid"] = liquid
+    path = tmp_path / "pour.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return load_task(str(path))
+
+
+def test_liquid_drops_start_in_the_cup(tmp_path):
+    from goc_maniskill.world import ManiSkillWorld
+
+    task = _pour_task(tmp_path, {"cup": "cup", "container": "container", "count": 6})
+    world = ManiSkillWorld()
+    try:
+        world.reset(task, 0)
+        assert world.env.liquid_state() == {"in_container": 0, "in_cup": 6, "on_table": 0}
+        _settle(world, 10)
+        assert world.env.liquid_state()["in_cup"] == 6
+    finally:
+        world.close()
+
+
+def test_liquid_must_name_cups(tmp_path):
+    from goc_maniskill.world import ManiSkillWorld
+
+    from goc_framework.errors import ConfigError
+
+    task = _pour_task(tmp_path, {"cup": "cup", "container": "table"})
+    with pytest.raises(ConfigError, match="container"):
+        ManiSkillWorld().reset(task, 0)
+
+
+@pytest.mark.parametrize(
+    ("env_id", "kwargs", "robots", "bodies"),
+    [
+        ("GocBlockStacking-v1", {}, 2, 3),
+        ("GocMultiArmStacking-v1", {"num_cubes": 5, "num_arms": 4}, 4, 5),
+    ],
+)
+def test_registered_envs_work_standalone(env_id, kwargs, robots, bodies):
+    import gymnasium as gym
+
+    env = gym.make(env_id, obs_mode="none", sim_backend="cpu", render_backend="cpu", **kwargs)
+    try:
+        env.reset(seed=1)
+        u = env.unwrapped
+        assert len(u.arm_agents) == robots and len(u.bodies) == bodies
+        info = u.evaluate()
+        assert not bool(info["success"]) and bool(info["released"])
+    finally:
+        env.close()
