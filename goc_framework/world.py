@@ -11,9 +11,10 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from goc_framework.errors import ConfigError
+from goc_framework.errors import ConfigError, choices
 
 if TYPE_CHECKING:
+    from collections.abc import Mapping
     from pathlib import Path
 
     from goc_framework.graph import TaskGraph
@@ -135,3 +136,41 @@ class World(ABC):
 
     def close(self) -> None:  # noqa: B027 - optional hook, a no-op by default
         """Release resources (renderers, files)."""
+
+
+def check_disturbance(
+    kind: str, params: Mapping[str, Any], known: Mapping[str, tuple[str, ...]]
+) -> None:
+    """Validate a disturbance request against a world's ``kind -> parameters`` table.
+
+    Raises:
+        ConfigError: Unknown kind or parameter (the message lists the valid ones).
+    """
+    if kind not in known:
+        raise ConfigError(f"unknown disturbance {kind!r}; valid: {choices(known)}")
+    unknown = set(params) - set(known[kind])
+    if unknown:
+        raise ConfigError(
+            f"disturbance {kind}: unknown parameter(s) {choices(unknown)}; "
+            f"valid: {choices(known[kind])}"
+        )
+
+
+def agent_index(task: TaskGraph, agent: Any) -> int:
+    """An agent's index from its index or its name.
+
+    Raises:
+        ConfigError: Unknown name, index out of range, or neither an index nor a name.
+    """
+    if isinstance(agent, str):
+        if agent not in task.agent_index:
+            raise ConfigError(f"unknown agent {agent!r}; valid: {choices(task.agent_index)}")
+        return task.agent_index[agent]
+    if isinstance(agent, bool) or not isinstance(agent, int | np.integer):
+        raise ConfigError(f"agent must be an index or a name, got {agent!r}")
+    if not 0 <= agent < task.num_agents:
+        raise ConfigError(
+            f"agent index {agent} out of range 0..{task.num_agents - 1}; "
+            f"agents: {choices(task.agent_index)}"
+        )
+    return int(agent)

@@ -26,7 +26,14 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from goc_framework.errors import ConfigError, GocError, choices
-from goc_framework.world import Command, Evaluation, Observation, World
+from goc_framework.world import (
+    Command,
+    Evaluation,
+    Observation,
+    World,
+    agent_index,
+    check_disturbance,
+)
 from goc_kinematic import checks, motion, scene, verdict
 from goc_kinematic.disturbances import DISTURBANCES, knock_out, move_object
 from goc_kinematic.state import State
@@ -159,14 +166,7 @@ class KinematicWorld(World):
             ConfigError: Unknown kind, parameter, agent or object, or a bad value.
         """
         self._require_task()
-        if kind not in DISTURBANCES:
-            raise ConfigError(f"unknown disturbance {kind!r}; valid: {choices(DISTURBANCES)}")
-        unknown = set(params) - set(DISTURBANCES[kind])
-        if unknown:
-            raise ConfigError(
-                f"disturbance {kind}: unknown parameter(s) {choices(unknown)}; "
-                f"valid: {choices(DISTURBANCES[kind])}"
-            )
+        check_disturbance(kind, params, DISTURBANCES)
         if kind == "knock_out":
             return self._knock_out(params.get("agent"), params.get("displacement"))
         return self._move_object(params.get("object"), params.get("position"), params.get("delta"))
@@ -194,19 +194,7 @@ class KinematicWorld(World):
 
     def _agent(self, agent: Any) -> int:
         """An agent index from an index or a name."""
-        task = self._require_task()
-        if isinstance(agent, str):
-            if agent not in task.agent_index:
-                raise ConfigError(f"unknown agent {agent!r}; valid: {choices(task.agent_index)}")
-            return task.agent_index[agent]
-        if isinstance(agent, bool) or not isinstance(agent, int | np.integer):
-            raise ConfigError(f"agent must be an index or a name, got {agent!r}")
-        if not 0 <= agent < task.num_agents:
-            raise ConfigError(
-                f"agent index {agent} out of range 0..{task.num_agents - 1}; "
-                f"agents: {choices(task.agent_index)}"
-            )
-        return int(agent)
+        return agent_index(self._require_task(), agent)
 
     def _event(self, kind: str, agent: int | None, name: str) -> dict[str, Any]:
         task = self._require_task()

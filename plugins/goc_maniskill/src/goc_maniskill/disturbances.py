@@ -18,6 +18,7 @@ import torch
 
 from goc_framework.errors import ConfigError, choices
 from goc_framework.scene import vector
+from goc_framework.world import agent_index, check_disturbance
 
 if TYPE_CHECKING:
     from goc_framework.graph import TaskGraph
@@ -49,14 +50,7 @@ def apply(
     Raises:
         ConfigError: Unknown kind, parameter, agent, object or keypoint, or a bad value.
     """
-    if kind not in DISTURBANCES:
-        raise ConfigError(f"unknown disturbance {kind!r}; valid: {choices(DISTURBANCES)}")
-    unknown = set(params) - set(DISTURBANCES[kind])
-    if unknown:
-        raise ConfigError(
-            f"disturbance {kind}: unknown parameter(s) {choices(unknown)}; "
-            f"valid: {choices(DISTURBANCES[kind])}"
-        )
+    check_disturbance(kind, params, DISTURBANCES)
     if kind == "knock_out":
         return _knock_out(world, task, params.get("agent"), params.get("displacement"))
     if kind == "move_goal":
@@ -98,25 +92,13 @@ def _event(applied: bool, agent: str | None, name: str, actor: Any) -> dict[str,
     return {"applied": applied, "agent": agent, "object": name, "position": pos}
 
 
-def _agent_index(task: TaskGraph, agent: Any) -> int:
-    if isinstance(agent, str):
-        if agent not in task.agent_index:
-            raise ConfigError(f"unknown agent {agent!r}; valid: {choices(task.agent_index)}")
-        return task.agent_index[agent]
-    if isinstance(agent, bool) or not isinstance(agent, int | np.integer):
-        raise ConfigError(f"agent must be an index or a name, got {agent!r}")
-    if not 0 <= agent < task.num_agents:
-        raise ConfigError(f"agent index {agent} out of range 0..{task.num_agents - 1}")
-    return int(agent)
-
-
 def _knock_out(
     world: ManiSkillWorld, task: TaskGraph, agent: Any, displacement: Any
 ) -> dict[str, Any]:
     states = [arm.state(q) for arm, q in zip(world.arms, world._qpos(), strict=True)]
     poses = world.binding.poses()
     candidates = [int(agent_j) for agent_j in np.flatnonzero(world.closed)]
-    order = [_agent_index(task, agent)] if agent is not None else candidates
+    order = [agent_index(task, agent)] if agent is not None else candidates
     for j in order:
         tcp = states[j].tcp
         near = [(float(np.linalg.norm(c - tcp)), n) for n, (c, _) in poses.items()]
