@@ -49,7 +49,8 @@ def test_nearest_yaw_is_a_symmetry_of_the_box_near_home(neutral, body):
 
 def test_open_grippers_take_the_grasp_of_the_body_near_their_target():
     home = np.stack([nominal("down", 0.0), nominal("down", np.pi)])
-    policy = GraspOrientation(home, np.array([[-0.6, 0.0], [0.6, 0.0]]), radius=0.06)
+    bases = np.array([[-0.6, 0.0], [0.6, 0.0]])
+    policy = GraspOrientation(home, bases, radius=0.06, side_kinds=("cup",))
     bodies = {
         "cube": (np.array([0.0, 0.1]), 0.3, "cube"),
         "cup": (np.array([0.0, -0.2]), 0.0, "cup"),
@@ -61,3 +62,12 @@ def test_open_grippers_take_the_grasp_of_the_body_near_their_target():
     # closed grippers keep their grasp whatever they pass
     policy.update(targets[::-1], np.array([True, True]), bodies)
     assert policy.mode == ["down", "side"]
+
+
+def test_cups_are_gripped_from_above_by_default():
+    home = np.stack([nominal("down", 0.0)])
+    policy = GraspOrientation(home, np.array([[-0.6, 0.0]]), radius=0.06)
+    policy.update(
+        np.array([[0.0, 0.0, 0.1]]), np.array([False]), {"cup": (np.zeros(2), 0.2, "cup")}
+    )
+    assert policy.mode == ["down"]

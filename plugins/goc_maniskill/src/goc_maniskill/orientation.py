@@ -3,14 +3,14 @@
 The planner plans the TCP position and a tilt ``theta`` [rad]; the orientation around them is
 the world's. Two grasps:
 
-- ``down`` (boxes and cubes): the TCP ``z`` axis points down, rotated about the vertical by a
+- ``down`` (every body by default): the TCP ``z`` axis points down, rotated about the vertical by a
   yaw aligned to the body (``body_yaw + k pi/2`` nearest the arm's home yaw); ``theta`` turns
   the gripper about its own ``y`` axis (the line through the fingers):
   ``R = R_z(yaw) D R_y(theta)`` with ``D = diag(1, -1, -1)``.
-- ``side`` (cups): the TCP ``z`` axis points horizontally across the line from the arm's base
-  to the cup, the fingers close horizontally on its walls, the hand stays clear of the
-  opening, and
-  ``theta`` rolls the wrist about the approach axis (pouring sideways):
+- ``side`` (the kinds in ``side_kinds``, e.g. cups): the TCP ``z`` axis points horizontally
+  across the line from the arm's base to the cup, the fingers close horizontally on its
+  walls, the hand stays clear of the opening, and ``theta`` rolls the wrist about the
+  approach axis (pouring sideways):
   ``R = S(phi) R_z(theta)`` with ``S(phi)`` the side grasp at heading ``phi``.
 
 An open gripper whose target lies within ``radius`` of a free body takes that body's grasp;
@@ -29,8 +29,9 @@ DOWN = np.diag([1.0, -1.0, -1.0])
 """TCP orientation of a top-down grasp at yaw 0."""
 QUARTER = np.pi / 2
 MODES = ("down", "side")
-SIDE_KINDS = ("cup",)
-"""Body kinds grasped from the side."""
+SIDE_KINDS: tuple[str, ...] = ()
+"""Body kinds grasped from the side by default: none (a Panda's side grasp of a cup near its
+base runs its hand into the table clearance; top-down grasps lift cups well)."""
 SIDE_TURN = -np.pi / 2
 """Side grasps approach across the base -> body line: heading = bearing + this [rad].
 
@@ -98,15 +99,23 @@ class GraspOrientation:
         home_rots: ``(M, 3, 3)`` TCP orientations at home (top-down).
         bases: ``(M, 2)`` arm base positions ``x, y`` [m].
         radius: Horizontal distance at which an open gripper takes a body's grasp [m].
+        side_kinds: Body kinds grasped from the side.
     """
 
-    def __init__(self, home_rots: np.ndarray, bases: np.ndarray, radius: float) -> None:
+    def __init__(
+        self,
+        home_rots: np.ndarray,
+        bases: np.ndarray,
+        radius: float,
+        side_kinds: tuple[str, ...] = SIDE_KINDS,
+    ) -> None:
         m = len(home_rots)
         self.neutral = np.array([down_yaw(r) for r in home_rots])
         self.mode = ["down"] * m
         self.angle = self.neutral.copy()
         self.bases = np.asarray(bases, float).reshape(m, 2)
         self.radius = float(radius)
+        self.side_kinds = tuple(side_kinds)
 
     def update(
         self,
@@ -129,7 +138,7 @@ class GraspOrientation:
             )
             if np.linalg.norm(xy - targets[j, :2]) > self.radius:
                 continue
-            if kind in SIDE_KINDS:
+            if kind in self.side_kinds:
                 rel = xy - self.bases[j]
                 heading = float(np.arctan2(rel[1], rel[0])) + SIDE_TURN
                 self.mode[j], self.angle[j] = "side", heading

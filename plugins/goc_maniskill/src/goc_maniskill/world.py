@@ -68,6 +68,7 @@ class ManiSkillWorld(World):
         qd_max: Joint speed limit [rad/s].
         table_clearance: Arm spheres' clearance above the table [m].
         arm_clearance: Clearance between spheres of different arms [m].
+        side_grasp: Body kinds to grasp from the side (``[cup]``); others top-down.
         margins: Lower bounds on the planner's margins (:attr:`World.margins`); ``None``
             for :data:`MARGINS`.
         sim_backend: SAPIEN simulation backend (``cpu``).
@@ -93,6 +94,7 @@ class ManiSkillWorld(World):
         table_clearance: float = 0.01,
         arm_clearance: float = 0.02,
         margins: dict[str, float] | None = None,
+        side_grasp: tuple[str, ...] | list[str] = (),
         sim_backend: str = "cpu",
         render_backend: str = "cpu",
     ) -> None:
@@ -116,6 +118,7 @@ class ManiSkillWorld(World):
         )
         self.backends = (sim_backend, render_backend)
         self._margins = dict(MARGINS if margins is None else margins)
+        self.side_grasp = tuple(str(k) for k in side_grasp)
         self._env: Any = None
         self._key: tuple[Any, ...] | None = None
         self._task: TaskGraph | None = None
@@ -189,7 +192,9 @@ class ManiSkillWorld(World):
         self.rest = qpos.copy()
         states = [arm.state(q) for arm, q in zip(self.arms, qpos, strict=True)]
         bases = np.array([a.robot.pose.p[0, :2].cpu().numpy() for a in agents], float)
-        self.grasp = GraspOrientation(np.stack([s.rot for s in states]), bases, self.yaw_radius)
+        self.grasp = GraspOrientation(
+            np.stack([s.rot for s in states]), bases, self.yaw_radius, self.side_grasp
+        )
         self.closed = np.zeros(task.num_agents, dtype=bool)
         self.freeze = np.zeros(task.num_agents, dtype=int)
         self.hold_qpos = qpos.copy()
