@@ -246,3 +246,29 @@ def test_approach_height_adds_vertical_approach_and_retreat(solvers) -> None:
             node = points[0][knots[0][i] + 1]
             above = points[0][knots[0][i]]
             assert np.allclose(above, node + np.array([0.0, 0.0, h, 0.0]))
+
+
+def test_grasp_settle_follows_a_slip_but_not_a_knock_out(solvers) -> None:
+    # the fingers centre the box by 8 mm right after the grasp: the offset follows it; a
+    # knock-out (a jump far beyond the hold tolerance) is not followed and backtracks
+    mpc = controller(solvers, grasp_settle=float("inf"))
+    obs, _ = reach_grasp(mpc)
+    grip = obs.q[0, :3]
+    recorded = mpc.offsets["box"].copy()
+    slipped = obs.keypoints["box"] + np.array([0.008, 0.0, 0.0])
+    mpc.step(observe([obs.q[0], FAR_B], {"box": slipped}, t=0.1))
+    np.testing.assert_allclose(mpc.offsets["box"], slipped - grip)
+    assert not np.allclose(mpc.offsets["box"], recorded)
+    away = BOX + np.array([0.2, 0.1, 0.0])
+    out = mpc.step(observe([obs.q[0], FAR_B], {"box": away}, t=0.15))
+    np.testing.assert_allclose(mpc.offsets["box"], slipped - grip)
+    assert [e["node"] for e in out.record.events if e["type"] == "backtrack"] == ["grasp"]
+
+
+def test_without_grasp_settle_the_recorded_offset_stays(solvers) -> None:
+    mpc = controller(solvers)
+    obs, _ = reach_grasp(mpc)
+    recorded = mpc.offsets["box"].copy()
+    slipped = obs.keypoints["box"] + np.array([0.008, 0.0, 0.0])
+    mpc.step(observe([obs.q[0], FAR_B], {"box": slipped}, t=0.1))
+    np.testing.assert_allclose(mpc.offsets["box"], recorded)
