@@ -86,6 +86,9 @@ class CycleOptions:
             far enough to keep the clearance from every other agent's remaining waypoint.
         clearance: ``c``: wait and park points keep ``max(c, min_distance)`` from the other
             agents' waypoints [m].
+        max_keypoint_age: A keypoint whose estimate is older than this is unknown: no node
+            progresses and no edge backtracks on a constraint that reads it (planning goes
+            on with its last estimate) [s].
         approach_height: ``h``: grasp and release waypoints are approached and left
             vertically from ``h`` above them (0: straight lines) [m].
         grasp_settle: For this long after a grasp, the grasp offset follows the observed
@@ -118,6 +121,7 @@ class CycleOptions:
     infeasible_patience: int = 40
     return_home: bool = False
     clearance: float = 0.08
+    max_keypoint_age: float = float("inf")
     approach_height: float = 0.0
     grasp_settle: float = 0.0
     theta_scale: float = 0.02
@@ -287,6 +291,13 @@ class GocMpc:
         return CycleOutput(command, rec)
 
     # -- backtracking and progression -------------------------------------------------------
+    def _stale(self, c: Constraint, obs: Observation) -> bool:
+        """Whether ``c`` reads a keypoint older than ``max_keypoint_age``."""
+        limit = self.opts.max_keypoint_age
+        return any(
+            op.kind == "keypoint" and obs.keypoint_age.get(op.ref, 0.0) > limit for op in c.operands
+        )
+
     def _violation(self, c: Constraint, actors: tuple[int, ...], obs: Observation) -> float:
         return c.violation(operand_vector(c, actors, obs, self.offsets))
 
@@ -298,6 +309,8 @@ class GocMpc:
             for e in self.task.cut_edges(self.remaining):
                 actors = self.task.actors_of(self.task.nodes[e.source], self.assign)
                 for c in e.constraints:
+                    if self._stale(c, obs):
+                        continue
                     viol = self._violation(c, actors, obs)
                     if viol >= self.opts.backtrack_epsilon:
                         self.remaining.add(e.source)
@@ -321,7 +334,10 @@ class GocMpc:
     def _node_holds(self, node_id: str, obs: Observation) -> bool:
         node = self.task.nodes[node_id]
         actors = self.task.actors_of(node, self.assign)
-        return all(self._violation(c, actors, obs) <= self.opts.epsilon for c in node.constraints)
+        return all(
+            not self._stale(c, obs) and self._violation(c, actors, obs) <= self.opts.epsilon
+            for c in node.constraints
+        )
 
     def _progress(
         self,

@@ -27,18 +27,27 @@ class KeypointMemory:
             for k, spec in task.keypoints.items()
             if spec.position is not None
         }
+        self.fixed = set(self.known)
+        self.seen: dict[str, float] = {}
 
     def complete(self, obs: Observation) -> Observation:
         """``obs`` with every keypoint of the task (unseen ones at their last estimate).
 
+        ``keypoint_age`` of the result gives every keypoint's age [s]: ``t`` minus the time
+        its estimate was made (observed ones: their own age; held ones: older by the time
+        since; fixed points of the task file that were never observed: 0).
+
         Raises:
             GocError: A keypoint has never been observed.
         """
-        self.known.update({k: np.asarray(p, float) for k, p in obs.keypoints.items()})
+        for k, p in obs.keypoints.items():
+            self.known[k] = np.asarray(p, float)
+            self.seen[k] = obs.t - float(obs.keypoint_age.get(k, 0.0))
         missing = set(self.task.keypoints) - set(self.known)
         if missing:
             raise GocError(f"the observation has never shown keypoint(s) {choices(missing)}")
-        return dataclasses.replace(obs, keypoints=dict(self.known))
+        age = {k: obs.t - self.seen[k] if k in self.seen else 0.0 for k in self.known}
+        return dataclasses.replace(obs, keypoints=dict(self.known), keypoint_age=age)
 
 
 def operand_vector(

@@ -31,6 +31,8 @@ class Observation:
         gripper_closed: ``(M,)`` whether each gripper is closed.
         keypoints: Keypoint name -> 3-D position [m].
         keypoint_age: Keypoint name -> age of its estimate [s] (0 = observed now).
+        keypoint_confidence: Keypoint name -> confidence of its estimate in ``[0, 1]``
+            (a keypoint without an entry counts as 1).
         frames: Raw sensor data (camera images, ...) for perception sources.
     """
 
@@ -40,6 +42,7 @@ class Observation:
     gripper_closed: np.ndarray
     keypoints: dict[str, np.ndarray]
     keypoint_age: dict[str, float] = field(default_factory=dict)
+    keypoint_confidence: dict[str, float] = field(default_factory=dict)
     frames: dict[str, Any] = field(default_factory=dict)
 
 

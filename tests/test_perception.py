@@ -1,0 +1,94 @@
+"""Perception sources: the degraded wrapper, keypoint memory ages, stale keypoints in the cycle."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import observe
+
+from goc_framework import load_task
+from goc_framework.errors import ConfigError
+from goc_framework.observed import KeypointMemory
+from goc_framework.perception import Degraded
+
+TASK = load_task("block_stacking")
+KPS = {
+    "red": [0.1, -0.25, 0.02],
+    "green": [0.1, 0.25, 0.02],
+    "blue": [-0.25, 0.0, 0.02],
+    "goal": [0.0, 0.0, 0.02],
+}
+Q = [[0.0, -0.3, 0.2, 0.0], [0.0, 0.3, 0.2, 0.0]]
+
+
+def frames(n, dt=0.05):
+    """``n`` observations in which red moves +1 cm in x per frame."""
+    for i in range(n):
+        kps = {**KPS, "red": [0.1 + 0.01 * i, -0.25, 0.02]}
+        yield observe(Q, kps, t=i * dt)
+
+
+def test_noise_has_the_configured_spread():
+    src = Degraded(noise=0.003, seed=1)
+    src.reset(TASK)
+    errs = [src.observe(o).keypoints["red"] - np.asarray(o.keypoints["red"]) for o in frames(400)]
+    assert np.std(np.asarray(errs)) == pytest.approx(0.003, rel=0.1)
+
+
+def test_fixed_keypoints_are_exact_and_never_dropped():
+    src = Degraded(noise=0.01, dropout=1.0)
+    src.reset(TASK)
+    for o in frames(5):
+        out = src.observe(o)
+        assert set(out.keypoints) == {"goal"}
+        np.testing.assert_array_equal(out.keypoints["goal"], KPS["goal"])
+
+
+def test_latency_delivers_old_frames_with_their_age():
+    src = Degraded(latency=0.1)
+    src.reset(TASK)
+    outs = [src.observe(o) for o in frames(6)]
+    assert outs[0].keypoint_age["red"] == 0.0  # the first frame at once
+    assert outs[5].keypoints["red"][0] == pytest.approx(0.1 + 0.01 * 3)  # 0.1 s = 2 frames old
+    assert outs[5].keypoint_age["red"] == pytest.approx(0.1)
+
+
+def test_dropout_rate():
+    src = Degraded(dropout=0.3, seed=2)
+    src.reset(TASK)
+    seen = sum("red" in src.observe(o).keypoints for o in frames(500))
+    assert seen / 500 == pytest.approx(0.7, abs=0.06)
+
+
+@pytest.mark.parametrize("bad", [{"noise": -1.0}, {"dropout": 1.5}, {"latency": -0.1}])
+def test_bad_settings_are_config_errors(bad):
+    with pytest.raises(ConfigError, match=next(iter(bad))):
+        Degraded(**bad)
+
+
+def test_memory_holds_lost_keypoints_and_ages_them():
+    memory = KeypointMemory(TASK)
+    first = memory.complete(observe(Q, KPS, t=0.0))
+    assert first.keypoint_age["red"] == 0.0
+    lost = {k: v for k, v in KPS.items() if k != "red"}
+    later = memory.complete(observe(Q, lost, t=0.3))
+    np.testing.assert_array_equal(later.keypoints["red"], KPS["red"])
+    assert later.keypoint_age["red"] == pytest.approx(0.3)
+    assert later.keypoint_age["green"] == 0.0 and later.keypoint_age["goal"] == 0.0
+
+
+@pytest.mark.parametrize(("max_age", "waits"), [(0.2, True), (float("inf"), False)])
+def test_stale_keypoints_do_not_progress(solvers, max_age, waits):
+    from goc_framework.cycle import CycleOptions, GocMpc
+
+    mpc = GocMpc(TASK, *solvers, options=CycleOptions(max_keypoint_age=max_age))
+    start = observe(Q, KPS, t=0.0)
+    mpc.reset(start)
+    mpc.step(start)
+    w = mpc.cand.problem.waypoint(mpc.cand.solution.w, 0, "grasp_red")
+    at_red = [list(w), Q[1]]
+    lost = {k: v for k, v in KPS.items() if k != "red"}
+    mpc.step(observe(at_red, lost, t=0.5))  # red last seen 0.5 s ago: unknown with 0.2 s
+    assert ("grasp_red" in mpc.remaining) == waits
+    mpc.step(observe(at_red, KPS, t=0.55))  # seen again: the grasp progresses
+    assert "grasp_red" not in mpc.remaining
