@@ -8,6 +8,7 @@ and whose constraints hold, and track the splines over a short horizon (slot 3).
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -256,7 +257,7 @@ class GocMpc:
     def step(self, obs: Observation) -> CycleOutput:
         """Run one cycle on an observation and return the command and its record."""
         t_start = time.perf_counter()
-        obs = self.memory.complete(obs)
+        obs = self._predict_held(self.memory.complete(obs))
         self._settle_offsets(obs)
         rec = CycleRecord(t=obs.t, times={}, assign=self.assign, remaining=())
         self._backtrack(obs, rec)
@@ -383,6 +384,26 @@ class GocMpc:
                 for k in e.held_keypoints:
                     self.offsets[k] = np.asarray(obs.keypoints[k], float) - obs.q[holder][:3]
                     self.settling[k] = (holder, obs.t + self.opts.grasp_settle, self.offsets[k])
+
+    def _predict_held(self, obs: Observation) -> Observation:
+        """A held keypoint not observed this cycle moves with its gripper: ``p_k = q_h + r_k``.
+
+        (A gripper hides what it holds from a camera above.) The prediction also becomes the
+        memory's estimate, so a released object stays where it was put until it is seen
+        again. Its age goes on growing, and a knock-out is only seen once the keypoint is
+        observed again.
+        """
+        unseen = set(obs.keypoints) - self.memory.fresh
+        if not unseen:
+            return obs
+        keypoints = dict(obs.keypoints)
+        for e in self.task.cut_edges(self.remaining):
+            for k in e.held_keypoints:
+                if k in unseen and k in self.offsets:
+                    holder = self.task.holder(e, self.assign)
+                    keypoints[k] = np.asarray(obs.q[holder][:3], float) + self.offsets[k]
+                    self.memory.known[k] = keypoints[k]  # released, it stays there
+        return dataclasses.replace(obs, keypoints=keypoints)
 
     def _settle_offsets(self, obs: Observation) -> None:
         """Let ``r_k`` follow the observed object while it moves with its gripper after a grasp.

@@ -152,6 +152,8 @@ def run_episode(
         reason = f"{limit} reached" + (f"; {verdict.reason}" if verdict.reason else "")
     success = verdict.success and planner.status == "done"
     metrics = summarize(records, events)
+    if perceived := perception.summary():
+        metrics["perception"] = perceived
     metrics.update(
         success=bool(success),
         reason="" if success else reason,

@@ -29,6 +29,8 @@ class KeypointMemory:
         }
         self.fixed = set(self.known)
         self.seen: dict[str, float] = {}
+        self.fresh: set[str] = set()
+        """The keypoints the last completed observation contained."""
 
     def complete(self, obs: Observation) -> Observation:
         """``obs`` with every keypoint of the task (unseen ones at their last estimate).
@@ -40,6 +42,7 @@ class KeypointMemory:
         Raises:
             GocError: A keypoint has never been observed.
         """
+        self.fresh = set(obs.keypoints)
         for k, p in obs.keypoints.items():
             self.known[k] = np.asarray(p, float)
             self.seen[k] = obs.t - float(obs.keypoint_age.get(k, 0.0))

@@ -5,6 +5,7 @@ from __future__ import annotations
 import dataclasses
 from abc import ABC, abstractmethod
 from collections import deque
+from typing import Any
 
 import numpy as np
 
@@ -24,6 +25,10 @@ class Perception(ABC):
     @abstractmethod
     def observe(self, obs: Observation) -> Observation:
         """Return the observation with ``keypoints`` (and ``keypoint_age``) estimated."""
+
+    def summary(self) -> dict[str, Any]:
+        """What the source measured over the episode (into ``metrics.json``); none by default."""
+        return {}
 
 
 class GroundTruth(Perception):

@@ -137,3 +137,28 @@ def test_registered_envs_work_standalone(env_id, kwargs, robots, bodies):
         assert not bool(info["success"]) and bool(info["released"])
     finally:
         env.close()
+
+
+def test_rgbd_centroids_in_the_block_stacking_scene():
+    from goc_maniskill.world import ManiSkillWorld
+
+    from goc_framework.task_file import load_task
+    from goc_framework.vision import RgbdPerception, backproject
+
+    task = load_task("block_stacking")
+    world = ManiSkillWorld(cameras=True)
+    try:
+        obs = world.reset(task, 0)
+        src = RgbdPerception()
+        src.reset(task)
+        out = src.observe(obs)
+        cam = obs.frames["cameras"]["base_camera"]
+        for k in ("red", "green", "blue"):
+            err = np.linalg.norm(out.keypoints[k] - obs.keypoints[k])
+            assert err < 4e-3, (k, err)  # top face + known size: a few mm
+            mask = cam["segmentation"] == obs.frames["objects"][k]["id"]
+            plain = backproject(cam["depth"], cam["intrinsic"], cam["extrinsic"], mask).mean(0)
+            assert np.linalg.norm(plain - obs.keypoints[k]) > 8e-3  # the plain mean is not
+        assert src.summary()["keypoint_error_max_m"] < 4e-3
+    finally:
+        world.close()

@@ -167,6 +167,7 @@ class TaskSceneEnv(BaseEnv):
         task: A task graph or the name/path of a task file.
         yaw_jitter: Half-width of the uniform body yaw [rad].
         render_size: Width and height of the video camera [px].
+        camera_size: Width and height of the RGB-D camera ``base_camera`` [px].
         home_inset: The arms start with the TCP this far in front of their base [m]
         home_height: ... and this high above the table, pointing down [m].
     """
@@ -181,6 +182,7 @@ class TaskSceneEnv(BaseEnv):
         task: TaskGraph | str | None = None,
         yaw_jitter: float = 0.4,
         render_size: int = 384,
+        camera_size: int = 256,
         home_inset: float = 0.3,
         home_height: float = 0.2,
         robot_uids: Any = None,
@@ -195,6 +197,7 @@ class TaskSceneEnv(BaseEnv):
         self.home = (float(home_inset), float(home_height))
         self._home_qpos: list[np.ndarray] = []
         self.render_size = int(render_size)
+        self.camera_size = int(camera_size)
         self.fixed = {
             k: np.asarray(s.position, float)
             for k, s in self.task.keypoints.items()
@@ -208,8 +211,10 @@ class TaskSceneEnv(BaseEnv):
     # -- scene ------------------------------------------------------------------------------
     @property
     def _default_sensor_configs(self) -> list[CameraConfig]:
-        pose = sapien_utils.look_at(eye=[0.55, 0.0, 0.75], target=[0.0, 0.0, 0.0])
-        return [CameraConfig("base_camera", pose, 128, 128, np.pi / 2, 0.01, 100)]
+        # high above the table's edge, looking down at its centre (arms at rest stay out of view)
+        pose = sapien_utils.look_at(eye=[0.45, 0.0, 1.0], target=[0.0, 0.0, 0.0])
+        size = self.camera_size
+        return [CameraConfig("base_camera", pose, size, size, 1.0, 0.01, 100)]
 
     @property
     def _default_human_render_camera_configs(self) -> CameraConfig:

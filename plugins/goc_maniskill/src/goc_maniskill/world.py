@@ -73,6 +73,8 @@ class ManiSkillWorld(World):
             for :data:`MARGINS`.
         sim_backend: SAPIEN simulation backend (``cpu``).
         render_backend: SAPIEN render backend (``cpu``: Mesa lavapipe).
+        cameras: Put the env's RGB-D + segmentation camera images into
+            ``Observation.frames`` (for ``perception=rgbd``; about 0.1 s per step here).
 
     Raises:
         ConfigError: A parameter has a bad value.
@@ -97,6 +99,7 @@ class ManiSkillWorld(World):
         side_grasp: tuple[str, ...] | list[str] = (),
         sim_backend: str = "cpu",
         render_backend: str = "cpu",
+        cameras: bool = False,
     ) -> None:
         modes = ("pd_joint_pos", "pd_joint_pos_vel")
         if control_mode not in modes:
@@ -117,6 +120,8 @@ class ManiSkillWorld(World):
             arm_clearance=float(arm_clearance),
         )
         self.backends = (sim_backend, render_backend)
+        self.cameras = bool(cameras)
+        self._last_obs: Any = None
         self._margins = dict(MARGINS if margins is None else margins)
         self.side_grasp = tuple(str(k) for k in side_grasp)
         self._env: Any = None
@@ -150,7 +155,7 @@ class ManiSkillWorld(World):
     def _make(self, task: TaskGraph) -> None:
         from goc_maniskill.envs import make_env
 
-        key = (self.id, task.name, id(task), self.video, self.video_dir)
+        key = (self.id, task.name, id(task), self.video, self.video_dir, self.cameras)
         if self._env is not None and key == self._key:
             return
         self.close()
@@ -162,6 +167,7 @@ class ManiSkillWorld(World):
             backends=self.backends,
             render_size=self.render_size,
             video_dir=self.video_dir if self.video else None,
+            obs_mode="rgb+depth+segmentation" if self.cameras else "none",
         )
         self._key = key
         self.control_dt = 1.0 / float(self.env.control_freq)
@@ -174,7 +180,7 @@ class ManiSkillWorld(World):
                 a keypoint naming an actor the env does not have.
         """
         self._make(task)
-        self._env.reset(seed=int(seed), options={"layout_seed": int(seed)})
+        self._last_obs, _ = self._env.reset(seed=int(seed), options={"layout_seed": int(seed)})
         env = self.env
         agents = disturbances.arm_agents(env)
         if len(agents) != task.num_agents:
@@ -235,7 +241,14 @@ class ManiSkillWorld(World):
             gripper_closed=self.closed.copy(),
             keypoints=kps,
             keypoint_age=dict.fromkeys(kps, 0.0),
+            frames=self._frames() if self.cameras else {},
         )
+
+    def _frames(self) -> dict[str, Any]:
+        """Camera images of the last env observation (see :func:`goc_maniskill.frames.frames`)."""
+        from goc_maniskill.frames import frames
+
+        return frames(self._last_obs, self.binding.objects, getattr(self.env, "specs", []))
 
     def _targets(self, command: Command, states: list[Any]) -> np.ndarray:
         """Configurations wanted at ``t + control_dt`` (linear in the command's samples)."""
@@ -321,7 +334,7 @@ class ManiSkillWorld(World):
                 row.append((goal[j] - qpos[j]) / self.control_dt)
             rows.append(np.concatenate([*row, [grip[j]]]).astype(np.float32))
         action: Any = dict(zip(self.uids, rows, strict=True)) if self.uids else rows[0]
-        _, _, _, truncated, _ = self._env.step(action)
+        self._last_obs, _, _, truncated, _ = self._env.step(action)
         self._over = bool(np.asarray(truncated).any())
 
     def settle(self, extra_steps: int = 10) -> None:
