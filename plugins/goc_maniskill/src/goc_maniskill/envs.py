@@ -167,7 +167,9 @@ class TaskSceneEnv(BaseEnv):
         task: A task graph or the name/path of a task file.
         yaw_jitter: Half-width of the uniform body yaw [rad].
         render_size: Width and height of the video camera [px].
-        camera_size: Width and height of the RGB-D camera ``base_camera`` [px].
+        camera_size: Width and height of the RGB-D cameras [px].
+        num_cameras: RGB-D cameras above the table (1: ``base_camera``; 2: and
+            ``opposite_camera`` across the table).
         home_inset: The arms start with the TCP this far in front of their base [m]
         home_height: ... and this high above the table, pointing down [m].
     """
@@ -183,6 +185,7 @@ class TaskSceneEnv(BaseEnv):
         yaw_jitter: float = 0.4,
         render_size: int = 384,
         camera_size: int = 256,
+        num_cameras: int = 2,
         home_inset: float = 0.3,
         home_height: float = 0.2,
         robot_uids: Any = None,
@@ -198,6 +201,7 @@ class TaskSceneEnv(BaseEnv):
         self._home_qpos: list[np.ndarray] = []
         self.render_size = int(render_size)
         self.camera_size = int(camera_size)
+        self.num_cameras = int(num_cameras)
         self.fixed = {
             k: np.asarray(s.position, float)
             for k, s in self.task.keypoints.items()
@@ -211,10 +215,22 @@ class TaskSceneEnv(BaseEnv):
     # -- scene ------------------------------------------------------------------------------
     @property
     def _default_sensor_configs(self) -> list[CameraConfig]:
-        # high above the table's edge, looking down at its centre (arms at rest stay out of view)
-        pose = sapien_utils.look_at(eye=[0.45, 0.0, 1.0], target=[0.0, 0.0, 0.0])
+        # high above two opposite table edges, looking down at its centre: what one arm
+        # hides from one camera, the other usually sees
         size = self.camera_size
-        return [CameraConfig("base_camera", pose, size, size, 1.0, 0.01, 100)]
+        eyes = {"base_camera": [0.45, 0.0, 1.0], "opposite_camera": [-0.45, 0.0, 1.0]}
+        return [
+            CameraConfig(
+                name,
+                sapien_utils.look_at(eye=eye, target=[0.0, 0.0, 0.0]),
+                size,
+                size,
+                1.0,
+                0.01,
+                100,
+            )
+            for name, eye in list(eyes.items())[: self.num_cameras]
+        ]
 
     @property
     def _default_human_render_camera_configs(self) -> CameraConfig:
