@@ -74,7 +74,8 @@ class ManiSkillWorld(World):
         sim_backend: SAPIEN simulation backend (``cpu``).
         render_backend: SAPIEN render backend (``cpu``: Mesa lavapipe).
         cameras: Put the env's RGB-D + segmentation camera images into
-            ``Observation.frames`` (for ``perception=rgbd``; about 25 ms more per step here).
+            ``Observation.frames`` (for ``perception=rgbd``; two cameras: about 0.13 s more
+            per step here).
 
     Raises:
         ConfigError: A parameter has a bad value.
