@@ -43,37 +43,61 @@ class GroundTruth(Perception):
 
 
 class Degraded(Perception):
-    """Ground truth made worse, for robustness studies: noise, latency and dropout.
+    """Another source made worse, for robustness studies: noise, latency, dropout.
 
-    Object keypoints (``{object: ...}``) are delivered ``latency`` seconds late, with
-    Gaussian noise of standard deviation ``noise`` per axis, and each is missing from a frame
-    with probability ``dropout`` (a missing keypoint is simply not in the observation; the
-    planner holds its last estimate and its age grows). Fixed keypoints are known exactly.
-    Delivered keypoints get their true age (``latency`` once the episode is older than
-    that; the first frames are delivered as soon as they exist) and confidence 1.
+    The keypoints of ``source`` (``ground_truth`` by default; ``rgbd``, ...) are delivered
+    ``latency`` seconds late, object keypoints (``{object: ...}``) with Gaussian noise of
+    standard deviation ``noise`` per axis; each object keypoint is missing from a frame with
+    probability ``dropout``, and a whole frame is lost with probability ``frame_dropout``
+    (never the first). A missing keypoint is simply not in the observation: the planner holds
+    its last estimate and its age grows. Fixed keypoints are known exactly. Delivered
+    keypoints get their true age (``latency`` once the episode is older than that; the first
+    frames are delivered as soon as they exist).
 
     Args:
         noise: Standard deviation of the position noise [m].
         latency: Delay of every estimate [s] (the newest frame at least this old).
         dropout: Probability that a keypoint is missing from a frame.
+        frame_dropout: Probability that a whole frame is missing.
         seed: Seed of the noise and dropout draws (reset per episode).
+        source: The perception source made worse (a registered name).
 
     Raises:
-        ConfigError: A negative value, or ``dropout`` outside ``[0, 1]``.
+        ConfigError: A negative value, a probability outside ``[0, 1]``, or an unknown or
+            recursive ``source``.
     """
 
     name = "degraded"
 
     def __init__(
-        self, noise: float = 0.0, latency: float = 0.0, dropout: float = 0.0, seed: int = 0
+        self,
+        noise: float = 0.0,
+        latency: float = 0.0,
+        dropout: float = 0.0,
+        frame_dropout: float = 0.0,
+        seed: int = 0,
+        source: str = "ground_truth",
     ) -> None:
-        for key, value in (("noise", noise), ("latency", latency), ("dropout", dropout)):
+        from goc_framework import registry
+
+        values = (
+            ("noise", noise),
+            ("latency", latency),
+            ("dropout", dropout),
+            ("frame_dropout", frame_dropout),
+        )
+        for key, value in values:
             if not float(value) >= 0.0:
                 raise ConfigError(f"perception.{key} must be >= 0, got {value}")
-        if float(dropout) > 1.0:
-            raise ConfigError(f"perception.dropout must be in [0, 1], got {dropout}")
-        self.noise, self.latency, self.dropout = float(noise), float(latency), float(dropout)
+        for key, value in (("dropout", dropout), ("frame_dropout", frame_dropout)):
+            if float(value) > 1.0:
+                raise ConfigError(f"perception.{key} must be in [0, 1], got {value}")
+        if source == self.name:
+            raise ConfigError("perception.source=degraded would wrap itself; name another source")
+        self.noise, self.latency = float(noise), float(latency)
+        self.dropout, self.frame_dropout = float(dropout), float(frame_dropout)
         self.seed = int(seed)
+        self.inner: Perception = registry.create("perception", source)
         self.reset(None)
 
     def reset(self, task: TaskGraph | None) -> None:
@@ -84,27 +108,36 @@ class Degraded(Perception):
             if task is None
             else {k for k, spec in task.keypoints.items() if spec.object is None}
         )
-        self.queue: deque[tuple[float, dict[str, np.ndarray]]] = deque()
+        self.queue: deque[tuple[float, dict[str, np.ndarray], dict[str, float]]] = deque()
+        self.frames = 0
+        if task is not None:
+            self.inner.reset(task)
 
     def observe(self, obs: Observation) -> Observation:
-        """The delayed, noisy, thinned keypoints of ``obs`` (see the class docstring)."""
-        self.queue.append((obs.t, {k: np.asarray(p, float) for k, p in obs.keypoints.items()}))
+        """The delayed, noisy, thinned keypoints of the source (see the class docstring)."""
+        seen = self.inner.observe(obs)
+        self.frames += 1
+        kps = {k: np.asarray(p, float) for k, p in seen.keypoints.items()}
+        lost = self.frames > 1 and self.rng.random() < self.frame_dropout
+        self.queue.append((obs.t, {} if lost else kps, dict(seen.keypoint_age)))
         while len(self.queue) > 1 and obs.t - self.queue[1][0] >= self.latency - 1e-9:
             self.queue.popleft()
-        stamp, frame = self.queue[0]  # the newest frame >= latency old (at first: the first)
+        stamp, frame, ages = self.queue[0]  # the newest frame >= latency old (at first: the first)
         out: dict[str, np.ndarray] = {}
         for k, p in frame.items():
-            if k in self.fixed:
-                out[k] = p.copy()
-            elif self.rng.random() >= self.dropout:
+            if k not in self.fixed and self.rng.random() >= self.dropout:
                 out[k] = p + self.rng.normal(0.0, self.noise, size=p.shape)
         out.update(
             {k: np.asarray(obs.keypoints[k], float) for k in self.fixed if k in obs.keypoints}
         )
-        age = obs.t - stamp
+        age = {k: 0.0 if k in self.fixed else obs.t - stamp + ages.get(k, 0.0) for k in out}
         return dataclasses.replace(
-            obs,
+            seen,
             keypoints=out,
-            keypoint_age={k: (0.0 if k in self.fixed else age) for k in out},
-            keypoint_confidence=dict.fromkeys(out, 1.0),
+            keypoint_age=age,
+            keypoint_confidence={k: seen.keypoint_confidence.get(k, 1.0) for k in out},
         )
+
+    def summary(self) -> dict[str, Any]:
+        """The wrapped source's summary."""
+        return self.inner.summary()

@@ -92,3 +92,20 @@ def test_stale_keypoints_do_not_progress(solvers, max_age, waits):
     assert ("grasp_red" in mpc.remaining) == waits
     mpc.step(observe(at_red, KPS, t=0.55))  # seen again: the grasp progresses
     assert "grasp_red" not in mpc.remaining
+
+
+def test_frame_dropout_loses_whole_frames_but_never_the_first():
+    src = Degraded(frame_dropout=0.2, seed=3)
+    src.reset(TASK)
+    outs = [src.observe(o) for o in frames(500)]
+    assert {"red", "green", "blue"} <= set(outs[0].keypoints)
+    lost = [not ({"red", "green", "blue"} & set(o.keypoints)) for o in outs]
+    assert sum(lost) / 500 == pytest.approx(0.2, abs=0.05)
+    assert all("goal" in o.keypoints for o in outs)  # fixed points are always known
+
+
+def test_degraded_wraps_another_source_and_refuses_itself():
+    src = Degraded(source="ground_truth")
+    assert src.inner.name == "ground_truth" and src.summary() == {}
+    with pytest.raises(ConfigError, match="itself"):
+        Degraded(source="degraded")
