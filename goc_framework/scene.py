@@ -136,3 +136,24 @@ def jittered_xy(specs: list[ObjectSpec], rng: np.random.Generator) -> list[np.nd
             return xy
     logger.warning("no overlap-free jitter in %d tries; using the nominal layout", JITTER_TRIES)
     return nominal
+
+
+def stacked_centres(
+    specs: list[ObjectSpec], xy: list[np.ndarray], table_height: float
+) -> list[np.ndarray]:
+    """Centres [m] of the objects at rest at ``xy``, in file order.
+
+    Lowest nominal ``z`` first (ties: file order), each object rests on the table or on the
+    highest top among the already placed objects whose footprint overlaps its own.
+    """
+    order = sorted(range(len(specs)), key=lambda i: (specs[i].position[2], i))
+    centres: dict[int, np.ndarray] = {}
+    for i in order:
+        s = specs[i]
+        tops = [
+            centres[k][2] + specs[k].half[2]
+            for k in centres
+            if footprints_overlap(centres[k], specs[k].half, xy[i], s.half)
+        ]
+        centres[i] = np.array([xy[i][0], xy[i][1], max([table_height, *tops]) + s.half[2]])
+    return [centres[i] for i in range(len(specs))]

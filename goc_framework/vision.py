@@ -13,6 +13,7 @@ the mean.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Mapping
 from typing import Any
 
@@ -126,15 +127,8 @@ class RgbdPerception(Perception):
             if k in obs.keypoints:
                 err[k] = float(np.linalg.norm(out[k] - np.asarray(obs.keypoints[k], float)))
         self.errors.append(err)
-        return Observation(
-            t=obs.t,
-            q=obs.q,
-            qd=obs.qd,
-            gripper_closed=obs.gripper_closed,
-            keypoints=out,
-            keypoint_age=dict.fromkeys(out, 0.0),
-            keypoint_confidence=conf,
-            frames=obs.frames,
+        return dataclasses.replace(
+            obs, keypoints=out, keypoint_age=dict.fromkeys(out, 0.0), keypoint_confidence=conf
         )
 
     def summary(self) -> dict[str, Any]:

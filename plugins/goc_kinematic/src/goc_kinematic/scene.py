@@ -22,6 +22,7 @@ from goc_framework.scene import (
     jittered_xy,
     parse_object,
     parse_objects,
+    stacked_centres,
     vector,
 )
 
@@ -81,17 +82,8 @@ def place_objects(
     Returns:
         Object name -> body, in file order.
     """
-    xy = jittered_xy(specs, rng)
-    order = sorted(range(len(specs)), key=lambda i: (specs[i].position[2], i))
-    placed: dict[str, Body] = {}
-    for i in order:
-        s = specs[i]
-        below = [
-            b.top for b in placed.values() if footprints_overlap(b.centre, b.half, xy[i], s.half)
-        ]
-        z = max([table_height, *below]) + s.half[2]
-        placed[s.name] = Body(s.kind, s.half.copy(), np.array([xy[i][0], xy[i][1], z]))
-    return {s.name: placed[s.name] for s in specs}
+    centres = stacked_centres(specs, jittered_xy(specs, rng), table_height)
+    return {s.name: Body(s.kind, s.half.copy(), c) for s, c in zip(specs, centres, strict=True)}
 
 
 def support_height(body: Body, others: Iterable[Body], table_height: float) -> float:

@@ -18,7 +18,11 @@ if TYPE_CHECKING:
     from goc_maniskill.kinematics import ArmState
 
 HELD_RADIUS = 0.03
-"""A body whose centre lies this close to a closed gripper's TCP counts as held [m]."""
+"""A body whose centre lies this close to a closed gripper's TCP counts as held (for the
+grasp orientation) [m]."""
+HOLD_RADIUS = 0.04
+"""A body this close to a closed gripper's TCP is the one it holds (may touch, knocks out)
+[m]."""
 
 
 def actor_names(env: Any) -> list[str]:
@@ -57,11 +61,13 @@ class Binding:
         actors: Keypoint name -> actor.
         fixed: Keypoint name -> fixed position from the task file [m].
         objects: Object name -> actor (the bodies keypoints track).
+        dynamic: The objects that move (not kinematic markers such as a goal region).
     """
 
     actors: dict[str, Any]
     fixed: dict[str, np.ndarray]
     objects: dict[str, Any]
+    dynamic: frozenset[str] = frozenset()
 
     def positions(self, env: Any) -> dict[str, np.ndarray]:
         """Keypoint name -> current position [m]."""
@@ -71,35 +77,40 @@ class Binding:
             out[k] = np.asarray(actor.pose.p[0].cpu(), float)
         return out
 
-    def poses(self, dynamic_only: bool = False) -> dict[str, tuple[np.ndarray, float]]:
-        """Object name -> (centre [m], yaw [rad]) (only bodies that move: ``dynamic_only``)."""
+    def poses(self) -> dict[str, tuple[np.ndarray, float]]:
+        """Object name -> (centre [m], yaw [rad])."""
         out = {}
         for name, actor in self.objects.items():
-            if dynamic_only and getattr(actor, "px_body_type", "dynamic") != "dynamic":
-                continue
             pose = actor.pose
             out[name] = (np.asarray(pose.p[0].cpu(), float), yaw_of(np.asarray(pose.q[0].cpu())))
         return out
 
-    def held(self, states: list[ArmState], closed: np.ndarray) -> set[str]:
-        """Objects near a closed gripper."""
+    def held(
+        self,
+        poses: dict[str, tuple[np.ndarray, float]],
+        states: list[ArmState],
+        closed: np.ndarray,
+    ) -> set[str]:
+        """Objects (of ``poses``, from :meth:`poses`) near a closed gripper."""
         tcps = [s.tcp for j, s in enumerate(states) if closed[j]]
         return {
             name
-            for name, (centre, _) in self.poses().items()
+            for name, (centre, _) in poses.items()
             if any(np.linalg.norm(centre - tcp) < HELD_RADIUS for tcp in tcps)
         }
 
+    @staticmethod
     def free_bodies(
-        self, exclude: set[str], kinds: dict[str, str]
+        poses: dict[str, tuple[np.ndarray, float]], exclude: set[str], kinds: dict[str, str]
     ) -> dict[str, tuple[np.ndarray, float, str]]:
         """Object name -> (``x, y`` [m], yaw [rad], kind) of the bodies nobody holds.
 
-        ``kinds`` maps object names to ``scene.objects`` kinds (default ``cube``).
+        ``poses`` from :meth:`poses`; ``kinds`` maps object names to ``scene.objects`` kinds
+        (default ``cube``).
         """
         return {
             n: (c[:2], yaw, kinds.get(n, "cube"))
-            for n, (c, yaw) in self.poses().items()
+            for n, (c, yaw) in poses.items()
             if n not in exclude
         }
 
@@ -122,4 +133,7 @@ def bind(env: Any, task: TaskGraph) -> Binding:
             fixed[name] = np.asarray(spec.position, float)
         else:
             raise ConfigError(f"keypoint {name!r} has neither an object nor a position")
-    return Binding(actors, fixed, objects)
+    dynamic = frozenset(
+        n for n, a in objects.items() if getattr(a, "px_body_type", "dynamic") == "dynamic"
+    )
+    return Binding(actors, fixed, objects, dynamic)

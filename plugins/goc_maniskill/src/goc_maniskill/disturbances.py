@@ -19,6 +19,7 @@ import torch
 from goc_framework.errors import ConfigError, choices
 from goc_framework.scene import vector
 from goc_framework.world import agent_index, check_disturbance
+from goc_maniskill.binding import HOLD_RADIUS
 
 if TYPE_CHECKING:
     from goc_framework.graph import TaskGraph
@@ -33,8 +34,6 @@ DISTURBANCES: dict[str, tuple[str, ...]] = {
 """Disturbance kind -> its parameters."""
 KNOCK_DISTANCE = 0.15
 """Default distance a knocked-out body lands from its gripper [m]."""
-HOLD_RADIUS = 0.04
-"""A body this close to a closed gripper's TCP is the one knocked out [m]."""
 
 
 def arm_agents(env: Any) -> list[Any]:

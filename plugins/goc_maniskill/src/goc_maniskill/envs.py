@@ -24,7 +24,7 @@ from mani_skill.utils.structs.pose import Pose
 
 from goc_framework.errors import ConfigError, choices
 from goc_framework.graph import TaskGraph
-from goc_framework.scene import ObjectSpec, footprints_overlap, jittered_xy, parse_objects
+from goc_framework.scene import ObjectSpec, jittered_xy, parse_objects, stacked_centres
 from goc_framework.task_file import load_task
 from goc_maniskill.kinematics import home_qpos
 from goc_maniskill.kinematics import quat_to_matrix as quat_matrix
@@ -110,17 +110,8 @@ def layout(specs: list[ObjectSpec], seed: int, yaw_jitter: float) -> list[tuple[
     yaws = (
         rng.uniform(-yaw_jitter, yaw_jitter, len(specs)) if yaw_jitter > 0 else np.zeros(len(specs))
     )
-    order = sorted(range(len(specs)), key=lambda i: (specs[i].position[2], i))
-    centres: dict[int, np.ndarray] = {}
-    for i in order:
-        s = specs[i]
-        tops = [
-            centres[k][2] + specs[k].half[2]
-            for k in centres
-            if footprints_overlap(centres[k], specs[k].half, xy[i], s.half)
-        ]
-        centres[i] = np.array([xy[i][0], xy[i][1], max([0.0, *tops]) + s.half[2]])
-    return [(centres[i], float(yaws[i])) for i in range(len(specs))]
+    centres = stacked_centres(specs, xy, 0.0)
+    return [(c, float(yaw)) for c, yaw in zip(centres, yaws, strict=True)]
 
 
 def _build_cup(scene: Any, spec: ObjectSpec, colour: tuple[float, ...]) -> Any:

@@ -20,7 +20,7 @@ import numpy as np
 from goc_framework.errors import ConfigError, GocError, choices
 from goc_framework.world import Command, Evaluation, Observation, World
 from goc_maniskill import disturbances
-from goc_maniskill.binding import Binding, bind
+from goc_maniskill.binding import HOLD_RADIUS, Binding, bind
 from goc_maniskill.joint_step import Bodies, JointStepOptions, JointStepSolver, build_joint_step
 from goc_maniskill.kinematics import PandaArm
 from goc_maniskill.orientation import GraspOrientation
@@ -44,8 +44,6 @@ offsets following the cube for as long as it is held (fingers centre it, it slip
 
 DEFAULT_BODY_RADIUS = 0.035
 """Sphere radius of a body whose size the world does not know (not one of our scenes) [m]."""
-HOLD_RADIUS = 0.04
-"""A body this close to a closed gripper's TCP is the one it holds [m]."""
 TOUCH_RADIUS = 0.02
 """An arm whose target is this close (horizontally) to bodies is reaching down to them (a
 cube to grasp, a stack to place on) and may touch them; every other body is an obstacle
@@ -283,8 +281,9 @@ class ManiSkillWorld(World):
             self.freeze[j] = self.grip_steps
             self.hold_qpos[j] = qpos[j]
         targets = self._targets(command, states)
-        held = self.binding.held(states, self.closed)
-        self.grasp.update(targets, self.closed, self.binding.free_bodies(held, self.kinds))
+        poses = self.binding.poses()
+        held = self.binding.held(poses, states, self.closed)
+        self.grasp.update(targets, self.closed, Binding.free_bodies(poses, held, self.kinds))
         rots = np.stack([self.grasp.rotation(j, targets[j, 3]) for j in range(m)])
         qp = build_joint_step(
             states,
@@ -295,7 +294,7 @@ class ManiSkillWorld(World):
             self.rest,
             self.control_dt,
             self.step_options,
-            self._bodies(targets, states),
+            self._bodies(targets, states, poses),
         )
         try:
             goal = qpos + self.solver.solve(qp).reshape(m, 7)
@@ -310,10 +309,11 @@ class ManiSkillWorld(World):
         states = [arm.state(q) for arm, q in zip(self.arms, self._qpos(), strict=True)]
         return self._observe(states)
 
-    def _bodies(self, targets: np.ndarray, states: list[Any]) -> Bodies:
+    def _bodies(
+        self, targets: np.ndarray, states: list[Any], poses: dict[str, tuple[np.ndarray, float]]
+    ) -> Bodies:
         """The dynamic bodies as spheres; each arm may touch what it holds or reaches down for."""
-        poses = self.binding.poses(dynamic_only=True)
-        names = list(poses)
+        names = [n for n in poses if n in self.binding.dynamic]
         centres = np.array([poses[n][0] for n in names]).reshape(-1, 3)
         radii = np.array([self.body_radius.get(n, DEFAULT_BODY_RADIUS) for n in names])
         ignore = np.zeros((len(states), len(names)), dtype=bool)
