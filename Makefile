@@ -6,15 +6,15 @@ STAMP  := $(VENV)/.goc-setup
 export OMP_NUM_THREADS ?= 1
 export OPENBLAS_NUM_THREADS ?= 1
 
-.PHONY: setup run test lint clean
+.PHONY: setup run test lint clean sample-bags
 
 setup: $(STAMP)
 
-$(STAMP): pyproject.toml constraints.txt Makefile plugins/goc_solvers/pyproject.toml plugins/goc_kinematic/pyproject.toml plugins/goc_rekep/pyproject.toml plugins/goc_maniskill/pyproject.toml tools/install-vulkan-driver.sh
+$(STAMP): pyproject.toml constraints.txt Makefile plugins/goc_solvers/pyproject.toml plugins/goc_kinematic/pyproject.toml plugins/goc_rekep/pyproject.toml plugins/goc_maniskill/pyproject.toml plugins/goc_bag/pyproject.toml tools/install-vulkan-driver.sh
 	bash tools/install-vulkan-driver.sh
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q -c constraints.txt -e '.[dev,experiments]' -e 'plugins/goc_solvers[all]' -e plugins/goc_kinematic -e plugins/goc_rekep -e plugins/goc_maniskill
+	$(PY) -m pip install -q -c constraints.txt -e '.[dev,experiments]' -e 'plugins/goc_solvers[all]' -e plugins/goc_kinematic -e plugins/goc_rekep -e plugins/goc_maniskill -e plugins/goc_bag
 	@touch $(STAMP)
 	@echo "set-up done: $(VENV)/bin/goc"
 
@@ -26,6 +26,9 @@ lint: setup
 
 test: setup lint
 	$(VENV)/bin/pytest -q
+
+sample-bags: setup   # the ROS 2 bags under tests/data/ (tools/make_sample_bags.sh)
+	bash tools/make_sample_bags.sh
 
 clean:
 	rm -rf $(VENV) outputs

@@ -1,5 +1,8 @@
 # goc run: one episode. Every key is overridable on the command line (key=value).
+# _self_ first: a group option may set top-level keys (perception=replay takes the task and
+# seed from its bag); the command line overrides everything.
 defaults:
+  - _self_
   - env: kinematic
   - planner: goc_mpc
   - solver/waypoint: sqp
@@ -7,7 +10,6 @@ defaults:
   - solver/horizon: piqp
   - perception: ground_truth
   - disturbance: none
-  - _self_
 
 task: block_stacking     # a name from tasks/ or a path to a task YAML file
 seed: 0

@@ -26,6 +26,9 @@ USAGE = """usage: goc COMMAND [ARGS]
 commands:
   run [overrides]   run one episode (Hydra overrides, e.g. task=block_stacking seed=3;
                     -m for a multirun sweep); outputs go to the Hydra run directory
+  record [overrides]
+                    run one episode like `run` and write it as a ROS 2 bag (MCAP):
+                    record.path=FILE.mcap (default <run dir>/run.mcap); needs goc-bag
   plugins [--json]  list every registered plugin by group, with whether it loads
   bench [--scenarios A,B|all] [--seeds N] [--out FILE.json]
                     fixed scenarios, single-threaded; prints cycle-time statistics
@@ -38,7 +41,7 @@ commands:
                     re-solve the subproblems recorded by `goc run record_problems=true`
                     with each backend and print a table
 """
-COMMANDS = ("run", "plugins", "compare", "bench", "report", "graph")
+COMMANDS = ("run", "record", "plugins", "compare", "bench", "report", "graph")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -52,6 +55,8 @@ def main(argv: list[str] | None = None) -> int:
     command, rest = args[0], args[1:]
     if command == "run":
         return _run_hydra(rest)
+    if command == "record":
+        return _record(rest)
     if command not in COMMANDS:
         sys.stderr.write(f"goc: unknown command {command!r}; valid: {', '.join(COMMANDS)}\n")
         return 2
@@ -156,7 +161,22 @@ def _compare(args: list[str]) -> int:
     return 0
 
 
-def _run_hydra(overrides: list[str]) -> int:
+def _record(overrides: list[str]) -> int:
+    """``goc record``: ``goc run`` with the bag writer of the goc-bag plugin."""
+    from importlib.util import find_spec
+
+    if find_spec("goc_bag") is None:
+        sys.stderr.write(
+            "error: goc record needs the goc-bag plugin; "
+            "install it: pip install -c constraints.txt -e plugins/goc_bag\n"
+        )
+        return 2
+    from goc_bag.record import record_job
+
+    return _run_hydra(overrides, config_name="goc_record", job=record_job)
+
+
+def _run_hydra(overrides: list[str], config_name: str = "config", job: Any = None) -> int:
     import hydra
 
     from goc_framework import sweep
@@ -165,11 +185,12 @@ def _run_hydra(overrides: list[str]) -> int:
     from goc_framework.run import run_job
 
     register_plugin_configs([CONF_DIR])
+    task_function = job or run_job
 
-    @hydra.main(version_base=None, config_path=str(CONF_DIR), config_name="config")
+    @hydra.main(version_base=None, config_path=str(CONF_DIR), config_name=config_name)
     def _app(cfg: Any) -> None:
         try:
-            run_job(cfg)
+            task_function(cfg)
         except GocError as exc:  # only a single run raises: a sweep records its failures
             sys.stderr.write(f"error: {exc}\n")
             sys.exit(2)

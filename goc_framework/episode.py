@@ -15,7 +15,7 @@ from goc_framework.graph import TaskGraph
 from goc_framework.metrics import summarize
 from goc_framework.perception import Perception
 from goc_framework.planner import Planner
-from goc_framework.world import World
+from goc_framework.world import Observation, World
 
 log = logging.getLogger(__name__)
 
@@ -87,6 +87,7 @@ def run_episode(
     max_time: float,
     disturbances: list[Disturbance] | None = None,
     on_step: Callable[[float, int], None] | None = None,
+    on_observation: Callable[[World, Observation], None] | None = None,
 ) -> EpisodeResult:
     """Run one episode until the planner finishes or gives up, or ``max_time`` passes.
 
@@ -103,12 +104,17 @@ def run_episode(
         disturbances: Disturbances to apply during the episode.
         on_step: Called after every cycle with the world time [s] and the number of
             cycles so far (a progress bar, for instance).
+        on_observation: Called with the world and every observation it returns (the
+            first, then one per step), before perception sees it (``goc record`` writes
+            them).
 
     Returns:
         The episode's metrics, per-cycle records and events.
     """
     triggers = [_Trigger(d, task) for d in disturbances or [] if d.kind != "none"]
     obs = world.reset(task, seed)
+    if on_observation is not None:
+        on_observation(world, obs)
     perception.reset(task)
     obs = perception.observe(obs)
     planner.adopt_margins(world.margins)
@@ -131,6 +137,8 @@ def run_episode(
                 events.append(ev)
                 trig.fired = True
                 log.info("disturbance %s at t=%.2f s", trig.dist.kind, obs.t)
+        if on_observation is not None:
+            on_observation(world, obs)
         obs = perception.observe(obs)
         length += float(np.linalg.norm(np.asarray(obs.q)[:, :3] - q_prev[:, :3], axis=1).sum())
         q_prev = np.asarray(obs.q, float).copy()

@@ -1,7 +1,7 @@
-"""The paper's reported results (Tables I-IV), to print beside ours.
+"""The paper's reported results (Tables I-V), to print beside ours.
 
 Figures as published (mean and standard deviation; times in seconds, lengths in metres);
-Table IV reports no max time.
+Table IV reports no max time, Table V (GoC-MPC on recorded real-robot runs) no length.
 """
 
 from __future__ import annotations
@@ -64,8 +64,17 @@ TABLES: dict[str, dict[str, PaperRow]] = {
         "8x4": {"success": "4/5", "avg_time": (1.43, 0.243), "length": (22.70, 2.57)},
         "11x4": {"success": "5/5", "avg_time": (3.594, 1.052), "length": (33.480, 3.998)},
     },
+    "table5": {
+        "block_stacking": {
+            "success": "3/5",
+            "max_time": (0.493, 0.018),
+            "avg_time": (0.093, 0.027),
+        },
+        "pick_and_pour": {"success": "5/5", "max_time": (0.373, 0.071), "avg_time": (0.065, 0.012)},
+        "cloth_folding": {"success": "5/5", "max_time": (0.134, 0.009), "avg_time": (0.057, 0.002)},
+    },
 }
-"""Table -> row key (planner, or ``NxM`` for Table IV) -> reported figures."""
+"""Table -> row key (planner, ``NxM`` for Table IV, task for Table V) -> reported figures."""
 
 TASK_TABLES = {
     ("block_stacking", "none"): "table1",
@@ -75,8 +84,16 @@ TASK_TABLES = {
 """(task, disturbance) -> the paper table it reproduces."""
 
 
-def paper_row(task: str, disturbance: str, planner: str) -> tuple[str, PaperRow] | None:
-    """The paper's row matching one of our conditions, with its table's name."""
+def paper_row(
+    task: str, disturbance: str, planner: str, replay: bool = False
+) -> tuple[str, PaperRow] | None:
+    """The paper's row matching one of our conditions, with its table's name.
+
+    Replays of recorded runs (``replay``) match Table V by task (GoC-MPC only).
+    """
+    if replay:
+        row = TABLES["table5"].get(task)
+        return ("table5", row) if row and planner == "goc_mpc" else None
     if task.startswith("multi_stacking_"):
         row = TABLES["table4"].get(task.removeprefix("multi_stacking_"))
         return ("table4", row) if row and planner == "goc_mpc" else None

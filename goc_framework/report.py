@@ -3,7 +3,9 @@
 Runs are grouped by condition (task, disturbance, planner); per group: Success (k/n), Max
 Time and Avg. Time (mean +- std over runs of each run's max / average cycle time [s]) and
 Total Length (mean +- std of the path length [m]), with the paper's figures beside ours
-where the condition matches one of its tables. Written to ``DIR/report.md`` and
+where the condition matches one of its tables. Replays of recorded bags (``env: replay``)
+form their own table in the layout of the paper's Table V (per task: Max Time, Avg. Time,
+Success). Written to ``DIR/report.md`` and
 ``DIR/report.csv`` (one row per condition) and returned for printing, with the figures of
 :mod:`goc_framework.plots` written beside them as PNG files.
 
@@ -98,8 +100,13 @@ def _success(runs: Sequence[dict[str, Any]], errors: int) -> str:
     return text + (f" ({errors} failed to run)" if errors else "")
 
 
-def aggregate(runs: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
-    """One row per condition."""
+def is_replay(run: dict[str, Any]) -> bool:
+    """Whether a run replayed a recorded bag (Table V) rather than acting in a world."""
+    return run.get("config", {}).get("env") == "replay"
+
+
+def aggregate(runs: Sequence[dict[str, Any]], replay: bool = False) -> list[dict[str, Any]]:
+    """One row per condition (``replay``: rows of replayed bags, matched to Table V)."""
     groups: dict[tuple[str, str, str], list[dict[str, Any]]] = {}
     for r in runs:
         groups.setdefault(_key(r), []).append(r)
@@ -110,7 +117,7 @@ def aggregate(runs: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
         mt, avg, length = (
             _pm([r[k] for r in ran]) for k in ("max_cycle_s", "avg_cycle_s", "total_path_length_m")
         )
-        paper = paper_row(task, dist, planner)
+        paper = paper_row(task, dist, planner, replay)
         table, pr = paper if paper else ("", {})
         rows.append(
             {
@@ -168,6 +175,31 @@ def markdown(rows: Sequence[dict[str, Any]]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def replay_markdown(rows: Sequence[dict[str, Any]]) -> str:
+    """The paper's Table V layout: per task, Max Time, Avg. Time, Success; then the paper's."""
+    lines = [
+        "",
+        "## Replayed recordings (Table V)",
+        "",
+        "| task | runs | Max Time (s) | Avg. Time (s) | Success | paper Max Time "
+        "| paper Avg. Time | paper Success |",
+        "|" + "---|" * 8,
+    ]
+    for r in rows:
+        cells = [
+            r["task"],
+            str(r["runs"]),
+            _fmt((r["max_time_mean"], r["max_time_std"])),
+            _fmt((r["avg_time_mean"], r["avg_time_std"])),
+            r["success"],
+            r["paper_max_time"] or "-",
+            r["paper_avg_time"] or "-",
+            r["paper_success"] or "-",
+        ]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
 def figures(pngs: Sequence[Path], root: Path) -> str:
     """A Markdown section showing the PNG files (paths relative to ``root``)."""
     if not pngs:
@@ -186,8 +218,13 @@ def report(root: Path) -> str:
     from goc_framework.plots import write_plots
 
     runs = load_run_dirs(root)
-    rows = aggregate([metrics for _, metrics in runs])
-    text = markdown(rows) + figures(write_plots(root, runs), root)
+    live = [m for _, m in runs if not is_replay(m)]
+    replays = [m for _, m in runs if is_replay(m)]
+    rows, replay_rows = aggregate(live), aggregate(replays, replay=True)
+    text = markdown(rows) if live else ""
+    text += replay_markdown(replay_rows) if replays else ""
+    text += figures(write_plots(root, runs), root)
+    rows += replay_rows
     (root / "report.md").write_text(text)
     with (root / "report.csv").open("w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=FIELDS)

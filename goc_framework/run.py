@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -16,6 +17,7 @@ from goc_framework.metrics import write_json, write_outputs
 from goc_framework.progress import episode_bar
 from goc_framework.recording import SLOTS, ProblemRecorder
 from goc_framework.task_file import load_task
+from goc_framework.world import Observation, World
 
 log = logging.getLogger("goc.run")
 
@@ -63,7 +65,10 @@ def build(cfg: DictConfig) -> dict[str, Any]:
 
 
 def run_from_config(
-    cfg: DictConfig, out_dir: Path | None = None, progress: bool = False
+    cfg: DictConfig,
+    out_dir: Path | None = None,
+    progress: bool = False,
+    on_observation: Callable[[World, Observation], None] | None = None,
 ) -> EpisodeResult:
     """Run one episode as configured and write its outputs to ``out_dir``.
 
@@ -74,6 +79,8 @@ def run_from_config(
         cfg: The run's configuration.
         out_dir: Where to write; defaults to Hydra's run directory.
         progress: Show a progress bar of the episode's world time on stderr.
+        on_observation: Called with the world and each of its observations (see
+            :func:`~goc_framework.episode.run_episode`; ``goc record`` writes them).
 
     Returns:
         The episode's result.
@@ -99,6 +106,7 @@ def run_from_config(
                 max_time,
                 parts["disturbances"],
                 on_step=on_step,
+                on_observation=on_observation,
             )
     finally:
         world.close()

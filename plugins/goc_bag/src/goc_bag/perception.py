@@ -1,0 +1,67 @@
+"""``perception=replay``: a recorded bag through another perception source.
+
+Selecting it also selects the replay world (``env=replay``, see :mod:`goc_bag.world`); the
+source named by ``replay.perception`` (``rgbd``, ``klt``, ``ground_truth``, ...) turns the
+recorded frames into keypoints, and every estimate is handed back to the world
+(``frames["replay_sink"]``) for its verdict on the final keypoints.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+from goc_bag.world import SINK
+from goc_framework import registry
+from goc_framework.errors import ConfigError, GocError
+from goc_framework.graph import TaskGraph
+from goc_framework.perception import Perception
+from goc_framework.world import Observation
+
+
+class ReplayPerception(Perception):
+    """Runs ``source`` on the replayed observations (see the module docstring).
+
+    Args:
+        source: The registered perception source to run.
+        params: Its parameters.
+
+    Raises:
+        ConfigError: ``source`` is ``replay`` itself, unknown, or takes other parameters.
+    """
+
+    name = "replay"
+
+    def __init__(self, source: str = "rgbd", params: dict[str, Any] | None = None) -> None:
+        if source == self.name:
+            raise ConfigError("replay.perception=replay would wrap itself; name a source (rgbd)")
+        self.source = source
+        self.inner: Perception = registry.create("perception", source, **dict(params or {}))
+
+    def reset(self, task: TaskGraph) -> None:
+        """Start an episode."""
+        self.inner.reset(task)
+
+    def observe(self, obs: Observation) -> Observation:
+        """The inner source's estimates (also handed to the replay world).
+
+        Raises:
+            GocError: ``rgbd`` on frames without segmentation (the message names the camera).
+        """
+        frames = dict(obs.frames or {})
+        sink = frames.pop(SINK, None)
+        if self.source == "rgbd":
+            for name, cam in frames.get("cameras", {}).items():
+                if "segmentation" not in cam:
+                    raise GocError(
+                        f"replay.perception=rgbd needs segmentation images; camera {name!r} has "
+                        "none in the bag (replay.perception=klt does without)"
+                    )
+        seen = self.inner.observe(dataclasses.replace(obs, frames=frames))
+        if sink is not None:
+            sink(seen.keypoints)
+        return seen
+
+    def summary(self) -> dict[str, Any]:
+        """The inner source's summary, with its name."""
+        return {"source": self.source, **self.inner.summary()}

@@ -1,0 +1,379 @@
+"""Reading a ROS 2 bag (an ``.mcap`` file or a rosbag2 directory) as a sequence of steps.
+
+One step per message of the reference topic: the first camera's colour image, or
+``joint_states`` in a bag without cameras. A step holds the latest message of every other
+topic stamped at or before it (messages are read in stamp order, one at a time): the
+agents' configurations ``q`` (from ``{agent}/x, /y, /z, /theta`` joints, else from the
+tool frames on ``tf``: ``theta = atan2(R_21, R_11)``), velocities ``qd`` (the joints'
+velocities, else finite differences), grippers (joint ``{agent}/gripper`` > 0.5), the
+camera frames in the frames format of :mod:`goc_framework.vision` and the true keypoints.
+
+Required: ``joint_states`` or ``tf``; for every camera its colour, depth and
+``CameraInfo`` topics with a non-zero ``K``, and its pose (the scene metadata's exact
+extrinsic, else ``tf_static`` from ``world_frame`` to the ``CameraInfo`` frame id).
+Optional, with a logged warning when missing: segmentation, true keypoints, the scene
+metadata, the exact world time (else ``stamp * 1e-9``).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from collections.abc import Iterator, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from rosbags.rosbag2 import Reader
+
+from goc_bag import messages as msg
+from goc_bag.topics import Topics
+from goc_framework.errors import GocError, choices
+
+log = logging.getLogger(__name__)
+
+AXES = ("x", "y", "z", "theta")
+
+
+@dataclass
+class Step:
+    """One recorded observation.
+
+    Attributes:
+        stamp: Stamp [ns].
+        t: World time [s].
+        q: ``(M, 4)`` configurations.
+        qd: ``(M, 4)`` velocities.
+        closed: ``(M,)`` gripper states.
+        frames: Camera frames (empty without cameras).
+        keypoints: True keypoints [m] (empty without them).
+    """
+
+    stamp: int
+    t: float
+    q: np.ndarray
+    qd: np.ndarray
+    closed: np.ndarray
+    frames: dict[str, Any] = field(default_factory=dict)
+    keypoints: dict[str, np.ndarray] = field(default_factory=dict)
+
+
+def _open(path: Path) -> Reader:
+    """An open rosbags reader, or a GocError naming what is wrong with the file."""
+    if not path.exists():
+        raise GocError(f"replay.path={path}: no such file or directory")
+    if path.is_file() and path.suffix != ".mcap":
+        raise GocError(f"replay.path={path}: not an .mcap file or a rosbag2 directory")
+    try:
+        reader = Reader(path)
+        reader.open()
+    except Exception as exc:  # rosbags raises several types for corrupt files
+        raise GocError(f"replay.path={path}: not a readable ROS 2 bag ({exc})") from None
+    return reader
+
+
+class Bag:
+    """A recorded bag opened for replay (see the module docstring).
+
+    Args:
+        path: ``.mcap`` file or rosbag2 directory.
+        topics: Topic names.
+        agents: Agent names, in the planner's order.
+        objects: Object name -> ``{id, half}`` where the scene metadata has none.
+
+    Raises:
+        GocError: Missing or unreadable file, a required topic missing (the message lists
+            the bag's topics), a camera without intrinsics or pose.
+    """
+
+    def __init__(
+        self,
+        path: Path,
+        topics: Topics,
+        agents: Sequence[str],
+        objects: Mapping[str, Any] | None = None,
+    ) -> None:
+        self.path, self.topics = Path(path), topics
+        self.reader = _open(self.path)
+        self.conns = {c.topic: c for c in self.reader.connections}
+        self.meta = self._meta()
+        self.agents = list(agents)
+        self.objects = _objects({**dict(objects or {}), **self.meta.get("objects", {})})
+        if self.topics.joint_states not in self.conns:
+            self.require(self.topics.tf, f"{topics.joint_states} or tf (agent tool frames)")
+        self.cameras = self._cameras()
+        self.intrinsics = {c: self._intrinsic(c) for c in self.cameras}
+        self.extrinsics = self._extrinsics()
+        self._warn_optional()
+
+    def listing(self) -> str:
+        """The bag's topics with their types, for error messages."""
+        return ", ".join(f"{t} [{c.msgtype}]" for t, c in sorted(self.conns.items())) or "none"
+
+    def require(self, topic: str, what: str) -> None:
+        """Raise a GocError naming ``topic`` (and listing the bag's) when it is missing."""
+        if topic not in self.conns:
+            raise GocError(
+                f"{self.path}: {what} topic {topic} missing; the bag has: {self.listing()}"
+            )
+
+    def first(self, topic: str) -> Any:
+        """The first message on ``topic``, deserialised (``None`` when the topic is empty)."""
+        conn = self.conns[topic]
+        for _, _, raw in self._messages([conn]):
+            return msg.deserialize(raw, conn.msgtype)
+        return None
+
+    def _messages(self, conns: list[Any]) -> Iterator[tuple[Any, int, bytes]]:
+        try:
+            yield from self.reader.messages(connections=conns)
+        except GocError:
+            raise
+        except Exception as exc:
+            raise GocError(f"{self.path}: corrupt or truncated bag ({exc})") from None
+
+    def _meta(self) -> dict[str, Any]:
+        if self.topics.scene not in self.conns:
+            return {}
+        first = self.first(self.topics.scene)
+        try:
+            meta = json.loads(first.data) if first is not None else {}
+        except json.JSONDecodeError as exc:
+            raise GocError(
+                f"{self.path}: scene metadata on {self.topics.scene} is not JSON ({exc})"
+            ) from None
+        return meta if isinstance(meta, dict) else {}
+
+    def _cameras(self) -> list[str]:
+        listed = sorted(self.meta.get("cameras", {}))
+        found = self.topics.cameras_in(list(self.conns))
+        for name in listed or found:
+            self.require(self.topics.camera("color", name), f"camera {name!r} colour image")
+            self.require(self.topics.camera("depth", name), f"camera {name!r} depth image")
+            info = self.topics.camera("camera_info", name)
+            if info not in self.conns:
+                raise GocError(
+                    f"{self.path}: camera {name!r} has no intrinsics: CameraInfo topic {info} "
+                    f"missing; the bag has: {self.listing()}"
+                )
+        return listed or found
+
+    def _intrinsic(self, camera: str) -> tuple[np.ndarray, str]:
+        info = self.first(self.topics.camera("camera_info", camera))
+        k = np.zeros((3, 3)) if info is None else np.asarray(info.k, float).reshape(3, 3)
+        if not np.any(k) or k[0, 0] == 0.0 or k[1, 1] == 0.0:
+            raise GocError(
+                f"{self.path}: camera {camera!r} has no intrinsics: K on "
+                f"{self.topics.camera('camera_info', camera)} is {k.reshape(-1).tolist()}"
+            )
+        return k, "" if info is None else str(info.header.frame_id)
+
+    def _extrinsics(self) -> dict[str, np.ndarray]:
+        out, static = {}, None
+        for name in self.cameras:
+            exact = self.meta.get("cameras", {}).get(name, {}).get("extrinsic")
+            if exact is not None:
+                out[name] = np.asarray(exact, float)
+                continue
+            static = self._static_tree() if static is None else static
+            out[name] = _world_to_camera(
+                static, self.topics.world_frame, self.intrinsics[name][1], name
+            )
+        return out
+
+    def _static_tree(self) -> dict[str, tuple[str, np.ndarray]]:
+        """Child frame -> (parent frame, pose of the child in the parent) of ``tf_static``."""
+        tree: dict[str, tuple[str, np.ndarray]] = {}
+        if self.topics.tf_static not in self.conns:
+            return tree
+        conn = self.conns[self.topics.tf_static]
+        for _, _, raw in self._messages([conn]):
+            for tf in msg.deserialize(raw, conn.msgtype).transforms:
+                tree[str(tf.child_frame_id)] = (str(tf.header.frame_id), msg.pose(tf))
+        return tree
+
+    def _warn_optional(self) -> None:
+        for name in self.cameras:
+            topic = self.topics.camera("segmentation", name)
+            if topic not in self.conns:
+                log.warning("%s: camera %r has no segmentation (%s)", self.path, name, topic)
+        if self.topics.keypoints not in self.conns:
+            log.warning(
+                "%s: no true keypoints (%s): no perception error", self.path, self.topics.keypoints
+            )
+        if not self.meta:
+            log.warning("%s: no scene metadata (%s)", self.path, self.topics.scene)
+        if not self.objects:
+            log.warning("%s: objects' segmentation ids unknown (give replay.objects)", self.path)
+        if self.topics.joint_states not in self.conns:
+            log.warning(
+                "%s: no %s: configurations from tool frames", self.path, self.topics.joint_states
+            )
+
+    def steps(self) -> Iterator[Step]:
+        """The recorded observations, in stamp order (see the module docstring)."""
+        ref = (
+            self.topics.camera("color", self.cameras[0])
+            if self.cameras
+            else self.topics.joint_states
+        )
+        if ref not in self.conns:
+            ref = self.topics.tf
+        state = _State(self)
+        pending: int | None = None
+        for conn, stamp, raw in self._messages(list(self.conns.values())):
+            if pending is not None and stamp > pending:
+                yield state.step(pending)
+                pending = None
+            state.apply(conn.topic, stamp, msg.deserialize(raw, conn.msgtype))
+            if conn.topic == ref:
+                pending = stamp
+        if pending is not None:
+            yield state.step(pending)
+
+    def decisions(self) -> list[dict[str, Any]]:
+        """The recorded run's decisions (rows of :func:`goc_bag.decisions.decisions`)."""
+        if self.topics.decisions not in self.conns:
+            return []
+        conn = self.conns[self.topics.decisions]
+        return [
+            json.loads(msg.deserialize(raw, conn.msgtype).data)
+            for _, _, raw in self._messages([conn])
+        ]
+
+    def close(self) -> None:
+        """Close the file."""
+        self.reader.close()
+
+
+def _world_to_camera(
+    tree: dict[str, tuple[str, np.ndarray]], world: str, frame: str, camera: str
+) -> np.ndarray:
+    """The extrinsic ``[R | t]`` (world -> camera) from the chain of static transforms."""
+    pose, node = np.hstack([np.eye(3), np.zeros((3, 1))]), frame
+    for _ in range(len(tree) + 1):
+        if node == world:
+            r, t = pose[:, :3], pose[:, 3]
+            return np.hstack([r.T, (-r.T @ t)[:, None]])
+        if node not in tree:
+            break
+        parent, rel = tree[node]
+        pose = np.hstack([rel[:, :3] @ pose[:, :3], (rel[:, :3] @ pose[:, 3] + rel[:, 3])[:, None]])
+        node = parent
+    raise GocError(
+        f"camera {camera!r} has no pose: no chain of tf_static transforms from {world!r} to "
+        f"its frame {frame!r}; frames there: {choices(tree) if tree else 'none'}"
+    )
+
+
+def _objects(data: Mapping[str, Any]) -> dict[str, dict[str, Any]]:
+    """The frames' ``objects`` entry: name -> ``{id: int, half: (3,) array or None}``."""
+    return {
+        str(n): {
+            "id": int(o["id"]),
+            "half": None if o.get("half") is None else np.asarray(o["half"], float),
+        }
+        for n, o in data.items()
+    }
+
+
+class _State:
+    """The latest message of every topic, turned into a :class:`Step` on demand."""
+
+    def __init__(self, bag: Bag) -> None:
+        self.bag, self.topics = bag, bag.topics
+        self.joints: dict[str, tuple[float, float]] = {}
+        self.tools: dict[str, np.ndarray] = {}
+        self.images: dict[str, Any] = {}
+        self.keypoints: dict[str, np.ndarray] = {}
+        self.time: tuple[int, float] | None = None
+        self.prev: tuple[float, np.ndarray] | None = None
+        self.kinds = self._kinds()
+
+    def _kinds(self) -> dict[str, tuple[str, str]]:
+        """Topic -> (kind, camera) for every topic a step reads."""
+        kinds = {self.topics.joint_states: ("joints", ""), self.topics.tf: ("tf", "")}
+        kinds |= {self.topics.keypoints: ("keypoints", ""), self.topics.world_time: ("time", "")}
+        for name in self.bag.cameras:
+            for key in ("color", "depth", "segmentation"):
+                kinds[self.topics.camera(key, name)] = (key, name)
+        return kinds
+
+    def apply(self, topic: str, stamp: int, m: Any) -> None:
+        """Take one message."""
+        kind, camera = self.kinds.get(topic, ("", ""))
+        if kind == "joints":
+            vel = list(m.velocity) if len(m.velocity) == len(m.name) else [np.nan] * len(m.name)
+            self.joints.update(zip(m.name, zip(m.position, vel, strict=True), strict=True))
+        elif kind == "tf":
+            self.tools.update({str(tf.child_frame_id): msg.pose(tf) for tf in m.transforms})
+        elif kind == "keypoints":
+            self.keypoints = {
+                str(tf.child_frame_id): np.array(
+                    [
+                        tf.transform.translation.x,
+                        tf.transform.translation.y,
+                        tf.transform.translation.z,
+                    ]
+                )
+                for tf in m.transforms
+            }
+        elif kind == "time":
+            self.time = (stamp, float(m.data))
+        elif kind:
+            self.images[f"{camera}/{kind}"] = m
+
+    def step(self, stamp: int) -> Step:
+        """The observation at ``stamp`` [ns]."""
+        t = self.time[1] if self.time is not None and self.time[0] == stamp else stamp * 1e-9
+        q, qd, closed = self._configurations(t)
+        frames = self._frames() if self.bag.cameras else {}
+        return Step(stamp, t, q, qd, closed, frames, dict(self.keypoints))
+
+    def _configurations(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        agents = self.bag.agents
+        names = [f"{a}/{axis}" for a in agents for axis in AXES]
+        if all(n in self.joints for n in names):
+            pv = np.array([self.joints[n] for n in names], float)
+            q, qd = pv[:, 0].reshape(-1, 4), pv[:, 1].reshape(-1, 4)
+        else:
+            q = np.array([self._tool(a) for a in agents])
+            qd = np.full_like(q, np.nan)
+        if np.isnan(qd).any():
+            dq = (
+                (q - self.prev[1]) / (t - self.prev[0]) if self.prev and t > self.prev[0] else 0 * q
+            )
+            qd = np.where(np.isnan(qd), dq, qd)
+        self.prev = (t, q)
+        closed = np.array([self.joints.get(f"{a}/gripper", (0.0, 0.0))[0] > 0.5 for a in agents])
+        return q, qd, closed
+
+    def _tool(self, agent: str) -> np.ndarray:
+        frame = self.topics.tool(agent)
+        if frame not in self.tools:
+            raise GocError(
+                f"{self.bag.path}: agent {agent!r} has neither joints {agent}/x.. on "
+                f"{self.topics.joint_states} nor a tool frame {frame!r} on {self.topics.tf}; "
+                f"joints: {choices(self.joints) if self.joints else 'none'}"
+            )
+        pose = self.tools[frame]
+        return np.array([*pose[:, 3], np.arctan2(pose[2, 1], pose[1, 1])])
+
+    def _frames(self) -> dict[str, Any]:
+        cams = {}
+        for name in self.bag.cameras:
+            color, depth = self.images.get(f"{name}/color"), self.images.get(f"{name}/depth")
+            if color is None or depth is None:
+                continue
+            cam = {
+                "rgb": msg.rgb(color),
+                "depth": msg.depth(depth),
+                "intrinsic": self.bag.intrinsics[name][0],
+                "extrinsic": self.bag.extrinsics[name],
+            }
+            seg = self.images.get(f"{name}/segmentation")
+            if seg is not None:
+                cam["segmentation"] = msg.image_array(seg).astype(int)
+            cams[name] = cam
+        return {"cameras": cams, "objects": self.bag.objects}

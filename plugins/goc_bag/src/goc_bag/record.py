@@ -1,0 +1,87 @@
+"""``goc record [overrides]``: run an episode like ``goc run`` and write it as a ROS 2 bag.
+
+The configuration is ``goc run``'s plus the ``record`` node (``conf/goc_record.yaml``):
+``record.path`` (default ``<run dir>/run.mcap``), ``record.depth_encoding``,
+``record.compression`` and ``record.topics``. The run directory gets the usual outputs and
+``record.json``: the bag's path and size, frames, bytes per frame and the time spent writing
+per step [s].
+"""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+from typing import Any
+
+from omegaconf import DictConfig, OmegaConf
+
+from goc_bag.topics import Topics
+from goc_bag.writer import BagRecorder
+from goc_framework.metrics import write_json
+from goc_framework.run import run_from_config, wanted
+from goc_framework.task_file import load_task
+
+log = logging.getLogger("goc.record")
+
+DEFAULT_NAME = "run.mcap"
+
+
+def recorder(cfg: DictConfig, out_dir: Path) -> BagRecorder:
+    """The bag writer the ``record`` node of ``cfg`` configures."""
+    rec = cfg.record
+    path = Path(str(rec.path)) if rec.get("path") else out_dir / DEFAULT_NAME
+    task = load_task(str(cfg.task))
+    meta: dict[str, Any] = {
+        "task": task.name,
+        "seed": int(cfg.seed),
+        "env": str(cfg.env.name),
+        "perception": str(cfg.perception.name),
+        "planner": str(cfg.planner.name),
+    }
+    topics = OmegaConf.to_container(rec.topics, resolve=True) if rec.get("topics") else {}
+    assert isinstance(topics, dict)
+    return BagRecorder(
+        path,
+        [a.name for a in task.agents],
+        meta,
+        Topics.from_config(topics),  # type: ignore[arg-type]
+        depth_encoding=str(rec.get("depth_encoding", "auto")),
+        compression=str(rec.get("compression", "zstd")),
+    )
+
+
+def record(cfg: DictConfig, out_dir: Path, progress: bool = False) -> dict[str, Any]:
+    """Run the configured episode, write its bag and ``out_dir/record.json``.
+
+    Returns:
+        The bag's statistics (see :meth:`~goc_bag.writer.BagRecorder.close`).
+    """
+    bag = recorder(cfg, out_dir)
+    try:
+        result = run_from_config(cfg, out_dir, progress=progress, on_observation=bag.observe)
+    except BaseException:
+        bag.abort()
+        raise
+    stats = bag.close(result.records)
+    write_json(out_dir / "record.json", stats)
+    log.info(
+        "bag %s: %.2f MB, %d steps, %d frames, %.1f kB/frame, writing %.1f ms/step",
+        stats["path"],
+        stats["bytes"] / 1e6,
+        stats["steps"],
+        stats["frames"],
+        (stats["bytes_per_frame"] or 0.0) / 1e3,
+        1e3 * stats["write_s_per_step"],
+    )
+    return stats
+
+
+def record_job(cfg: DictConfig) -> str:
+    """The Hydra task function of ``goc record`` (one run)."""
+    from hydra.core.hydra_config import HydraConfig
+    from hydra.types import RunMode
+
+    hydra_cfg = HydraConfig.get()
+    multirun = hydra_cfg.mode == RunMode.MULTIRUN
+    record(cfg, Path(hydra_cfg.runtime.output_dir), wanted(cfg.get("progress"), multirun))
+    return "ok"

@@ -1,0 +1,237 @@
+"""The replay world (``env=replay``, selected by ``perception=replay``): a bag played back.
+
+Task Description:
+    Every :meth:`~ReplayWorld.step` returns the next recorded observation (see
+    :mod:`goc_bag.reader`): ``t``, ``q``, ``qd``, grippers and camera frames as recorded. The
+    planner's commands are not applied (open loop: the recording already holds what the
+    arms did). The observation's ``keypoints`` are the recorded true keypoints when the bag
+    has them, else the task's fixed keypoints; the perception source turns the frames into
+    estimates. With ``realtime`` each step waits until ``t_k - t_0`` [s] of wall-clock time
+    have passed since the first observation; a step that finds that moment already past
+    counts as late.
+
+Randomizations:
+    None: the seed is ignored (the bag was recorded with its own).
+
+Success Conditions:
+    The episode succeeds when the planner completes the graph on the recorded observations
+    (every node's constraints held on the perceived keypoints when it progressed) and every
+    goal constraint ``c`` holds on the final keypoints: ``max phi_c(z) <= goal_tol`` with
+    ``z`` the recorded true keypoints of the last observation, or, for a bag without them
+    (a real robot's), the latest estimate of each keypoint the perception source delivered
+    (handed back by ``perception=replay`` through ``frames["replay_sink"]``; an object
+    hidden at the end keeps an older estimate). ``info`` has both verdicts where both exist
+    (``goal_on_truth``, ``goal_on_estimates``) and ``judged_on``.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from goc_bag.reader import Bag, Step
+from goc_bag.topics import Topics
+from goc_framework.errors import ConfigError, GocError
+from goc_framework.world import Command, Evaluation, Observation, World
+
+if TYPE_CHECKING:
+    from collections.abc import Iterator, Mapping
+
+    from goc_framework.graph import TaskGraph
+
+log = logging.getLogger(__name__)
+
+SINK = "replay_sink"
+"""Key of :meth:`ReplayWorld.note_estimates` in every observation's ``frames``: where
+``perception=replay`` hands back the estimates the verdict is judged on."""
+
+
+class ReplayWorld(World):
+    """A recorded bag as a world (see the module docstring).
+
+    Args:
+        path: The ``.mcap`` file (or rosbag2 directory).
+        realtime: Pace steps at the recorded rate (else as fast as possible).
+        topics: Topic names (:class:`~goc_bag.topics.Topics` fields).
+        goal_tol: Tolerance of the goal check on the final keypoints.
+        task: The task the bag was recorded for (``None``: from its scene metadata; a bag
+            without metadata needs it).
+        objects: Object name -> ``{id, half}`` (segmentation id, half extents [m]) for a bag
+            whose scene metadata does not give them.
+
+    Raises:
+        ConfigError: No path.
+    """
+
+    name = "replay"
+
+    def __init__(
+        self,
+        path: str | None = None,
+        realtime: bool = False,
+        topics: dict[str, Any] | None = None,
+        goal_tol: float = 1e-9,
+        task: str | None = None,
+        objects: dict[str, Any] | None = None,
+    ) -> None:
+        if not path:
+            raise ConfigError("env=replay needs replay.path=FILE.mcap (a recorded bag)")
+        self.path = Path(path)
+        self.realtime = bool(realtime)
+        self.topics = Topics.from_config(topics)
+        self.goal_tol = float(goal_tol)
+        self.task = task
+        self.objects = dict(objects or {})
+        self.bag: Bag | None = None
+        self._steps: Iterator[Step] | None = None
+        self._next: Step | None = None
+        self._last: Step | None = None
+        self._task: TaskGraph | None = None
+        self.estimates: dict[str, np.ndarray] = {}
+        self.count, self.late, self.wall0, self.t0 = 0, 0, 0.0, 0.0
+
+    def reset(self, task: TaskGraph, seed: int) -> Observation:
+        """Open the bag and return its first observation.
+
+        Raises:
+            GocError: The bag is unusable (see :class:`~goc_bag.reader.Bag`), was recorded
+                for another task or other agents, or holds no observation.
+        """
+        self.close()
+        names = [a.name for a in task.agents]
+        self.bag = bag = Bag(self.path, self.topics, names, self.objects)
+        recorded = (bag.meta.get("task") or self.task, bag.meta.get("agents", names))
+        if recorded[0] is None:
+            raise GocError(
+                f"{self.path} names no task (no scene metadata on {self.topics.scene}); "
+                "give replay.task=NAME"
+            )
+        if recorded != (task.name, names):
+            raise GocError(
+                f"{self.path} was recorded for task {recorded[0]!r} with agents {recorded[1]}, "
+                f"not {task.name!r} with {names}; run with task={recorded[0]}"
+            )
+        self._task, self.estimates, self.count, self.late = task, {}, 0, 0
+        self._steps = bag.steps()
+        first = next(self._steps, None)
+        if first is None:
+            raise GocError(
+                f"{self.path}: no recorded observation (topic {bag.topics.joint_states})"
+            )
+        self._next = next(self._steps, None)
+        self.wall0, self.t0 = time.perf_counter(), first.t
+        return self._observe(first)
+
+    def step(self, command: Command) -> Observation:
+        """The next recorded observation (``command`` is not applied).
+
+        Raises:
+            GocError: Called after the recording ended.
+        """
+        if self._next is None:
+            raise GocError(f"{self.path}: the recording ended after {self.count} observations")
+        step, self._next = self._next, next(self._steps, None) if self._steps else None
+        if self.realtime:
+            wait = self.wall0 + (step.t - self.t0) - time.perf_counter()
+            if wait > 0:
+                time.sleep(wait)
+            else:
+                self.late += 1
+        return self._observe(step)
+
+    def _observe(self, step: Step) -> Observation:
+        self._last = step
+        self.count += 1
+        task = self._task
+        assert task is not None
+        kps = dict(step.keypoints) or {
+            k: np.asarray(s.position, float)
+            for k, s in task.keypoints.items()
+            if s.position is not None
+        }
+        return Observation(
+            t=step.t,
+            q=step.q.copy(),
+            qd=step.qd.copy(),
+            gripper_closed=step.closed.copy(),
+            keypoints=kps,
+            keypoint_age=dict.fromkeys(kps, 0.0),
+            frames={**step.frames, SINK: self.note_estimates},
+        )
+
+    @property
+    def margins(self) -> dict[str, float]:
+        """The recorded world's margins (the planner adopts them as it did live)."""
+        recorded = self.bag.meta.get("margins", {}) if self.bag is not None else {}
+        return {str(k): float(v) for k, v in recorded.items()}
+
+    @property
+    def episode_over(self) -> bool:
+        """Whether the recording has no further observation."""
+        return self._steps is not None and self._next is None
+
+    def note_estimates(self, keypoints: Mapping[str, np.ndarray]) -> None:
+        """Keep the perception source's latest estimate of each keypoint (for the verdict)."""
+        self.estimates.update({k: np.asarray(p, float) for k, p in keypoints.items()})
+
+    def evaluate(self) -> Evaluation:
+        """The goal on the final keypoints (see the module docstring)."""
+        task = self._task
+        if task is None or self._last is None:
+            raise GocError("env=replay: reset(task, seed) first")
+        info: dict[str, Any] = {"observations": self.count, "realtime": self.realtime}
+        info |= {"late_steps": self.late, "bag": str(self.path)}
+        truth, verdicts = self._last.keypoints, {}
+        for label, kps in (("estimates", self.estimates), ("truth", truth)):
+            if kps:
+                verdicts[label] = _goal(task, kps, self.goal_tol)
+                info |= {
+                    f"goal_on_{label}": verdicts[label][0],
+                    f"violations_on_{label}": verdicts[label][2],
+                }
+        if not verdicts:
+            return Evaluation(False, "no keypoints to judge the goal on", info)
+        info["judged_on"] = "truth" if "truth" in verdicts else "estimates"
+        ok, why, _ = verdicts[info["judged_on"]]
+        return Evaluation(ok, why, info)
+
+    def disturb(self, kind: str, **params: Any) -> dict[str, Any]:
+        """Disturbances cannot be applied to a recording.
+
+        Raises:
+            ConfigError: Always.
+        """
+        raise ConfigError(
+            f"env=replay cannot apply disturbance {kind!r}: a recording holds what happened; "
+            "use disturbance=none"
+        )
+
+    def close(self) -> None:
+        """Close the bag."""
+        if self.bag is not None:
+            self.bag.close()
+        self.bag, self._steps = None, None
+
+
+def _goal(
+    task: TaskGraph, keypoints: Mapping[str, np.ndarray], tol: float
+) -> tuple[bool, str, dict[str, float]]:
+    """Whether every goal constraint holds on ``keypoints``; the first failure; violations."""
+    viol: dict[str, float] = {}
+    why = ""
+    for c in task.goal:
+        missing = [op.ref for op in c.operands if op.kind != "keypoint" or op.ref not in keypoints]
+        if missing:
+            why = why or f"goal {c!r}: no estimate of {missing}"
+            viol[repr(c)] = float("inf")
+            continue
+        phi = c.value(np.concatenate([np.asarray(keypoints[op.ref], float) for op in c.operands]))
+        worst = max(0.0, float(phi.max()) if phi.size else 0.0)
+        viol[repr(c)] = max(viol.get(repr(c), 0.0), worst)
+        if worst > tol and not why:
+            why = f"goal {c!r} violated by {worst:.4g}"
+    return not why, why, viol

@@ -1,0 +1,71 @@
+"""`goc record`, `goc run perception=replay`, the Table V sweep and its report, end to end."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+from test_cli import goc
+
+from goc_framework.cli import CONF_DIR
+
+
+def test_record_config_topics_match_the_defaults() -> None:
+    import yaml
+    from goc_bag.topics import Topics
+
+    pkg = Path(__import__("goc_bag.conf", fromlist=["x"]).__file__).parent
+    record = yaml.safe_load((pkg / "goc_record.yaml").read_text())["record"]["topics"]
+    replay = yaml.safe_load((pkg / "env" / "replay.yaml").read_text())["replay"]["topics"]
+    assert record == replay == Topics().__dict__
+    assert (CONF_DIR / "experiment" / "table5.yaml").exists()
+
+
+@pytest.mark.slow
+def test_record_then_replay_then_report(tmp_path: Path) -> None:
+    bag = tmp_path / "kin.mcap"
+    res = goc(
+        "record",
+        "env=kinematic",
+        "task=pick_and_pour",
+        "seed=1",
+        f"record.path={bag}",
+        f"hydra.run.dir={tmp_path / 'live'}",
+        cwd=tmp_path,
+    )
+    assert res.returncode == 0, res.stderr
+    stats = json.loads((tmp_path / "live" / "record.json").read_text())
+    assert stats["path"] == str(bag) and stats["bytes"] == bag.stat().st_size
+    again = goc("record", "env=kinematic", f"record.path={bag}", cwd=tmp_path)
+    assert again.returncode == 2 and f"record.path={bag} exists" in again.stderr
+    sweep = tmp_path / "table5"
+    res = goc(
+        "run",
+        "-m",
+        "+experiment=table5",
+        f"replay.path={bag}",
+        f"hydra.sweep.dir={sweep}",
+        cwd=tmp_path,
+    )
+    assert res.returncode == 0, res.stderr
+    (metrics,) = [json.loads(p.read_text()) for p in sweep.rglob("metrics.json")]
+    live = json.loads((tmp_path / "live" / "metrics.json").read_text())
+    assert metrics["task"] == "pick_and_pour" and metrics["seed"] == 1  # from the bag
+    assert (
+        metrics["config"]["env"] == "replay" and metrics["perception"]["source"] == "ground_truth"
+    )
+    assert metrics["success"] == live["success"] and metrics["cycles"] == live["cycles"]
+    res = goc("report", str(sweep), cwd=tmp_path)
+    assert res.returncode == 0, res.stderr
+    assert "## Replayed recordings (Table V)" in res.stdout
+    row = next(line for line in res.stdout.splitlines() if line.startswith("| pick_and_pour"))
+    assert "0.373 +- 0.071" in row and "5/5" in row and "1/1" in row
+
+
+def test_replay_errors_are_one_line(tmp_path: Path) -> None:
+    res = goc("run", "perception=replay", cwd=tmp_path)
+    assert res.returncode == 2 and "needs replay.path=FILE.mcap" in res.stderr
+    res = goc("run", "perception=replay", "replay.path=missing.mcap", cwd=tmp_path)
+    assert res.returncode == 2 and "replay.path=missing.mcap: no such file" in res.stderr
+    assert "Traceback" not in res.stderr

@@ -1,0 +1,175 @@
+"""Recording episodes as ROS 2 bags and replaying them: lossless frames, same decisions."""
+
+from __future__ import annotations
+
+import logging
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from bag_camera import CameraWorld
+from goc_bag.decisions import decisions, same_decisions
+from goc_bag.perception import ReplayPerception
+from goc_bag.reader import Bag
+from goc_bag.topics import Topics
+from goc_bag.world import ReplayWorld
+from goc_bag.writer import BagRecorder
+
+from goc_framework import registry
+from goc_framework.episode import run_episode
+from goc_framework.errors import GocError
+from goc_framework.task_file import load_task
+from goc_framework.vision import RgbdPerception
+
+TASK = load_task("block_stacking")
+AGENTS = [a.name for a in TASK.agents]
+
+
+def planner():
+    return registry.create(
+        "planner",
+        "goc_mpc",
+        waypoint_solver=registry.create("waypoint", "sqp"),
+        timing_solver=registry.create("timing", "varpro"),
+        horizon_solver=registry.create("horizon", "piqp"),
+    )
+
+
+def record(path: Path, world, perception, max_time: float = 30.0, **kwargs):
+    """Run an episode into a bag; returns the result and every observation the world gave."""
+    seen = []
+    rec = BagRecorder(path, AGENTS, {"task": TASK.name, "seed": 0}, **kwargs)
+
+    def hook(w, obs):
+        seen.append(obs)
+        rec.observe(w, obs)
+
+    result = run_episode(world, perception, planner(), TASK, 0, max_time, on_observation=hook)
+    stats = rec.close(result.records)
+    return result, seen, stats
+
+
+def replay(path: Path, source: str = "rgbd", **kwargs):
+    return run_episode(
+        ReplayWorld(str(path), **kwargs), ReplayPerception(source), planner(), TASK, 0, 60.0
+    )
+
+
+def camera_world(mm: bool = True) -> CameraWorld:
+    return CameraWorld(registry.create("env", "kinematic"), quantise_mm=mm)
+
+
+@pytest.fixture(scope="module")
+def rgbd_bag(tmp_path_factory):
+    path = tmp_path_factory.mktemp("bag") / "rgbd.mcap"
+    result, seen, stats = record(path, camera_world(), RgbdPerception())
+    return path, result, seen, stats
+
+
+@pytest.mark.slow
+def test_rgbd_replay_makes_the_recorded_decisions(rgbd_bag) -> None:
+    path, live, _, stats = rgbd_bag
+    assert live.metrics["success"]
+    assert stats["bytes"] < 200_000 and stats["frames"] == live.metrics["cycles"] + 1
+    rep = replay(path)
+    assert same_decisions(decisions(live.records), decisions(rep.records)) == ""
+    assert [r.assign for r in rep.records] == [r.assign for r in live.records]
+    assert rep.metrics["success"], rep.metrics["reason"]
+    assert rep.metrics["world"]["judged_on"] == "truth"
+    assert rep.metrics["world"]["goal_on_estimates"]
+    # lossless frames: the perception error is the live run's to the last bit
+    assert (
+        rep.metrics["perception"]["keypoint_error_per_cycle_m"]
+        == (live.metrics["perception"]["keypoint_error_per_cycle_m"])
+    )
+    assert rep.metrics["total_path_length_m"] == live.metrics["total_path_length_m"]
+
+
+@pytest.mark.slow
+def test_every_recorded_field_reads_back_bit_for_bit(rgbd_bag) -> None:
+    path, _, seen, _ = rgbd_bag
+    bag = Bag(path, Topics(), AGENTS)
+    steps = list(bag.steps())
+    bag.close()
+    assert len(steps) == len(seen)
+    for step, obs in zip(steps[::7], seen[::7], strict=True):
+        assert step.t == obs.t
+        for got, want in ((step.q, obs.q), (step.qd, obs.qd), (step.closed, obs.gripper_closed)):
+            assert np.array_equal(got, want)
+        assert step.keypoints.keys() == obs.keypoints.keys()
+        assert all(np.array_equal(step.keypoints[k], obs.keypoints[k]) for k in obs.keypoints)
+        got, want = step.frames["cameras"]["top"], obs.frames["cameras"]["top"]
+        for key in ("rgb", "depth", "segmentation", "intrinsic", "extrinsic"):
+            assert np.array_equal(got[key], want[key]), key
+        assert got["depth"].dtype == want["depth"].dtype == np.float64
+        assert step.frames["objects"].keys() == obs.frames["objects"].keys()
+
+
+@pytest.mark.slow
+def test_float_depth_round_off_leaves_the_decisions_unchanged(tmp_path: Path) -> None:
+    path = tmp_path / "f32.mcap"
+    live, _, _ = record(path, camera_world(mm=False), RgbdPerception())
+    rep = replay(path)
+    assert same_decisions(decisions(live.records), decisions(rep.records)) == ""
+    a = np.array(live.metrics["perception"]["keypoint_error_per_cycle_m"], float)
+    b = np.array(rep.metrics["perception"]["keypoint_error_per_cycle_m"], float)
+    assert 0 < np.abs(a - b).max() < 1e-7  # float32 depth: differs, by far less than 1 um
+
+
+def test_ground_truth_replay_of_the_kinematic_world(tmp_path: Path) -> None:
+    path = tmp_path / "kin.mcap"
+    live, _, stats = record(
+        path, registry.create("env", "kinematic"), registry.create("perception", "ground_truth")
+    )
+    assert stats["frames"] == 0 and stats["bytes"] < 100_000
+    rep = replay(path, "ground_truth")
+    assert same_decisions(decisions(live.records), decisions(rep.records)) == ""
+    assert rep.metrics["success"] and rep.metrics["makespan_s"] == live.metrics["makespan_s"]
+
+
+def test_realtime_replay_waits_for_the_recorded_times(tmp_path: Path) -> None:
+    path = tmp_path / "short.mcap"
+    _, seen, _ = record(
+        path,
+        registry.create("env", "kinematic"),
+        registry.create("perception", "ground_truth"),
+        max_time=0.4,
+    )
+    duration = seen[-1].t - seen[0].t
+    t0 = time.perf_counter()
+    rep = replay(path, "ground_truth", realtime=True)
+    assert time.perf_counter() - t0 >= duration
+    assert rep.metrics["world"]["realtime"] and rep.metrics["world"]["observations"] == len(seen)
+    assert not rep.metrics["success"]
+    assert rep.metrics["reason"].startswith("the world's step limit reached")  # the bag ended
+    fast = time.perf_counter()
+    replay(path, "ground_truth")
+    assert time.perf_counter() - fast < duration
+
+
+def test_missing_optional_topics_are_warnings(tmp_path: Path, caplog) -> None:
+    path = tmp_path / "bare.mcap"
+    world = camera_world()
+
+    class NoSegmentation(CameraWorld):
+        def _frames(self, obs):
+            obs = super()._frames(obs)
+            del obs.frames["cameras"]["top"]["segmentation"]
+            obs.keypoints = {}
+            return obs
+
+    bare = NoSegmentation(world.world)
+    rec = BagRecorder(path, AGENTS, {"task": TASK.name})
+    obs = bare.reset(TASK, 0)
+    rec.observe(bare, obs)
+    rec.close()
+    with caplog.at_level(logging.WARNING):
+        bag = Bag(path, Topics(), AGENTS)
+    text = caplog.text
+    assert "no segmentation" in text and "no true keypoints" in text
+    (step,) = list(bag.steps())
+    assert "segmentation" not in step.frames["cameras"]["top"] and step.keypoints == {}
+    bag.close()
+    with pytest.raises(GocError, match="needs segmentation"):
+        replay(path, "rgbd")

@@ -1,0 +1,20 @@
+#!/usr/bin/env bash
+# Regenerates the sample ROS 2 bags under tests/data/ (replayed in CI by tests/test_bag_sample.py
+# and by `goc run -m +experiment=table5`): one short recorded episode per task in the kinematic
+# world with its RGB-D camera, each a few hundred kB.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+GOC=${GOC:-.venv/bin/goc}
+OUT=tests/data
+mkdir -p "$OUT"
+
+record() {  # NAME OVERRIDES...
+  local name=$1; shift
+  rm -f "$OUT/$name.mcap"
+  "$GOC" record "$@" record.path="$OUT/$name.mcap" hydra.run.dir="outputs/sample_bags/$name" progress=false
+}
+
+record block_stacking env=kinematic env.cameras=true perception=rgbd task=block_stacking seed=0
+# rgbd does not yet see the cup well enough here (its goal fails); the frames are still recorded
+record pick_and_pour env=kinematic env.cameras=true perception=ground_truth task=pick_and_pour seed=0
+ls -l "$OUT"/*.mcap
