@@ -6,9 +6,15 @@ A pixel ``(u, v)`` with depth ``d`` [m] back-projects (OpenCV pinhole, pixel cen
 
 The plain mean of an object's visible points lies on its near faces, about 15 mm from the
 centre of a 4 cm cube seen from above at an angle. For a box of known half extents ``h``
-this source uses its top face instead: the points within ``top_band`` of the highest one
-give ``x, y`` (their mean) and ``z = z_top - h_z``. Without a known size it falls back to
-the mean.
+this source uses its top face instead: the points within ``top_band`` of the highest one,
+``z = z_top - h_z``, and ``x, y`` from the face's edges. In the box frame (yaw ``psi`` of
+the smallest rectangle around the face's points) every visible face point ``u`` satisfies
+``|u - c| <= h``, so the centre lies in ``[max u - h, min u + h]`` per axis: a point when the
+whole face is seen, an interval when a gripper hides part of it. The estimate is the point
+of that set nearest the previous one (its midpoint at first), so a partly hidden box keeps
+its estimate while it stays consistent with what is seen, and a moved one follows its
+visible edges. (The mean of a partly hidden face is biased towards the visible part, by
+6-7 mm under an approaching gripper.) Without a known size it falls back to the mean.
 """
 
 from __future__ import annotations
@@ -37,13 +43,67 @@ def backproject(
     return (cam - trans) @ rot
 
 
-def box_centre(points: np.ndarray, half: np.ndarray | None, top_band: float) -> np.ndarray:
-    """The centre [m] of a box from its visible points (see the module docstring)."""
+def rot2(psi: float) -> np.ndarray:
+    """The 2-D rotation by ``psi`` [rad]."""
+    c, s = np.cos(psi), np.sin(psi)
+    return np.array([[c, -s], [s, c]])
+
+
+def face_yaw(xy: np.ndarray, half: np.ndarray, steps: int = 45) -> float:
+    """Yaw ``psi`` [rad] of the smallest-area rectangle around the points ``xy`` ``(N, 2)``.
+
+    Searched on a grid of ``steps`` angles in ``[0, pi/2)``; of the two equivalent answers
+    ``psi`` and ``psi + pi/2`` the one whose long side matches the box's long side
+    (``half`` ``(>=2,)`` [m]) is returned.
+    """
+    psi = np.arange(steps) * (np.pi / 2 / steps)
+    c, s = np.cos(psi), np.sin(psi)
+    u = xy[:, :1] * c + xy[:, 1:2] * s
+    v = -xy[:, :1] * s + xy[:, 1:2] * c
+    extent_u, extent_v = np.ptp(u, axis=0), np.ptp(v, axis=0)
+    k = int(np.argmin(extent_u * extent_v))
+    best = float(psi[k])
+    if (extent_u[k] >= extent_v[k]) != (half[0] >= half[1]):
+        best += np.pi / 2
+    return best
+
+
+def box_centre(
+    points: np.ndarray,
+    half: np.ndarray | None,
+    top_band: float,
+    prior: np.ndarray | None = None,
+    yaw: float | None = None,
+    slack: float = 1e-3,
+) -> np.ndarray:
+    """The centre [m] of a box from its visible points (see the module docstring).
+
+    Args:
+        points: ``(N, 3)`` visible points [m].
+        half: Half extents ``h`` [m], or ``None`` (then: the points' mean).
+        top_band: Thickness of the top-face band [m].
+        prior: The previous estimate [m]; the consistent centre nearest it is returned.
+        yaw: The box's yaw ``psi`` [rad]; estimated from the face when ``None``.
+        slack: How far [m] the estimate may lie outside the consistent set (pixel size).
+    """
     if half is None:
         return points.mean(axis=0)
     top = float(points[:, 2].max())
-    face = points[points[:, 2] >= top - top_band]
-    return np.array([*face[:, :2].mean(axis=0), top - float(half[2])])
+    face = points[points[:, 2] >= top - top_band, :2]
+    psi = face_yaw(face, half) if yaw is None else float(yaw)
+    rot = rot2(psi)
+    uv = face @ rot  # box-frame coordinates
+    lo, hi = uv.max(axis=0) - half[:2], uv.min(axis=0) + half[:2]
+    if prior is None or np.any(lo > hi + 2 * slack):
+        centre = (lo + hi) / 2  # first sight, or a face larger than the box: its middle
+    else:
+        low, high = np.minimum(lo, hi), np.maximum(lo, hi)
+        centre = np.clip(np.asarray(prior, float)[:2] @ rot, low - slack, high + slack)
+    return np.array([*(rot @ centre), top - float(half[2])])
+
+
+FULL_VIEW = 0.9
+"""Visible fraction (of the most pixels seen) from which a face's yaw is re-estimated."""
 
 
 class RgbdPerception(Perception):
@@ -76,10 +136,13 @@ class RgbdPerception(Perception):
         self.task: TaskGraph | None = None
         self.errors: list[dict[str, float]] = []
         self.best: dict[str, int] = {}
+        self.last: dict[str, np.ndarray] = {}
+        self.yaw: dict[str, float] = {}
 
     def reset(self, task: TaskGraph) -> None:
         """Start an episode of ``task``."""
         self.task, self.errors, self.best = task, [], {}
+        self.last, self.yaw = {}, {}
 
     def _points(self, frames: Mapping[str, Any], object_id: int) -> np.ndarray:
         parts = [
@@ -87,6 +150,17 @@ class RgbdPerception(Perception):
             for c in frames["cameras"].values()
         ]
         return np.concatenate(parts) if parts else np.zeros((0, 3))
+
+    def _centre(self, k: str, pts: np.ndarray, half: np.ndarray | None, conf: float) -> np.ndarray:
+        """Keypoint ``k``'s box centre; the yaw of a face seen whole is kept for partial views."""
+        yaw = None
+        if half is not None:
+            top = pts[pts[:, 2] >= pts[:, 2].max() - self.top_band, :2]
+            if conf >= FULL_VIEW or k not in self.yaw:
+                self.yaw[k] = face_yaw(top, half)
+            yaw = self.yaw[k]
+        self.last[k] = box_centre(pts, half, self.top_band, self.last.get(k), yaw)
+        return self.last[k]
 
     def observe(self, obs: Observation) -> Observation:
         """Estimate every object keypoint from the frames (fixed keypoints pass through).
@@ -122,8 +196,8 @@ class RgbdPerception(Perception):
             if len(pts) < self.min_visible * self.best[k]:
                 continue
             half = None if info.get("half") is None else np.asarray(info["half"], float)
-            out[k] = box_centre(pts, half, self.top_band)
             conf[k] = len(pts) / self.best[k]
+            out[k] = self._centre(k, pts, half, conf[k])
             if k in obs.keypoints:
                 err[k] = float(np.linalg.norm(out[k] - np.asarray(obs.keypoints[k], float)))
         self.errors.append(err)

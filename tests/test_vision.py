@@ -7,7 +7,7 @@ import pytest
 
 from goc_framework.errors import GocError
 from goc_framework.task_file import load_task
-from goc_framework.vision import RgbdPerception, backproject, box_centre
+from goc_framework.vision import RgbdPerception, backproject, box_centre, face_yaw
 from goc_framework.world import Observation
 
 K = np.array([[100.0, 0.0, 32.0], [0.0, 100.0, 24.0], [0.0, 0.0, 1.0]])
@@ -49,3 +49,35 @@ def test_rgbd_without_frames_is_a_clear_error():
     obs = Observation(0.0, np.zeros((2, 4)), np.zeros((2, 4)), np.zeros(2, bool), {})
     with pytest.raises(GocError, match="camera frames"):
         src.observe(obs)
+
+
+def _top_face(centre, half, yaw, n=400, seed=1):
+    """Points of a box's top face ``(n, 3)``, uniformly spread, the box turned by ``yaw``."""
+    rng = np.random.default_rng(seed)
+    local = rng.uniform(-1.0, 1.0, (n, 2)) * half[:2]
+    c, s = np.cos(yaw), np.sin(yaw)
+    xy = local @ np.array([[c, s], [-s, c]]) + centre[:2]
+    return np.column_stack([xy, np.full(n, centre[2] + half[2])])
+
+
+@pytest.mark.parametrize("yaw", [0.0, 0.3, -0.6, 1.2])
+def test_face_yaw_is_the_box_yaw_modulo_a_quarter_turn(yaw):
+    half = np.array([0.02, 0.02, 0.02])
+    pts = _top_face(np.zeros(3), half, yaw)
+    k = (face_yaw(pts[:, :2], half) - yaw) / (np.pi / 2)
+    assert k == pytest.approx(round(k), abs=0.03)
+
+
+def test_a_partly_hidden_face_keeps_a_consistent_prior_and_follows_a_moved_box():
+    half = np.array([0.02, 0.02, 0.02])
+    centre = np.array([0.1, 0.2, 0.02])
+    pts = _top_face(centre, half, 0.3)
+    local_u = (pts[:, :2] - centre[:2]) @ np.array([np.cos(0.3), np.sin(0.3)])
+    hidden = pts[local_u < 0.005]  # a gripper covers 40 % of the face
+    biased = box_centre(hidden, half, top_band=0.004, yaw=0.3)  # no prior: the middle
+    assert np.linalg.norm(biased[:2] - centre[:2]) > 4e-3
+    kept = box_centre(hidden, half, top_band=0.004, prior=centre, yaw=0.3)
+    assert np.allclose(kept, centre, atol=1e-3)
+    moved = centre + np.array([0.03, 0.0, 0.0])  # the box was pushed: the prior is stale
+    seen = box_centre(_top_face(moved, half, 0.3), half, 0.004, prior=centre, yaw=0.3)
+    assert np.allclose(seen, moved, atol=2e-3)
