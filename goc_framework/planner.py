@@ -12,7 +12,7 @@ from goc_framework.cycle import CycleOptions, CycleOutput, GocMpc
 from goc_framework.errors import ConfigError
 from goc_framework.graph import TaskGraph
 from goc_framework.slots import HorizonSolver, TimingSolver, WaypointSolver
-from goc_framework.world import Observation
+from goc_framework.world import TIGHTENING_MARGINS, Observation
 
 log = logging.getLogger(__name__)
 
@@ -47,6 +47,14 @@ class Planner(ABC):
 
         The default ignores them (a planner without such margins).
         """
+
+
+def safer(key: str, value: float, current: float) -> bool:
+    """Whether a world's margin ``value`` for option ``key`` is safer than ``current``.
+
+    Larger is safer, except for :data:`~goc_framework.world.TIGHTENING_MARGINS`.
+    """
+    return value < current if key in TIGHTENING_MARGINS else value > current
 
 
 class GocMpcPlanner(Planner):
@@ -90,12 +98,12 @@ class GocMpcPlanner(Planner):
         }
 
     def adopt_margins(self, margins: Mapping[str, float]) -> None:
-        """Raise the options a world names (``min_distance``, ...) to at least its values."""
+        """Move the options a world names (``min_distance``, ...) to its safer values."""
         fields = CycleOptions.__dataclass_fields__
         raised = {
             k: float(v)
             for k, v in margins.items()
-            if k in fields and float(v) > float(getattr(self.options, k))
+            if k in fields and safer(k, float(v), float(getattr(self.options, k)))
         }
         if raised:
             log.info("planner goc_mpc: the world raises %s", raised)

@@ -20,6 +20,12 @@ if TYPE_CHECKING:
     from goc_framework.graph import TaskGraph
 
 
+TIGHTENING_MARGINS: tuple[str, ...] = ("plan_tol_scale",)
+"""World margins a planner adopts when they are smaller than its own setting: the fraction
+of a constraint's tolerance waypoints are planned with (a physical gripper needs them near
+the middle of the tolerance: it shifts what it grasps by the rest)."""
+
+
 @dataclass
 class Observation:
     """What the planner sees at time ``t``.
@@ -110,7 +116,9 @@ class World(ABC):
 
         Keys name planner options (``min_distance``, ``clearance``, ``approach_height``
         [m]); a planner raises its own setting to at least the value (arms are bulkier
-        than the points of the kinematic world). Empty by default.
+        than the points of the kinematic world), except for the options in
+        :data:`TIGHTENING_MARGINS`, where the smaller value is the safer one and a planner
+        lowers its setting to at most the value. Empty by default.
         """
         return {}
 

@@ -28,6 +28,26 @@ def test_margins_only_raise_known_options() -> None:
     assert not hasattr(planner.options, "no_such_option")
 
 
+def test_tightening_margins_only_lower() -> None:
+    planner = _planner(plan_tol_scale=0.5)
+    planner.adopt_margins({"plan_tol_scale": 0.8})
+    assert planner.options.plan_tol_scale == 0.5  # a looser world margin is ignored
+    planner.adopt_margins({"plan_tol_scale": 0.2})
+    assert planner.options.plan_tol_scale == 0.2
+
+
+def test_rekep_adopts_the_planning_tolerance_too() -> None:
+    rekep = registry.create(
+        "planner",
+        "rekep",
+        waypoint_solver=registry.create("waypoint", "slsqp"),
+        timing_solver=registry.create("timing", "varpro"),
+        horizon_solver=registry.create("horizon", "piqp"),
+    )
+    rekep.adopt_margins({"plan_tol_scale": 0.2, "clearance": 0.25})
+    assert rekep.options.plan_tol_scale == 0.2 and rekep.options.clearance == 0.25
+
+
 class _SettlingWorld:
     """The kinematic world, recording settle() calls and offering margins."""
 

@@ -36,10 +36,13 @@ MARGINS = {
     "clearance": 0.25,
     "approach_height": 0.06,
     "grasp_settle": float("inf"),
+    "plan_tol_scale": 0.2,
 }
 """Planner margins for Panda arms [m]: grippers 14 cm apart (two hands), waiting
 25 cm from another agent's waypoint, grasps and releases approached 6 cm from above, grasp
-offsets following the cube for as long as it is held (fingers centre it, it slips)."""
+offsets following the cube for as long as it is held (fingers centre it, it slips), and
+waypoints planned within a fifth of each tolerance (a gripper closing off-centre shifts the
+cube by the difference, which a camera cannot see under the hand)."""
 
 
 DEFAULT_BODY_RADIUS = 0.035
@@ -280,10 +283,13 @@ class ManiSkillWorld(World):
             self.closed[j] = close[j]
             self.freeze[j] = self.grip_steps
             self.hold_qpos[j] = qpos[j]
+            if not close[j]:
+                self.grasp.opened(j, states[j].tcp)
         targets = self._targets(command, states)
         poses = self.binding.poses()
         held = self.binding.held(poses, states, self.closed)
-        self.grasp.update(targets, self.closed, Binding.free_bodies(poses, held, self.kinds))
+        free = Binding.free_bodies(poses, held, self.kinds)
+        self.grasp.update(targets, self.closed, free, np.stack([s.tcp for s in states]))
         rots = np.stack([self.grasp.rotation(j, targets[j, 3]) for j in range(m)])
         qp = build_joint_step(
             states,

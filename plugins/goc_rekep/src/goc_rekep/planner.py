@@ -232,10 +232,17 @@ class RekepPlanner(Planner):
         self.stages: list[Stage] = []
 
     def adopt_margins(self, margins: Mapping[str, float]) -> None:
-        """Raise ``clearance`` to a world's ``clearance`` or ``min_distance``, as GoC-MPC's."""
+        """Adopt a world's margins as GoC-MPC does.
+
+        ``clearance`` is raised to the world's ``clearance`` or ``min_distance``, and
+        ``plan_tol_scale`` lowered to the world's.
+        """
         wanted = max(float(margins.get(k, 0.0)) for k in ("clearance", "min_distance"))
         if wanted > self.options.clearance:
             self.options = dataclasses.replace(self.options, clearance=wanted)
+        scale = float(margins.get("plan_tol_scale", self.options.plan_tol_scale))
+        if scale < self.options.plan_tol_scale:
+            self.options = dataclasses.replace(self.options, plan_tol_scale=scale)
 
     @classmethod
     def default_config(cls) -> dict[str, Any]:
