@@ -71,3 +71,15 @@ def test_cups_are_gripped_from_above_by_default():
         np.array([[0.0, 0.0, 0.1]]), np.array([False]), {"cup": (np.zeros(2), 0.2, "cup")}
     )
     assert policy.mode == ["down"]
+
+
+def test_a_gripper_keeps_its_grasp_while_it_rises_from_what_it_released():
+    home = np.stack([nominal("down", 0.0)])
+    policy = GraspOrientation(home, np.array([[-0.6, 0.0]]), radius=0.06)
+    released = {"cube": (np.array([0.0, 0.0]), 0.5, "cube")}  # turned in the hand
+    policy.opened(0, np.array([0.0, 0.0, 0.03]))
+    open_ = np.array([False])
+    policy.update(np.array([[0.0, 0.0, 0.05]]), open_, released, np.array([[0.0, 0.0, 0.04]]))
+    assert policy.angle[0] == pytest.approx(0.0)  # low over it: the wrist does not turn
+    policy.update(np.array([[0.0, 0.0, 0.1]]), open_, released, np.array([[0.0, 0.0, 0.09]]))
+    assert policy.angle[0] == pytest.approx(0.5)  # clear of it: the cube's grasp again

@@ -15,8 +15,10 @@ the world's. Two grasps:
 
 An open gripper whose target lies within ``radius`` of a free body takes that body's grasp;
 a closed gripper keeps the grasp it closed with; an open gripper far from every body keeps
-its last grasp. The observed ``theta`` is the rotation about the grasp's tilt axis that best
-matches the TCP's orientation (well defined while the wrist turns between grasps).
+its last grasp, and so does one whose TCP is still within :data:`RELEASE_KEEP` of where it
+last opened (a wrist turning with the fingers around what it just released drags it along).
+The observed ``theta`` is the rotation about the grasp's tilt axis that best matches the
+TCP's orientation (well defined while the wrist turns between grasps).
 """
 
 from __future__ import annotations
@@ -37,6 +39,10 @@ SIDE_TURN = -np.pi / 2
 
 A Panda reaches a cup near its base from this side at every tilt in ``[-2, 2]`` rad; straight
 from the base the wrist runs into its limits when tilted."""
+
+
+RELEASE_KEEP = 0.05
+"""An open gripper keeps its grasp until its TCP is this far from where it opened [m]."""
 
 
 def rot_z(a: float) -> np.ndarray:
@@ -116,12 +122,25 @@ class GraspOrientation:
         self.bases = np.asarray(bases, float).reshape(m, 2)
         self.radius = float(radius)
         self.side_kinds = tuple(side_kinds)
+        self.opened_at: list[np.ndarray | None] = [None] * m
+
+    def opened(self, j: int, tcp: np.ndarray) -> None:
+        """Gripper ``j`` opened with its TCP at ``tcp`` [m]."""
+        self.opened_at[j] = np.asarray(tcp, float)[:3].copy()
+
+    def _releasing(self, j: int, tcp: np.ndarray | None) -> bool:
+        """Whether gripper ``j`` is still within :data:`RELEASE_KEEP` of where it opened."""
+        at = self.opened_at[j]
+        if tcp is None or at is None:
+            return False
+        return float(np.linalg.norm(np.asarray(tcp, float)[:3] - at)) < RELEASE_KEEP
 
     def update(
         self,
         targets: np.ndarray,
         closed: np.ndarray,
         bodies: Mapping[str, tuple[np.ndarray, float, str]],
+        tcps: np.ndarray | None = None,
     ) -> None:
         """Choose each open gripper's grasp from the free body nearest its target.
 
@@ -129,9 +148,12 @@ class GraspOrientation:
             targets: ``(M, >=2)`` target TCP positions [m].
             closed: ``(M,)`` gripper states.
             bodies: Free body name -> (``x, y`` [m], yaw [rad], kind).
+            tcps: ``(M, 3)`` current TCP positions [m] (``None``: no release keeping).
         """
         for j in range(len(self.mode)):
             if closed[j] or not bodies:
+                continue
+            if self._releasing(j, None if tcps is None else tcps[j]):
                 continue
             xy, yaw, kind = min(
                 bodies.values(), key=lambda b: float(np.linalg.norm(b[0] - targets[j, :2]))
