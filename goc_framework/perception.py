@@ -109,7 +109,7 @@ class Degraded(Perception):
             else {k for k, spec in task.keypoints.items() if spec.object is None}
         )
         self.queue: deque[tuple[float, dict[str, np.ndarray], dict[str, float]]] = deque()
-        self.frames = 0
+        self.frames, self.lost = 0, 0
         if task is not None:
             self.inner.reset(task)
 
@@ -119,6 +119,7 @@ class Degraded(Perception):
         self.frames += 1
         kps = {k: np.asarray(p, float) for k, p in seen.keypoints.items()}
         lost = self.frames > 1 and self.rng.random() < self.frame_dropout
+        self.lost += lost
         self.queue.append((obs.t, {} if lost else kps, dict(seen.keypoint_age)))
         while len(self.queue) > 1 and obs.t - self.queue[1][0] >= self.latency - 1e-9:
             self.queue.popleft()
@@ -139,5 +140,5 @@ class Degraded(Perception):
         )
 
     def summary(self) -> dict[str, Any]:
-        """The wrapped source's summary."""
-        return self.inner.summary()
+        """The wrapped source's summary, and how many frames were lost (``frames_lost``)."""
+        return {**self.inner.summary(), "frames": self.frames, "frames_lost": self.lost}

@@ -101,11 +101,13 @@ def test_frame_dropout_loses_whole_frames_but_never_the_first():
     assert {"red", "green", "blue"} <= set(outs[0].keypoints)
     lost = [not ({"red", "green", "blue"} & set(o.keypoints)) for o in outs]
     assert sum(lost) / 500 == pytest.approx(0.2, abs=0.05)
+    assert src.summary() == {"frames": 500, "frames_lost": sum(lost)}
     assert all("goal" in o.keypoints for o in outs)  # fixed points are always known
 
 
 def test_degraded_wraps_another_source_and_refuses_itself():
     src = Degraded(source="ground_truth")
-    assert src.inner.name == "ground_truth" and src.summary() == {}
+    assert src.inner.name == "ground_truth"
+    assert src.summary() == {"frames": 0, "frames_lost": 0}
     with pytest.raises(ConfigError, match="itself"):
         Degraded(source="degraded")
