@@ -14,7 +14,7 @@ $(STAMP): pyproject.toml constraints.txt Makefile plugins/goc_solvers/pyproject.
 	bash tools/install-vulkan-driver.sh
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q -c constraints.txt -e '.[dev,experiments]' -e 'plugins/goc_solvers[all]' -e plugins/goc_kinematic -e plugins/goc_rekep -e plugins/goc_maniskill -e plugins/goc_bag
+	$(PY) -m pip install -q -c constraints.txt -e '.[dev,experiments,klt]' -e 'plugins/goc_solvers[all]' -e plugins/goc_kinematic -e plugins/goc_rekep -e plugins/goc_maniskill -e plugins/goc_bag
 	@touch $(STAMP)
 	@echo "set-up done: $(VENV)/bin/goc"
 

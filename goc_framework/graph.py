@@ -39,17 +39,21 @@ class Agent:
 
 @dataclass(frozen=True)
 class KeypointSpec:
-    """A named 3-D point: an object's centroid or a fixed world point.
+    """A named 3-D point: an object's centroid, a corner of a cloth, or a fixed world point.
 
     Attributes:
         name: Keypoint name.
         object: Object (actor) whose centroid this keypoint tracks, or ``None``.
         position: Fixed world position [m] when ``object`` is ``None``.
+        corner: ``(sx, sy)`` with entries in ``{-1, 1}``: the keypoint is the corner of the
+            cloth ``object`` in the world direction ``(sx, sy)`` from its centre (as laid
+            out at reset), or ``None``.
     """
 
     name: str
     object: str | None = None
     position: np.ndarray | None = None
+    corner: tuple[int, int] | None = None
 
 
 @dataclass(frozen=True)

@@ -7,7 +7,7 @@ The schema (keys in brackets are optional)::
     name: str
     agents: [{name, [base: [x, y, z]], [reach: float]}, ...]      # order = agent index
     [scene: {objects: {NAME: {kind, size, position, [jitter]}}}]
-    keypoints: {NAME: {object: OBJ} | {position: [x, y, z]}}
+    keypoints: {NAME: {object: OBJ, [corner: [sx, sy]]} | {position: [x, y, z]}}
     [subtasks: [NAME, ...]]                                        # rows of A
     nodes: [{id, subtask | agent | subtasks: [...] | agents: [...], [constraints: [...]]}]
     [edges: [{from, to, [constraints: [...]]}]]
@@ -283,16 +283,38 @@ def _parse_keypoints(ctx: _Ctx, raw: Any) -> dict[str, KeypointSpec]:
             raise ctx.fail(
                 entry, "must have exactly one of `object: NAME` or `position: [x, y, z]`"
             )
-        _check_keys(ctx, entry, spec, required=set(), allowed={"object", "position"})
+        _check_keys(ctx, entry, spec, required=set(), allowed={"object", "position", "corner"})
+        if "corner" in spec and "object" not in spec:
+            raise ctx.fail(f"{entry}.corner", "a `corner` needs the cloth's `object: NAME`")
         if "object" in spec:
+            corner = _corner(ctx, f"{entry}.corner", spec["corner"]) if "corner" in spec else None
             out[str(name)] = KeypointSpec(
-                str(name), object=_typed(ctx, f"{entry}.object", spec["object"], str)
+                str(name),
+                object=_typed(ctx, f"{entry}.object", spec["object"], str),
+                corner=corner,
             )
         else:
             out[str(name)] = KeypointSpec(
                 str(name), position=_vec3(ctx, f"{entry}.position", spec["position"])
             )
     return out
+
+
+CORNERS = ((-1, -1), (-1, 1), (1, -1), (1, 1))
+"""The valid ``corner`` values of a cloth keypoint: ``(sx, sy)`` world directions."""
+
+
+def _corner(ctx: _Ctx, entry: str, value: Any) -> tuple[int, int]:
+    """A cloth corner ``[sx, sy]`` with ``sx, sy`` in ``{-1, 1}``."""
+    valid = choices(str(list(c)) for c in CORNERS)
+    if (
+        not isinstance(value, Sequence)
+        or isinstance(value, str)
+        or len(value) != 2
+        or any(isinstance(v, bool) or v not in (-1, 1) for v in value)
+    ):
+        raise ctx.fail(entry, f"must be a cloth corner [sx, sy], got {value!r}; valid: {valid}")
+    return int(value[0]), int(value[1])
 
 
 def _parse_subtasks(ctx: _Ctx, raw: Any) -> tuple[str, ...]:

@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from goc_kinematic.cloth import Cloth
 from goc_kinematic.scene import Body, settle
 
 logger = logging.getLogger(__name__)
@@ -25,6 +26,7 @@ class State:
         table_height: Height of the table surface [m].
         holder: Held object -> agent index.
         offset: Held object -> ``centre - gripper position`` at the grasp [m].
+        cloths: Cloth name -> cloth (its grasped particles are in :attr:`Cloth.pins`).
     """
 
     q: np.ndarray
@@ -35,6 +37,7 @@ class State:
     table_height: float
     holder: dict[str, int] = field(default_factory=dict)
     offset: dict[str, np.ndarray] = field(default_factory=dict)
+    cloths: dict[str, Cloth] = field(default_factory=dict)
 
     def free(self) -> list[str]:
         """Objects no gripper holds, in scene order."""
@@ -43,6 +46,13 @@ class State:
     def held_by_agent(self, j: int) -> list[str]:
         """Objects agent ``j`` holds, in scene order."""
         return [n for n in self.bodies if self.holder.get(n) == j]
+
+    def held(self) -> list[tuple[str, int]]:
+        """``(object, agent)`` of every held object and every held cloth."""
+        out = list(self.holder.items())
+        for name, cloth in self.cloths.items():
+            out += [(name, j) for j in sorted({a for a, _ in cloth.pins.values()})]
+        return out
 
     def apply_grippers(self, close: np.ndarray, grasp_radius: float) -> bool:
         """Process gripper transitions at the current configurations, agents in index order.
@@ -66,6 +76,8 @@ class State:
                 self.closed[j], changed = False, True
                 for name in self.held_by_agent(j):
                     self.detach(name)
+                for cloth in self.cloths.values():
+                    cloth.release(j)
         if changed:
             self.settle()
         return changed
@@ -73,16 +85,24 @@ class State:
     def grasp(self, j: int, grasp_radius: float) -> str | None:
         """Attach the nearest free object within ``grasp_radius`` [m] of gripper ``j``.
 
+        A cloth counts by its nearest particle; grasping it pinches that particle and the
+        layers folded onto it (:meth:`Cloth.pinch`).
+
         Returns:
             The grasped object, or ``None`` when nothing is in reach.
         """
         pos = self.q[j, :3]
         dist = {n: float(np.linalg.norm(self.bodies[n].centre - pos)) for n in self.free()}
+        dist.update({n: c.nearest(pos)[1] for n, c in self.cloths.items()})
         reach = [n for n, d in dist.items() if d <= grasp_radius]
         if not reach:
             logger.debug("agent %d closed with nothing in reach", j)
             return None
         name = min(reach, key=dist.__getitem__)
+        if name in self.cloths:
+            picked = self.cloths[name].pinch(j, pos)
+            logger.debug("agent %d grasped cloth %s at particles %s", j, name, picked)
+            return name
         self.holder[name] = j
         self.offset[name] = self.bodies[name].centre - pos
         logger.debug("agent %d grasped %s", j, name)

@@ -7,14 +7,25 @@ Task Description:
     nearest free object whose centroid lies within ``grasp_radius``; the object then moves
     rigidly with it. An opening gripper releases its object, which drops straight down and
     rests on the table or on the highest object below its footprint. No collisions.
+    A cloth (``kind: cloth``, :mod:`goc_kinematic.cloth`) is a mass-spring grid on the
+    table; a gripper grasps its nearest particle (and the layers folded onto it), which then
+    follows the gripper; released particles fall. Cloth and boxes do not touch.
+    With ``cameras`` every observation carries RGB-D + segmentation frames
+    (:mod:`goc_kinematic.views`).
 
 Randomizations:
     Each object's ``x, y`` is jittered uniformly by ``+-jitter`` [m] (its ``scene.objects``
-    entry), resampled while footprints that did not overlap nominally would overlap.
+    entry), resampled while footprints that did not overlap nominally would overlap; a
+    cloth's centre likewise (drawn after the boxes).
 
 Success Conditions:
-    Nothing is held, every object rests on a support, and every ``task.goal`` constraint
-    holds on the true keypoint positions.
+    Nothing is held, every object rests on a support (a cloth: at rest), and every
+    ``task.goal`` constraint holds on the true keypoint positions.
+
+Records:
+    ``evaluate().info["sync_gap_s"]``: for every node with several actors that releases,
+    the spread of the times its agents arrived at their release points (each arrival: the
+    start of the last stretch within :data:`ARRIVED` of the point before the gripper opened).
 """
 
 from __future__ import annotations
@@ -35,13 +46,19 @@ from goc_framework.world import (
     check_disturbance,
 )
 from goc_kinematic import checks, motion, scene, verdict
+from goc_kinematic.cloth import Cloth, parse_cloth, place_cloth
 from goc_kinematic.disturbances import DISTURBANCES, knock_out, move_object
 from goc_kinematic.state import State
+from goc_kinematic.sync import SyncRecord
+from goc_kinematic.views import SceneView, make_cameras
 
 if TYPE_CHECKING:
     from goc_framework.graph import TaskGraph
 
 logger = logging.getLogger(__name__)
+
+SETTLE_TIME = 5.0
+"""Longest a cloth is left to come to rest before the verdict [s]."""
 
 
 class KinematicWorld(World):
@@ -56,6 +73,12 @@ class KinematicWorld(World):
         home_height: Initial gripper height ``z`` [m] (world frame).
         home_inset: Horizontal distance of the initial gripper position from the agent's
             base toward the table centre [m].
+        cameras: Put RGB-D + segmentation frames into every observation (for
+            ``perception=rgbd`` / ``klt``).
+        camera_size: Width and height of each camera image [px].
+        num_cameras: 1 (``front``) or 2 (and ``back``).
+        cloth_substeps: Position-based substeps of a cloth per step.
+        cloth_sweeps: Spring sweeps per cloth substep.
 
     Raises:
         ConfigError: A parameter is not a (positive) number or not a 4-vector.
@@ -72,6 +95,11 @@ class KinematicWorld(World):
         table_height: float = 0.0,
         home_height: float = 0.2,
         home_inset: float = 0.3,
+        cameras: bool = False,
+        camera_size: int = 128,
+        num_cameras: int = 1,
+        cloth_substeps: int = 2,
+        cloth_sweeps: int = 4,
     ) -> None:
         self.control_dt = checks.number("control_dt", control_dt)
         self.v_max = checks.positive_vector("v_max", v_max)
@@ -80,6 +108,17 @@ class KinematicWorld(World):
         self.table_height = checks.number("table_height", table_height, minimum=None)
         self.home_height = checks.number("home_height", home_height, minimum=self.table_height)
         self.home_inset = checks.number("home_inset", home_inset, strict=False)
+        self.cameras = bool(cameras)
+        self._cameras = (
+            make_cameras(int(camera_size), int(num_cameras), self.table_height)
+            if self.cameras
+            else []
+        )
+        self.cloth_substeps = int(checks.number("cloth_substeps", cloth_substeps))
+        self.cloth_sweeps = int(checks.number("cloth_sweeps", cloth_sweeps))
+        self._view: SceneView | None = None
+        self._corners: dict[str, tuple[str, int]] = {}
+        self._sync = SyncRecord(None)
         self._task: TaskGraph | None = None
         self._state = State(
             np.zeros((0, 4)),
@@ -104,6 +143,11 @@ class KinematicWorld(World):
         return {n: b.centre.copy() for n, b in self._state.bodies.items()}
 
     @property
+    def cloths(self) -> dict[str, Cloth]:
+        """Cloth name -> cloth (the live state)."""
+        return self._state.cloths
+
+    @property
     def held_by(self) -> dict[str, int | None]:
         """Object name -> index of the agent holding it, or ``None``."""
         return {n: self._state.holder.get(n) for n in self._state.bodies}
@@ -115,14 +159,20 @@ class KinematicWorld(World):
             ConfigError: ``scene.objects`` is missing or invalid, or a keypoint or goal
                 constraint names something that does not exist.
         """
-        specs = _object_specs(task)
-        bodies = scene.place_objects(specs, np.random.default_rng(seed), self.table_height)
-        fixed, tracked = _resolve_keypoints(task, bodies)
+        specs, cloth_specs = _object_specs(task)
+        rng = np.random.default_rng(seed)
+        bodies = scene.place_objects(specs, rng, self.table_height)
+        cloths = {c.name: place_cloth(c, rng, self.table_height) for c in cloth_specs}
+        fixed, tracked, corners = _resolve_keypoints(task, bodies, cloths)
         verdict.check_goal(task.goal, task.keypoints)
-        self._fixed, self._tracked = fixed, tracked
+        self._fixed, self._tracked, self._corners = fixed, tracked, corners
         q, bases = motion.home_configurations(task.agents, self.home_height, self.home_inset)
         closed = np.zeros(task.num_agents, dtype=bool)
         self._state = State(q, np.zeros_like(q), closed, bases, bodies, self.table_height)
+        self._state.cloths = cloths
+        self._view = SceneView(self._cameras, self._state, seed) if self.cameras else None
+        self._sync = SyncRecord(task)
+        self._sync.visit(0.0, q)
         self._steps = 0
         self._task = task
         return self._observe()
@@ -138,17 +188,40 @@ class KinematicWorld(World):
         self._require_task()
         st = self._state
         target, close = checks.command_targets(command, st.q.shape[0])
+        if self._sync.wanted and np.any(st.closed & ~close):
+            opening = np.flatnonzero(st.closed & ~close)
+            self._sync.released(self.time, {j: self._held_keypoints(j) for j in opening})
         st.apply_grippers(close, self.grasp_radius)
+        q0 = st.q
         st.q, st.qd = motion.track(st.q, st.qd, target, self.v_max, self.a_max, self.control_dt)
         st.carry()
+        for cloth in st.cloths.values():
+            cloth.step(self.control_dt, q0, st.q, self.cloth_substeps, self.cloth_sweeps)
         self._steps += 1
+        if self._sync.wanted:
+            self._sync.visit(self.time, st.q)
         return self._observe()
+
+    def settle(self) -> None:
+        """Let every free cloth come to rest (at most :data:`SETTLE_TIME` of simulation)."""
+        for cloth in self._state.cloths.values():
+            if not cloth.pins:
+                cloth.relax(self.control_dt, self.cloth_substeps, self.cloth_sweeps, SETTLE_TIME)
 
     def evaluate(self) -> Evaluation:
         """Judge the true state (see the module docstring)."""
         task = self._require_task()
-        held = [(n, task.agents[j].name) for n, j in self._state.holder.items()]
-        return verdict.judge(task.goal, self._keypoints(), held, self._state.unsettled())
+        held = [(n, task.agents[j].name) for n, j in self._state.held()]
+        unsettled = self._state.unsettled() + [
+            n for n, c in self._state.cloths.items() if not c.pins and not c.at_rest()
+        ]
+        out = verdict.judge(task.goal, self._keypoints(), held, unsettled)
+        out.info["sync_gap_s"] = self._sync.gaps(task)
+        out.info["sync_arrival_s"] = {
+            v: {task.agents[j].name: t for j, t in times.items()}
+            for v, times in self._sync.arrivals(task).items()
+        }
+        return out
 
     def disturb(self, kind: str, **params: Any) -> dict[str, Any]:
         """Apply a disturbance.
@@ -177,8 +250,21 @@ class KinematicWorld(World):
         return self._task
 
     def _keypoints(self) -> dict[str, np.ndarray]:
+        st = self._state
         out = {k: p.copy() for k, p in self._fixed.items()}
-        out.update({k: self._state.bodies[o].centre.copy() for k, o in self._tracked.items()})
+        for k, o in self._tracked.items():
+            out[k] = st.bodies[o].centre.copy() if o in st.bodies else st.cloths[o].centre
+        out.update({k: st.cloths[c].x[i].copy() for k, (c, i) in self._corners.items()})
+        return out
+
+    def _held_keypoints(self, j: int) -> set[str]:
+        """The keypoints that move with gripper ``j`` (its objects, its cloth corners)."""
+        st = self._state
+        held = set(st.held_by_agent(j))
+        out = {k for k, o in self._tracked.items() if o in held}
+        for k, (c, i) in self._corners.items():
+            if st.cloths[c].pins.get(i, (None,))[0] == j:
+                out.add(k)
         return out
 
     def _observe(self) -> Observation:
@@ -190,6 +276,7 @@ class KinematicWorld(World):
             gripper_closed=st.closed.copy(),
             keypoints=kps,
             keypoint_age=dict.fromkeys(kps, 0.0),
+            frames=self._view.frames(st) if self._view is not None else {},
         )
 
     def _agent(self, agent: Any) -> int:
@@ -230,11 +317,21 @@ class KinematicWorld(World):
         return self._event("move_object", move_object(self._state, name, centre), name)
 
 
-def _object_specs(task: TaskGraph) -> list[scene.ObjectSpec]:
-    """The task's ``scene.objects``, or a ConfigError when its keypoints need them."""
+def _object_specs(task: TaskGraph) -> tuple[list[scene.ObjectSpec], list[Any]]:
+    """The task's ``scene.objects`` as boxes and cloths.
+
+    Raises:
+        ConfigError: There are none but keypoints need them.
+    """
     objects = (task.scene or {}).get("objects")
     if objects is not None:
-        return scene.parse_objects(objects)
+        if not isinstance(objects, dict):
+            return scene.parse_objects(objects), []
+        cloths = {
+            n: e for n, e in objects.items() if isinstance(e, dict) and e.get("kind") == "cloth"
+        }
+        boxes = {n: e for n, e in objects.items() if n not in cloths}
+        return scene.parse_objects(boxes), [parse_cloth(str(n), e) for n, e in cloths.items()]
     needed = sorted({k.object for k in task.keypoints.values() if k.object is not None})
     if needed:
         raise ConfigError(
@@ -242,25 +339,38 @@ def _object_specs(task: TaskGraph) -> list[scene.ObjectSpec]:
             "kinematic world needs `scene.objects` (name -> kind, size, "
             "position) to build them"
         )
-    return []
+    return [], []
 
 
 def _resolve_keypoints(
-    task: TaskGraph, bodies: dict[str, scene.Body]
-) -> tuple[dict[str, np.ndarray], dict[str, str]]:
-    """Split the task's keypoints into fixed points and object centroids (keypoint -> object)."""
+    task: TaskGraph, bodies: dict[str, scene.Body], cloths: dict[str, Cloth]
+) -> tuple[dict[str, np.ndarray], dict[str, str], dict[str, tuple[str, int]]]:
+    """Split the task's keypoints into fixed points, centroids and cloth corners.
+
+    Returns:
+        Fixed keypoint -> position, object (or cloth) keypoint -> object, and cloth corner
+        keypoint -> ``(cloth, particle)``.
+    """
     fixed: dict[str, np.ndarray] = {}
     tracked: dict[str, str] = {}
+    corners: dict[str, tuple[str, int]] = {}
     for name, spec in task.keypoints.items():
-        if spec.object is not None:
-            if spec.object not in bodies:
+        if spec.corner is not None:
+            if spec.object not in cloths:
+                raise ConfigError(
+                    f"keypoint {name!r}: a `corner` needs a cloth object, got "
+                    f"{spec.object!r}; cloths in the scene: {choices(cloths)}"
+                )
+            corners[name] = (spec.object, cloths[spec.object].corner(*spec.corner))
+        elif spec.object is not None:
+            if spec.object not in bodies and spec.object not in cloths:
                 raise ConfigError(
                     f"keypoint {name!r} tracks unknown object {spec.object!r}; "
-                    f"scene objects: {choices(bodies)}"
+                    f"scene objects: {choices([*bodies, *cloths])}"
                 )
             tracked[name] = spec.object
         elif spec.position is not None:
             fixed[name] = scene.vector(spec.position, 3, f"keypoint {name!r} position")
         else:
             raise ConfigError(f"keypoint {name!r} has neither an object nor a position")
-    return fixed, tracked
+    return fixed, tracked, corners
