@@ -25,7 +25,7 @@ def replay_config(bag: Path, *overrides: str):
 
 
 def test_sample_bags_exist_and_are_small() -> None:
-    assert {b.stem for b in BAGS} >= {"block_stacking"}
+    assert {b.stem for b in BAGS} >= {"block_stacking", "pick_and_pour", "cloth_folding"}
     assert all(b.stat().st_size < 2_000_000 for b in BAGS)
 
 

@@ -14,4 +14,4 @@ hydra:
   sweeper:
     params:
       replay.path: >-
-        tests/data/block_stacking.mcap,tests/data/pick_and_pour.mcap
+        tests/data/block_stacking.mcap,tests/data/pick_and_pour.mcap,tests/data/cloth_folding.mcap
