@@ -359,7 +359,7 @@ class GocMpc:
             longer reach) and turn towards their next point (:meth:`_spline_v0`).
         """
         stopped: set[int] = set()
-        for v in {p[0] for p in cand.paths.paths if p}:
+        for v in dict.fromkeys(p[0] for p in cand.paths.paths if p):  # agent order: reproducible
             acting = cand.actors[v]
             if any(keys[j][0] != v or timing.taus[j][0] > self.opts.cutoff for j in acting):
                 continue
