@@ -88,18 +88,40 @@ def box_centre(
     """
     if half is None:
         return points.mean(axis=0)
-    top = float(points[:, 2].max())
-    face = points[points[:, 2] >= top - top_band, :2]
-    psi = face_yaw(face, half) if yaw is None else float(yaw)
-    rot = rot2(psi)
-    uv = face @ rot  # box-frame coordinates
-    lo, hi = uv.max(axis=0) - half[:2], uv.min(axis=0) + half[:2]
+    top, rot, lo, hi = face_interval(points, half, top_band, yaw)
     if prior is None or np.any(lo > hi + 2 * slack):
         centre = (lo + hi) / 2  # first sight, or a face larger than the box: its middle
     else:
         low, high = np.minimum(lo, hi), np.maximum(lo, hi)
         centre = np.clip(np.asarray(prior, float)[:2] @ rot, low - slack, high + slack)
     return np.array([*(rot @ centre), top - float(half[2])])
+
+
+def face_interval(
+    points: np.ndarray, half: np.ndarray, top_band: float, yaw: float | None = None
+) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
+    """``(z_top, R(psi), lo, hi)``: the box-frame set ``[lo, hi]`` of consistent centres."""
+    top = float(points[:, 2].max())
+    face = points[points[:, 2] >= top - top_band, :2]
+    psi = face_yaw(face, half) if yaw is None else float(yaw)
+    rot = rot2(psi)
+    uv = face @ rot  # box-frame coordinates
+    return top, rot, uv.max(axis=0) - half[:2], uv.min(axis=0) + half[:2]
+
+
+def consistent(
+    points: np.ndarray,
+    half: np.ndarray,
+    top_band: float,
+    prior: np.ndarray,
+    yaw: float | None = None,
+    slack: float = 1e-3,
+) -> bool:
+    """Whether the centre ``prior`` [m] agrees with the visible face (within ``slack`` [m])."""
+    _, rot, lo, hi = face_interval(points, half, top_band, yaw)
+    uv = np.asarray(prior, float)[:2] @ rot
+    low, high = np.minimum(lo, hi) - slack, np.maximum(lo, hi) + slack
+    return bool(np.all((uv >= low) & (uv <= high)))
 
 
 FULL_VIEW = 0.9
@@ -151,15 +173,27 @@ class RgbdPerception(Perception):
         ]
         return np.concatenate(parts) if parts else np.zeros((0, 3))
 
-    def _centre(self, k: str, pts: np.ndarray, half: np.ndarray | None, conf: float) -> np.ndarray:
-        """Keypoint ``k``'s box centre; the yaw of a face seen whole is kept for partial views."""
+    def _centre(
+        self, k: str, pts: np.ndarray, half: np.ndarray | None, conf: float
+    ) -> np.ndarray | None:
+        """Keypoint ``k``'s box centre, or ``None`` when it cannot be trusted this frame.
+
+        The yaw of a face seen whole is kept for partial views. A box whose visible face no
+        longer agrees with the previous estimate has moved; partly hidden (``conf`` below
+        :data:`FULL_VIEW`) its face would give a biased centre, so it is not observed until
+        it is seen whole (the planner holds its own estimate meanwhile).
+        """
         yaw = None
         if half is not None:
             top = pts[pts[:, 2] >= pts[:, 2].max() - self.top_band, :2]
             if conf >= FULL_VIEW or k not in self.yaw:
                 self.yaw[k] = face_yaw(top, half)
             yaw = self.yaw[k]
-        self.last[k] = box_centre(pts, half, self.top_band, self.last.get(k), yaw)
+        prior = self.last.get(k)
+        partial = half is not None and prior is not None and conf < FULL_VIEW
+        if partial and not consistent(pts, half, self.top_band, prior, yaw):
+            return None  # moved and partly hidden: wait for a whole view
+        self.last[k] = box_centre(pts, half, self.top_band, prior, yaw)
         return self.last[k]
 
     def observe(self, obs: Observation) -> Observation:
@@ -196,8 +230,11 @@ class RgbdPerception(Perception):
             if len(pts) < self.min_visible * self.best[k]:
                 continue
             half = None if info.get("half") is None else np.asarray(info["half"], float)
-            conf[k] = len(pts) / self.best[k]
-            out[k] = self._centre(k, pts, half, conf[k])
+            seen = len(pts) / self.best[k]
+            centre = self._centre(k, pts, half, seen)
+            if centre is None:
+                continue
+            out[k], conf[k] = centre, seen
             if k in obs.keypoints:
                 err[k] = float(np.linalg.norm(out[k] - np.asarray(obs.keypoints[k], float)))
         self.errors.append(err)

@@ -81,3 +81,19 @@ def test_a_partly_hidden_face_keeps_a_consistent_prior_and_follows_a_moved_box()
     moved = centre + np.array([0.03, 0.0, 0.0])  # the box was pushed: the prior is stale
     seen = box_centre(_top_face(moved, half, 0.3), half, 0.004, prior=centre, yaw=0.3)
     assert np.allclose(seen, moved, atol=2e-3)
+
+
+def test_rgbd_waits_for_a_whole_view_of_a_moved_partly_hidden_box():
+    from goc_framework.vision import consistent
+
+    half = np.array([0.02, 0.02, 0.02])
+    old, new = np.array([0.1, 0.2, 0.02]), np.array([0.16, 0.2, 0.02])
+    pts = _top_face(new, half, 0.0)
+    partial = pts[pts[:, 0] < new[0] + 0.005]
+    assert consistent(pts, half, 0.004, new, yaw=0.0)
+    assert not consistent(partial, half, 0.004, old, yaw=0.0)  # it moved
+    src = RgbdPerception()
+    src.last, src.yaw = {"red": old}, {"red": 0.0}
+    assert src._centre("red", partial, half, conf=0.6) is None  # biased: not observed
+    seen = src._centre("red", pts, half, conf=1.0)
+    assert np.allclose(seen, new, atol=2e-3)
