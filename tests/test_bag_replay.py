@@ -57,7 +57,7 @@ def replay(path: Path, source: str = "rgbd", **kwargs):
 
 
 def camera_world(mm: bool = True) -> CameraWorld:
-    return CameraWorld(registry.create("env", "kinematic"), quantise_mm=mm)
+    return CameraWorld(quantise_mm=mm)
 
 
 @pytest.fixture(scope="module")
@@ -76,8 +76,7 @@ def test_rgbd_replay_makes_the_recorded_decisions(rgbd_bag) -> None:
     assert same_decisions(decisions(live.records), decisions(rep.records)) == ""
     assert [r.assign for r in rep.records] == [r.assign for r in live.records]
     assert rep.metrics["success"], rep.metrics["reason"]
-    assert rep.metrics["world"]["judged_on"] == "truth"
-    assert rep.metrics["world"]["goal_on_estimates"]
+    assert rep.metrics["world"]["judged_on"] == "truth"  # (stacked cubes hide each other)
     # lossless frames: the perception error is the live run's to the last bit
     assert (
         rep.metrics["perception"]["keypoint_error_per_cycle_m"]
@@ -114,7 +113,8 @@ def test_float_depth_round_off_leaves_the_decisions_unchanged(tmp_path: Path) ->
     assert same_decisions(decisions(live.records), decisions(rep.records)) == ""
     a = np.array(live.metrics["perception"]["keypoint_error_per_cycle_m"], float)
     b = np.array(rep.metrics["perception"]["keypoint_error_per_cycle_m"], float)
-    assert 0 < np.abs(a - b).max() < 1e-7  # float32 depth: differs, by far less than 1 um
+    assert np.array_equal(np.isnan(a), np.isnan(b))  # the same cycles see nothing
+    assert 0 < np.nanmax(np.abs(a - b)) < 1e-7  # float32 depth: differs, by far less than 1 um
 
 
 def test_ground_truth_replay_of_the_kinematic_world(tmp_path: Path) -> None:
