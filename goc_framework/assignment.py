@@ -193,11 +193,21 @@ def _select(
 
 
 def reference_positions(
-    ctx: WaypointContext, tries: Sequence[Sequence[int]]
+    ctx: WaypointContext,
+    tries: Sequence[Sequence[int]],
+    built: dict[tuple[int, ...], Candidate | None] | None = None,
 ) -> dict[str, np.ndarray] | None:
-    """Node id -> position of the heuristic initial point of the first buildable candidate."""
+    """Node id -> position of the heuristic initial point of the first buildable candidate.
+
+    Args:
+        ctx: The cycle's problem data.
+        tries: Assignments to try, in order.
+        built: Candidates already built in this search, by assignment; the ones built
+            here are added (so the search does not build them again).
+    """
+    built = {} if built is None else built
     for assign in tries:
-        c = candidate(ctx, assign)
+        c = _built(ctx, assign, built)
         if c is None:
             continue
         pos: dict[str, np.ndarray] = {}
@@ -205,6 +215,16 @@ def reference_positions(
             pos.setdefault(v, c.problem.w_guess[s : s + 3])
         return pos
     return None
+
+
+def _built(
+    ctx: WaypointContext, assign: Sequence[int], built: dict[tuple[int, ...], Candidate | None]
+) -> Candidate | None:
+    """The candidate of ``assign``, built once per search (``None``: no hold order)."""
+    key = tuple(int(a) for a in assign)
+    if key not in built:
+        built[key] = candidate(ctx, key)
+    return built[key]
 
 
 def _model_search(
@@ -219,7 +239,8 @@ def _model_search(
     spread = list(incumbent)
     for i, k in enumerate(free):
         spread[k] = i % m
-    positions = reference_positions(ctx, [incumbent, spread])
+    built: dict[tuple[int, ...], Candidate | None] = {}
+    positions = reference_positions(ctx, [incumbent, spread], built)
     if positions is None:
         return None, 0
     model = AssignmentCostModel(ctx.task, ctx.remaining, ctx.q0, positions, options.balance)
@@ -235,7 +256,7 @@ def _model_search(
     chosen = [a for _, a in ranked[: options.solve_top]]
     if tuple(incumbent) not in chosen and model.feasible(incumbent):
         chosen.append(tuple(incumbent))
-    cands = [c for a in chosen if (c := candidate(ctx, a))]
+    cands = [c for a in chosen if (c := _built(ctx, a, built))]
     for c in cands:
         solve_candidate(c, solver, warm)
     return _select(cands, tuple(incumbent), options), len(cands)

@@ -11,6 +11,7 @@ the makespan); each unit given to an agent that cannot reach it adds ``UNREACHAB
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
@@ -54,6 +55,9 @@ class Unit:
 class AssignmentCostModel:
     """Evaluates assignments in ``O(K)`` without building or solving any NLP.
 
+    The hops an agent path can take (``|first_k - q0_j|`` and ``|first_k - last_i|``) are
+    memoised, so a local search of many thousand evaluations costs table lookups.
+
     Args:
         task: The task graph.
         remaining: ``R``.
@@ -92,6 +96,35 @@ class AssignmentCostModel:
                 key=(nodes[0] not in held_targets, task.rank[nodes[0]]),
                 reachable=self._reachable(pts),
             )
+        self._tabulate()
+
+    def _tabulate(self) -> None:
+        """Per ``(agent, unit)``, the penalty of an unreachable unit; an empty hop memo.
+
+        Hops are computed on first use (:meth:`_hop`) and kept for the model's lifetime.
+        """
+        m = self.task.num_agents
+        self._ends = [*(self.q0[j] for j in range(m))]
+        self._end_of = {k: m + i for i, k in enumerate(self.units)}
+        self._ends += [u.last for u in self.units.values()]
+        self._hops: dict[tuple[int, int], float] = {}
+        self._penalty = {
+            (j, k): UNREACHABLE if not u.reachable[j] else 0.0
+            for k, u in self.units.items()
+            for j in range(m)
+        }
+
+    def _hop(self, end: int, k: int) -> float:
+        """``|first_k - e|`` [m] for the path end ``e`` (agent ``end < M``, else a unit's last).
+
+        Computed as ``np.linalg.norm`` of a 3-vector does (``sqrt(d . d)``), so the sums are
+        bit-identical to evaluating the norms in place.
+        """
+        hop = self._hops.get((end, k))
+        if hop is None:
+            d = self.units[k].first - self._ends[end]
+            hop = self._hops[(end, k)] = math.sqrt(float(d.dot(d)))
+        return hop
 
     def _reachable(self, pts: np.ndarray) -> np.ndarray:
         ok = np.ones(self.task.num_agents, dtype=bool)
@@ -108,12 +141,11 @@ class AssignmentCostModel:
     def agent_length(self, j: int, ks: Sequence[int]) -> float:
         """``L_j`` of agent ``j`` doing the units ``ks`` (plus penalties for unreachable ones)."""
         units = sorted((self.units[k] for k in ks), key=lambda u: u.key)
-        pos, total = self.q0[j], 0.0
+        prev, total = j, 0.0
         for u in units:
-            if not u.reachable[j]:
-                total += UNREACHABLE
-            total += float(np.linalg.norm(u.first - pos)) + u.internal
-            pos = u.last
+            total += self._penalty[(j, u.k)]
+            total += self._hop(prev, u.k) + u.internal
+            prev = self._end_of[u.k]
         return total
 
     def feasible(self, assign: Sequence[int]) -> bool:

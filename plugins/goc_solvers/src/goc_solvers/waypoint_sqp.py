@@ -23,7 +23,11 @@ When the linearisation is infeasible (or the QP solver fails) the elastic QP::
 is solved instead, with ``nu >= 100 (1 + |grad f|_inf)``, and keeps being used while its
 slack ``t`` is nonzero. It always has a solution; at a stationary point with ``t != 0`` the
 penalty grows 100-fold (up to ``1e8``), then the problem is declared locally infeasible
-(``success=False``).
+(``success=False``). With ``stall_exit`` (the default) it is declared so as soon as a
+100-fold penalty left ``max(t)`` where it was (``max(t) >= (1 - 1e-6) max(t_prev)`` at two
+stationary points in a row): a larger penalty only re-solves the same QP at the same point
+(the candidates an assignment search rejects are of that kind, and each further elastic QP
+of one costs as much as a whole feasible solve).
 
 The Hessian model ``B_k`` is positive definite. The default (``hessian="structured"``) is::
 
@@ -81,6 +85,8 @@ _MAX_STEP = 1.0
 """Cap on every component of the QP step [m, rad]; the surrogate is nearly linear along a
 segment, so an uncapped Newton step there can be kilometres long."""
 _NU_ELASTIC = 100.0
+_STALL = 1.0 - 1e-6
+"""Elastic slack ratio after a 100-fold penalty that counts as unchanged (``stall_exit``)."""
 _SLACK_TOL = 1e-8
 _CURV_INIT = 1e-6
 _QP_EPS = 1e-9
@@ -351,6 +357,9 @@ class SqpWaypointSolver(WaypointSolver):
         qp: QP backend: ``"piqp"`` (PIQP's dense or sparse solver) or ``"clarabel"``.
         hessian: ``"structured"`` (exact objective Hessian plus a BFGS constraint-curvature
             estimate) or ``"bfgs"`` (damped BFGS of the whole Lagrangian Hessian).
+        stall_exit: Declare local infeasibility when raising the elastic penalty 100-fold
+            left the elastic slack ``max(t)`` [m] unchanged (instead of raising it up to
+            ``1e8``).
 
     Raises:
         ConfigError: ``qp`` or ``hessian`` is not one of the names above.
@@ -365,6 +374,7 @@ class SqpWaypointSolver(WaypointSolver):
         feas_tol: float = 1e-4,
         qp: str = "piqp",
         hessian: str = "structured",
+        stall_exit: bool = True,
     ) -> None:
         if qp not in _QP_BACKENDS:
             raise ConfigError(f"waypoint solver 'sqp': unknown qp {qp!r}; valid: piqp, clarabel")
@@ -377,6 +387,7 @@ class SqpWaypointSolver(WaypointSolver):
         self.feas_tol = float(feas_tol)
         self.qp = qp
         self.hessian = hessian
+        self.stall_exit = bool(stall_exit)
         self._qp = _QP_BACKENDS[qp]()
 
     def solve(self, problem: WaypointProblem, w0: np.ndarray) -> WaypointSolution:
@@ -422,6 +433,7 @@ class SqpWaypointSolver(WaypointSolver):
         nu = 1.0
         qp_solves = elastic_steps = 0
         elastic_mode = False
+        stalled_slack = np.inf
         status = "max_iter"
         iterations = 0
         while iterations < self.max_iter:
@@ -461,9 +473,10 @@ class SqpWaypointSolver(WaypointSolver):
                 if slack <= _SLACK_TOL or viol1 <= 0.0:
                     status = "converged"
                     break
-                if nu >= _NU_MAX:
+                if nu >= _NU_MAX or (self.stall_exit and slack >= _STALL * stalled_slack):
                     status = "infeasible"
                     break
+                stalled_slack = slack
                 nu *= 100.0
                 continue
             trial = self._line_search(
