@@ -167,6 +167,7 @@ class KltPerception(Perception):
     """
 
     name = "klt"
+    needs_frames = True
 
     def __init__(
         self,

@@ -18,6 +18,8 @@ class Perception(ABC):
     """Turns a world's raw observation into the keypoints the planner uses."""
 
     name: str = ""
+    needs_frames: bool = False
+    """Whether the source reads camera frames (a world with ``cameras: null`` then renders)."""
 
     def reset(self, task: TaskGraph) -> None:  # noqa: B027 - optional hook
         """Start a new episode."""
@@ -98,6 +100,7 @@ class Degraded(Perception):
         self.dropout, self.frame_dropout = float(dropout), float(frame_dropout)
         self.seed = int(seed)
         self.inner: Perception = registry.create("perception", source)
+        self.needs_frames = self.inner.needs_frames
         self.reset(None)
 
     def reset(self, task: TaskGraph | None) -> None:

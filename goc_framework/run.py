@@ -35,7 +35,12 @@ def _params(node: Any) -> tuple[str, dict[str, Any]]:
 
 
 def build(cfg: DictConfig) -> dict[str, Any]:
-    """Instantiate the task, world, perception source and planner a config names."""
+    """Instantiate the task, world, perception source and planner a config names.
+
+    A world option ``cameras: null`` (the default of the camera worlds) becomes whether the
+    perception source reads camera frames (:attr:`Perception.needs_frames`), so
+    ``perception=rgbd`` renders without ``env.cameras=true``.
+    """
     task = load_task(str(cfg.task))
     recorder = ProblemRecorder() if cfg.get("record_problems", False) else None
     solvers = {}
@@ -54,10 +59,13 @@ def build(cfg: DictConfig) -> dict[str, Any]:
         raise ConfigError(
             f"disturbance: {exc}; valid keys: kind, at_time, after_node, delay, params"
         ) from None
+    perception = registry.create("perception", perc_name, **perc_params)
+    if "cameras" in env_params and env_params["cameras"] is None:
+        env_params["cameras"] = bool(perception.needs_frames)  # null: as the source needs
     return {
         "task": task,
         "world": registry.create("env", env_name, **env_params),
-        "perception": registry.create("perception", perc_name, **perc_params),
+        "perception": perception,
         "planner": registry.create("planner", plan_name, **solvers, **plan_params),
         "disturbances": [disturbance],
         "recorder": recorder,

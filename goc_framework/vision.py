@@ -148,6 +148,7 @@ class RgbdPerception(Perception):
     """
 
     name = "rgbd"
+    needs_frames = True
 
     def __init__(
         self, min_pixels: int = 6, min_visible: float = 0.6, top_band: float = 0.004

@@ -74,7 +74,8 @@ class KinematicWorld(World):
         home_inset: Horizontal distance of the initial gripper position from the agent's
             base toward the table centre [m].
         cameras: Put RGB-D + segmentation frames into every observation (for
-            ``perception=rgbd`` / ``klt``).
+            ``perception=rgbd`` / ``klt``); ``None`` (the default): off here, and in
+            ``goc run`` whether the perception source reads frames.
         camera_size: Width and height of each camera image [px].
         num_cameras: 1 (``front``) or 2 (and ``back``).
         cloth_substeps: Position-based substeps of a cloth per step.
@@ -95,7 +96,7 @@ class KinematicWorld(World):
         table_height: float = 0.0,
         home_height: float = 0.2,
         home_inset: float = 0.3,
-        cameras: bool = False,
+        cameras: bool | None = None,
         camera_size: int = 128,
         num_cameras: int = 1,
         cloth_substeps: int = 2,

@@ -76,7 +76,8 @@ class ManiSkillWorld(World):
         render_backend: SAPIEN render backend (``cpu``: Mesa lavapipe).
         cameras: Put the env's RGB-D + segmentation camera images into
             ``Observation.frames`` (for ``perception=rgbd``; two cameras: about 0.13 s more
-            per step here).
+            per step here); ``None`` (the default): off here, and in ``goc run`` whether
+            the perception source reads frames.
 
     Raises:
         ConfigError: A parameter has a bad value.
@@ -101,7 +102,7 @@ class ManiSkillWorld(World):
         side_grasp: tuple[str, ...] | list[str] = (),
         sim_backend: str = "cpu",
         render_backend: str = "cpu",
-        cameras: bool = False,
+        cameras: bool | None = None,
     ) -> None:
         modes = ("pd_joint_pos", "pd_joint_pos_vel")
         if control_mode not in modes:
