@@ -89,10 +89,14 @@ class World(ABC):
 
     Attributes:
         control_dt: Time one :meth:`step` advances [s].
+        goal_slack: Violation of a goal constraint its verdict accepts [m].
     """
 
     name: str = ""
     control_dt: float = 0.05
+    goal_slack: float = 0.0
+    """How far [m] its own verdict lets a goal constraint be violated (a recording keeps it,
+    so a replay judges the goal as the recorded world did)."""
 
     @abstractmethod
     def reset(self, task: TaskGraph, seed: int) -> Observation:

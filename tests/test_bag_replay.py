@@ -173,3 +173,16 @@ def test_missing_optional_topics_are_warnings(tmp_path: Path, caplog) -> None:
     bag.close()
     with pytest.raises(GocError, match="needs segmentation"):
         replay(path, "rgbd")
+
+
+def test_a_replay_judges_the_goal_with_the_recorded_worlds_slack(tmp_path: Path) -> None:
+    world = registry.create("env", "kinematic")
+    world.goal_slack = 0.02  # a world whose own verdict accepts 2 cm
+    path = tmp_path / "slack.mcap"
+    record(path, world, registry.create("perception", "ground_truth"), max_time=0.5)
+    replayed = ReplayWorld(str(path))
+    replayed.reset(TASK, 0)
+    assert replayed.bag.meta["goal_slack"] == 0.02
+    assert replayed._goal_tol() == 0.02
+    assert ReplayWorld(str(path), goal_tol=0.001)._goal_tol() == 0.001  # an explicit choice
+    replayed.close()

@@ -76,3 +76,10 @@ def test_unknown_disturbance_and_object(stacking_world):
         world.disturb("push", object="purple", velocity=[0.1, 0, 0])
     with pytest.raises(ConfigError, match="valid"):
         world.disturb("push", object="red", speed=1.0)
+
+
+def test_the_world_reports_the_scene_envs_goal_slack():
+    from goc_maniskill.envs import GOAL_SLACK
+    from goc_maniskill.world import ManiSkillWorld
+
+    assert ManiSkillWorld.goal_slack == GOAL_SLACK

@@ -16,7 +16,8 @@ Randomizations:
 Success Conditions:
     The episode succeeds when the planner completes the graph on the recorded observations
     (every node's constraints held on the perceived keypoints when it progressed) and every
-    goal constraint ``c`` holds on the final keypoints: ``max phi_c(z) <= goal_tol`` with
+    goal constraint ``c`` holds on the final keypoints: ``max phi_c(z) <= goal_tol`` (by
+    default the recorded world's ``goal_slack``, so a replay judges as that world did) with
     ``z`` the recorded true keypoints of the last observation, or, for a bag without them
     (a real robot's), the latest estimate of each keypoint the perception source delivered
     (handed back by ``perception=replay`` through ``frames["replay_sink"]``; an object
@@ -57,7 +58,8 @@ class ReplayWorld(World):
         path: The ``.mcap`` file (or rosbag2 directory).
         realtime: Pace steps at the recorded rate (else as fast as possible).
         topics: Topic names (:class:`~goc_bag.topics.Topics` fields).
-        goal_tol: Tolerance of the goal check on the final keypoints.
+        goal_tol: Tolerance of the goal check on the final keypoints [m]; ``None``: the
+            recorded world's ``goal_slack`` (0 for a bag without it).
         task: The task the bag was recorded for (``None``: from its scene metadata; a bag
             without metadata needs it).
         objects: Object name -> ``{id, half}`` (segmentation id, half extents [m]) for a bag
@@ -74,7 +76,7 @@ class ReplayWorld(World):
         path: str | None = None,
         realtime: bool = False,
         topics: dict[str, Any] | None = None,
-        goal_tol: float = 1e-9,
+        goal_tol: float | None = None,
         task: str | None = None,
         objects: dict[str, Any] | None = None,
     ) -> None:
@@ -83,7 +85,7 @@ class ReplayWorld(World):
         self.path = Path(path)
         self.realtime = bool(realtime)
         self.topics = Topics.from_config(topics)
-        self.goal_tol = float(goal_tol)
+        self.goal_tol = None if goal_tol is None else float(goal_tol)
         self.task = task
         self.objects = dict(objects or {})
         self.bag: Bag | None = None
@@ -188,7 +190,7 @@ class ReplayWorld(World):
         truth, verdicts = self._last.keypoints, {}
         for label, kps in (("estimates", self.estimates), ("truth", truth)):
             if kps:
-                verdicts[label] = _goal(task, kps, self.goal_tol)
+                verdicts[label] = _goal(task, kps, self._goal_tol())
                 info |= {
                     f"goal_on_{label}": verdicts[label][0],
                     f"violations_on_{label}": verdicts[label][2],
@@ -198,6 +200,13 @@ class ReplayWorld(World):
         info["judged_on"] = "truth" if "truth" in verdicts else "estimates"
         ok, why, _ = verdicts[info["judged_on"]]
         return Evaluation(ok, why, info)
+
+    def _goal_tol(self) -> float:
+        """``goal_tol``, or the recorded world's ``goal_slack`` (at least 1e-9 [m])."""
+        if self.goal_tol is not None:
+            return self.goal_tol
+        recorded = self.bag.meta.get("goal_slack", 0.0) if self.bag is not None else 0.0
+        return max(float(recorded), 1e-9)
 
     def disturb(self, kind: str, **params: Any) -> dict[str, Any]:
         """Disturbances cannot be applied to a recording.

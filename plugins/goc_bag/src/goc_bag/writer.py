@@ -138,6 +138,7 @@ class BagRecorder:
         if self.steps == 0:
             self.meta |= {"world": world.name, "control_dt": float(world.control_dt)}
             self.meta["margins"] = {k: float(v) for k, v in world.margins.items()}
+            self.meta["goal_slack"] = float(getattr(world, "goal_slack", 0.0))
             self._write_latched(obs, cams, stamp)
         moved = self._write_cameras(cams, stamp)
         self._write_state(obs, stamp, moved)

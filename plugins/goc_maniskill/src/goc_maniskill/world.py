@@ -84,6 +84,7 @@ class ManiSkillWorld(World):
     """
 
     name = "maniskill"
+    goal_slack = 0.005  # the scene envs' GOAL_SLACK (goc_maniskill.envs, not imported here)
 
     def __init__(
         self,

@@ -19,7 +19,7 @@ replay:
   task: null          # null: the task named in the bag's scene metadata (needed without one)
   seed: null          # null: the recorded seed (reported only; a replay draws nothing)
   objects: {}        # name -> {id, half}: segmentation ids and half extents [m] where the bag has none
-  goal_tol: 1.0e-9    # a goal constraint holds on the final keypoints when max phi <= this
+  goal_tol: null      # [m] a goal constraint holds on the final keypoints when max phi <= this; null: the recorded world's goal_slack
   topics:             # topic names; camera topics are templates in {camera}
     color: /{camera}/color/image_raw
     depth: /{camera}/aligned_depth_to_color/image_raw
