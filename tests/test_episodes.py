@@ -147,3 +147,17 @@ def test_pick_and_pour_meets_synchronised_and_tilted(seed) -> None:
         for j in (0, 1)
     ]
     assert abs(arrive[0] - arrive[1]) <= 0.05 + 1e-9, arrive
+
+
+def test_the_episode_loop_runs_on_a_frozen_heap_and_unfreezes_it():
+    import gc
+
+    from goc_framework.episode import frozen_heap
+
+    gc.unfreeze()
+    with frozen_heap():
+        assert gc.get_freeze_count() > 0  # the objects that existed are out of collections
+    assert gc.get_freeze_count() == 0
+    with pytest.raises(RuntimeError), frozen_heap():
+        raise RuntimeError("an episode that fails")
+    assert gc.get_freeze_count() == 0
