@@ -51,7 +51,7 @@ class Degraded(Perception):
     ``latency`` seconds late, object keypoints (``{object: ...}``) with Gaussian noise of
     standard deviation ``noise`` per axis; each object keypoint is missing from a frame with
     probability ``dropout``, and a whole frame is lost with probability ``frame_dropout``
-    (never the first). A missing keypoint is simply not in the observation: the planner holds
+    (the first frame is delivered whole). A missing keypoint is simply not in the observation: the planner holds
     its last estimate and its age grows. Fixed keypoints are known exactly. Delivered
     keypoints get their true age (``latency`` once the episode is older than that; the first
     frames are delivered as soon as they exist).
@@ -128,8 +128,9 @@ class Degraded(Perception):
             self.queue.popleft()
         stamp, frame, ages = self.queue[0]  # the newest frame >= latency old (at first: the first)
         out: dict[str, np.ndarray] = {}
+        first = self.frames == 1  # the planner starts from a whole first frame
         for k, p in frame.items():
-            if k not in self.fixed and self.rng.random() >= self.dropout:
+            if k not in self.fixed and (self.rng.random() >= self.dropout or first):
                 out[k] = p + self.rng.normal(0.0, self.noise, size=p.shape)
         out.update(
             {k: np.asarray(obs.keypoints[k], float) for k in self.fixed if k in obs.keypoints}

@@ -38,9 +38,9 @@ def test_noise_has_the_configured_spread():
 def test_fixed_keypoints_are_exact_and_never_dropped():
     src = Degraded(noise=0.01, dropout=1.0)
     src.reset(TASK)
-    for o in frames(5):
+    for i, o in enumerate(frames(5)):
         out = src.observe(o)
-        assert set(out.keypoints) == {"goal"}
+        assert set(out.keypoints) == ({"red", "green", "blue", "goal"} if i == 0 else {"goal"})
         np.testing.assert_array_equal(out.keypoints["goal"], KPS["goal"])
 
 
@@ -58,6 +58,14 @@ def test_dropout_rate():
     src.reset(TASK)
     seen = sum("red" in src.observe(o).keypoints for o in frames(500))
     assert seen / 500 == pytest.approx(0.7, abs=0.06)
+
+
+def test_the_first_frame_is_whole_whatever_the_dropout():
+    for seed in range(20):  # the planner cannot start without every keypoint
+        src = Degraded(dropout=0.9, seed=seed)
+        src.reset(TASK)
+        first = src.observe(next(frames(1)))
+        assert {"red", "green", "blue", "goal"} <= set(first.keypoints)
 
 
 @pytest.mark.parametrize("bad", [{"noise": -1.0}, {"dropout": 1.5}, {"latency": -0.1}])
