@@ -87,11 +87,13 @@ def frozen_heap() -> Iterator[None]:
     A simulator's scene and a planner's problems are millions of long-lived objects; a
     full (generation 2) collection that walks them pauses the process for 50-150 ms in the
     ManiSkill world, which lands in whichever control cycle it interrupts. After
-    ``gc.collect(); gc.freeze()`` collections walk only what the loop creates (measured:
-    14 collections, 4 ms in all, over a ManiSkill block-stacking episode). The objects are
-    unfrozen again on exit, so later collections can reclaim them.
+    ``gc.collect(1); gc.freeze()`` collections walk only what the loop creates (measured:
+    14 collections, 4 ms in all, over a ManiSkill block-stacking episode). Only the young
+    generations are collected first (a full collection of such a heap costs about 170 ms
+    per episode); old garbage frozen with the rest is unfrozen on exit with everything
+    else, and later collections reclaim it.
     """
-    gc.collect()
+    gc.collect(1)
     gc.freeze()
     try:
         yield

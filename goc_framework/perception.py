@@ -51,10 +51,10 @@ class Degraded(Perception):
     ``latency`` seconds late, object keypoints (``{object: ...}``) with Gaussian noise of
     standard deviation ``noise`` per axis; each object keypoint is missing from a frame with
     probability ``dropout``, and a whole frame is lost with probability ``frame_dropout``
-    (the first frame is delivered whole). A missing keypoint is simply not in the observation: the planner holds
-    its last estimate and its age grows. Fixed keypoints are known exactly. Delivered
-    keypoints get their true age (``latency`` once the episode is older than that; the first
-    frames are delivered as soon as they exist).
+    (the first frame is delivered whole). A missing keypoint is simply not in the
+    observation: the planner holds its last estimate and its age grows. Fixed keypoints are
+    known exactly. Delivered keypoints get their true age (``latency`` once the episode is
+    older than that; the first frames are delivered as soon as they exist).
 
     Args:
         noise: Standard deviation of the position noise [m].

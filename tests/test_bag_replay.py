@@ -128,7 +128,7 @@ def test_ground_truth_replay_of_the_kinematic_world(tmp_path: Path) -> None:
     assert rep.metrics["success"] and rep.metrics["makespan_s"] == live.metrics["makespan_s"]
 
 
-def test_realtime_replay_waits_for_the_recorded_times(tmp_path: Path) -> None:
+def test_realtime_replay_waits_for_the_recorded_times(tmp_path: Path, monkeypatch) -> None:
     path = tmp_path / "short.mcap"
     _, seen, _ = record(
         path,
@@ -143,9 +143,10 @@ def test_realtime_replay_waits_for_the_recorded_times(tmp_path: Path) -> None:
     assert rep.metrics["world"]["realtime"] and rep.metrics["world"]["observations"] == len(seen)
     assert not rep.metrics["success"]
     assert rep.metrics["reason"].startswith("the world's step limit reached")  # the bag ended
-    fast = time.perf_counter()
+    naps: list[float] = []
+    monkeypatch.setattr("goc_bag.world.time.sleep", naps.append)
     replay(path, "ground_truth")
-    assert time.perf_counter() - fast < duration
+    assert naps == []  # as fast as possible: it never waits
 
 
 def test_missing_optional_topics_are_warnings(tmp_path: Path, caplog) -> None:
