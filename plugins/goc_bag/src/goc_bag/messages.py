@@ -14,6 +14,7 @@ import numpy as np
 from rosbags.typesys import Stores, get_typestore
 
 from goc_framework.errors import GocError
+from goc_framework.geometry import quat_to_matrix
 
 TYPESTORE = get_typestore(Stores.ROS2_HUMBLE)
 T = TYPESTORE.types
@@ -189,15 +190,9 @@ def quaternion(rot: np.ndarray) -> np.ndarray:
 
 
 def rotation(q: np.ndarray) -> np.ndarray:
-    """Rotation matrix of a quaternion ``(x, y, z, w)`` (normalised first)."""
-    x, y, z, w = np.asarray(q, float) / np.linalg.norm(q)
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-        ]
-    )
+    """Rotation matrix of a ROS quaternion ``(x, y, z, w)`` (normalised first)."""
+    x, y, z, w = np.asarray(q, float)
+    return quat_to_matrix(np.array([w, x, y, z]))
 
 
 def transform(parent: str, child: str, pose: np.ndarray, stamp_ns: int) -> Any:

@@ -23,11 +23,11 @@ from mani_skill.utils.registration import register_env
 from mani_skill.utils.structs.pose import Pose
 
 from goc_framework.errors import ConfigError, choices
+from goc_framework.geometry import quat_to_matrix as quat_matrix
 from goc_framework.graph import TaskGraph
 from goc_framework.scene import ObjectSpec, jittered_xy, parse_objects, stacked_centres
 from goc_framework.task_file import load_task
 from goc_maniskill.kinematics import home_qpos
-from goc_maniskill.kinematics import quat_to_matrix as quat_matrix
 
 REST_QPOS = np.array(
     [0.0, np.pi / 8, 0.0, -5 * np.pi / 8, 0.0, 3 * np.pi / 4, np.pi / 4, 0.04, 0.04]

@@ -13,6 +13,8 @@ from typing import Any
 
 import numpy as np
 
+from goc_framework.geometry import quat_to_matrix
+
 TCP_LINK = "panda_hand_tcp"
 """The link the planner's gripper position ``q_p`` refers to (between the fingertips)."""
 ARM_DOF = 7
@@ -49,18 +51,6 @@ PANDA_SPHERES: tuple[Sphere, ...] = (
 def skew(c: np.ndarray) -> np.ndarray:
     """``[c]_x`` with ``[c]_x w = c x w``."""
     return np.array([[0.0, -c[2], c[1]], [c[2], 0.0, -c[0]], [-c[1], c[0], 0.0]])
-
-
-def quat_to_matrix(q: np.ndarray) -> np.ndarray:
-    """Rotation matrix of a unit quaternion ``(w, x, y, z)``."""
-    w, x, y, z = np.asarray(q, float) / np.linalg.norm(q)
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-        ]
-    )
 
 
 @dataclass
