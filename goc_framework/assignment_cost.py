@@ -108,6 +108,7 @@ class AssignmentCostModel:
         self._end_of = {k: m + i for i, k in enumerate(self.units)}
         self._ends += [u.last for u in self.units.values()]
         self._hops: dict[tuple[int, int], float] = {}
+        self._lengths: dict[tuple[int, frozenset[int]], float] = {}
         self._penalty = {
             (j, k): UNREACHABLE if not u.reachable[j] else 0.0
             for k, u in self.units.items()
@@ -139,7 +140,18 @@ class AssignmentCostModel:
         return sorted(self.units)
 
     def agent_length(self, j: int, ks: Sequence[int]) -> float:
-        """``L_j`` of agent ``j`` doing the units ``ks`` (plus penalties for unreachable ones)."""
+        """``L_j`` of agent ``j`` doing the units ``ks`` (plus penalties for unreachable ones).
+
+        Memoised per ``(j, set(ks))`` for the model's lifetime: a local search asks for the
+        same agent and unit set many times.
+        """
+        key = (j, frozenset(ks))
+        length = self._lengths.get(key)
+        if length is None:
+            length = self._lengths[key] = self._agent_length(j, ks)
+        return length
+
+    def _agent_length(self, j: int, ks: Sequence[int]) -> float:
         units = sorted((self.units[k] for k in ks), key=lambda u: u.key)
         prev, total = j, 0.0
         for u in units:
