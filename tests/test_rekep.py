@@ -182,6 +182,28 @@ def test_clearance_matches_goc_mpc_and_follows_the_world() -> None:
     assert planner.options.clearance == pytest.approx(0.12)
 
 
+def test_approach_height_follows_the_world_and_adds_vertical_segments() -> None:
+    planner = RekepPlanner()
+    line = np.array([[0.0, 0.0, 0.2, 0.0], [0.1, 0.0, 0.15, 0.0], [0.3, 0.1, 0.02, 0.0]])
+    assert planner._vertical(0, line, line[-1]) is line  # h = 0: unchanged
+    planner.adopt_margins({"approach_height": 0.06})
+    assert planner.options.approach_height == pytest.approx(0.06)
+    planner.last_gripper = {}
+    out = planner._vertical(0, line, line[-1])  # to a grasp: through the point above it
+    np.testing.assert_allclose(out[-2], line[-1] + [0.0, 0.0, 0.06, 0.0])
+    np.testing.assert_allclose(out[[0, 1, -1]], line)
+    released = np.array([0.3, 0.1, 0.02, 0.0])
+    lift = np.array([0.0, 0.0, 0.06, 0.0])
+    planner.last_gripper = {0: released}  # just released there: straight up first
+    away = np.array([[0.3, 0.1, 0.02, 0.0], [0.0, 0.0, 0.2, 0.0]])
+    out = planner._vertical(0, away, None)
+    np.testing.assert_allclose(out[1], released + lift)
+    assert len(out) == 3
+    above = np.array([[0.3, 0.1, 0.05, 0.0], [0.3, 0.1, 0.02, 0.0]])  # already descending
+    planner.last_gripper = {}
+    assert len(planner._vertical(0, above, above[-1])) == 2
+
+
 # -- episodes --------------------------------------------------------------------------------
 @pytest.mark.slow
 @pytest.mark.parametrize("seed", range(3))

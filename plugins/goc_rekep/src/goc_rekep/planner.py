@@ -34,6 +34,7 @@ from typing import Any
 
 import numpy as np
 
+from goc_framework.approach import LIFT_RADIUS, in_column
 from goc_framework.constraints import Hold
 from goc_framework.cycle import CycleOutput, CycleRecord
 from goc_framework.errors import ConfigError
@@ -81,6 +82,7 @@ class RekepOptions:
     theta_scale: float
     z_min: float
     clearance: float
+    approach_height: float
     seed: int
 
     def __post_init__(self) -> None:
@@ -109,7 +111,7 @@ class RekepOptions:
         for name in positive:
             if not float(getattr(self, name)) > 0:
                 raise ConfigError(f"planner.{name} must be positive, got {getattr(self, name)}")
-        for name in ("smooth_weight", "clearance"):
+        for name in ("smooth_weight", "clearance", "approach_height"):
             if float(getattr(self, name)) < 0:
                 raise ConfigError(f"planner.{name} must be >= 0, got {getattr(self, name)}")
         for name in ("v_max", "a_max"):
@@ -153,6 +155,10 @@ class RekepPlanner(Planner):
         clearance: Gripper clearance [m], as GoC-MPC's ``clearance``: before a stage's
             agents move, every other agent closer than this to their subgoal backs off
             towards its start until it is this far (GoC-MPC's park rule); 0: never.
+        approach_height: ``h`` [m], as GoC-MPC's ``approach_height``: a grasp or release
+            subgoal ``W`` is approached through ``W + (0, 0, h)``, and an agent that has just
+            grasped or released goes straight up by ``h`` before it moves on or retreats;
+            0: never (a world with physical arms raises it, :meth:`adopt_margins`).
         seed: Seed of the global search.
 
     Raises:
@@ -187,6 +193,7 @@ class RekepPlanner(Planner):
         theta_scale: float = 0.1,
         z_min: float = 0.0,
         clearance: float = 0.08,
+        approach_height: float = 0.0,
         seed: int = 0,
     ) -> None:
         self.options = RekepOptions(
@@ -211,6 +218,7 @@ class RekepPlanner(Planner):
             theta_scale=float(theta_scale),
             z_min=float(z_min),
             clearance=float(clearance),
+            approach_height=float(approach_height),
             seed=int(seed),
         )
         opts = self.options
@@ -234,12 +242,15 @@ class RekepPlanner(Planner):
     def adopt_margins(self, margins: Mapping[str, float]) -> None:
         """Adopt a world's margins as GoC-MPC does.
 
-        ``clearance`` is raised to the world's ``clearance`` or ``min_distance``, and
-        ``plan_tol_scale`` lowered to the world's.
+        ``clearance`` is raised to the world's ``clearance`` or ``min_distance``,
+        ``approach_height`` to the world's, and ``plan_tol_scale`` lowered to the world's.
         """
         wanted = max(float(margins.get(k, 0.0)) for k in ("clearance", "min_distance"))
         if wanted > self.options.clearance:
             self.options = dataclasses.replace(self.options, clearance=wanted)
+        height = float(margins.get("approach_height", 0.0))
+        if height > self.options.approach_height:
+            self.options = dataclasses.replace(self.options, approach_height=height)
         scale = float(margins.get("plan_tol_scale", self.options.plan_tol_scale))
         if scale < self.options.plan_tol_scale:
             self.options = dataclasses.replace(self.options, plan_tol_scale=scale)
@@ -275,6 +286,7 @@ class RekepPlanner(Planner):
         self.closed = np.zeros(task.num_agents, dtype=bool)
         self.offsets: dict[str, np.ndarray] = {}
         self.held: dict[str, int] = {}
+        self.last_gripper: dict[int, np.ndarray] = {}
         self.rng = np.random.default_rng(self.options.seed)
         self.idx = 0
         self.steps_since_plan = 0
@@ -360,6 +372,9 @@ class RekepPlanner(Planner):
         ):
             return
         for c in node.constraints:
+            if c.gripper is not None:
+                j = stage.agents[getattr(c, "actor_index", 0)]
+                self.last_gripper[j] = np.asarray(obs.q[j], float).copy()
             if c.gripper == "close":
                 self.closed[stage.agents[getattr(c, "actor_index", 0)]] = True
             elif c.gripper == "open":
@@ -473,7 +488,11 @@ class RekepPlanner(Planner):
         if not res.success:
             rec.failures.append("timing")
         points = prob.points(res.x if res.success else x0)
-        lines = [points[a] for a in range(len(stage.agents))]
+        grip = any(c.gripper is not None for c in self.task.nodes[stage.node].constraints)
+        lines = [
+            self._vertical(j, points[a], self.subgoal[a] if grip else None)
+            for a, j in enumerate(stage.agents)
+        ]
         v0 = np.array(
             [
                 paths.start_speed(obs.qd[j], line, self.metric)
@@ -483,6 +502,28 @@ class RekepPlanner(Planner):
         self.traj = paths.Trajectory(
             obs.t, stage.agents, lines, v0, self.speed, self.accel, self.metric
         )
+
+    def _vertical(self, j: int, line: np.ndarray, grip_goal: np.ndarray | None) -> np.ndarray:
+        """Agent ``j``'s polyline with its lift and approach points (``approach_height``).
+
+        A gripper below ``h`` above where it last grasped or released, and within
+        :data:`~goc_framework.approach.LIFT_RADIUS` of it, first rises straight up; a path to
+        a grasp or release subgoal ``W`` (``grip_goal``) ends with the vertical segment from
+        ``W + (0, 0, h)``, unless the agent is already in that column.
+        """
+        h = self.options.approach_height
+        if h <= 0.0:
+            return line
+        line = np.asarray(line, float)
+        up = np.array([0.0, 0.0, h, 0.0])
+        q, out = line[0], [line[0]]
+        last = self.last_gripper.get(j)
+        if last is not None and q[2] < last[2] + h - 1e-3 and in_column(q, last, h, LIFT_RADIUS):
+            out.append(np.array([q[0], q[1], last[2] + h, q[3]]))
+        body = list(line[1:-1])
+        if grip_goal is not None and not in_column(q, grip_goal, h):
+            body.append(np.asarray(grip_goal, float) + up)
+        return np.vstack([*out, *body, line[-1]])
 
     # -- clearance ---------------------------------------------------------------------------
     def _start_retreat(self, obs: Observation) -> None:
@@ -505,7 +546,7 @@ class RekepPlanner(Planner):
             )
             if float(np.linalg.norm(park - q[j, :3])) > self.options.subgoal_tol / 10.0:
                 agents.append(j)
-                lines.append(np.vstack([q[j], [*park, q[j, 3]]]))
+                lines.append(self._vertical(j, np.vstack([q[j], [*park, q[j, 3]]]), None))
         if agents:
             v0 = np.array(
                 [
