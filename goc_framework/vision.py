@@ -30,6 +30,11 @@ from goc_framework.graph import TaskGraph
 from goc_framework.perception import Perception
 from goc_framework.world import Observation
 
+FULL_VIEW = 0.9
+"""Visible fraction (of the most pixels seen) from which a face's yaw is re-estimated."""
+SLACK = 1e-3
+"""How far [m] an estimate may lie outside the consistent set of centres (pixel size)."""
+
 
 def backproject(
     depth: np.ndarray, intrinsic: np.ndarray, extrinsic: np.ndarray, mask: np.ndarray
@@ -68,13 +73,59 @@ def face_yaw(xy: np.ndarray, half: np.ndarray, steps: int = 45) -> float:
     return best
 
 
+def top_face(points: np.ndarray, top_band: float) -> tuple[np.ndarray, float]:
+    """``(xy, z_top)``: the ``(N, 2)`` points within ``top_band`` [m] of the highest one."""
+    top = float(points[:, 2].max())
+    return points[points[:, 2] >= top - top_band, :2], top
+
+
+@dataclasses.dataclass(frozen=True)
+class TopFace:
+    """A box's visible top face in the box frame (see the module docstring).
+
+    Attributes:
+        top: ``z_top`` [m].
+        rot: ``R(psi)``, box frame -> world (``x, y``).
+        lo: ``max u - h`` per box axis [m].
+        hi: ``min u + h`` per box axis [m]: ``[lo, hi]`` holds every consistent centre.
+    """
+
+    top: float
+    rot: np.ndarray
+    lo: np.ndarray
+    hi: np.ndarray
+
+    @classmethod
+    def of(cls, xy: np.ndarray, top: float, half: np.ndarray, yaw: float | None) -> TopFace:
+        """The face of the top-face points ``xy`` [m] (its yaw estimated when ``None``)."""
+        rot = rot2(face_yaw(xy, half) if yaw is None else float(yaw))
+        uv = xy @ rot  # box-frame coordinates
+        return cls(top, rot, uv.max(axis=0) - half[:2], uv.min(axis=0) + half[:2])
+
+    def contains(self, centre: np.ndarray, slack: float) -> bool:
+        """Whether the centre [m] agrees with every visible face point (within ``slack``)."""
+        uv = np.asarray(centre, float)[:2] @ self.rot
+        low, high = np.minimum(self.lo, self.hi) - slack, np.maximum(self.lo, self.hi) + slack
+        return bool(np.all((uv >= low) & (uv <= high)))
+
+    def centre(self, half: np.ndarray, prior: np.ndarray | None, slack: float) -> np.ndarray:
+        """The consistent centre nearest ``prior`` (the set's middle without one) [m]."""
+        lo, hi = self.lo, self.hi
+        if prior is None or np.any(lo > hi + 2 * slack):
+            uv = (lo + hi) / 2  # first sight, or a face larger than the box: its middle
+        else:
+            low, high = np.minimum(lo, hi), np.maximum(lo, hi)
+            uv = np.clip(np.asarray(prior, float)[:2] @ self.rot, low - slack, high + slack)
+        return np.array([*(self.rot @ uv), self.top - float(half[2])])
+
+
 def box_centre(
     points: np.ndarray,
     half: np.ndarray | None,
     top_band: float,
     prior: np.ndarray | None = None,
     yaw: float | None = None,
-    slack: float = 1e-3,
+    slack: float = SLACK,
 ) -> np.ndarray:
     """The centre [m] of a box from its visible points (see the module docstring).
 
@@ -88,25 +139,7 @@ def box_centre(
     """
     if half is None:
         return points.mean(axis=0)
-    top, rot, lo, hi = face_interval(points, half, top_band, yaw)
-    if prior is None or np.any(lo > hi + 2 * slack):
-        centre = (lo + hi) / 2  # first sight, or a face larger than the box: its middle
-    else:
-        low, high = np.minimum(lo, hi), np.maximum(lo, hi)
-        centre = np.clip(np.asarray(prior, float)[:2] @ rot, low - slack, high + slack)
-    return np.array([*(rot @ centre), top - float(half[2])])
-
-
-def face_interval(
-    points: np.ndarray, half: np.ndarray, top_band: float, yaw: float | None = None
-) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
-    """``(z_top, R(psi), lo, hi)``: the box-frame set ``[lo, hi]`` of consistent centres."""
-    top = float(points[:, 2].max())
-    face = points[points[:, 2] >= top - top_band, :2]
-    psi = face_yaw(face, half) if yaw is None else float(yaw)
-    rot = rot2(psi)
-    uv = face @ rot  # box-frame coordinates
-    return top, rot, uv.max(axis=0) - half[:2], uv.min(axis=0) + half[:2]
+    return TopFace.of(*top_face(points, top_band), half, yaw).centre(half, prior, slack)
 
 
 def consistent(
@@ -115,17 +148,10 @@ def consistent(
     top_band: float,
     prior: np.ndarray,
     yaw: float | None = None,
-    slack: float = 1e-3,
+    slack: float = SLACK,
 ) -> bool:
     """Whether the centre ``prior`` [m] agrees with the visible face (within ``slack`` [m])."""
-    _, rot, lo, hi = face_interval(points, half, top_band, yaw)
-    uv = np.asarray(prior, float)[:2] @ rot
-    low, high = np.minimum(lo, hi) - slack, np.maximum(lo, hi) + slack
-    return bool(np.all((uv >= low) & (uv <= high)))
-
-
-FULL_VIEW = 0.9
-"""Visible fraction (of the most pixels seen) from which a face's yaw is re-estimated."""
+    return TopFace.of(*top_face(points, top_band), half, yaw).contains(prior, slack)
 
 
 class RgbdPerception(Perception):
@@ -184,17 +210,17 @@ class RgbdPerception(Perception):
         :data:`FULL_VIEW`) its face would give a biased centre, so it is not observed until
         it is seen whole (the planner holds its own estimate meanwhile).
         """
-        yaw = None
-        if half is not None:
-            top = pts[pts[:, 2] >= pts[:, 2].max() - self.top_band, :2]
-            if conf >= FULL_VIEW or k not in self.yaw:
-                self.yaw[k] = face_yaw(top, half)
-            yaw = self.yaw[k]
         prior = self.last.get(k)
-        partial = half is not None and prior is not None and conf < FULL_VIEW
-        if partial and not consistent(pts, half, self.top_band, prior, yaw):
+        if half is None:
+            self.last[k] = box_centre(pts, None, self.top_band)
+            return self.last[k]
+        xy, top = top_face(pts, self.top_band)
+        if conf >= FULL_VIEW or k not in self.yaw:
+            self.yaw[k] = face_yaw(xy, half)
+        face = TopFace.of(xy, top, half, self.yaw[k])
+        if prior is not None and conf < FULL_VIEW and not face.contains(prior, SLACK):
             return None  # moved and partly hidden: wait for a whole view
-        self.last[k] = box_centre(pts, half, self.top_band, prior, yaw)
+        self.last[k] = face.centre(half, prior, SLACK)
         return self.last[k]
 
     def observe(self, obs: Observation) -> Observation:
