@@ -56,6 +56,19 @@ def in_column(q: np.ndarray, w: np.ndarray, h: float, radius: float = COLUMN_RAD
     return horizontal < radius and w[2] - _EPS <= q[2] <= w[2] + h + _EPS
 
 
+def lift_point(q: np.ndarray, last_gripper: np.ndarray | None, h: float) -> np.ndarray | None:
+    """Straight above ``q`` at ``h`` over the last gripper waypoint, or ``None``.
+
+    An agent below ``h`` above its last completed gripper node, within :data:`LIFT_RADIUS`
+    of it horizontally, first rises straight up from where it is (see the module
+    docstring); otherwise there is no lift.
+    """
+    low = last_gripper is not None and q[2] < last_gripper[2] + h - _EPS
+    if not (low and in_column(q, last_gripper, h, LIFT_RADIUS)):
+        return None
+    return np.array([q[0], q[1], last_gripper[2] + h, q[3]])
+
+
 def with_approach(
     keys: list[str],
     points: np.ndarray,
@@ -95,9 +108,9 @@ def with_approach(
         out_pts.append(point)
         out_stops.append(stop)
 
-    low = last_gripper is not None and q[2] < last_gripper[2] + height - _EPS
-    if low and in_column(q, last_gripper, height, LIFT_RADIUS):
-        add(LIFT, np.array([q[0], q[1], last_gripper[2] + height, q[3]]), True)
+    lift = lift_point(q, last_gripper, height)
+    if lift is not None:
+        add(LIFT, lift, True)
     for i, (key, stop, grip) in enumerate(zip(keys, stops, gripper, strict=True)):
         w = pts[i + 1]
         first = len(out_keys) == 0

@@ -34,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from goc_framework.approach import LIFT_RADIUS, in_column
+from goc_framework.approach import in_column, lift_point
 from goc_framework.constraints import Hold
 from goc_framework.cycle import CycleOutput, CycleRecord
 from goc_framework.errors import ConfigError
@@ -506,8 +506,8 @@ class RekepPlanner(Planner):
     def _vertical(self, j: int, line: np.ndarray, grip_goal: np.ndarray | None) -> np.ndarray:
         """Agent ``j``'s polyline with its lift and approach points (``approach_height``).
 
-        A gripper below ``h`` above where it last grasped or released, and within
-        :data:`~goc_framework.approach.LIFT_RADIUS` of it, first rises straight up; a path to
+        A gripper low over where it last grasped or released first rises straight up
+        (:func:`~goc_framework.approach.lift_point`); a path to
         a grasp or release subgoal ``W`` (``grip_goal``) ends with the vertical segment from
         ``W + (0, 0, h)``, unless the agent is already in that column.
         """
@@ -517,9 +517,9 @@ class RekepPlanner(Planner):
         line = np.asarray(line, float)
         up = np.array([0.0, 0.0, h, 0.0])
         q, out = line[0], [line[0]]
-        last = self.last_gripper.get(j)
-        if last is not None and q[2] < last[2] + h - 1e-3 and in_column(q, last, h, LIFT_RADIUS):
-            out.append(np.array([q[0], q[1], last[2] + h, q[3]]))
+        lift = lift_point(q, self.last_gripper.get(j), h)
+        if lift is not None:
+            out.append(lift)
         body = list(line[1:-1])
         if grip_goal is not None and not in_column(q, grip_goal, h):
             body.append(np.asarray(grip_goal, float) + up)
