@@ -295,6 +295,8 @@ class GocMpc:
     def _stale(self, c: Constraint, obs: Observation) -> bool:
         """Whether ``c`` reads a keypoint older than ``max_keypoint_age``."""
         limit = self.opts.max_keypoint_age
+        if limit == float("inf"):
+            return False  # the default: no keypoint is ever too old (skip the operand walk)
         return any(
             op.kind == "keypoint" and obs.keypoint_age.get(op.ref, 0.0) > limit for op in c.operands
         )
