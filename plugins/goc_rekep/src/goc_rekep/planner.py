@@ -40,7 +40,7 @@ from goc_framework.cycle import CycleOutput, CycleRecord
 from goc_framework.errors import ConfigError
 from goc_framework.graph import TaskGraph
 from goc_framework.observed import KeypointMemory, operand_vector
-from goc_framework.planner import Planner
+from goc_framework.planner import Planner, safer
 from goc_framework.problems.clearance import first_clear
 from goc_framework.problems.waypoint import WaypointOptions, tightened
 from goc_framework.slots import HorizonSolver, TimingSolver, WaypointSolver
@@ -242,18 +242,19 @@ class RekepPlanner(Planner):
     def adopt_margins(self, margins: Mapping[str, float]) -> None:
         """Adopt a world's margins as GoC-MPC does.
 
-        ``clearance`` is raised to the world's ``clearance`` or ``min_distance``,
-        ``approach_height`` to the world's, and ``plan_tol_scale`` lowered to the world's.
+        ``clearance`` is raised to the world's ``clearance`` or ``min_distance``;
+        ``approach_height`` and ``plan_tol_scale`` move to the world's values when those
+        are safer (:func:`goc_framework.planner.safer`).
         """
+        moved: dict[str, float] = {}
         wanted = max(float(margins.get(k, 0.0)) for k in ("clearance", "min_distance"))
         if wanted > self.options.clearance:
-            self.options = dataclasses.replace(self.options, clearance=wanted)
-        height = float(margins.get("approach_height", 0.0))
-        if height > self.options.approach_height:
-            self.options = dataclasses.replace(self.options, approach_height=height)
-        scale = float(margins.get("plan_tol_scale", self.options.plan_tol_scale))
-        if scale < self.options.plan_tol_scale:
-            self.options = dataclasses.replace(self.options, plan_tol_scale=scale)
+            moved["clearance"] = wanted
+        for key in ("approach_height", "plan_tol_scale"):
+            if key in margins and safer(key, float(margins[key]), getattr(self.options, key)):
+                moved[key] = float(margins[key])
+        if moved:
+            self.options = dataclasses.replace(self.options, **moved)
 
     @classmethod
     def default_config(cls) -> dict[str, Any]:
