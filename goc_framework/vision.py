@@ -227,7 +227,8 @@ class RgbdPerception(Perception):
         """Estimate every object keypoint from the frames (fixed keypoints pass through).
 
         Raises:
-            GocError: The observation has no camera frames, or an object has no id.
+            GocError: The observation has no camera frames, a camera has no segmentation
+                image, or an object has no id.
         """
         if self.task is None:
             raise GocError("perception=rgbd: reset(task) first")
@@ -237,6 +238,12 @@ class RgbdPerception(Perception):
                 "perception=rgbd needs camera frames and the world gives none; "
                 "use a world with cameras (env=maniskill env.cameras=true)"
             )
+        for name, cam in frames["cameras"].items():
+            if "segmentation" not in cam:
+                raise GocError(
+                    f"perception=rgbd needs segmentation images; camera {name!r} has none "
+                    "(perception=klt does without)"
+                )
         objects = frames.get("objects", {})
         out, conf, err = {}, {}, {}
         for k, spec in self.task.keypoints.items():

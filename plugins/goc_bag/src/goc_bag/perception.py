@@ -13,7 +13,7 @@ from typing import Any
 
 from goc_bag.world import SINK
 from goc_framework import registry
-from goc_framework.errors import ConfigError, GocError
+from goc_framework.errors import ConfigError
 from goc_framework.graph import TaskGraph
 from goc_framework.perception import Perception
 from goc_framework.world import Observation
@@ -46,17 +46,11 @@ class ReplayPerception(Perception):
         """The inner source's estimates (also handed to the replay world).
 
         Raises:
-            GocError: ``rgbd`` on frames without segmentation (the message names the camera).
+            GocError: The inner source cannot use the recorded frames (``rgbd`` on a bag
+                without segmentation, say: its message names the camera).
         """
         frames = dict(obs.frames or {})
         sink = frames.pop(SINK, None)
-        if self.source == "rgbd":
-            for name, cam in frames.get("cameras", {}).items():
-                if "segmentation" not in cam:
-                    raise GocError(
-                        f"replay.perception=rgbd needs segmentation images; camera {name!r} has "
-                        "none in the bag (replay.perception=klt does without)"
-                    )
         seen = self.inner.observe(dataclasses.replace(obs, frames=frames))
         if sink is not None:
             sink(seen.keypoints)
