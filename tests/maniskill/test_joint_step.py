@@ -62,7 +62,10 @@ def test_joint_speed_and_position_limits_hold():
     opts = JointStepOptions(qd_max=1.0)
     _, dq = _solve([arm], [[0.5, 0.2, 0.1]], opts)
     assert np.all(np.abs(dq) <= 1.0 * DT + 1e-7)
-    assert dq[0] <= 2.0 - opts.limit_margin - 1.99 + 1e-7  # already inside the margin: no further
+    # joint 0 starts inside the margin band [1.98, 2.0]: it may stay or back off, never go on
+    # (the bound was "back to 1.98", which held only for some random Jacobians: the test
+    # passed or failed with the order the file's tests drew them in)
+    assert dq[0] <= 1e-7
 
 
 def test_table_rows_keep_spheres_and_tcp_up():
