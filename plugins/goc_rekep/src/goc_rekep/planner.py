@@ -465,15 +465,26 @@ class RekepPlanner(Planner):
             rec.events.append({"type": "infeasible", "reason": self.reason, "t": obs.t})
 
     def _solve_path(self, obs: Observation, rec: CycleRecord) -> None:
+        """Solve the path between the vertical segments and follow it to the subgoal.
+
+        The path problem runs from each acting agent's lift point (or its configuration) to
+        its approach point (or its subgoal), :meth:`_path_ends`; :meth:`_vertical` then adds
+        the vertical segments around it, so no optimised point lies below the approach
+        height next to a grasp or release subgoal.
+        """
         assert self.subgoal is not None
         stage = self.stage
         q = np.asarray(obs.q, float)
+        grip = any(c.gripper is not None for c in self.task.nodes[stage.node].constraints)
+        start, end = q.copy(), self.subgoal.copy()
+        for a, j in enumerate(stage.agents):
+            start[j], end[a] = self._path_ends(j, q[j], self.subgoal[a], grip)
         prob = paths.build_path_problem(
             self.plan_task,
             stage,
             self.assign,
-            q,
-            self.subgoal,
+            start,
+            end,
             obs.keypoints,
             self.offsets,
             self.held,
@@ -488,10 +499,11 @@ class RekepPlanner(Planner):
         res = solve(prob, x0, box, self.rng, self.solve_options, from_scratch=self.first_iter)
         if not res.success:
             rec.failures.append("timing")
-        points = prob.points(res.x if res.success else x0)
-        grip = any(c.gripper is not None for c in self.task.nodes[stage.node].constraints)
+        inner = prob.points(res.x if res.success else x0)[:, 1:-1]
         lines = [
-            self._vertical(j, points[a], self.subgoal[a] if grip else None)
+            self._vertical(
+                j, np.vstack([q[j], inner[a], self.subgoal[a]]), self.subgoal[a] if grip else None
+            )
             for a, j in enumerate(stage.agents)
         ]
         v0 = np.array(
@@ -503,6 +515,37 @@ class RekepPlanner(Planner):
         self.traj = paths.Trajectory(
             obs.t, stage.agents, lines, v0, self.speed, self.accel, self.metric
         )
+
+    def _path_ends(
+        self, j: int, q: np.ndarray, goal: np.ndarray, grip: bool
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Where agent ``j``'s path problem starts and ends, around its vertical segments.
+
+        It starts at the lift point :meth:`_vertical` puts after ``q`` (``q`` when there is
+        none) and, for a grasp or release subgoal ``W`` (``grip``), ends at the approach
+        point ``W + (0, 0, h)`` (``W`` when the agent is already in its column). A path
+        solved to ``W`` itself would carry the gripper, and what it holds, at ``W``'s
+        height up to ``W`` and only then rise to the approach point: sideways into the
+        body it is placed on or reaches down for.
+
+        Args:
+            j: The agent.
+            q: ``(4,)`` its configuration.
+            goal: ``(4,)`` its subgoal.
+            grip: Whether the subgoal closes or opens its gripper.
+
+        Returns:
+            The start and end configurations of the path problem.
+        """
+        q, goal = np.asarray(q, float), np.asarray(goal, float)
+        h = self.options.approach_height
+        if h <= 0.0:
+            return q, goal
+        lift = lift_point(q, self.last_gripper.get(j), h)
+        start = q if lift is None else lift
+        if not grip or in_column(q, goal, h):
+            return start, goal
+        return start, goal + np.array([0.0, 0.0, h, 0.0])
 
     def _vertical(self, j: int, line: np.ndarray, grip_goal: np.ndarray | None) -> np.ndarray:
         """Agent ``j``'s polyline with its lift and approach points (``approach_height``).
