@@ -53,6 +53,10 @@ SETTLE_JUMP = 0.02
 follows [m]."""
 MIN_SEGMENT = 1e-3
 """A wait or park point closer than this to where it would be is left out [m]."""
+STILL = (0.01, 0.05)
+"""A waypoint within this distance [m] and tilt [rad] of the point before it is a stop: the
+agent holds still there (while another acts), and a spline passing it with a velocity would
+swing out and back instead."""
 
 
 @dataclass(frozen=True)
@@ -226,6 +230,7 @@ class GocMpc:
         self.offsets: dict[str, np.ndarray] = {}
         self.settling: dict[str, tuple[int, float, np.ndarray]] = {}
         self.last_gripper: dict[int, np.ndarray] = {}
+        self.waiting: dict[int, tuple[str, np.ndarray]] = {}
         self.cand: Candidate | None = None
         self.warm: dict[tuple[int, str], np.ndarray] = {}
         self.arrivals: dict[tuple[int, str], float] = {}
@@ -284,6 +289,9 @@ class GocMpc:
         hold = self._hold_times(keys, splines)
         for j in stopped:
             splines[j], hold[j] = _at_rest(obs.q[j]), np.inf
+        for j, (_, point) in self.waiting.items():
+            if j not in stopped:  # held where it began to wait (see _wait_point)
+                splines[j], hold[j] = _at_rest(point), np.inf
         t0 = time.perf_counter()
         command = self._horizon(obs, splines, hold, rec)
         rec.times["horizon"] = time.perf_counter() - t0
@@ -514,7 +522,8 @@ class GocMpc:
     ) -> tuple[list[list[str]], list[np.ndarray], list[np.ndarray], list[list[int]]]:
         """Per agent: path keys, spline points ``(N_j + 1, 4)`` (row 0 = ``q0``), stops, knots.
 
-        An agent whose next node waits for another agent's node (an ``E<=`` row into it)
+        A node whose waypoint is where the agent already is (:data:`STILL`) is passed at
+        rest. An agent whose next node waits for another agent's node (an ``E<=`` row into it)
         first goes to a wait point on its straight approach (:meth:`_wait_point`) and holds
         there. After its last node an agent returns home (``return_home``) or parks
         (:meth:`_park_point`). With ``approach_height > 0`` grasp and release waypoints are
@@ -528,9 +537,12 @@ class GocMpc:
         keys, points, stops, knots = [], [], [], []
         for j, path in enumerate(cand.paths.paths):
             rows = [q[j], *wps[j]]
-            stop = [self._passed_at_rest(v, cand) for v in path]
+            stop = [
+                self._passed_at_rest(v, cand) or _still(rows[i], rows[i + 1])
+                for i, v in enumerate(path)
+            ]
             key = list(path)
-            wait = self._wait_point(j, q[j], wps, cand.paths.le)
+            wait = self._wait_point(j, q[j], wps, cand.paths.le, path[0] if path else "")
             if wait is not None:
                 rows.insert(1, wait)
                 stop.insert(0, True)
@@ -566,6 +578,7 @@ class GocMpc:
         qj: np.ndarray,
         wps: list[np.ndarray],
         le: tuple[tuple[int, int, int, int], ...],
+        node_id: str = "",
     ) -> np.ndarray | None:
         """Where agent ``j`` waits before its first node, or ``None`` (it waits at the node).
 
@@ -574,18 +587,31 @@ class GocMpc:
         ``|p - b_i| < c`` with ``c`` = :attr:`clearance_m`
         (:func:`~goc_framework.problems.clearance.last_clear`), with the tilt interpolated
         along the segment. It is on the straight approach, so waiting there costs no path
-        length; when no ball meets the segment there is none.
+        length; when no ball meets the segment there is none. An agent already inside a
+        ball waits where it was when it began to wait for ``node_id`` (remembered in
+        :attr:`waiting`), not wherever it is now, and the horizon holds it exactly there: a
+        wait point that moved with the agent, or a slow spline back to it, would not hold
+        it against a world's drift (an arm sagging under its load would sink on).
         """
         blockers = [wps[ja][la][:3] for ja, la, jb, lb in le if jb == j and lb == 0]
         if not blockers:
+            self.waiting.pop(j, None)
             return None
         node = wps[j][0]
         wait = last_clear(node[:3], qj[:3], np.asarray(blockers), self.clearance_m)
         span = float(np.linalg.norm(qj[:3] - node[:3]))
         frac = float(np.linalg.norm(wait - node[:3])) / span if span > 0.0 else 0.0
         if frac * span <= MIN_SEGMENT:
+            self.waiting.pop(j, None)
             return None
-        return np.array([*wait, node[3] + frac * (qj[3] - node[3])])
+        point = np.array([*wait, node[3] + frac * (qj[3] - node[3])])
+        if frac < 1.0:  # outside every ball: waits on its approach
+            self.waiting.pop(j, None)
+            return point
+        held = self.waiting.get(j)
+        if held is None or held[0] != node_id:
+            held = self.waiting[j] = (node_id, point)
+        return held[1].copy()
 
     def _tail_point(
         self, j: int, qj: np.ndarray, wps: list[np.ndarray]
@@ -774,3 +800,9 @@ def _held(spline: HermiteSpline, ts: np.ndarray, t_hold: float) -> tuple[np.ndar
     pos, vel = spline.evaluate(np.minimum(ts, t_hold))
     vel[ts >= t_hold] = 0.0
     return pos, vel
+
+
+def _still(before: np.ndarray, after: np.ndarray) -> bool:
+    """Whether ``after`` is within :data:`STILL` of ``before`` (position and tilt)."""
+    d = np.asarray(after, float) - np.asarray(before, float)
+    return bool(np.linalg.norm(d[:3]) < STILL[0] and abs(d[3]) < STILL[1])

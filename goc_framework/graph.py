@@ -48,12 +48,16 @@ class KeypointSpec:
         corner: ``(sx, sy)`` with entries in ``{-1, 1}``: the keypoint is the corner of the
             cloth ``object`` in the world direction ``(sx, sy)`` from its centre (as laid
             out at reset), or ``None``.
+        offset: ``r_o`` [m] in the frame of ``object``: the keypoint is the point
+            ``c + R r_o`` of the body with centre ``c`` and orientation ``R`` (a cup's
+            handle), or ``None`` for the centre itself.
     """
 
     name: str
     object: str | None = None
     position: np.ndarray | None = None
     corner: tuple[int, int] | None = None
+    offset: np.ndarray | None = None
 
 
 @dataclass(frozen=True)

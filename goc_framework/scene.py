@@ -21,6 +21,8 @@ from goc_framework.errors import ConfigError, choices
 logger = logging.getLogger(__name__)
 
 OBJECT_KINDS = ("box", "cube", "cup")
+HANDLE_SIDES = {"+x": (0, 1.0), "-x": (0, -1.0), "+y": (1, 1.0), "-y": (1, -1.0)}
+"""``handle.side`` -> (object-frame axis index, sign)."""
 """The object kinds of ``scene.objects`` (all modelled as axis-aligned boxes)."""
 DEFAULT_SIZE = 0.05
 """Edge length of an object whose ``size`` is not given [m]."""
@@ -39,6 +41,11 @@ class ObjectSpec:
         half: ``(3,)`` half extents [m].
         position: ``(3,)`` nominal centre [m] (its ``z`` only orders stacking).
         jitter: Half-width of the uniform ``x``/``y`` jitter [m].
+        handle: A cup's handle, or ``None``: a box of size ``(length, width, height)`` [m]
+            sticking out of the middle of the wall on :attr:`handle_side`, flush with its
+            rim (a grasp point off the opening; bind it with a keypoint ``offset``).
+        handle_side: The object-frame axis the handle points along: ``+x``, ``-x``, ``+y``
+            or ``-y``.
     """
 
     name: str
@@ -46,6 +53,21 @@ class ObjectSpec:
     half: np.ndarray
     position: np.ndarray
     jitter: float = 0.0
+    handle: np.ndarray | None = None
+    handle_side: str = "+y"
+
+    def handle_box(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """Centre and half extents [m] of the handle in the object's frame, or ``None``."""
+        if self.handle is None:
+            return None
+        length, width, height = (float(v) for v in self.handle)
+        axis = HANDLE_SIDES[self.handle_side]
+        centre = np.zeros(3)
+        centre[axis[0]] = axis[1] * (self.half[axis[0]] + length / 2)
+        centre[2] = self.half[2] - height / 2
+        half = np.full(3, width / 2)
+        half[axis[0]], half[2] = length / 2, height / 2
+        return centre, half
 
 
 def vector(value: Any, length: int, what: str) -> np.ndarray:
@@ -65,7 +87,8 @@ def parse_object(name: str, entry: Any) -> ObjectSpec:
     Args:
         name: Object name.
         entry: Mapping with ``kind``, ``size`` (scalar or ``[sx, sy, sz]`` [m]),
-            ``position`` (``[x, y]`` or ``[x, y, z]`` [m]) and optional ``jitter`` [m]
+            ``position`` (``[x, y]`` or ``[x, y, z]`` [m]), optional ``jitter`` [m] and,
+            for a cup, an optional ``handle: {size: [length, width, height], side}``
             (``yaw`` is accepted and ignored).
 
     Returns:
@@ -95,7 +118,28 @@ def parse_object(name: str, entry: Any) -> ObjectSpec:
     jitter = entry.get("jitter", 0.0)
     if not isinstance(jitter, Real) or not np.isfinite(jitter) or jitter < 0:
         raise ConfigError(f"{where}.jitter must be a non-negative number [m], got {jitter!r}")
-    return ObjectSpec(name, kind, dims / 2.0, position, float(jitter))
+    handle, side = _handle(where, kind, entry.get("handle"))
+    return ObjectSpec(name, kind, dims / 2.0, position, float(jitter), handle, side)
+
+
+def _handle(where: str, kind: str, raw: Any) -> tuple[np.ndarray | None, str]:
+    """Validate ``handle: {size: [length, width, height], [side: +y]}`` of a cup."""
+    if raw is None:
+        return None, "+y"
+    if kind != "cup":
+        raise ConfigError(f"{where}.handle: only a cup has a handle, not a {kind!r}")
+    if not isinstance(raw, Mapping) or "size" not in raw:
+        raise ConfigError(f"{where}.handle must be {{size: [length, width, height], side}}")
+    unknown = sorted(set(raw) - {"size", "side"})
+    if unknown:
+        raise ConfigError(f"{where}.handle: unknown key(s) {unknown}; valid: size, side")
+    size = vector(raw["size"], 3, f"{where}.handle.size")
+    if np.any(size <= 0):
+        raise ConfigError(f"{where}.handle.size must be positive, got {raw['size']!r}")
+    side = str(raw.get("side", "+y"))
+    if side not in HANDLE_SIDES:
+        raise ConfigError(f"{where}.handle.side={side!r}; valid: {choices(HANDLE_SIDES)}")
+    return size, side
 
 
 def parse_objects(objects: Any) -> list[ObjectSpec]:

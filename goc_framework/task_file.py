@@ -6,8 +6,9 @@ The schema (keys in brackets are optional)::
 
     name: str
     agents: [{name, [base: [x, y, z]], [reach: float]}, ...]      # order = agent index
-    [scene: {objects: {NAME: {kind, size, position, [jitter]}}}]
-    keypoints: {NAME: {object: OBJ, [corner: [sx, sy]]} | {position: [x, y, z]}}
+    [scene: {objects: {NAME: {kind, size, position, [jitter], [handle]}}}]
+    keypoints: {NAME: {object: OBJ, [corner: [sx, sy] | offset: [x, y, z]]}
+                | {position: [x, y, z]}}
     [subtasks: [NAME, ...]]                                        # rows of A
     nodes: [{id, subtask | agent | subtasks: [...] | agents: [...], [constraints: [...]]}]
     [edges: [{from, to, [constraints: [...]]}]]
@@ -69,8 +70,8 @@ ARGS: dict[str, tuple[set[str], set[str]]] = {
     "at": ({"keypoint", "target"}, {"offset", "tol"}),
     "above": ({"keypoint", "target", "height"}, {"tol"}),
     "distance": ({"keypoint", "other"}, {"min", "max"}),
-    "height": ({"keypoint", "min"}, set()),
-    "tilt": ({"keypoint"}, {"min", "max", "actor"}),
+    "height": ({"keypoint", "min"}, {"tol"}),
+    "tilt": ({"keypoint"}, {"min", "max", "actor", "tol"}),
     "apart": ({"min"}, {"actors"}),
 }
 
@@ -283,15 +284,23 @@ def _parse_keypoints(ctx: _Ctx, raw: Any) -> dict[str, KeypointSpec]:
             raise ctx.fail(
                 entry, "must have exactly one of `object: NAME` or `position: [x, y, z]`"
             )
-        _check_keys(ctx, entry, spec, required=set(), allowed={"object", "position", "corner"})
-        if "corner" in spec and "object" not in spec:
-            raise ctx.fail(f"{entry}.corner", "a `corner` needs the cloth's `object: NAME`")
+        _check_keys(
+            ctx, entry, spec, required=set(), allowed={"object", "position", "corner", "offset"}
+        )
+        needs = {"corner": "the cloth's `object: NAME`", "offset": "the body's `object: NAME`"}
+        for key, what in needs.items():
+            if key in spec and "object" not in spec:
+                raise ctx.fail(f"{entry}.{key}", f"a `{key}` needs {what}")
+        if "corner" in spec and "offset" in spec:
+            raise ctx.fail(entry, "has both `corner` and `offset`; a keypoint takes one")
         if "object" in spec:
             corner = _corner(ctx, f"{entry}.corner", spec["corner"]) if "corner" in spec else None
+            offset = _vec3(ctx, f"{entry}.offset", spec["offset"]) if "offset" in spec else None
             out[str(name)] = KeypointSpec(
                 str(name),
                 object=_typed(ctx, f"{entry}.object", spec["object"], str),
                 corner=corner,
+                offset=offset,
             )
         else:
             out[str(name)] = KeypointSpec(
@@ -525,13 +534,13 @@ def _distance(ctx: _Ctx, e: str, r: Mapping[str, Any], actors: tuple[ActorRef, .
 
 
 def _height(ctx: _Ctx, e: str, r: Mapping[str, Any], actors: tuple[ActorRef, ...]) -> Constraint:
-    return Height(r["keypoint"], min=_number(ctx, f"{e}.min", r["min"]))
+    return Height(r["keypoint"], min=_number(ctx, f"{e}.min", r["min"]), tol=_tol(ctx, e, r, 0.0))
 
 
 def _tilt(ctx: _Ctx, e: str, r: Mapping[str, Any], actors: tuple[ActorRef, ...]) -> Constraint:
     lo, hi = _bounds(ctx, e, r)
     idx = _actor_index(ctx, f"{e}.actor", r["actor"], actors) if "actor" in r else 0
-    return Tilt(r["keypoint"], min=lo, max=hi, actor_index=idx)
+    return Tilt(r["keypoint"], min=lo, max=hi, actor_index=idx, tol=_tol(ctx, e, r, 0.0))
 
 
 def _apart(ctx: _Ctx, e: str, r: Mapping[str, Any], actors: tuple[ActorRef, ...]) -> Constraint:

@@ -17,7 +17,7 @@ import itertools
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 
-from goc_framework.graph import GraphCycleError, TaskGraph, topological_order
+from goc_framework.graph import ActorRef, Edge, GraphCycleError, TaskGraph, topological_order
 
 Tuple4 = tuple[int, int, int, int]
 
@@ -116,17 +116,23 @@ def hold_intervals(
     """The remaining hold stretches (maximal chains of ``hold`` edges) with their holders."""
     rem = set(remaining)
     hold_edges = [e for e in task.edges if e.held_keypoints and e.target in rem]
-    nxt = {e.source: e.target for e in hold_edges}
-    has_pred = {e.target for e in hold_edges}
+
+    def carrier(e: Edge) -> ActorRef:
+        return task.nodes[e.target].actors[task.hold_actor(e)]
+
+    # a node may pass on what two actors carry (a shared node): chain per carrier
+    nxt = {(e.source, carrier(e)): e.target for e in hold_edges}
+    has_pred = {(e.target, carrier(e)) for e in hold_edges}
     out = []
     for e in hold_edges:
-        if e.source in has_pred:
+        ref = carrier(e)
+        if (e.source, ref) in has_pred:
             continue
         ongoing = e.source not in rem
         first = e.target if ongoing else e.source
         last = e.target
-        while last in nxt:
-            last = nxt[last]
+        while (last, ref) in nxt:
+            last = nxt[(last, ref)]
         out.append(HoldInterval(actors[e.target][task.hold_actor(e)], first, last, ongoing))
     return out
 

@@ -198,17 +198,22 @@ class Distance(Constraint):
 
 @dataclass(repr=False)
 class Height(Constraint):
-    """Keypoint height at least ``min`` [m]: ``phi = min - p_z``."""
+    """Keypoint height at least ``min`` less ``tol`` [m]: ``phi = min - p_z - tol``.
+
+    ``tol`` (default 0) is the slack a world's tracking may use; planning scales it (see
+    :func:`~goc_framework.problems.waypoint.tightened`), so a plan keeps a margin.
+    """
 
     type_name: ClassVar[str] = "height"
     keypoint_name: str
     min: float = 0.0
+    tol: float = 0.0
 
     def __post_init__(self) -> None:
         self.operands = (keypoint(self.keypoint_name),)
 
     def value(self, z: np.ndarray) -> np.ndarray:
-        return np.array([self.min - z[2]])
+        return np.array([self.min - z[2] - self.tol])
 
     def jacobian(self, z: np.ndarray) -> np.ndarray:
         return np.array([[0.0, 0.0, -1.0]])
@@ -216,13 +221,18 @@ class Height(Constraint):
 
 @dataclass(repr=False)
 class Tilt(Constraint):
-    """Tilt of the held object (= the acting gripper's ``theta``) within ``[min, max]`` [rad]."""
+    """Tilt of the held object (= the acting gripper's ``theta``) within ``[min, max]`` [rad].
+
+    Rows ``min - theta - tol`` and/or ``theta - max - tol``; ``tol`` [rad] (default 0) is
+    the slack a world's tracking may use, scaled down for planning like every ``tol``.
+    """
 
     type_name: ClassVar[str] = "tilt"
     keypoint_name: str
     min: float | None = None
     max: float | None = None
     actor_index: int = 0
+    tol: float = 0.0
 
     def __post_init__(self) -> None:
         self.operands = (actor(self.actor_index),)
@@ -236,7 +246,7 @@ class Tilt(Constraint):
         return rows
 
     def value(self, z: np.ndarray) -> np.ndarray:
-        return np.array([s * (z[3] - bound) for s, bound in self._signs()])
+        return np.array([s * (z[3] - bound) - self.tol for s, bound in self._signs()])
 
     def jacobian(self, z: np.ndarray) -> np.ndarray:
         return np.array([[0.0, 0.0, 0.0, s] for s, _ in self._signs()]).reshape(-1, 4)

@@ -27,6 +27,8 @@ class State:
         holder: Held object -> agent index.
         offset: Held object -> ``centre - gripper position`` at the grasp [m].
         cloths: Cloth name -> cloth (its grasped particles are in :attr:`Cloth.pins`).
+        grasp_points: Object name -> offsets ``r_o`` [m] of the points besides its centre
+            where a gripper may take it (keypoints with an ``offset``, such as a handle).
     """
 
     q: np.ndarray
@@ -38,6 +40,13 @@ class State:
     holder: dict[str, int] = field(default_factory=dict)
     offset: dict[str, np.ndarray] = field(default_factory=dict)
     cloths: dict[str, Cloth] = field(default_factory=dict)
+    grasp_points: dict[str, list[np.ndarray]] = field(default_factory=dict)
+
+    def distance(self, name: str, pos: np.ndarray) -> float:
+        """Distance [m] from ``pos`` to the nearest grasp point of body ``name``."""
+        centre = self.bodies[name].centre
+        points = [centre, *(centre + r for r in self.grasp_points.get(name, ()))]
+        return min(float(np.linalg.norm(p - pos)) for p in points)
 
     def free(self) -> list[str]:
         """Objects no gripper holds, in scene order."""
@@ -85,6 +94,8 @@ class State:
     def grasp(self, j: int, grasp_radius: float) -> str | None:
         """Attach the nearest free object within ``grasp_radius`` [m] of gripper ``j``.
 
+        A body counts by the nearest of its centre and its :attr:`grasp_points`.
+
         A cloth counts by its nearest particle; grasping it pinches that particle and the
         layers folded onto it (:meth:`Cloth.pinch`).
 
@@ -92,7 +103,7 @@ class State:
             The grasped object, or ``None`` when nothing is in reach.
         """
         pos = self.q[j, :3]
-        dist = {n: float(np.linalg.norm(self.bodies[n].centre - pos)) for n in self.free()}
+        dist = {n: self.distance(n, pos) for n in self.free()}
         dist.update({n: c.nearest(pos)[1] for n, c in self.cloths.items()})
         reach = [n for n, d in dist.items() if d <= grasp_radius]
         if not reach:

@@ -4,9 +4,10 @@ Task Description:
     ``M`` grippers with configurations ``q = (x, y, z, theta)`` (position [m], tilt of the
     held object about the gripper's ``x`` axis [rad]) track the planner's commanded
     configurations under velocity and acceleration limits. A closing gripper grasps the
-    nearest free object whose centroid lies within ``grasp_radius``; the object then moves
-    rigidly with it. An opening gripper releases its object, which drops straight down and
-    rests on the table or on the highest object below its footprint. No collisions.
+    nearest free object whose centroid, or a keypoint with an ``offset`` on it (a handle),
+    lies within ``grasp_radius``; the object then moves rigidly with it. An opening gripper
+    releases its object, which drops straight down and rests on the table or on the highest
+    object below its footprint. No collisions.
     A cloth (``kind: cloth``, :mod:`goc_kinematic.cloth`) is a mass-spring grid on the
     table; a gripper grasps its nearest particle (and the layers folded onto it), which then
     follows the gripper; released particles fall. Cloth and boxes do not touch.
@@ -131,6 +132,7 @@ class KinematicWorld(World):
         )
         self._fixed: dict[str, np.ndarray] = {}
         self._tracked: dict[str, str] = {}
+        self._offsets: dict[str, np.ndarray] = {}
         self._steps = 0
 
     @property
@@ -171,6 +173,9 @@ class KinematicWorld(World):
         closed = np.zeros(task.num_agents, dtype=bool)
         self._state = State(q, np.zeros_like(q), closed, bases, bodies, self.table_height)
         self._state.cloths = cloths
+        self._offsets = _keypoint_offsets(task, tracked, bodies)
+        for k, r in self._offsets.items():
+            self._state.grasp_points.setdefault(tracked[k], []).append(r)
         self._view = SceneView(self._cameras, self._state, seed) if self.cameras else None
         self._sync = SyncRecord(task)
         self._sync.visit(0.0, q)
@@ -255,6 +260,8 @@ class KinematicWorld(World):
         out = {k: p.copy() for k, p in self._fixed.items()}
         for k, o in self._tracked.items():
             out[k] = st.bodies[o].centre.copy() if o in st.bodies else st.cloths[o].centre
+            if k in self._offsets:
+                out[k] = out[k] + self._offsets[k]
         out.update({k: st.cloths[c].x[i].copy() for k, (c, i) in self._corners.items()})
         return out
 
@@ -341,6 +348,29 @@ def _object_specs(task: TaskGraph) -> tuple[list[scene.ObjectSpec], list[Any]]:
             "position) to build them"
         )
     return [], []
+
+
+def _keypoint_offsets(
+    task: TaskGraph, tracked: dict[str, str], bodies: dict[str, scene.Body]
+) -> dict[str, np.ndarray]:
+    """Keypoint -> ``r_o`` [m] of the tracked keypoints with an ``offset``.
+
+    The kinematic world's bodies keep their axes aligned with the world's (no yaw; a tilt
+    only turns what a gripper holds), so ``r_o`` is also the world offset.
+
+    Raises:
+        ConfigError: An offset keypoint tracks a cloth.
+    """
+    out: dict[str, np.ndarray] = {}
+    for k, spec in task.keypoints.items():
+        if spec.offset is None or k not in tracked:
+            continue
+        if tracked[k] not in bodies:
+            raise ConfigError(
+                f"keypoint {k!r}: an `offset` needs a rigid body, and {tracked[k]!r} is a cloth"
+            )
+        out[k] = np.asarray(spec.offset, float).copy()
+    return out
 
 
 def _resolve_keypoints(
