@@ -101,11 +101,57 @@ def test_liquid_drops_start_in_the_cup(tmp_path):
     world = ManiSkillWorld()
     try:
         world.reset(task, 0)
-        assert world.env.liquid_state() == {"in_container": 0, "in_cup": 6, "on_table": 0}
+        assert world.env.liquid_state() == {"in_container": 0, "in_cup": 6, "spilled": 0}
         _settle(world, 10)
         assert world.env.liquid_state()["in_cup"] == 6
     finally:
         world.close()
+
+
+def test_handle_keypoint_is_the_rotated_offset_and_a_grasp_point():
+    from goc_maniskill.binding import Binding
+    from goc_maniskill.world import ManiSkillWorld
+
+    from goc_framework.geometry import quat_to_matrix
+    from goc_framework.task_file import load_task
+
+    task = load_task("pick_and_pour")
+    world = ManiSkillWorld()
+    try:
+        obs = world.reset(task, 3)  # a yawed container: the offset turns with it
+        pose = world.env.bodies["container"].pose
+        rot = quat_to_matrix(pose.q[0].cpu().numpy().astype(float))
+        assert abs(np.arctan2(rot[1, 0], rot[0, 0])) > 0.01
+        want = pose.p[0].cpu().numpy() + rot @ np.asarray(task.keypoints["handle"].offset)
+        np.testing.assert_allclose(obs.keypoints["handle"], want, atol=1e-5)
+        np.testing.assert_allclose(world.env.keypoints()["handle"], want, atol=1e-5)
+        poses = world.binding.poses()
+        points = world.binding.grasp_points(poses, obs.keypoints)
+        assert len(points["container"]) == 2 and len(points["cup"]) == 1
+        free = Binding.free_bodies(poses, set(), world.kinds, points)
+        assert free["container@0"][2] == "handle"
+        info = world.env.evaluate()
+        assert not bool(info["poured"]) and int(info["drops_in_cup"]) == 16
+    finally:
+        world.close()
+
+
+@pytest.mark.parametrize(
+    ("liquid", "fragment"),
+    [
+        ({"cup": "cup", "container": "container", "fraction": 1.5}, "fraction in (0, 1]"),
+        ({"cup": "cup", "container": "container", "colour": "blue"}, "unknown key(s)"),
+    ],
+)
+def test_bad_liquid_is_named(tmp_path, liquid, fragment):
+    from goc_maniskill.world import ManiSkillWorld
+
+    from goc_framework.errors import ConfigError
+
+    task = _pour_task(tmp_path, liquid)
+    with pytest.raises(ConfigError) as err:
+        ManiSkillWorld().reset(task, 0)
+    assert fragment in str(err.value) and "scene.liquid" in str(err.value)
 
 
 def test_liquid_must_name_cups(tmp_path):

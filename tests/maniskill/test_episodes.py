@@ -55,6 +55,15 @@ def test_knock_out_recovers_by_regrasping():
     assert all(b["agents"] == [load_task("block_stacking").agent_index[agent]] for b in backtracks)
 
 
+def test_pick_and_pour_pours_every_drop_into_the_held_container():
+    result, verdict = episode("pick_and_pour", 0, max_time=40.0)
+    assert result.metrics["success"], result.metrics["reason"]
+    info = verdict.info
+    assert info["poured"] and info["drops_in_container"] == 16 and info["drops_spilled"] == 0
+    done = {e["node"]: e for e in result.events if e["type"] == "progress"}
+    assert sorted(done["meet"]["agents"]) == [0, 1] and done["wait"]["t"] >= done["upright"]["t"]
+
+
 def test_two_robot_stack_cube_from_a_task_file():
     result, verdict = episode(
         "two_robot_stack_cube", 1, id="TwoRobotStackCube-v1", max_episode_steps=800

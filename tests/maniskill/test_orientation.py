@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from goc_maniskill.binding import HANDLE
 from goc_maniskill.orientation import (
     DOWN,
+    QUARTER,
     GraspOrientation,
     down_yaw,
     nearest_yaw,
@@ -71,6 +73,32 @@ def test_cups_are_gripped_from_above_by_default():
         np.array([[0.0, 0.0, 0.1]]), np.array([False]), {"cup": (np.zeros(2), 0.2, "cup")}
     )
     assert policy.mode == ["down"]
+
+
+@pytest.mark.parametrize("direction", [0.3, 1.9, -2.5])
+def test_handles_are_gripped_with_the_fingers_across_them(direction):
+    home = np.stack([nominal("down", 0.0)])
+    policy = GraspOrientation(home, np.array([[-0.6, 0.0]]), radius=0.06)
+    handle = {"cup@0": (np.zeros(2), direction, HANDLE)}
+    policy.update(np.array([[0.0, 0.0, 0.1]]), np.array([False]), handle)
+    fingers = policy.rotation(0, 0.0)[:, 1]  # the TCP y axis: the line through the fingers
+    along = np.array([np.cos(direction), np.sin(direction), 0.0])
+    assert policy.mode == ["down"] and abs(fingers @ along) < 1e-9
+    assert abs(policy.angle[0]) <= np.pi / 2 + 1e-9  # the one of the two nearest home
+
+
+def test_cups_are_gripped_a_quarter_turn_from_home():
+    home = np.stack([nominal("down", 0.0)])
+    policy = GraspOrientation(home, np.array([[-0.6, 0.0]]), radius=0.06)
+    policy.update(
+        np.array([[0.0, 0.0, 0.1]]), np.array([False]), {"cup": (np.zeros(2), 0.2, "cup")}
+    )
+    assert policy.angle[0] == pytest.approx(0.2 + QUARTER)  # a symmetry of the cup ...
+    policy = GraspOrientation(home, np.array([[-0.6, 0.0]]), radius=0.06, turned_kinds=())
+    policy.update(
+        np.array([[0.0, 0.0, 0.1]]), np.array([False]), {"cup": (np.zeros(2), 0.2, "cup")}
+    )
+    assert policy.angle[0] == pytest.approx(0.2)  # ... not the one nearest home
 
 
 def test_a_gripper_keeps_its_grasp_while_it_rises_from_what_it_released():

@@ -1,17 +1,21 @@
 """Keypoints bound to a ManiSkill env: ``{object: NAME}`` -> the actor named (or attributed) NAME.
 
+A keypoint with an ``offset`` ``r_o`` is the point ``c + R r_o`` of its actor (centre ``c``,
+orientation ``R``); such points are also where a gripper may take the actor (a handle).
+
 Fixed keypoints (``{position: [x, y, z]}``) are read from the env's ``fixed`` points when it
 has them (our task scenes, where a disturbance can move a goal), else from the task file.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from goc_framework.errors import ConfigError, choices
+from goc_framework.geometry import quat_to_matrix
 
 if TYPE_CHECKING:
     from goc_framework.graph import TaskGraph
@@ -20,6 +24,8 @@ if TYPE_CHECKING:
 HELD_RADIUS = 0.03
 """A body whose centre lies this close to a closed gripper's TCP counts as held (for the
 grasp orientation) [m]."""
+HANDLE = "handle"
+"""The kind of a grasp candidate at an offset point (see :meth:`Binding.free_bodies`)."""
 HOLD_RADIUS = 0.04
 """A body this close to a closed gripper's TCP is the one it holds (may touch, knocks out)
 [m]."""
@@ -62,12 +68,14 @@ class Binding:
         fixed: Keypoint name -> fixed position from the task file [m].
         objects: Object name -> actor (the bodies keypoints track).
         dynamic: The objects that move (not kinematic markers such as a goal region).
+        offsets: Keypoint name -> ``(object, r_o)`` of the keypoints with an ``offset`` [m].
     """
 
     actors: dict[str, Any]
     fixed: dict[str, np.ndarray]
     objects: dict[str, Any]
     dynamic: frozenset[str] = frozenset()
+    offsets: dict[str, tuple[str, np.ndarray]] = field(default_factory=dict)
 
     def positions(self, env: Any) -> dict[str, np.ndarray]:
         """Keypoint name -> current position [m]."""
@@ -75,6 +83,25 @@ class Binding:
         out = {k: np.asarray(live.get(k, p), float).copy() for k, p in self.fixed.items()}
         for k, actor in self.actors.items():
             out[k] = np.asarray(actor.pose.p[0].cpu(), float)
+            if k in self.offsets:
+                out[k] = (
+                    out[k]
+                    + quat_to_matrix(np.asarray(actor.pose.q[0].cpu(), float))
+                    @ (self.offsets[k][1])
+                )
+        return out
+
+    def grasp_points(
+        self, poses: dict[str, tuple[np.ndarray, float]], positions: dict[str, np.ndarray]
+    ) -> dict[str, list[np.ndarray]]:
+        """Object name -> where a gripper may hold it [m]: its centre, then its offset points.
+
+        ``poses`` from :meth:`poses`, ``positions`` from :meth:`positions`.
+        """
+        out = {name: [centre] for name, (centre, _) in poses.items()}
+        for k, (name, _) in self.offsets.items():
+            if name in out and k in positions:
+                out[name].append(positions[k])
         return out
 
     def poses(self) -> dict[str, tuple[np.ndarray, float]]:
@@ -85,34 +112,41 @@ class Binding:
             out[name] = (np.asarray(pose.p[0].cpu(), float), yaw_of(np.asarray(pose.q[0].cpu())))
         return out
 
+    @staticmethod
     def held(
-        self,
-        poses: dict[str, tuple[np.ndarray, float]],
-        states: list[ArmState],
-        closed: np.ndarray,
+        points: dict[str, list[np.ndarray]], states: list[ArmState], closed: np.ndarray
     ) -> set[str]:
-        """Objects (of ``poses``, from :meth:`poses`) near a closed gripper."""
+        """Objects with a grasp point (of :meth:`grasp_points`) near a closed gripper."""
         tcps = [s.tcp for j, s in enumerate(states) if closed[j]]
         return {
             name
-            for name, (centre, _) in poses.items()
-            if any(np.linalg.norm(centre - tcp) < HELD_RADIUS for tcp in tcps)
+            for name, pts in points.items()
+            if any(np.linalg.norm(p - tcp) < HELD_RADIUS for p in pts for tcp in tcps)
         }
 
     @staticmethod
     def free_bodies(
-        poses: dict[str, tuple[np.ndarray, float]], exclude: set[str], kinds: dict[str, str]
+        poses: dict[str, tuple[np.ndarray, float]],
+        exclude: set[str],
+        kinds: dict[str, str],
+        points: dict[str, list[np.ndarray]] | None = None,
     ) -> dict[str, tuple[np.ndarray, float, str]]:
-        """Object name -> (``x, y`` [m], yaw [rad], kind) of the bodies nobody holds.
+        """Grasp candidates of the bodies nobody holds: name -> (``x, y`` [m], yaw [rad], kind).
 
-        ``poses`` from :meth:`poses`; ``kinds`` maps object names to ``scene.objects`` kinds
-        (default ``cube``).
+        Each body is one candidate at its centre with its yaw and ``scene.objects`` kind
+        (default ``cube``); each of its offset points (``points`` from :meth:`grasp_points`,
+        after the centre) is another, ``NAME@i`` of kind :data:`HANDLE`, whose "yaw" is the
+        direction from the centre to the point.
         """
-        return {
-            n: (c[:2], yaw, kinds.get(n, "cube"))
-            for n, (c, yaw) in poses.items()
-            if n not in exclude
-        }
+        out: dict[str, tuple[np.ndarray, float, str]] = {}
+        for n, (c, yaw) in poses.items():
+            if n in exclude:
+                continue
+            out[n] = (c[:2], yaw, kinds.get(n, "cube"))
+            for i, p in enumerate((points or {}).get(n, [])[1:]):
+                d = p[:2] - c[:2]
+                out[f"{n}@{i}"] = (p[:2], float(np.arctan2(d[1], d[0])), HANDLE)
+        return out
 
 
 def bind(env: Any, task: TaskGraph) -> Binding:
@@ -125,10 +159,13 @@ def bind(env: Any, task: TaskGraph) -> Binding:
     actors: dict[str, Any] = {}
     fixed: dict[str, np.ndarray] = {}
     objects: dict[str, Any] = {}
+    offsets: dict[str, tuple[str, np.ndarray]] = {}
     for name, spec in task.keypoints.items():
         if spec.object is not None:
             actors[name] = find_actor(env, spec.object, name)
             objects[spec.object] = actors[name]
+            if spec.offset is not None:
+                offsets[name] = (spec.object, np.asarray(spec.offset, float).copy())
         elif spec.position is not None:
             fixed[name] = np.asarray(spec.position, float)
         else:
@@ -136,4 +173,4 @@ def bind(env: Any, task: TaskGraph) -> Binding:
     dynamic = frozenset(
         n for n, a in objects.items() if getattr(a, "px_body_type", "dynamic") == "dynamic"
     )
-    return Binding(actors, fixed, objects, dynamic)
+    return Binding(actors, fixed, objects, dynamic, offsets)

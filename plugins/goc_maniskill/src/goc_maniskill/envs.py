@@ -43,6 +43,10 @@ OPEN_FINGER = 0.035
 """A gripper counts as open when both finger joints exceed this [m]."""
 CUP_WALL = 0.006
 """Wall thickness of a cup [m]."""
+CUP_DENSITY = 400.0
+"""Density of a cup's walls [kg/m^3] (light plastic: a cup held by its handle stays level)."""
+LIQUID_FRACTION = 0.8
+"""Default share of the drops that must end in the container (``scene.liquid.fraction``)."""
 COLOURS = (
     (0.85, 0.15, 0.15),
     (0.15, 0.7, 0.2),
@@ -80,7 +84,7 @@ def _task(task: TaskGraph | str) -> TaskGraph:
 
 
 def _liquid(raw: Any, specs: list[ObjectSpec]) -> dict[str, Any]:
-    """Validate ``scene.liquid`` (``{cup, container, count, radius}``); ``{}`` when absent.
+    """Validate ``scene.liquid`` (``{cup, container, count, radius, fraction}``); ``{}`` if absent.
 
     Raises:
         ConfigError: A field is missing or names an object that is not a cup.
@@ -94,10 +98,25 @@ def _liquid(raw: Any, specs: list[ObjectSpec]) -> dict[str, Any]:
     for key in ("cup", "container"):
         if raw.get(key) not in cups:
             raise ConfigError(f"{where}.{key}={raw.get(key)!r}; valid (cups): {choices(cups)}")
+    unknown = sorted(set(raw) - {"cup", "container", "count", "radius", "fraction"})
+    if unknown:
+        raise ConfigError(
+            f"{where}: unknown key(s) {unknown}; valid: cup, container, count, radius, fraction"
+        )
     count, radius = int(raw.get("count", 8)), float(raw.get("radius", 0.008))
-    if count < 1 or radius <= 0:
-        raise ConfigError(f"{where}: count must be >= 1 and radius > 0, got {count}, {radius}")
-    return {"cup": raw["cup"], "container": raw["container"], "count": count, "radius": radius}
+    fraction = float(raw.get("fraction", LIQUID_FRACTION))
+    if count < 1 or radius <= 0 or not 0 < fraction <= 1:
+        raise ConfigError(
+            f"{where}: count must be >= 1, radius > 0 and fraction in (0, 1], got "
+            f"{count}, {radius}, {fraction}"
+        )
+    return {
+        "cup": raw["cup"],
+        "container": raw["container"],
+        "count": count,
+        "radius": radius,
+        "fraction": fraction,
+    }
 
 
 def layout(specs: list[ObjectSpec], seed: int, yaw_jitter: float) -> list[tuple[np.ndarray, float]]:
@@ -115,7 +134,7 @@ def layout(specs: list[ObjectSpec], seed: int, yaw_jitter: float) -> list[tuple[
 
 
 def _build_cup(scene: Any, spec: ObjectSpec, colour: tuple[float, ...]) -> Any:
-    """An open-top box: a floor and four walls of thickness :data:`CUP_WALL`."""
+    """An open-top box: a floor and four walls of thickness :data:`CUP_WALL`, and its handle."""
     hx, hy, hz = (float(v) for v in spec.half)
     w = CUP_WALL / 2
     parts = [
@@ -125,10 +144,15 @@ def _build_cup(scene: Any, spec: ObjectSpec, colour: tuple[float, ...]) -> Any:
         ((0.0, hy - w, 0.0), (hx, w, hz)),
         ((0.0, -hy + w, 0.0), (hx, w, hz)),
     ]
+    handle = spec.handle_box()
+    if handle is not None:
+        parts.append((tuple(float(v) for v in handle[0]), tuple(float(v) for v in handle[1])))
     builder = scene.create_actor_builder()
     material = sapien.render.RenderMaterial(base_color=[*colour, 1.0])
     for centre, half in parts:
-        builder.add_box_collision(sapien.Pose(p=list(centre)), half_size=list(half))
+        builder.add_box_collision(
+            sapien.Pose(p=list(centre)), half_size=list(half), density=CUP_DENSITY
+        )
         builder.add_box_visual(sapien.Pose(p=list(centre)), half_size=list(half), material=material)
     builder.initial_pose = sapien.Pose(p=[0.0, 0.0, hz])
     return builder.build(name=spec.name)
@@ -152,7 +176,9 @@ class TaskSceneEnv(BaseEnv):
     - Every goal constraint of the task holds on the bodies' true positions (tolerances plus
       :data:`GOAL_SLACK`);
     - every body is at rest (speed below :data:`REST_SPEED`);
-    - every gripper is open (nothing held).
+    - every gripper is open (nothing held);
+    - with ``scene.liquid``: at least ``fraction`` of the drops lie in the container and
+      none outside both cups.
 
     Args:
         task: A task graph or the name/path of a task file.
@@ -306,11 +332,11 @@ class TaskSceneEnv(BaseEnv):
             drop.set_linear_velocity(torch.zeros((1, 3)))
 
     def liquid_state(self) -> dict[str, int]:
-        """How many drops are in the container, in the cup, and on the table."""
+        """How many drops are in the container, in the cup, and spilled (anywhere else)."""
         spec = self.liquid
         if not spec:
             return {}
-        counts = {"in_container": 0, "in_cup": 0, "on_table": 0}
+        counts = {"in_container": 0, "in_cup": 0, "spilled": 0}
         boxes = {}
         for key in ("container", "cup"):
             name = spec[key]
@@ -327,8 +353,8 @@ class TaskSceneEnv(BaseEnv):
                 counts["in_container"] += 1
             elif "cup" in inside:
                 counts["in_cup"] += 1
-            elif p[2] < spec["radius"] + 0.01:
-                counts["on_table"] += 1
+            else:
+                counts["spilled"] += 1
         return counts
 
     def _initialize_episode(self, env_idx: torch.Tensor, options: dict) -> None:
@@ -369,11 +395,15 @@ class TaskSceneEnv(BaseEnv):
 
     # -- success ----------------------------------------------------------------------------
     def keypoints(self) -> dict[str, np.ndarray]:
-        """Keypoint name -> true position [m]: body centres and the fixed points."""
+        """Keypoint name -> true position [m]: body points (centres, offsets) and fixed points."""
         out = {k: p.copy() for k, p in self.fixed.items()}
         for k, s in self.task.keypoints.items():
             if s.object is not None:
-                out[k] = self.bodies[s.object].pose.p[0].cpu().numpy().astype(float)
+                pose = self.bodies[s.object].pose
+                out[k] = pose.p[0].cpu().numpy().astype(float)
+                if s.offset is not None:
+                    rot = quat_matrix(pose.q[0].cpu().numpy().astype(float))
+                    out[k] = out[k] + rot @ np.asarray(s.offset, float)
         return out
 
     def evaluate(self) -> dict[str, torch.Tensor]:
@@ -390,13 +420,21 @@ class TaskSceneEnv(BaseEnv):
         fingers = [a.robot.get_qpos()[0, 7:9] for a in self.arm_agents]
         released = all(bool((f > OPEN_FINGER).all()) for f in fingers)
         goal = worst <= GOAL_SLACK
-        return {
-            "success": torch.tensor([goal and at_rest and released]),
+        out = {
             "goal_holds": torch.tensor([goal]),
             "goal_violation": torch.tensor([worst]),
             "at_rest": torch.tensor([at_rest]),
             "released": torch.tensor([released]),
         }
+        poured = True
+        if self.liquid:
+            drops = self.liquid_state()
+            need = int(np.ceil(self.liquid["fraction"] * self.liquid["count"]))
+            poured = drops["in_container"] >= need and drops["spilled"] == 0
+            out["poured"] = torch.tensor([poured])
+            out.update({f"drops_{k}": torch.tensor([v]) for k, v in drops.items()})
+        out["success"] = torch.tensor([goal and at_rest and released and poured])
+        return out
 
     def _get_obs_extra(self, info: dict) -> dict:
         return {}
@@ -420,6 +458,29 @@ class BlockStackingEnv(TaskSceneEnv):
     """
 
     default_task = "block_stacking"
+
+
+@register_env("GocPickAndPour-v1", max_episode_steps=1500)
+class PickAndPourEnv(TaskSceneEnv):
+    """Pick-and-pour (paper Table II): ``tasks/pick_and_pour.yaml``.
+
+    **Task Description:**
+    Two Pandas face each other across a table. The left one's cup holds small spheres (the
+    "liquid"); the right one's container has a handle. Both grasp their cup (the container
+    by its handle, so the hand stays off the opening); they meet at the pouring spot, where
+    the container stands on the table still held, the cup is tilted over it until the
+    spheres run out and comes back upright; both cups are put down apart.
+
+    **Randomizations:**
+    - Each cup's ``x, y`` is jittered by +-3 cm; its yaw is uniform in ``+-yaw_jitter``.
+
+    **Success Conditions:**
+    - at least 80 % of the spheres in the container, none outside both cups;
+    - both cups at their put-down spots (1 cm per axis, 5 mm slack), at rest, both grippers
+      open.
+    """
+
+    default_task = "pick_and_pour"
 
 
 @register_env("GocMultiArmStacking-v1", max_episode_steps=4000)

@@ -4,9 +4,13 @@ The planner plans the TCP position and a tilt ``theta`` [rad]; the orientation a
 the world's. Two grasps:
 
 - ``down`` (every body by default): the TCP ``z`` axis points down, rotated about the vertical by a
-  yaw aligned to the body (``body_yaw + k pi/2`` nearest the arm's home yaw); ``theta`` turns
+  yaw aligned to the body (``body_yaw + k pi/2`` nearest the arm's home yaw, or a quarter turn
+  from it for the :data:`TURNED_KINDS`, which are tilted to pour); ``theta`` turns
   the gripper about its own ``y`` axis (the line through the fingers):
   ``R = R_z(yaw) D R_y(theta)`` with ``D = diag(1, -1, -1)``.
+- a handle (a grasp point off a body's centre, see :mod:`goc_maniskill.binding`) is taken
+  ``down`` with the fingers closing across it: the line through the fingers perpendicular
+  to the direction from the body's centre to the handle.
 - ``side`` (the kinds in ``side_kinds``, e.g. cups): the TCP ``z`` axis points horizontally
   across the line from the arm's base to the cup, the fingers close horizontally on its
   walls, the hand stays clear of the opening, and ``theta`` rolls the wrist about the
@@ -27,6 +31,8 @@ from collections.abc import Mapping
 
 import numpy as np
 
+from goc_maniskill.binding import HANDLE
+
 DOWN = np.diag([1.0, -1.0, -1.0])
 """TCP orientation of a top-down grasp at yaw 0."""
 QUARTER = np.pi / 2
@@ -39,6 +45,12 @@ SIDE_TURN = -np.pi / 2
 
 A Panda reaches a cup near its base from this side at every tilt in ``[-2, 2]`` rad; straight
 from the base the wrist runs into its limits when tilted."""
+
+
+TURNED_KINDS: tuple[str, ...] = ("cup",)
+"""Body kinds gripped with the line through the fingers a quarter turn from the arm's neutral
+yaw: a Panda tilts a top-gripped cup about that line by +-2.4 rad without moving the TCP,
+against about 0.8 rad one way at the neutral yaw (measured by IK at the pouring spot)."""
 
 
 RELEASE_KEEP = 0.05
@@ -92,10 +104,10 @@ def wrap(a: float) -> float:
     return float(np.pi - (np.pi - a) % (2 * np.pi))
 
 
-def nearest_yaw(body_yaw: float, neutral: float) -> float:
-    """The yaw ``body_yaw + k pi/2`` closest to ``neutral`` [rad] (within ``pi/4`` of it)."""
-    k = np.round(wrap(neutral - body_yaw) / QUARTER)
-    return neutral + wrap(body_yaw + k * QUARTER - neutral)
+def nearest_yaw(body_yaw: float, neutral: float, period: float = QUARTER) -> float:
+    """The yaw ``body_yaw + k period`` closest to ``neutral`` [rad] (within ``period / 2``)."""
+    k = np.round(wrap(neutral - body_yaw) / period)
+    return neutral + wrap(body_yaw + k * period - neutral)
 
 
 class GraspOrientation:
@@ -106,6 +118,8 @@ class GraspOrientation:
         bases: ``(M, 2)`` arm base positions ``x, y`` [m].
         radius: Horizontal distance at which an open gripper takes a body's grasp [m].
         side_kinds: Body kinds grasped from the side.
+        turned_kinds: Body kinds gripped a quarter turn from the neutral yaw
+            (:data:`TURNED_KINDS`).
     """
 
     def __init__(
@@ -114,6 +128,7 @@ class GraspOrientation:
         bases: np.ndarray,
         radius: float,
         side_kinds: tuple[str, ...] = SIDE_KINDS,
+        turned_kinds: tuple[str, ...] = TURNED_KINDS,
     ) -> None:
         m = len(home_rots)
         self.neutral = np.array([down_yaw(r) for r in home_rots])
@@ -122,6 +137,7 @@ class GraspOrientation:
         self.bases = np.asarray(bases, float).reshape(m, 2)
         self.radius = float(radius)
         self.side_kinds = tuple(side_kinds)
+        self.turned_kinds = tuple(turned_kinds)
         self.opened_at: list[np.ndarray | None] = [None] * m
 
     def opened(self, j: int, tcp: np.ndarray) -> None:
@@ -160,12 +176,16 @@ class GraspOrientation:
             )
             if np.linalg.norm(xy - targets[j, :2]) > self.radius:
                 continue
-            if kind in self.side_kinds:
+            if kind == HANDLE:
+                # the finger line (TCP y) across the handle: yaw = direction + k pi
+                self.mode[j], self.angle[j] = "down", nearest_yaw(yaw, self.neutral[j], np.pi)
+            elif kind in self.side_kinds:
                 rel = xy - self.bases[j]
                 heading = float(np.arctan2(rel[1], rel[0])) + SIDE_TURN
                 self.mode[j], self.angle[j] = "side", heading
             else:
-                self.mode[j], self.angle[j] = "down", nearest_yaw(yaw, self.neutral[j])
+                turn = QUARTER if kind in self.turned_kinds else 0.0
+                self.mode[j], self.angle[j] = "down", nearest_yaw(yaw, self.neutral[j] + turn)
 
     def rotation(self, j: int, theta: float) -> np.ndarray:
         """Target TCP orientation of agent ``j`` at tilt ``theta`` [rad]."""

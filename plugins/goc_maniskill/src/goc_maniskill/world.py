@@ -45,6 +45,8 @@ waypoints planned within a fifth of each tolerance (a gripper closing off-centre
 cube by the difference, which a camera cannot see under the hand)."""
 
 
+LOAD_BIAS_MAX = 0.1
+"""Largest joint bias the load compensation adds to a setpoint [rad]."""
 DEFAULT_BODY_RADIUS = 0.035
 """Sphere radius of a body whose size the world does not know (not one of our scenes) [m]."""
 TOUCH_RADIUS = 0.02
@@ -78,6 +80,7 @@ class ManiSkillWorld(World):
             ``Observation.frames`` (for ``perception=rgbd``; two cameras: about 0.13 s more
             per step here); ``None`` (the default): off here, and in ``goc run`` whether
             the perception source reads frames.
+        load_gain: ``k`` of the load compensation (:meth:`_learn_load`); 0 turns it off.
 
     Raises:
         ConfigError: A parameter has a bad value.
@@ -104,6 +107,7 @@ class ManiSkillWorld(World):
         sim_backend: str = "cpu",
         render_backend: str = "cpu",
         cameras: bool | None = None,
+        load_gain: float = 0.5,
     ) -> None:
         modes = ("pd_joint_pos", "pd_joint_pos_vel")
         if control_mode not in modes:
@@ -125,6 +129,9 @@ class ManiSkillWorld(World):
         )
         self.backends = (sim_backend, render_backend)
         self.cameras = bool(cameras)
+        self.load_gain = float(load_gain)
+        if not 0.0 <= self.load_gain <= 1.0:
+            raise ConfigError(f"env.load_gain must be in [0, 1], got {load_gain}")
         self._last_obs: Any = None
         self._margins = dict(MARGINS if margins is None else margins)
         self.side_grasp = tuple(str(k) for k in side_grasp)
@@ -207,6 +214,7 @@ class ManiSkillWorld(World):
         )
         self.closed = np.zeros(task.num_agents, dtype=bool)
         self.freeze = np.zeros(task.num_agents, dtype=int)
+        self.bias = np.zeros((task.num_agents, 7))
         self.hold_qpos = qpos.copy()
         self.solver = JointStepSolver()
         self._task, self._steps, self._over = task, 0, False
@@ -289,8 +297,9 @@ class ManiSkillWorld(World):
                 self.grasp.opened(j, states[j].tcp)
         targets = self._targets(command, states)
         poses = self.binding.poses()
-        held = self.binding.held(poses, states, self.closed)
-        free = Binding.free_bodies(poses, held, self.kinds)
+        points = self.binding.grasp_points(poses, self.binding.positions(self.env))
+        held = Binding.held(points, states, self.closed)
+        free = Binding.free_bodies(poses, held, self.kinds, points)
         self.grasp.update(targets, self.closed, free, np.stack([s.tcp for s in states]))
         rots = np.stack([self.grasp.rotation(j, targets[j, 3]) for j in range(m)])
         qp = build_joint_step(
@@ -302,7 +311,7 @@ class ManiSkillWorld(World):
             self.rest,
             self.control_dt,
             self.step_options,
-            self._bodies(targets, states, poses),
+            self._bodies(targets, states, poses, points),
         )
         try:
             goal = qpos + self.solver.solve(qp).reshape(m, 7)
@@ -312,26 +321,48 @@ class ManiSkillWorld(World):
         frozen = self.freeze > 0
         goal[frozen] = self.hold_qpos[frozen]
         self.freeze = np.maximum(self.freeze - 1, 0)
-        self._send(goal, qpos)
+        self._send(goal + self.bias, qpos)
         self._steps += 1
+        self._learn_load(goal)
         states = [arm.state(q) for arm, q in zip(self.arms, self._qpos(), strict=True)]
         return self._observe(states)
 
+    def _learn_load(self, goal: np.ndarray) -> None:
+        """Integrate the joint error left after a step into :attr:`bias` (integral action).
+
+        Each step's setpoint is the measured ``qpos`` plus the step ``dq``, so under a steady
+        load (a container held by its handle, a lever on the wrist) the PD controller's
+        spring never builds up and the arm sinks at the speed its damping allows. The bias
+        ``b <- clip(b + k (goal - qpos'), +-b_max)`` adds back what the arm keeps falling
+        short of (``k`` = ``load_gain``, ``b_max`` = :data:`LOAD_BIAS_MAX` [rad]).
+        """
+        if self.load_gain <= 0.0:
+            return
+        short = goal - self._qpos()
+        self.bias = np.clip(self.bias + self.load_gain * short, -LOAD_BIAS_MAX, LOAD_BIAS_MAX)
+
     def _bodies(
-        self, targets: np.ndarray, states: list[Any], poses: dict[str, tuple[np.ndarray, float]]
+        self,
+        targets: np.ndarray,
+        states: list[Any],
+        poses: dict[str, tuple[np.ndarray, float]],
+        points: dict[str, list[np.ndarray]],
     ) -> Bodies:
-        """The dynamic bodies as spheres; each arm may touch what it holds or reaches down for."""
+        """The dynamic bodies as spheres; each arm may touch what it holds or reaches down for.
+
+        Both count by the body's grasp points (its centre and its handles, ``points`` from
+        :meth:`Binding.grasp_points`).
+        """
         names = [n for n in poses if n in self.binding.dynamic]
         centres = np.array([poses[n][0] for n in names]).reshape(-1, 3)
         radii = np.array([self.body_radius.get(n, DEFAULT_BODY_RADIUS) for n in names])
         ignore = np.zeros((len(states), len(names)), dtype=bool)
         for j, s in enumerate(states):
-            if not names:
-                break
-            if self.closed[j]:
-                ignore[j] = np.linalg.norm(centres - s.tcp, axis=1) < HOLD_RADIUS
-            horizontal = np.linalg.norm(centres[:, :2] - targets[j, :2], axis=1)
-            ignore[j] |= horizontal <= TOUCH_RADIUS  # the stack it reaches down to
+            for i, n in enumerate(names):
+                pts = np.asarray(points.get(n, [centres[i]]))
+                near = self.closed[j] and np.linalg.norm(pts - s.tcp, axis=1).min() < HOLD_RADIUS
+                below = np.linalg.norm(pts[:, :2] - targets[j, :2], axis=1).min() <= TOUCH_RADIUS
+                ignore[j, i] = bool(near or below)  # what it holds; the stack it reaches down to
         return Bodies(centres, radii, ignore)
 
     def _send(self, goal: np.ndarray, qpos: np.ndarray) -> None:
@@ -354,7 +385,7 @@ class ManiSkillWorld(World):
         for _ in range(steps):
             if self._over:
                 break
-            self._send(qpos, qpos)
+            self._send(qpos + self.bias, qpos)
             self._steps += 1
         self.freeze[:] = 0
         logger.debug("settled %s for %d steps", task.name, steps)
