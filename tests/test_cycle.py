@@ -196,7 +196,7 @@ def test_meeting_nodes_and_gripper_nodes_are_passed_at_rest(solvers) -> None:
     task = load_task("pick_and_pour")
     world_obs = observe(
         [[0.0, -0.3, 0.2, 0.0], [0.0, 0.3, 0.2, 0.0]],
-        {"cup": [0.15, -0.3, 0.05], "container": [0.15, 0.3, 0.05]},
+        {"cup": [0.15, -0.3, 0.05], "container": [0.15, 0.3, 0.05], "handle": [0.15, 0.43, 0.075]},
     )
     mpc = GocMpc(task, *solvers)
     mpc.reset(world_obs)
@@ -207,8 +207,9 @@ def test_meeting_nodes_and_gripper_nodes_are_passed_at_rest(solvers) -> None:
         for key, stop in zip(keys, stops, strict=True)
         for k, s in zip(key, stop, strict=True)
     }
-    assert at_rest["pour"] and at_rest["grasp_cup"] and at_rest["put_container"]
-    assert not at_rest["upright"]
+    assert at_rest["meet"] and at_rest["grasp_cup"] and at_rest["put_container"]
+    assert at_rest["wait"]  # the container holder stays where it met: a zero-length segment
+    assert not at_rest["pour"]  # the cup turns on through it (its tilt changes by ~2 rad)
 
 
 def test_turning_agent_keeps_only_its_velocity_towards_its_next_point(solvers) -> None:

@@ -131,22 +131,19 @@ def test_pick_and_pour_meets_synchronised_and_tilted(seed) -> None:
     result, world = episode(seed, task="pick_and_pour")
     m = result.metrics
     assert m["success"], m["reason"]
-    pour = [e for e in result.events if e["type"] == "progress" and e["node"] == "pour"]
-    assert len(pour) == 1 and sorted(pour[0]["agents"]) == [0, 1]
-    at_pour = next(o for o in world.observations if o.t >= pour[0]["t"] - 1e-9)
-    cup, container = at_pour.keypoints["cup"], at_pour.keypoints["container"]
-    assert np.linalg.norm(cup[:2] - container[:2]) <= 0.011  # above it ...
-    assert cup[2] - container[2] == pytest.approx(0.12, abs=0.011)
-    assert at_pour.q[0, 3] >= 1.2 - 1e-9  # ... and tilted by the pouring agent
-    # both agents arrive together (the E= row): each comes within 1 cm of where it pours
-    # no more than a control period after the other
-    arrive = [
-        next(
-            o.t for o in world.observations if np.linalg.norm(o.q[j, :3] - at_pour.q[j, :3]) < 0.01
-        )
-        for j in (0, 1)
-    ]
-    assert abs(arrive[0] - arrive[1]) <= 0.05 + 1e-9, arrive
+    done = {e["node"]: e for e in result.events if e["type"] == "progress"}
+    assert sorted(done["meet"]["agents"]) == [0, 1]  # both arrive together
+    assert done["pour"]["agents"] == [0] and done["wait"]["t"] >= done["upright"]["t"]
+    at = {v: next(o for o in world.observations if o.t >= done[v]["t"] - 1e-9) for v in done}
+    for v in ("meet", "pour", "upright"):
+        cup, container = at[v].keypoints["cup"], at[v].keypoints["container"]
+        # the cup 13 cm over the container, 2 cm back from where its mouth turns
+        np.testing.assert_allclose(cup - container, [-0.02, 0.0, 0.13], atol=0.011)
+    assert at["pour"].q[0, 3] >= 2.1 - 0.2 - 1e-9  # tilted by the pouring agent ...
+    assert abs(at["meet"].q[0, 3]) <= 0.15 and abs(at["upright"].q[0, 3]) <= 0.15
+    # ... while the container stays where they met, held by the other agent
+    moved = at["upright"].keypoints["container"] - at["meet"].keypoints["container"]
+    assert np.linalg.norm(moved) <= 0.02
 
 
 def test_the_episode_loop_runs_on_a_frozen_heap_and_unfreezes_it():
