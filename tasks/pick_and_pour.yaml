@@ -42,12 +42,12 @@ nodes:
   - id: pour
     subtask: pour_cup
     constraints:
-      - {type: at, keypoint: cup, target: container, offset: [-0.02, 0.0, 0.13], tol: 0.01}
+      - {type: at, keypoint: cup, target: container, offset: [-0.02, 0.0, 0.13], tol: 0.02}
       - {type: tilt, keypoint: cup, min: 2.1, tol: 0.2}
   - id: upright          # back upright over the container: what is left in the cup drips into it
     subtask: pour_cup
     constraints:
-      - {type: at, keypoint: cup, target: container, offset: [-0.02, 0.0, 0.13], tol: 0.01}
+      - {type: at, keypoint: cup, target: container, offset: [-0.02, 0.0, 0.13], tol: 0.02}
       - {type: tilt, keypoint: cup, min: -0.05, max: 0.05, tol: 0.1}
   - id: wait             # the container stays at the pouring spot until the cup is upright
     subtask: hold_container

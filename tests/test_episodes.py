@@ -138,7 +138,8 @@ def test_pick_and_pour_meets_synchronised_and_tilted(seed) -> None:
     for v in ("meet", "pour", "upright"):
         cup, container = at[v].keypoints["cup"], at[v].keypoints["container"]
         # the cup 13 cm over the container, 2 cm back from where its mouth turns
-        np.testing.assert_allclose(cup - container, [-0.02, 0.0, 0.13], atol=0.011)
+        tol = 0.011 if v == "meet" else 0.021  # the tilted cup swings about the fingers
+        np.testing.assert_allclose(cup - container, [-0.02, 0.0, 0.13], atol=tol)
     assert at["pour"].q[0, 3] >= 2.1 - 0.2 - 1e-9  # tilted by the pouring agent ...
     assert abs(at["meet"].q[0, 3]) <= 0.15 and abs(at["upright"].q[0, 3]) <= 0.15
     # ... while the container stays where they met, held by the other agent
