@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from goc_framework.errors import GocError
+from goc_framework.errors import ConfigError, GocError
 from goc_framework.graph import TaskGraph
 from goc_framework.perception import Perception
 from goc_framework.world import Observation
@@ -189,7 +189,18 @@ class RgbdPerception(Perception):
         self.yaw: dict[str, float] = {}
 
     def reset(self, task: TaskGraph) -> None:
-        """Start an episode of ``task``."""
+        """Start an episode of ``task``.
+
+        Raises:
+            ConfigError: A keypoint has an ``offset`` (this source estimates body centres).
+        """
+        offset = sorted(k for k, s in task.keypoints.items() if s.offset is not None)
+        if offset:
+            raise ConfigError(
+                f"perception=rgbd estimates body centres only; keypoint(s) {offset} of task "
+                f"{task.name!r} are offsets in a body's frame; valid for them: ground_truth, "
+                "degraded (with source=ground_truth), replay"
+            )
         self.task, self.errors, self.best = task, [], {}
         self.last, self.yaw = {}, {}
 

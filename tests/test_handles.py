@@ -189,3 +189,10 @@ def test_a_waiting_agent_is_held_where_it_began_to_wait() -> None:
     first = np.asarray(out.command.positions)[0, 1]
     assert first[1] < q[1, 1]  # ... its first step already turns back (a spline would go on)
     assert abs(end[1] - held[1]) < 0.002  # ... and within the horizon it is back
+
+
+def test_rgbd_refuses_offset_keypoints_with_the_sources_that_take_them() -> None:
+    from goc_framework.vision import RgbdPerception
+
+    with pytest.raises(ConfigError, match=r"\['handle'\].*valid for them: ground_truth"):
+        RgbdPerception().reset(load_task("pick_and_pour"))

@@ -15,7 +15,8 @@ record() {  # NAME OVERRIDES...
 }
 
 record block_stacking env=kinematic env.cameras=true perception=rgbd task=block_stacking seed=0
-# rgbd does not yet see the cup well enough here (its goal fails); the frames are still recorded
+# rgbd estimates body centres, and the container is taken by its handle (an offset keypoint):
+# ground truth; the camera frames are still recorded
 record pick_and_pour env=kinematic env.cameras=true perception=ground_truth task=pick_and_pour seed=0
 record cloth_folding env=kinematic env.cameras=true perception=klt task=cloth_folding seed=0
 ls -l "$OUT"/*.mcap
