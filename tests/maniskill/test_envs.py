@@ -168,6 +168,7 @@ def test_liquid_must_name_cups(tmp_path):
     ("env_id", "kwargs", "robots", "bodies"),
     [
         ("GocBlockStacking-v1", {}, 2, 3),
+        ("GocPickAndPour-v1", {}, 2, 2),
         ("GocMultiArmStacking-v1", {"num_cubes": 5, "num_arms": 4}, 4, 5),
     ],
 )
