@@ -577,13 +577,17 @@ class RekepPlanner(Planner):
         its position to its start that is at least ``clearance`` from every acting
         agent's subgoal (:func:`goc_framework.problems.clearance.first_clear`); the stage's
         agents hold still until every such retreat is done, so the stages stay sequential.
+        An agent holding a keypoint the stage's node constraints read (the container a cup
+        is poured into) stays: its retreat would carry the stage's target away, and the
+        subgoal, re-solved from the observed keypoints, would chase it.
         """
         if self.retreat is not None or self.options.clearance <= 0 or self.subgoal is None:
             return
         q = np.asarray(obs.q, float)
+        anchors = self._anchor_agents()
         agents, lines = [], []
         for j in range(self.task.num_agents):
-            if j in self.stage.agents:
+            if j in self.stage.agents or j in anchors:
                 continue
             park = first_clear(
                 q[j, :3], self.home[j, :3], self.subgoal[:, :3], self.options.clearance
@@ -601,6 +605,11 @@ class RekepPlanner(Planner):
             self.retreat = paths.Trajectory(
                 obs.t, tuple(agents), lines, v0, self.speed, self.accel, self.metric
             )
+
+    def _anchor_agents(self) -> set[int]:
+        """The idle agents holding a keypoint that the current stage's node constraints read."""
+        read = {k for c in self.task.nodes[self.stage.node].constraints for k in c.keypoints()}
+        return {j for k, j in self.held.items() if k in read and j not in self.stage.agents}
 
     def _end_retreat(self, obs: Observation) -> None:
         """A retreat is done when its agents are at rest at their park points.
