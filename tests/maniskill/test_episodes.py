@@ -64,6 +64,14 @@ def test_pick_and_pour_pours_every_drop_into_the_held_container():
     assert sorted(done["meet"]["agents"]) == [0, 1] and done["wait"]["t"] >= done["upright"]["t"]
 
 
+def test_knock_out_finds_a_container_held_by_its_handle():
+    dist = Disturbance(kind="knock_out", after_node="grasp_container", delay=0.5)
+    result, _verdict = episode("pick_and_pour", 0, max_time=5.0, disturbance=dist)
+    knocked = [e for e in result.events if e.get("type") == "disturbance"]
+    assert knocked and knocked[0]["applied"], knocked
+    assert knocked[0]["object"] == "container" and knocked[0]["agent"] == "right"
+
+
 def test_two_robot_stack_cube_from_a_task_file():
     result, verdict = episode(
         "two_robot_stack_cube", 1, id="TwoRobotStackCube-v1", max_episode_steps=800

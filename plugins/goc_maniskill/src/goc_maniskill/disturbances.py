@@ -96,11 +96,13 @@ def _knock_out(
 ) -> dict[str, Any]:
     states = [arm.state(q) for arm, q in zip(world.arms, world._qpos(), strict=True)]
     poses = world.binding.poses()
+    points = world.binding.grasp_points(poses, world.binding.positions(world.env))
     candidates = [int(agent_j) for agent_j in np.flatnonzero(world.closed)]
     order = [agent_index(task, agent)] if agent is not None else candidates
     for j in order:
         tcp = states[j].tcp
-        near = [(float(np.linalg.norm(c - tcp)), n) for n, (c, _) in poses.items()]
+        # what it holds: a body whose centre or handle lies at the TCP
+        near = [(min(float(np.linalg.norm(p - tcp)) for p in pts), n) for n, pts in points.items()]
         near = [(d, n) for d, n in near if d < HOLD_RADIUS]
         if not near:
             continue
