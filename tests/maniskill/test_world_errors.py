@@ -83,3 +83,9 @@ def test_the_world_reports_the_scene_envs_goal_slack():
     from goc_maniskill.world import ManiSkillWorld
 
     assert ManiSkillWorld.goal_slack == GOAL_SLACK
+
+
+@pytest.mark.parametrize("gain", [-0.1, 1.5])
+def test_load_gain_outside_0_1_is_refused(gain):
+    with pytest.raises(ConfigError, match=r"env.load_gain must be in \[0, 1\]"):
+        ManiSkillWorld(load_gain=gain)
