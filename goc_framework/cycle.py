@@ -8,7 +8,6 @@ and whose constraints hold, and track the splines over a short horizon (slot 3).
 
 from __future__ import annotations
 
-import dataclasses
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -396,24 +395,19 @@ class GocMpc:
                     self.settling[k] = (holder, obs.t + self.opts.grasp_settle, self.offsets[k])
 
     def _predict_held(self, obs: Observation) -> Observation:
-        """A held keypoint not observed this cycle moves with its gripper: ``p_k = q_h + r_k``.
+        """Held keypoints not observed this cycle move with their gripper.
 
-        (A gripper hides what it holds from a camera above.) The prediction also becomes the
-        memory's estimate, so a released object stays where it was put until it is seen
-        again. Its age goes on growing, and a knock-out is only seen once the keypoint is
-        observed again.
+        :meth:`~goc_framework.observed.KeypointMemory.carry` with the holders of the hold
+        edges out of completed nodes.
         """
-        unseen = set(obs.keypoints) - self.memory.fresh
-        if not unseen:
+        if self.memory.fresh >= obs.keypoints.keys():
             return obs
-        keypoints = dict(obs.keypoints)
-        for e in self.task.cut_edges(self.remaining):
-            for k in e.held_keypoints:
-                if k in unseen and k in self.offsets:
-                    holder = self.task.holder(e, self.assign)
-                    keypoints[k] = np.asarray(obs.q[holder][:3], float) + self.offsets[k]
-                    self.memory.known[k] = keypoints[k]  # released, it stays there
-        return dataclasses.replace(obs, keypoints=keypoints)
+        held = {
+            k: self.task.holder(e, self.assign)
+            for e in self.task.cut_edges(self.remaining)
+            for k in e.held_keypoints
+        }
+        return self.memory.carry(obs, held, self.offsets)
 
     def _settle_offsets(self, obs: Observation) -> None:
         """Let ``r_k`` follow the observed object while it moves with its gripper after a grasp.
@@ -578,7 +572,7 @@ class GocMpc:
         qj: np.ndarray,
         wps: list[np.ndarray],
         le: tuple[tuple[int, int, int, int], ...],
-        node_id: str = "",
+        node_id: str,
     ) -> np.ndarray | None:
         """Where agent ``j`` waits before its first node, or ``None`` (it waits at the node).
 

@@ -52,6 +52,31 @@ class KeypointMemory:
         age = {k: obs.t - self.seen[k] if k in self.seen else 0.0 for k in self.known}
         return dataclasses.replace(obs, keypoints=dict(self.known), keypoint_age=age)
 
+    def carry(
+        self, obs: Observation, held: Mapping[str, int], offsets: Mapping[str, np.ndarray]
+    ) -> Observation:
+        """``obs`` with the held keypoints it did not see moved with their gripper.
+
+        ``p_k = q_h + r_k``: a gripper hides what it holds from a camera above. The
+        prediction also becomes the memory's estimate, so a released object stays where it
+        was put until it is seen again. Its age goes on growing, and a knock-out is only
+        seen once the keypoint is observed again.
+
+        Args:
+            obs: A completed observation (:meth:`complete`).
+            held: Keypoint -> index of the agent holding it.
+            offsets: Grasp offsets ``r_k`` [m]; a held keypoint without one is left as is.
+        """
+        moved = {
+            k: np.asarray(obs.q[h][:3], float) + offsets[k]
+            for k, h in held.items()
+            if k in obs.keypoints and k not in self.fresh and k in offsets
+        }
+        if not moved:
+            return obs
+        self.known.update(moved)
+        return dataclasses.replace(obs, keypoints={**obs.keypoints, **moved})
+
 
 def operand_vector(
     c: Constraint,

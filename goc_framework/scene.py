@@ -21,9 +21,9 @@ from goc_framework.errors import ConfigError, choices
 logger = logging.getLogger(__name__)
 
 OBJECT_KINDS = ("box", "cube", "cup")
+"""The object kinds of ``scene.objects`` (all modelled as axis-aligned boxes)."""
 HANDLE_SIDES = {"+x": (0, 1.0), "-x": (0, -1.0), "+y": (1, 1.0), "-y": (1, -1.0)}
 """``handle.side`` -> (object-frame axis index, sign)."""
-"""The object kinds of ``scene.objects`` (all modelled as axis-aligned boxes)."""
 DEFAULT_SIZE = 0.05
 """Edge length of an object whose ``size`` is not given [m]."""
 JITTER_TRIES = 100

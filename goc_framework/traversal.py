@@ -17,7 +17,7 @@ import itertools
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 
-from goc_framework.graph import ActorRef, Edge, GraphCycleError, TaskGraph, topological_order
+from goc_framework.graph import GraphCycleError, TaskGraph, topological_order
 
 Tuple4 = tuple[int, int, int, int]
 
@@ -115,17 +115,18 @@ def hold_intervals(
 ) -> list[HoldInterval]:
     """The remaining hold stretches (maximal chains of ``hold`` edges) with their holders."""
     rem = set(remaining)
-    hold_edges = [e for e in task.edges if e.held_keypoints and e.target in rem]
-
-    def carrier(e: Edge) -> ActorRef:
-        return task.nodes[e.target].actors[task.hold_actor(e)]
-
-    # a node may pass on what two actors carry (a shared node): chain per carrier
-    nxt = {(e.source, carrier(e)): e.target for e in hold_edges}
-    has_pred = {(e.target, carrier(e)) for e in hold_edges}
+    # (edge, position of its carrier among the target's actors, the carrier's actor ref):
+    # a node may pass on what two actors carry (a shared node), so chains go per carrier
+    holds = [
+        (e, i, task.nodes[e.target].actors[i])
+        for e in task.edges
+        if e.held_keypoints and e.target in rem
+        for i in (task.hold_actor(e),)
+    ]
+    nxt = {(e.source, ref): e.target for e, _, ref in holds}
+    has_pred = {(e.target, ref) for e, _, ref in holds}
     out = []
-    for e in hold_edges:
-        ref = carrier(e)
+    for e, i, ref in holds:
         if (e.source, ref) in has_pred:
             continue
         ongoing = e.source not in rem
@@ -133,7 +134,7 @@ def hold_intervals(
         last = e.target
         while (last, ref) in nxt:
             last = nxt[(last, ref)]
-        out.append(HoldInterval(actors[e.target][task.hold_actor(e)], first, last, ongoing))
+        out.append(HoldInterval(actors[e.target][i], first, last, ongoing))
     return out
 
 

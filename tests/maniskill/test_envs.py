@@ -126,7 +126,7 @@ def test_handle_keypoint_is_the_rotated_offset_and_a_grasp_point():
         np.testing.assert_allclose(obs.keypoints["handle"], want, atol=1e-5)
         np.testing.assert_allclose(world.env.keypoints()["handle"], want, atol=1e-5)
         poses = world.binding.poses()
-        points = world.binding.grasp_points(poses, obs.keypoints)
+        points = world.binding.grasp_points(poses)
         assert len(points["container"]) == 2 and len(points["cup"]) == 1
         free = Binding.free_bodies(poses, set(), world.kinds, points)
         assert free["container@0"][2] == "handle"

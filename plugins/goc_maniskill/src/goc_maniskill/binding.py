@@ -31,6 +31,12 @@ HOLD_RADIUS = 0.04
 [m]."""
 
 
+def body_point(pose: Any, offset: np.ndarray) -> np.ndarray:
+    """The point ``c + R r`` [m] of a body at ``pose`` (a ManiSkill ``Pose``), ``r = offset``."""
+    rot = quat_to_matrix(np.asarray(pose.q[0].cpu(), float))
+    return np.asarray(pose.p[0].cpu(), float) + rot @ np.asarray(offset, float)
+
+
 def actor_names(env: Any) -> list[str]:
     """Names of the env's actors (what ``{object: ...}`` may name)."""
     return sorted(env.scene.actors)
@@ -82,26 +88,23 @@ class Binding:
         live = getattr(env, "fixed", {})
         out = {k: np.asarray(live.get(k, p), float).copy() for k, p in self.fixed.items()}
         for k, actor in self.actors.items():
-            out[k] = np.asarray(actor.pose.p[0].cpu(), float)
             if k in self.offsets:
-                out[k] = (
-                    out[k]
-                    + quat_to_matrix(np.asarray(actor.pose.q[0].cpu(), float))
-                    @ (self.offsets[k][1])
-                )
+                out[k] = body_point(actor.pose, self.offsets[k][1])
+            else:
+                out[k] = np.asarray(actor.pose.p[0].cpu(), float)
         return out
 
     def grasp_points(
-        self, poses: dict[str, tuple[np.ndarray, float]], positions: dict[str, np.ndarray]
+        self, poses: dict[str, tuple[np.ndarray, float]]
     ) -> dict[str, list[np.ndarray]]:
         """Object name -> where a gripper may hold it [m]: its centre, then its offset points.
 
-        ``poses`` from :meth:`poses`, ``positions`` from :meth:`positions`.
+        ``poses`` from :meth:`poses`.
         """
         out = {name: [centre] for name, (centre, _) in poses.items()}
-        for k, (name, _) in self.offsets.items():
-            if name in out and k in positions:
-                out[name].append(positions[k])
+        for k, (name, r) in self.offsets.items():
+            if name in out:
+                out[name].append(body_point(self.actors[k].pose, r))
         return out
 
     def poses(self) -> dict[str, tuple[np.ndarray, float]]:

@@ -96,7 +96,7 @@ def _knock_out(
 ) -> dict[str, Any]:
     states = [arm.state(q) for arm, q in zip(world.arms, world._qpos(), strict=True)]
     poses = world.binding.poses()
-    points = world.binding.grasp_points(poses, world.binding.positions(world.env))
+    points = world.binding.grasp_points(poses)
     candidates = [int(agent_j) for agent_j in np.flatnonzero(world.closed)]
     order = [agent_index(task, agent)] if agent is not None else candidates
     for j in order:

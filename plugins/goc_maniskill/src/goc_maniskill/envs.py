@@ -27,6 +27,7 @@ from goc_framework.geometry import quat_to_matrix as quat_matrix
 from goc_framework.graph import TaskGraph
 from goc_framework.scene import ObjectSpec, jittered_xy, parse_objects, stacked_centres
 from goc_framework.task_file import load_task
+from goc_maniskill.binding import body_point
 from goc_maniskill.kinematics import home_qpos
 
 REST_QPOS = np.array(
@@ -400,10 +401,10 @@ class TaskSceneEnv(BaseEnv):
         for k, s in self.task.keypoints.items():
             if s.object is not None:
                 pose = self.bodies[s.object].pose
-                out[k] = pose.p[0].cpu().numpy().astype(float)
-                if s.offset is not None:
-                    rot = quat_matrix(pose.q[0].cpu().numpy().astype(float))
-                    out[k] = out[k] + rot @ np.asarray(s.offset, float)
+                if s.offset is None:
+                    out[k] = pose.p[0].cpu().numpy().astype(float)
+                else:
+                    out[k] = body_point(pose, s.offset)
         return out
 
     def evaluate(self) -> dict[str, torch.Tensor]:

@@ -297,7 +297,7 @@ class ManiSkillWorld(World):
                 self.grasp.opened(j, states[j].tcp)
         targets = self._targets(command, states)
         poses = self.binding.poses()
-        points = self.binding.grasp_points(poses, self.binding.positions(self.env))
+        points = self.binding.grasp_points(poses)
         held = Binding.held(points, states, self.closed)
         free = Binding.free_bodies(poses, held, self.kinds, points)
         self.grasp.update(targets, self.closed, free, np.stack([s.tcp for s in states]))
@@ -323,22 +323,24 @@ class ManiSkillWorld(World):
         self.freeze = np.maximum(self.freeze - 1, 0)
         self._send(goal + self.bias, qpos)
         self._steps += 1
-        self._learn_load(goal)
-        states = [arm.state(q) for arm, q in zip(self.arms, self._qpos(), strict=True)]
+        qpos = self._qpos()
+        self._learn_load(goal, qpos)
+        states = [arm.state(q) for arm, q in zip(self.arms, qpos, strict=True)]
         return self._observe(states)
 
-    def _learn_load(self, goal: np.ndarray) -> None:
+    def _learn_load(self, goal: np.ndarray, qpos: np.ndarray) -> None:
         """Integrate the joint error left after a step into :attr:`bias` (integral action).
 
         Each step's setpoint is the measured ``qpos`` plus the step ``dq``, so under a steady
         load (a container held by its handle, a lever on the wrist) the PD controller's
         spring never builds up and the arm sinks at the speed its damping allows. The bias
-        ``b <- clip(b + k (goal - qpos'), +-b_max)`` adds back what the arm keeps falling
-        short of (``k`` = ``load_gain``, ``b_max`` = :data:`LOAD_BIAS_MAX` [rad]).
+        ``b <- clip(b + k (goal - qpos), +-b_max)``, with ``qpos`` measured after the step,
+        adds back what the arm keeps falling short of (``k`` = ``load_gain``, ``b_max`` =
+        :data:`LOAD_BIAS_MAX` [rad]).
         """
         if self.load_gain <= 0.0:
             return
-        short = goal - self._qpos()
+        short = goal - qpos
         self.bias = np.clip(self.bias + self.load_gain * short, -LOAD_BIAS_MAX, LOAD_BIAS_MAX)
 
     def _bodies(

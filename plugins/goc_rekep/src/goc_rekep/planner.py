@@ -318,24 +318,6 @@ class RekepPlanner(Planner):
             if c.gripper == "close":
                 self._open(self.stage.agents[getattr(c, "actor_index", 0)])
 
-    def _predict_held(self, obs: Observation) -> Observation:
-        """A held keypoint not seen this step moves with its gripper: ``p_k = q_h + r_k``.
-
-        ReKep's rigid attachment of grasped keypoints (its subgoal and path problems already
-        move them so); without it the progress and backtrack checks read the estimate a
-        camera last had before the hand covered the cube, and a carried cube looked left
-        behind. The prediction is also the memory's estimate, so a released cube stays
-        where it was put until it is seen again.
-        """
-        unseen = [k for k in self.held if k not in self.memory.fresh and k in self.offsets]
-        if not unseen:
-            return obs
-        keypoints = dict(obs.keypoints)
-        for k in unseen:
-            keypoints[k] = np.asarray(obs.q[self.held[k]][:3], float) + self.offsets[k]
-            self.memory.known[k] = keypoints[k]
-        return dataclasses.replace(obs, keypoints=keypoints)
-
     def _open(self, j: int) -> None:
         self.closed[j] = False
         for k in [k for k, h in self.held.items() if h == j]:
@@ -345,7 +327,10 @@ class RekepPlanner(Planner):
     def step(self, obs: Observation) -> CycleOutput:
         """Progress, backtrack and re-plan when due, and follow the current path."""
         t_start = time.perf_counter()
-        obs = self._predict_held(self.memory.complete(obs))
+        # ReKep's rigid attachment of grasped keypoints (its subgoal and path problems
+        # already move them so): without it the progress and backtrack checks read the
+        # estimate a camera had before the hand covered the cube, and it looked left behind
+        obs = self.memory.carry(self.memory.complete(obs), self.held, self.offsets)
         rec = CycleRecord(t=obs.t, times={}, assign=self.assign, remaining=self.remaining)
         if self.status == "running":
             self._progress(obs, rec)
