@@ -80,6 +80,7 @@ TASK_TABLES = {
     ("block_stacking", "none"): "table1",
     ("pick_and_pour", "none"): "table2",
     ("block_stacking", "knock_out"): "table3",
+    ("block_stacking", "mix"): "table3",
 }
 """(task, disturbance) -> the paper table it reproduces."""
 

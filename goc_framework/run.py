@@ -11,7 +11,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from goc_framework import jobs, progress, registry
 from goc_framework.episode import Disturbance, EpisodeResult, run_episode
-from goc_framework.errors import ConfigError, GocError
+from goc_framework.errors import ConfigError, GocError, choices
 from goc_framework.graph_figure import graph_record
 from goc_framework.metrics import write_json, write_outputs
 from goc_framework.progress import episode_bar
@@ -53,12 +53,6 @@ def build(cfg: DictConfig) -> dict[str, Any]:
     plan_name, plan_params = _params(cfg.planner)
     dist = OmegaConf.to_container(cfg.disturbance, resolve=True)
     assert isinstance(dist, dict)
-    try:
-        disturbance = Disturbance(**dist)  # type: ignore[arg-type]
-    except TypeError as exc:
-        raise ConfigError(
-            f"disturbance: {exc}; valid keys: kind, at_time, after_node, delay, params"
-        ) from None
     perception = registry.create("perception", perc_name, **perc_params)
     if "cameras" in env_params and env_params["cameras"] is None:
         env_params["cameras"] = bool(perception.needs_frames)  # null: as the source needs
@@ -67,9 +61,46 @@ def build(cfg: DictConfig) -> dict[str, Any]:
         "world": registry.create("env", env_name, **env_params),
         "perception": perception,
         "planner": registry.create("planner", plan_name, **solvers, **plan_params),
-        "disturbances": [disturbance],
+        "disturbances": disturbances(dist),
         "recorder": recorder,
     }
+
+
+def disturbances(dist: dict[str, Any]) -> list[Disturbance]:
+    """The episode's disturbances from the ``disturbance`` config.
+
+    One disturbance (``kind``, ``at_time`` or ``after_node`` and ``delay``, ``params``), or
+    ``kind: mix`` with ``items``: a list of such entries, each applied once.
+
+    Raises:
+        ConfigError: An unknown key, a ``mix`` without a list of ``items``, or a nested mix.
+    """
+    if dist.get("kind") != "mix":
+        return [_disturbance(dist, "disturbance")]
+    items = dist.get("items")
+    extra = set(dist) - {"kind", "items"}
+    if not isinstance(items, list) or not items or extra:
+        raise ConfigError(
+            "disturbance mix takes `items`: a non-empty list of disturbances "
+            f"(got items={items!r}{', keys ' + choices(extra) if extra else ''}); "
+            "valid keys: kind, items"
+        )
+    out = []
+    for i, item in enumerate(items):
+        where = f"disturbance.items[{i}]"
+        if not isinstance(item, dict) or item.get("kind") == "mix":
+            raise ConfigError(f"{where} must be one disturbance (a mapping, not a mix)")
+        out.append(_disturbance(item, where))
+    return out
+
+
+def _disturbance(entry: dict[str, Any], where: str) -> Disturbance:
+    try:
+        return Disturbance(**entry)
+    except TypeError as exc:
+        raise ConfigError(
+            f"{where}: {exc}; valid keys: kind, at_time, after_node, delay, params"
+        ) from None
 
 
 def run_from_config(

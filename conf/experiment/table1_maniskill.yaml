@@ -1,8 +1,11 @@
 # @package _global_
-# Paper Table I: block stacking, GoC-MPC vs the ReKep-style baseline, 10 seeds each, in ManiSkill.
+# Paper Table I: block stacking, GoC-MPC vs the ReKep-style baseline, 10 seeds each, in ManiSkill,
+# from visual observations as in the paper (perception=rgbd: two cameras, keypoints from
+# segmentation and depth; perception=ground_truth reads the simulator's poses instead).
 #   goc run -m +experiment=table1_maniskill   then   goc report outputs/experiments/table1_maniskill
 defaults:
   - override /env: maniskill
+  - override /perception: rgbd
 task: block_stacking
 hydra:
   sweep:

@@ -4,12 +4,14 @@ from __future__ import annotations
 
 import numpy as np
 
+from goc_framework.relocation import PARAMETERS as RELOCATE
 from goc_kinematic.motion import sideways
 from goc_kinematic.state import State
 
 DISTURBANCES: dict[str, tuple[str, ...]] = {
     "knock_out": ("agent", "displacement"),
     "move_object": ("object", "position", "delta"),
+    "relocate": RELOCATE,
 }
 """Disturbance kind -> its parameters."""
 KNOCK_DISTANCE = 0.15

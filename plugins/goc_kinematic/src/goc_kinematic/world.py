@@ -37,6 +37,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from goc_framework import relocation
 from goc_framework.errors import ConfigError, GocError, choices
 from goc_framework.world import (
     Command,
@@ -181,6 +182,8 @@ class KinematicWorld(World):
         self._sync.visit(0.0, q)
         self._steps = 0
         self._task = task
+        self._start = {n: b.centre.copy() for n, b in bodies.items()}
+        self._disturb_rng = np.random.default_rng([int(seed), relocation.STREAM])
         return self._observe()
 
     def step(self, command: Command) -> Observation:
@@ -234,9 +237,12 @@ class KinematicWorld(World):
 
         Kinds: ``knock_out`` (``agent``: index or name, default the first agent holding
         something; ``displacement``: ``[dx, dy]`` [m] from the gripper, default 0.15 m
-        sideways to the agent's base -> centre line) and ``move_object`` (``object``;
-        ``position`` ``[x, y, z]`` or ``delta`` ``[dx, dy, dz]`` [m]). The object is detached
-        (its gripper stays closed) and dropped onto its support.
+        sideways to the agent's base -> centre line), ``move_object`` (``object``;
+        ``position`` ``[x, y, z]`` or ``delta`` ``[dx, dy, dz]`` [m]) and ``relocate``
+        (``object``, default one untouched body drawn at random; ``region``,
+        ``min_shift``, ``clearance``: see :mod:`goc_framework.relocation`; the spot is
+        drawn from the episode seed). The object is detached (its gripper stays closed)
+        and dropped onto its support.
 
         Returns:
             ``{"t", "kind", "applied", "agent", "object", "position"}``.
@@ -248,6 +254,8 @@ class KinematicWorld(World):
         check_disturbance(kind, params, DISTURBANCES)
         if kind == "knock_out":
             return self._knock_out(params.get("agent"), params.get("displacement"))
+        if kind == "relocate":
+            return self._relocate(params)
         return self._move_object(params.get("object"), params.get("position"), params.get("delta"))
 
     def _require_task(self) -> TaskGraph:
@@ -323,6 +331,23 @@ class KinematicWorld(World):
         else:
             centre = bodies[name].centre + scene.vector(delta, 3, "move_object delta")
         return self._event("move_object", move_object(self._state, name, centre), name)
+
+    def _relocate(self, params: dict[str, Any]) -> dict[str, Any]:
+        task = self._require_task()
+        spec = relocation.Relocation.from_params(
+            params.get("region"), params.get("min_shift"), params.get("clearance")
+        )
+        st = self._state
+        centres = {n: b.centre for n, b in st.bodies.items()}
+        movable = relocation.untouched(centres, self._start, set(st.holder))
+        name = relocation.pick_body(self._disturb_rng, movable, params.get("object"), list(centres))
+        if name is None:
+            return self._event("relocate", None, "")
+        xy = relocation.draw_spot(
+            self._disturb_rng, name, centres, task.agents, spec, list(self._fixed.values())
+        )
+        centre = np.array([*xy, centres[name][2]])
+        return self._event("relocate", move_object(st, name, centre), name)
 
 
 def _object_specs(task: TaskGraph) -> tuple[list[scene.ObjectSpec], list[Any]]:

@@ -7,6 +7,9 @@
 - ``move_object`` (``object``; ``position`` ``[x, y, z]`` or ``delta`` ``[dx, dy, dz]`` [m]).
 - ``move_goal`` (``keypoint``: a fixed keypoint; ``position`` or ``delta`` [m]): the goal
   moves (the env's marker and success check follow in our task scenes).
+- ``relocate`` (``object``, default one untouched body drawn at random; ``region``,
+  ``min_shift``, ``clearance``: see :mod:`goc_framework.relocation`): the body is put down
+  at a random spot drawn from the episode seed.
 """
 
 from __future__ import annotations
@@ -16,6 +19,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import torch
 
+from goc_framework import relocation
 from goc_framework.errors import ConfigError, choices
 from goc_framework.scene import vector
 from goc_framework.world import agent_index, check_disturbance
@@ -30,6 +34,7 @@ DISTURBANCES: dict[str, tuple[str, ...]] = {
     "push": ("object", "velocity"),
     "move_object": ("object", "position", "delta"),
     "move_goal": ("keypoint", "position", "delta"),
+    "relocate": relocation.PARAMETERS,
 }
 """Disturbance kind -> its parameters."""
 KNOCK_DISTANCE = 0.15
@@ -52,6 +57,8 @@ def apply(
     check_disturbance(kind, params, DISTURBANCES)
     if kind == "knock_out":
         return _knock_out(world, task, params.get("agent"), params.get("displacement"))
+    if kind == "relocate":
+        return _relocate(world, task, params)
     if kind == "move_goal":
         return _move_goal(
             world, params.get("keypoint"), params.get("position"), params.get("delta")
@@ -91,22 +98,50 @@ def _event(applied: bool, agent: str | None, name: str, actor: Any) -> dict[str,
     return {"applied": applied, "agent": agent, "object": name, "position": pos}
 
 
+def _held_body(world: ManiSkillWorld, tcp: np.ndarray) -> str | None:
+    """The body a closed gripper at ``tcp`` holds (``None`` for none).
+
+    That is the body whose centre or handle lies nearest ``tcp``, within :data:`HOLD_RADIUS`.
+    """
+    points = world.binding.grasp_points(world.binding.poses())
+    near = [(min(float(np.linalg.norm(p - tcp)) for p in pts), n) for n, pts in points.items()]
+    near = [(d, n) for d, n in near if d < HOLD_RADIUS]
+    return min(near)[1] if near else None
+
+
+def _tcps(world: ManiSkillWorld) -> list[np.ndarray]:
+    return [arm.state(q).tcp for arm, q in zip(world.arms, world._qpos(), strict=True)]
+
+
+def _relocate(world: ManiSkillWorld, task: TaskGraph, params: dict[str, Any]) -> dict[str, Any]:
+    spec = relocation.Relocation.from_params(
+        params.get("region"), params.get("min_shift"), params.get("clearance")
+    )
+    objects = world.binding.objects
+    centres = {n: np.asarray(a.pose.p[0].cpu(), float) for n, a in objects.items()}
+    tcps = _tcps(world)
+    held = {_held_body(world, tcps[j]) for j in np.flatnonzero(world.closed)} - {None}
+    movable = relocation.untouched(centres, world.start, held)  # type: ignore[arg-type]
+    name = relocation.pick_body(world.disturb_rng, movable, params.get("object"), list(objects))
+    if name is None:
+        return _event(False, None, "", None)
+    keep = list(world.binding.fixed.values())
+    xy = relocation.draw_spot(world.disturb_rng, name, centres, task.agents, spec, keep)
+    _teleport(objects[name], np.array([*xy, centres[name][2] + 0.002]))
+    return _event(True, None, name, objects[name])
+
+
 def _knock_out(
     world: ManiSkillWorld, task: TaskGraph, agent: Any, displacement: Any
 ) -> dict[str, Any]:
-    states = [arm.state(q) for arm, q in zip(world.arms, world._qpos(), strict=True)]
-    poses = world.binding.poses()
-    points = world.binding.grasp_points(poses)
+    tcps = _tcps(world)
     candidates = [int(agent_j) for agent_j in np.flatnonzero(world.closed)]
     order = [agent_index(task, agent)] if agent is not None else candidates
     for j in order:
-        tcp = states[j].tcp
-        # what it holds: a body whose centre or handle lies at the TCP
-        near = [(min(float(np.linalg.norm(p - tcp)) for p in pts), n) for n, pts in points.items()]
-        near = [(d, n) for d, n in near if d < HOLD_RADIUS]
-        if not near:
+        tcp = tcps[j]
+        name = _held_body(world, tcp)
+        if name is None:
             continue
-        name = min(near)[1]
         actor = world.binding.objects[name]
         if displacement is None:
             base = np.asarray(

@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from goc_framework import relocation
 from goc_framework.errors import ConfigError, GocError, choices
 from goc_framework.world import Command, Evaluation, Observation, World
 from goc_maniskill import disturbances
@@ -213,6 +214,10 @@ class ManiSkillWorld(World):
             np.stack([s.rot for s in states]), bases, self.yaw_radius, self.side_grasp
         )
         self.closed = np.zeros(task.num_agents, dtype=bool)
+        self.start = {
+            n: np.asarray(a.pose.p[0].cpu(), float) for n, a in self.binding.objects.items()
+        }
+        self.disturb_rng = np.random.default_rng([int(seed), relocation.STREAM])
         self.freeze = np.zeros(task.num_agents, dtype=int)
         self.bias = np.zeros((task.num_agents, 7))
         self.hold_qpos = qpos.copy()
@@ -402,9 +407,10 @@ class ManiSkillWorld(World):
         return Evaluation(success, reason, info)
 
     def disturb(self, kind: str, **params: Any) -> dict[str, Any]:
-        """Apply a disturbance (``knock_out``, ``push``, ``move_object``, ``move_goal``).
+        """Apply a disturbance.
 
-        See :mod:`goc_maniskill.disturbances` for the parameters.
+        Kinds: ``knock_out``, ``push``, ``move_object``, ``move_goal``, ``relocate``; see
+        :mod:`goc_maniskill.disturbances` for their parameters.
 
         Raises:
             ConfigError: Unknown kind, parameter, agent, object or keypoint.
