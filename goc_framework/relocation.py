@@ -34,8 +34,8 @@ MIN_SHIFT = 0.2
 CLEARANCE = 0.1
 """Default least horizontal distance from other bodies and fixed keypoints [m]."""
 STREAM = 0xD157
-"""Mixed into the episode seed for a world's disturbance generator, so that drawing a
-relocation never shifts the scene's own random draws."""
+"""Mixed into the episode seed for the relocation generators, so that drawing a relocation
+never shifts the scene's own random draws."""
 UNTOUCHED = 0.01
 """A free body within this distance of where the episode put it counts as untouched [m]."""
 PARAMETERS: tuple[str, ...] = ("object", "region", "min_shift", "clearance")
@@ -87,6 +87,31 @@ class Relocation:
                 f"relocate min_shift ({shift}) and clearance ({clear}) must be >= 0 [m]"
             )
         return cls(box, shift, clear)
+
+
+@dataclass
+class Draws:
+    """The random generators of an episode's relocations, one per decision.
+
+    The body and the spot come from separate streams, so that a seed puts a relocated body
+    at the same spot whatever the number of untouched bodies at that moment (which depends
+    on the planner): two planners run on one seed meet the same disturbance.
+
+    Attributes:
+        pick: Chooses the body.
+        spot: Draws the spot.
+    """
+
+    pick: np.random.Generator
+    spot: np.random.Generator
+
+    @classmethod
+    def from_seed(cls, seed: int) -> Draws:
+        """The generators of episode ``seed``."""
+        return cls(
+            np.random.default_rng([int(seed), STREAM, 0]),
+            np.random.default_rng([int(seed), STREAM, 1]),
+        )
 
 
 def untouched(

@@ -132,6 +132,18 @@ def test_kinematic_relocate_moves_an_untouched_body_onto_the_table() -> None:
     assert again.disturb("relocate", region=REGION)["position"] == event["position"]
 
 
+def test_the_spot_does_not_depend_on_how_many_bodies_were_untouched() -> None:
+    """Two planners on one seed meet the same relocation, however far each has got."""
+    one, _ = world_and_task(seed=4)
+    chosen = one.disturb("relocate", region=REGION, object="c")
+    other, _ = world_and_task(seed=4)
+    for name in ("a", "b"):  # touched: nudged 2 cm, so only c is left to draw
+        other.disturb("move_object", object=name, delta=[0.02, 0.0, 0.0])
+    drawn = other.disturb("relocate", region=REGION)
+    assert drawn["object"] == "c"
+    np.testing.assert_allclose(drawn["position"], chosen["position"])
+
+
 def test_kinematic_relocate_skips_moved_bodies_and_is_not_applied_when_none_is_left() -> None:
     world, _ = world_and_task()
     moved = [world.disturb("relocate", region=REGION)["object"] for _ in range(3)]

@@ -183,7 +183,7 @@ class KinematicWorld(World):
         self._steps = 0
         self._task = task
         self._start = {n: b.centre.copy() for n, b in bodies.items()}
-        self._disturb_rng = np.random.default_rng([int(seed), relocation.STREAM])
+        self._draws = relocation.Draws.from_seed(seed)
         return self._observe()
 
     def step(self, command: Command) -> Observation:
@@ -340,11 +340,11 @@ class KinematicWorld(World):
         st = self._state
         centres = {n: b.centre for n, b in st.bodies.items()}
         movable = relocation.untouched(centres, self._start, set(st.holder))
-        name = relocation.pick_body(self._disturb_rng, movable, params.get("object"), list(centres))
+        name = relocation.pick_body(self._draws.pick, movable, params.get("object"), list(centres))
         if name is None:
             return self._event("relocate", None, "")
         xy = relocation.draw_spot(
-            self._disturb_rng, name, centres, task.agents, spec, list(self._fixed.values())
+            self._draws.spot, name, centres, task.agents, spec, list(self._fixed.values())
         )
         centre = np.array([*xy, centres[name][2]])
         return self._event("relocate", move_object(st, name, centre), name)

@@ -122,11 +122,11 @@ def _relocate(world: ManiSkillWorld, task: TaskGraph, params: dict[str, Any]) ->
     tcps = _tcps(world)
     held = {_held_body(world, tcps[j]) for j in np.flatnonzero(world.closed)} - {None}
     movable = relocation.untouched(centres, world.start, held)  # type: ignore[arg-type]
-    name = relocation.pick_body(world.disturb_rng, movable, params.get("object"), list(objects))
+    name = relocation.pick_body(world.draws.pick, movable, params.get("object"), list(objects))
     if name is None:
         return _event(False, None, "", None)
     keep = list(world.binding.fixed.values())
-    xy = relocation.draw_spot(world.disturb_rng, name, centres, task.agents, spec, keep)
+    xy = relocation.draw_spot(world.draws.spot, name, centres, task.agents, spec, keep)
     _teleport(objects[name], np.array([*xy, centres[name][2] + 0.002]))
     return _event(True, None, name, objects[name])
 

@@ -217,7 +217,7 @@ class ManiSkillWorld(World):
         self.start = {
             n: np.asarray(a.pose.p[0].cpu(), float) for n, a in self.binding.objects.items()
         }
-        self.disturb_rng = np.random.default_rng([int(seed), relocation.STREAM])
+        self.draws = relocation.Draws.from_seed(seed)
         self.freeze = np.zeros(task.num_agents, dtype=int)
         self.bias = np.zeros((task.num_agents, 7))
         self.hold_qpos = qpos.copy()
