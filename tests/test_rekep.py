@@ -269,3 +269,46 @@ def test_goc_run_planner_rekep_end_to_end(tmp_path: Path) -> None:
     assert metrics["success"] is True, metrics["reason"]
     assert metrics["planner_status"] == "done"
     assert metrics["subproblems"]["waypoint"]["max_s"] > 0
+
+
+# --- following the path on a lagging arm -------------------------------------------------
+def _l_path() -> paths.Trajectory:
+    """Across at 10 cm height to an approach point, then straight down to the subgoal."""
+    line = np.array([[0.0, 0.0, 0.1, 0.0], [0.1, 0.0, 0.1, 0.0], [0.1, 0.0, 0.0, 0.0]])
+    return paths.Trajectory(0.0, (0,), [line], np.zeros(1), 0.5, 2.5, np.ones(4))
+
+
+def test_the_command_waits_for_a_lagging_arm_instead_of_cutting_the_corner() -> None:
+    """By the clock the schedule is on its way down; the arm is only halfway across."""
+    traj = _l_path()
+    ts = 0.4 + 0.05 * np.arange(1, 11)
+    by_clock = traj.sample(0, ts)
+    assert by_clock[0, 2] < 0.1 - 1e-6  # the schedule alone is already descending
+    lagging = np.array([0.05, 0.0, 0.1, 0.0])
+    cmd = traj.follow(0, lagging, ts)
+    # every sample on the polyline, at most one cruise step per sample ahead of the arm
+    arcs = np.where(cmd[:, 2] >= 0.1 - 1e-9, cmd[:, 0], 0.1 + (0.1 - cmd[:, 2]))
+    on_line = np.where(cmd[:, 2] >= 0.1 - 1e-9, 0.0, np.abs(cmd[:, 0] - 0.1))
+    np.testing.assert_allclose(on_line, 0.0, atol=1e-9)
+    np.testing.assert_allclose(arcs[:2], [0.075, 0.1], atol=1e-3)
+    assert np.all(np.diff(arcs) <= 0.025 + 1e-6)
+    # no sample leaves the corner's column below the approach height
+    assert np.all((cmd[:, 2] >= 0.1 - 1e-9) | (np.abs(cmd[:, 0] - 0.1) < 1e-9))
+
+
+def test_progress_only_searches_forward_and_ignores_the_nearer_descent() -> None:
+    traj = _l_path()
+    beside_the_column = np.array([0.08, 0.0, 0.04, 0.0])  # nearer the descent than the top
+    assert traj.progress(0, beside_the_column, 0.0, 0.09) == pytest.approx(0.08, abs=0.01)
+    assert traj.progress(0, beside_the_column, 0.0, 0.2) > 0.1
+    assert traj.progress(0, np.array([0.0, 0.0, 0.1, 0.0]), 0.05, 0.1) == pytest.approx(0.05)
+
+
+def test_an_arm_that_keeps_up_is_not_held_back() -> None:
+    traj = _l_path()
+    ts = 0.05 * np.arange(1, 11)
+    for k, t in enumerate(ts[:-1]):
+        at = traj.sample(0, np.array([t]))[0]
+        np.testing.assert_allclose(
+            traj.follow(0, at, ts[k + 1 :])[0], traj.sample(0, ts[k + 1 :])[0]
+        )

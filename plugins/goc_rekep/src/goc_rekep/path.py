@@ -20,7 +20,12 @@ while that agent holds still) is left out: no path changes it (backtracking chec
 Trajectory: the polyline ``P_a`` is followed at a trapezoidal speed profile (start at the
 current speed along the path, cruise at ``speed``, stop at the subgoal, accelerations of at
 most ``accel``) in the metric ``diag(1, 1, 1, v_x / v_theta)``, which keeps every axis within
-its velocity limit.
+its velocity limit. The command never runs ahead of the arm along the path: its arc length
+is at most ``s_q + k speed dt`` at the ``k``-th sample, where ``s_q`` is the arm's own progress
+(its projection onto the polyline, searched forward from the last one). ReKep sends the arm
+through its path's points in turn; a schedule by the clock alone ran on while a physical
+arm lagged, and the command, clipped from where the arm was, cut the corner at the approach
+point and swept the open fingers into the cube they were reaching for.
 """
 
 from __future__ import annotations
@@ -306,8 +311,10 @@ class Trajectory:
     accel: float
     metric: np.ndarray
     _arcs: list[np.ndarray] = field(default_factory=list, repr=False)
+    _done: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False)
 
     def __post_init__(self) -> None:
+        self._done = np.zeros(len(self.polylines))
         self._arcs = []
         for a, line in enumerate(self.polylines):
             seg = np.linalg.norm(np.diff(line, axis=0) * self.metric, axis=1)
@@ -315,13 +322,50 @@ class Trajectory:
             self.polylines[a] = line[keep]
             self._arcs.append(np.concatenate([[0.0], np.cumsum(seg[seg > 1e-9])]))
 
-    def sample(self, a: int, t: np.ndarray) -> np.ndarray:
-        """``(len(t), 4)`` configurations of acting agent ``a`` at world times ``t`` [s]."""
+    def sample(self, a: int, t: np.ndarray, cap: np.ndarray | None = None) -> np.ndarray:
+        """``(len(t), 4)`` configurations of acting agent ``a`` at world times ``t`` [s].
+
+        Args:
+            a: The acting agent's index in :attr:`agents`.
+            t: World times [s].
+            cap: ``(len(t),)`` largest arc lengths to go to (see the module docstring), or
+                ``None`` for the schedule alone.
+        """
         arc, line = self._arcs[a], self.polylines[a]
         s = trapezoid(float(arc[-1]), float(self.v0[a]), self.speed, self.accel, t - self.t0)
+        if cap is not None:
+            s = np.minimum(s, cap)
         if len(arc) < 2:
             return np.repeat(line[:1], len(s), axis=0)
         return np.stack([np.interp(s, arc, line[:, d]) for d in range(D)], axis=1)
+
+    def follow(self, a: int, q: np.ndarray, t: np.ndarray) -> np.ndarray:
+        """The command samples of agent ``a`` at ``q`` for the evenly spaced times ``t`` [s].
+
+        The schedule capped at ``s_q + k speed dt`` (see the module docstring); ``s_q`` is
+        searched forward from the last call's, at most four cruise steps on.
+        """
+        t = np.asarray(t, float)
+        dt = float(t[1] - t[0]) if len(t) > 1 else float(t[0] - self.t0)
+        step = self.speed * max(dt, 0.0)
+        low = float(self._done[a])
+        self._done[a] = self.progress(a, q, low, low + 4.0 * step)
+        return self.sample(a, t, cap=self._done[a] + step * np.arange(1, len(t) + 1))
+
+    def progress(self, a: int, q: np.ndarray, low: float, high: float) -> float:
+        """Arc length of the point of agent ``a``'s polyline nearest ``q``, in ``[low, high]``.
+
+        Distances are measured in :attr:`metric`; the search window keeps the progress from
+        jumping to a later, nearer-looking part of the path (the descent beside the arm).
+        """
+        arc, line = self._arcs[a], self.polylines[a]
+        if len(arc) < 2:
+            return 0.0
+        high = min(max(high, low), float(arc[-1]))
+        grid = np.linspace(low, high, 33)
+        points = np.stack([np.interp(grid, arc, line[:, d]) for d in range(D)], axis=1)
+        dist = np.linalg.norm((points - np.asarray(q, float)) * self.metric, axis=1)
+        return float(grid[int(np.argmin(dist))])
 
 
 def start_speed(qd: np.ndarray, polyline: np.ndarray, metric: np.ndarray) -> float:

@@ -650,7 +650,7 @@ class RekepPlanner(Planner):
         if self.status == "running" and moving is not None:
             ts = obs.t + dt * np.arange(1, h + 1)
             for a, j in enumerate(moving.agents):
-                pos[:, j] = moving.sample(a, ts)
+                pos[:, j] = moving.follow(a, q[j], ts)
         step_max = self.v_max * dt
         prev = q
         for k in range(h):
