@@ -204,6 +204,28 @@ def test_approach_height_follows_the_world_and_adds_vertical_segments() -> None:
     assert len(planner._vertical(0, above, above[-1])) == 2
 
 
+def test_an_arm_low_beside_its_grasp_rises_before_moving_sideways() -> None:
+    """Nudged out of its descent (or its cube pushed 3 cm), the arm goes up, over, down."""
+    planner = RekepPlanner()
+    planner.adopt_margins({"approach_height": 0.06})
+    planner.last_gripper = {}
+    cube = np.array([0.3, 0.1, 0.02, 0.0])
+    beside = np.array([0.33, 0.1, 0.03, 0.0])  # 3 cm off the column, below the approach
+    out = planner._vertical(0, np.vstack([beside, cube]), cube)
+    np.testing.assert_allclose(out[1], [0.33, 0.1, 0.08, 0.0])  # straight up first
+    np.testing.assert_allclose(out[2], cube + np.array([0.0, 0.0, 0.06, 0.0]))  # over the cube
+    start, end = planner._path_ends(0, beside, cube, grip=True)
+    np.testing.assert_allclose(start, out[1])
+    np.testing.assert_allclose(end, out[2])
+    # far from the cube, or already above the approach height: no lift
+    far = np.array([0.1, 0.1, 0.03, 0.0])
+    assert len(planner._vertical(0, np.vstack([far, cube]), cube)) == 3
+    high = np.array([0.33, 0.1, 0.1, 0.0])
+    assert len(planner._vertical(0, np.vstack([high, cube]), cube)) == 3
+    # on the way to a point that is no grasp, nothing changes
+    assert len(planner._vertical(0, np.vstack([beside, cube]), None)) == 2
+
+
 # -- episodes --------------------------------------------------------------------------------
 @pytest.mark.slow
 @pytest.mark.parametrize("seed", range(3))

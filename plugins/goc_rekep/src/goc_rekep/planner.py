@@ -544,7 +544,7 @@ class RekepPlanner(Planner):
         h = self.options.approach_height
         if h <= 0.0:
             return q, goal
-        lift = lift_point(q, self.last_gripper.get(j), h)
+        lift = self._lift(j, q, goal if grip else None)
         start = q if lift is None else lift
         if not grip or in_column(q, goal, h):
             return start, goal
@@ -553,8 +553,8 @@ class RekepPlanner(Planner):
     def _vertical(self, j: int, line: np.ndarray, grip_goal: np.ndarray | None) -> np.ndarray:
         """Agent ``j``'s polyline with its lift and approach points (``approach_height``).
 
-        A gripper low over where it last grasped or released first rises straight up
-        (:func:`~goc_framework.approach.lift_point`); a path to
+        A gripper low over where it last grasped or released, or low beside the grasp or
+        release subgoal it reaches for, first rises straight up (:meth:`_lift`); a path to
         a grasp or release subgoal ``W`` (``grip_goal``) ends with the vertical segment from
         ``W + (0, 0, h)``, unless the agent is already in that column.
         """
@@ -564,13 +564,28 @@ class RekepPlanner(Planner):
         line = np.asarray(line, float)
         up = np.array([0.0, 0.0, h, 0.0])
         q, out = line[0], [line[0]]
-        lift = lift_point(q, self.last_gripper.get(j), h)
+        lift = self._lift(j, q, grip_goal)
         if lift is not None:
             out.append(lift)
         body = list(line[1:-1])
         if grip_goal is not None and not in_column(q, grip_goal, h):
             body.append(np.asarray(grip_goal, float) + up)
         return np.vstack([*out, *body, line[-1]])
+
+    def _lift(self, j: int, q: np.ndarray, grip_goal: np.ndarray | None) -> np.ndarray | None:
+        """Where agent ``j`` at ``q`` first rises straight up to, or ``None``.
+
+        Low over where it last grasped or released (:func:`~goc_framework.approach.lift_point`),
+        or low beside the grasp or release subgoal ``grip_goal`` it is reaching for but out
+        of its column: an arm nudged out of its descent, or whose subgoal moved with a
+        pushed cube, rises before it moves sideways. Going straight for the approach point
+        from down there dragged the open fingers through the cube.
+        """
+        h = self.options.approach_height
+        lift = lift_point(q, self.last_gripper.get(j), h)
+        if lift is None and grip_goal is not None and not in_column(q, grip_goal, h):
+            lift = lift_point(q, grip_goal, h)
+        return lift
 
     # -- clearance ---------------------------------------------------------------------------
     def _start_retreat(self, obs: Observation) -> None:
