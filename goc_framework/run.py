@@ -53,6 +53,7 @@ def build(cfg: DictConfig) -> dict[str, Any]:
     plan_name, plan_params = _params(cfg.planner)
     dist = OmegaConf.to_container(cfg.disturbance, resolve=True)
     assert isinstance(dist, dict)
+    episode_disturbances = disturbances(dist)  # checked before any plugin is built
     perception = registry.create("perception", perc_name, **perc_params)
     if "cameras" in env_params and env_params["cameras"] is None:
         env_params["cameras"] = bool(perception.needs_frames)  # null: as the source needs
@@ -61,7 +62,7 @@ def build(cfg: DictConfig) -> dict[str, Any]:
         "world": registry.create("env", env_name, **env_params),
         "perception": perception,
         "planner": registry.create("planner", plan_name, **solvers, **plan_params),
-        "disturbances": disturbances(dist),
+        "disturbances": episode_disturbances,
         "recorder": recorder,
     }
 

@@ -226,6 +226,25 @@ def test_an_arm_low_beside_its_grasp_rises_before_moving_sideways() -> None:
     assert len(planner._vertical(0, np.vstack([beside, cube]), None)) == 2
 
 
+def test_an_arm_that_entered_its_column_is_not_sent_back_up_by_ringing() -> None:
+    planner = RekepPlanner()
+    planner.adopt_margins({"approach_height": 0.06})
+    planner.last_gripper = {}
+    cube = np.array([0.3, 0.1, 0.02, 0.0])
+    swung = np.array([0.32, 0.1, 0.05, 0.0])  # 2 cm out of the 1.5 cm column, low
+    assert len(planner._vertical(0, np.vstack([swung, cube]), cube)) == 4  # up, over, down
+    inside = np.array([0.305, 0.1, 0.06, 0.0])
+    assert len(planner._vertical(0, np.vstack([inside, cube]), cube)) == 2  # descending
+    # the same swing after it has been inside: still descending, straight on
+    assert len(planner._vertical(0, np.vstack([swung, cube]), cube)) == 2
+    start, end = planner._path_ends(0, swung, cube, grip=True)
+    np.testing.assert_allclose([start, end], [swung, cube])
+    # another subgoal 4 cm on: its column was never entered
+    other = cube + np.array([0.04, 0.0, 0.0, 0.0])
+    shifted = swung + np.array([0.06, 0.0, 0.0, 0.0])
+    assert len(planner._vertical(0, np.vstack([shifted, other]), other)) == 4
+
+
 # -- episodes --------------------------------------------------------------------------------
 @pytest.mark.slow
 @pytest.mark.parametrize("seed", range(3))

@@ -34,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from goc_framework.approach import in_column, lift_point
+from goc_framework.approach import LIFT_RADIUS, in_column, lift_point
 from goc_framework.constraints import Hold
 from goc_framework.cycle import CycleOutput, CycleRecord
 from goc_framework.errors import ConfigError
@@ -231,6 +231,8 @@ class RekepPlanner(Planner):
             finite_differences=opts.finite_differences,
         )
         self.wp_options = WaypointOptions(theta_scale=opts.theta_scale, z_min=opts.z_min)
+        self.entered: dict[int, np.ndarray] = {}
+        """Agent -> the grasp or release subgoal whose column it entered in this stage."""
         self.v_max = np.asarray(opts.v_max, float)
         self.speed = float(self.v_max[:3].min())
         self.accel = float(min(opts.a_max[:3]))
@@ -311,6 +313,7 @@ class RekepPlanner(Planner):
         self.subgoal: np.ndarray | None = None
         self.subgoal_x: np.ndarray | None = None
         self.traj: paths.Trajectory | None = None
+        self.entered = {}
         self.fails = 0
         if self.idx >= len(self.stages):
             return
@@ -546,7 +549,7 @@ class RekepPlanner(Planner):
             return q, goal
         lift = self._lift(j, q, goal if grip else None)
         start = q if lift is None else lift
-        if not grip or in_column(q, goal, h):
+        if not grip or self._in_column(j, q, goal):
             return start, goal
         return start, goal + np.array([0.0, 0.0, h, 0.0])
 
@@ -568,7 +571,7 @@ class RekepPlanner(Planner):
         if lift is not None:
             out.append(lift)
         body = list(line[1:-1])
-        if grip_goal is not None and not in_column(q, grip_goal, h):
+        if grip_goal is not None and not self._in_column(j, q, grip_goal):
             body.append(np.asarray(grip_goal, float) + up)
         return np.vstack([*out, *body, line[-1]])
 
@@ -583,9 +586,28 @@ class RekepPlanner(Planner):
         """
         h = self.options.approach_height
         lift = lift_point(q, self.last_gripper.get(j), h)
-        if lift is None and grip_goal is not None and not in_column(q, grip_goal, h):
+        if lift is None and grip_goal is not None and not self._in_column(j, q, grip_goal):
             lift = lift_point(q, grip_goal, h)
         return lift
+
+    def _in_column(self, j: int, q: np.ndarray, goal: np.ndarray) -> bool:
+        """Whether agent ``j`` at ``q`` is on its way down to the grasp or release ``goal``.
+
+        Inside the column above ``goal`` (:func:`~goc_framework.approach.in_column`); and,
+        once it has been inside during this stage (for a subgoal within half
+        :data:`~goc_framework.approach.LIFT_RADIUS` of this one), anywhere within
+        ``LIFT_RADIUS`` of it below the approach height. A Panda
+        carrying a cube rings by about a centimetre, more than the column's radius; without
+        this hysteresis each re-plan sent it back up, and it bobbed over the tower until the
+        cube knocked the one below off.
+        """
+        h = self.options.approach_height
+        if in_column(q, goal, h):
+            self.entered[j] = np.asarray(goal, float).copy()
+            return True
+        entered = self.entered.get(j)
+        same = entered is not None and np.linalg.norm(entered[:2] - goal[:2]) < LIFT_RADIUS / 2
+        return bool(same) and in_column(q, goal, h, LIFT_RADIUS)
 
     # -- clearance ---------------------------------------------------------------------------
     def _start_retreat(self, obs: Observation) -> None:
