@@ -1,8 +1,8 @@
 """Drawing a random relocation of an object ("object locations altered", paper Sec. IV-B).
 
 A ``relocate`` disturbance moves one body that nobody has touched yet to a random spot
-on the table. Both worlds share this pure drawing step; each world only says which bodies
-may move, where the bodies are, and then puts the body there.
+on the table. Both worlds share this pure drawing step (:func:`choose`); each world only
+says where the bodies are and which it holds, and then puts the body there.
 
 A spot ``p = (x, y)`` is drawn uniformly from the rectangle ``region`` and kept when
 
@@ -16,7 +16,7 @@ A spot ``p = (x, y)`` is drawn uniformly from the rectangle ``region`` and kept 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -195,3 +195,40 @@ def draw_spot(
         f"{spec.min_shift} m from it, {spec.clearance} m clear of the other bodies and in "
         f"some agent's reach after {TRIES} draws; widen the region or lower the distances"
     )
+
+
+def choose(
+    draws: Draws,
+    params: Mapping[str, Any],
+    centres: Mapping[str, np.ndarray],
+    start: Mapping[str, np.ndarray],
+    held: set[str],
+    agents: Sequence[Agent],
+    keep_clear: Sequence[np.ndarray] = (),
+) -> tuple[str, np.ndarray] | None:
+    """The body a ``relocate`` disturbance moves and its new ``(x, y)`` [m].
+
+    Args:
+        draws: The episode's generators.
+        params: The disturbance's parameters (:data:`PARAMETERS`).
+        centres: Body name -> ``(3,)`` centre now [m].
+        start: Body name -> ``(3,)`` centre where the episode put it [m].
+        held: The bodies a gripper holds.
+        agents: The task's agents (their bases and reaches).
+        keep_clear: Further points to stay clear of (fixed keypoints) [m].
+
+    Returns:
+        ``(name, xy)``, or ``None`` when no ``object`` is given and no body is untouched.
+
+    Raises:
+        ConfigError: Bad parameters or an unknown ``object``.
+        GocError: No spot meets the conditions.
+    """
+    spec = Relocation.from_params(
+        params.get("region"), params.get("min_shift"), params.get("clearance")
+    )
+    movable = untouched(centres, start, held)
+    name = pick_body(draws.pick, movable, params.get("object"), list(centres))
+    if name is None:
+        return None
+    return name, draw_spot(draws.spot, name, centres, agents, spec, keep_clear)

@@ -334,18 +334,15 @@ class KinematicWorld(World):
 
     def _relocate(self, params: dict[str, Any]) -> dict[str, Any]:
         task = self._require_task()
-        spec = relocation.Relocation.from_params(
-            params.get("region"), params.get("min_shift"), params.get("clearance")
-        )
         st = self._state
         centres = {n: b.centre for n, b in st.bodies.items()}
-        movable = relocation.untouched(centres, self._start, set(st.holder))
-        name = relocation.pick_body(self._draws.pick, movable, params.get("object"), list(centres))
-        if name is None:
-            return self._event("relocate", None, "")
-        xy = relocation.draw_spot(
-            self._draws.spot, name, centres, task.agents, spec, list(self._fixed.values())
+        keep = list(self._fixed.values())
+        drawn = relocation.choose(
+            self._draws, params, centres, self._start, set(st.holder), task.agents, keep
         )
+        if drawn is None:
+            return self._event("relocate", None, "")
+        name, xy = drawn
         centre = np.array([*xy, centres[name][2]])
         return self._event("relocate", move_object(st, name, centre), name)
 

@@ -23,7 +23,7 @@ from goc_framework import relocation
 from goc_framework.errors import ConfigError, choices
 from goc_framework.scene import vector
 from goc_framework.world import agent_index, check_disturbance
-from goc_maniskill.binding import HOLD_RADIUS
+from goc_maniskill.binding import HOLD_RADIUS, Binding
 
 if TYPE_CHECKING:
     from goc_framework.graph import TaskGraph
@@ -98,48 +98,42 @@ def _event(applied: bool, agent: str | None, name: str, actor: Any) -> dict[str,
     return {"applied": applied, "agent": agent, "object": name, "position": pos}
 
 
-def _held_body(world: ManiSkillWorld, tcp: np.ndarray) -> str | None:
+def _held_body(points: dict[str, list[np.ndarray]], tcp: np.ndarray) -> str | None:
     """The body a closed gripper at ``tcp`` holds (``None`` for none).
 
-    That is the body whose centre or handle lies nearest ``tcp``, within :data:`HOLD_RADIUS`.
+    That is the body whose centre or handle (``points``, of ``Binding.grasp_points``) lies
+    nearest ``tcp``, within :data:`HOLD_RADIUS`.
     """
-    points = world.binding.grasp_points(world.binding.poses())
     near = [(min(float(np.linalg.norm(p - tcp)) for p in pts), n) for n, pts in points.items()]
     near = [(d, n) for d, n in near if d < HOLD_RADIUS]
     return min(near)[1] if near else None
 
 
-def _tcps(world: ManiSkillWorld) -> list[np.ndarray]:
-    return [arm.state(q).tcp for arm, q in zip(world.arms, world._qpos(), strict=True)]
-
-
 def _relocate(world: ManiSkillWorld, task: TaskGraph, params: dict[str, Any]) -> dict[str, Any]:
-    spec = relocation.Relocation.from_params(
-        params.get("region"), params.get("min_shift"), params.get("clearance")
-    )
-    objects = world.binding.objects
-    centres = {n: np.asarray(a.pose.p[0].cpu(), float) for n, a in objects.items()}
-    tcps = _tcps(world)
-    held = {_held_body(world, tcps[j]) for j in np.flatnonzero(world.closed)} - {None}
-    movable = relocation.untouched(centres, world.start, held)  # type: ignore[arg-type]
-    name = relocation.pick_body(world.draws.pick, movable, params.get("object"), list(objects))
-    if name is None:
-        return _event(False, None, "", None)
+    poses = world.binding.poses()
+    centres = {n: centre for n, (centre, _) in poses.items()}
+    states = [arm.state(q) for arm, q in zip(world.arms, world._qpos(), strict=True)]
+    held = Binding.held(world.binding.grasp_points(poses), states, world.closed)
     keep = list(world.binding.fixed.values())
-    xy = relocation.draw_spot(world.draws.spot, name, centres, task.agents, spec, keep)
-    _teleport(objects[name], np.array([*xy, centres[name][2] + 0.002]))
-    return _event(True, None, name, objects[name])
+    drawn = relocation.choose(world.draws, params, centres, world.start, held, task.agents, keep)
+    if drawn is None:
+        return _event(False, None, "", None)
+    name, xy = drawn
+    actor = world.binding.objects[name]
+    _teleport(actor, np.array([*xy, centres[name][2] + 0.002]))
+    return _event(True, None, name, actor)
 
 
 def _knock_out(
     world: ManiSkillWorld, task: TaskGraph, agent: Any, displacement: Any
 ) -> dict[str, Any]:
-    tcps = _tcps(world)
+    states = [arm.state(q) for arm, q in zip(world.arms, world._qpos(), strict=True)]
+    points = world.binding.grasp_points(world.binding.poses())
     candidates = [int(agent_j) for agent_j in np.flatnonzero(world.closed)]
     order = [agent_index(task, agent)] if agent is not None else candidates
     for j in order:
-        tcp = tcps[j]
-        name = _held_body(world, tcp)
+        tcp = states[j].tcp
+        name = _held_body(points, tcp)
         if name is None:
             continue
         actor = world.binding.objects[name]

@@ -214,9 +214,7 @@ class ManiSkillWorld(World):
             np.stack([s.rot for s in states]), bases, self.yaw_radius, self.side_grasp
         )
         self.closed = np.zeros(task.num_agents, dtype=bool)
-        self.start = {
-            n: np.asarray(a.pose.p[0].cpu(), float) for n, a in self.binding.objects.items()
-        }
+        self.start = {n: centre for n, (centre, _) in self.binding.poses().items()}
         self.draws = relocation.Draws.from_seed(seed)
         self.freeze = np.zeros(task.num_agents, dtype=int)
         self.bias = np.zeros((task.num_agents, 7))

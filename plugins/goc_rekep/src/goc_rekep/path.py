@@ -311,7 +311,7 @@ class Trajectory:
     accel: float
     metric: np.ndarray
     _arcs: list[np.ndarray] = field(default_factory=list, repr=False)
-    _done: np.ndarray = field(default_factory=lambda: np.zeros(0), repr=False)
+    _done: np.ndarray = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         self._done = np.zeros(len(self.polylines))
