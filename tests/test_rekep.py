@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import subprocess
@@ -353,3 +354,84 @@ def test_an_arm_that_keeps_up_is_not_held_back() -> None:
         np.testing.assert_allclose(
             traj.follow(0, at, ts[k + 1 :])[0], traj.sample(0, ts[k + 1 :])[0]
         )
+
+
+# -- stage completion ------------------------------------------------------------------------
+def _at_final_move(node: str, off: float, speed: float, **options):
+    """A planner in ``node``'s stage whose path (8 cm along x) has been sent to its end.
+
+    The acting agent is ``off`` [m] past the subgoal along x, moving at ``speed`` [m/s].
+    Returns the planner and the observation 5 s after the path began.
+    """
+    task, obs = first_observation()
+    planner = RekepPlanner(**options)
+    planner.reset(task, obs)
+    planner.idx = planner.rank[node]
+    planner._enter_stage()
+    (j,) = planner.stage.agents
+    start = np.asarray(obs.q[j], float)
+    goal = start + np.array([0.08, 0.0, 0.0, 0.0])
+    planner.subgoal = goal[None].copy()
+    planner.traj = paths.Trajectory(
+        obs.t, (j,), [np.vstack([start, goal])], np.zeros(1), 0.5, 2.5, np.ones(4)
+    )
+    planner.need_plan = False
+    q, qd = np.asarray(obs.q, float).copy(), np.zeros_like(obs.qd, dtype=float)
+    q[j] = goal + np.array([off, 0.0, 0.0, 0.0])
+    qd[j, 0] = speed
+    late = dataclasses.replace(obs, t=obs.t + 5.0, q=q, qd=qd)
+    planner._command(late)  # sends the path's last point: the final move begins
+    return planner, late
+
+
+def test_trajectory_is_sent_once_its_last_point_is_commanded() -> None:
+    traj = _l_path()
+    start, end = np.array([0.0, 0.0, 0.1, 0.0]), np.array([0.1, 0.0, 0.0, 0.0])
+    traj.follow(0, start, 0.05 * np.arange(1, 11))
+    assert not traj.sent
+    traj.follow(0, end, 2.0 + 0.05 * np.arange(1, 11))  # too far along for one call
+    assert not traj.sent
+    for k in range(10):
+        traj.follow(0, end, 2.0 + 0.05 * (k + np.arange(1, 11)))
+    assert traj.sent
+
+
+def test_a_release_ends_within_reach_tol_while_moving_as_in_rekep() -> None:
+    """ReKep opens the gripper once its final move is within 3 cm: no rest, no constraint."""
+    planner, late = _at_final_move("place_green", off=0.02, speed=0.3)
+    assert not planner._node_holds(late)  # green is nowhere near blue
+    out = planner.step(late)
+    assert [e["node"] for e in out.record.events if e["type"] == "progress"] == ["place_green"]
+    assert planner.stage.node != "place_green"
+    planner, late = _at_final_move("place_green", off=0.02, speed=0.3, completion="observed")
+    out = planner.step(late)
+    assert not [e for e in out.record.events if e["type"] == "progress"]
+    assert planner.stage.node == "place_green"
+
+
+def test_a_final_move_that_does_not_arrive_ends_after_reach_timeout() -> None:
+    planner, late = _at_final_move("place_green", off=0.05, speed=0.0)
+    for k in range(20):  # 1 s of control steps: not reached, no re-plan either
+        obs = dataclasses.replace(late, t=late.t + 0.05 * k)
+        out = planner.step(obs)
+        assert not out.record.events and "waypoint" not in out.record.times
+    assert planner.final_t == pytest.approx(late.t)
+    obs = dataclasses.replace(late, t=late.t + planner.options.reach_timeout)
+    out = planner.step(obs)
+    assert [e["node"] for e in out.record.events if e["type"] == "progress"] == ["place_green"]
+
+
+def test_a_grasp_still_waits_for_rest_and_its_constraint() -> None:
+    planner, late = _at_final_move("grasp_green", off=0.02, speed=0.3)
+    assert not planner._reach_rule()
+    out = planner.step(late)
+    assert not [e for e in out.record.events if e["type"] == "progress"]
+    assert planner.stage.node == "grasp_green"
+
+
+def test_completion_must_be_a_known_rule() -> None:
+    assert RekepPlanner.default_config()["completion"] == "reached"
+    with pytest.raises(ConfigError, match=r"completion.*\['reached', 'observed'\]"):
+        RekepPlanner(completion="settled")
+    with pytest.raises(ConfigError, match="reach_timeout"):
+        RekepPlanner(reach_timeout=0.0)

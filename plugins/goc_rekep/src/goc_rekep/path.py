@@ -312,9 +312,11 @@ class Trajectory:
     metric: np.ndarray
     _arcs: list[np.ndarray] = field(default_factory=list, repr=False)
     _done: np.ndarray = field(init=False, repr=False)
+    _sent: np.ndarray = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         self._done = np.zeros(len(self.polylines))
+        self._sent = np.zeros(len(self.polylines), dtype=bool)
         self._arcs = []
         for a, line in enumerate(self.polylines):
             seg = np.linalg.norm(np.diff(line, axis=0) * self.metric, axis=1)
@@ -331,10 +333,18 @@ class Trajectory:
             cap: ``(len(t),)`` largest arc lengths to go to (see the module docstring), or
                 ``None`` for the schedule alone.
         """
+        return self._at(a, self._arc(a, t, cap))
+
+    def _arc(self, a: int, t: np.ndarray, cap: np.ndarray | None) -> np.ndarray:
+        """Arc lengths of agent ``a``'s schedule at times ``t``, at most ``cap`` [m]."""
+        s = trapezoid(
+            float(self._arcs[a][-1]), float(self.v0[a]), self.speed, self.accel, t - self.t0
+        )
+        return s if cap is None else np.minimum(s, cap)
+
+    def _at(self, a: int, s: np.ndarray) -> np.ndarray:
+        """``(len(s), 4)`` points of agent ``a``'s polyline at arc lengths ``s``."""
         arc, line = self._arcs[a], self.polylines[a]
-        s = trapezoid(float(arc[-1]), float(self.v0[a]), self.speed, self.accel, t - self.t0)
-        if cap is not None:
-            s = np.minimum(s, cap)
         if len(arc) < 2:
             return np.repeat(line[:1], len(s), axis=0)
         return np.stack([np.interp(s, arc, line[:, d]) for d in range(D)], axis=1)
@@ -343,14 +353,26 @@ class Trajectory:
         """The command samples of agent ``a`` at ``q`` for the evenly spaced times ``t`` [s].
 
         The schedule capped at ``s_q + k speed dt`` (see the module docstring); ``s_q`` is
-        searched forward from the last call's, at most four cruise steps on.
+        searched forward from the last call's, at most four cruise steps on. Records whether
+        the first sample is the polyline's end (:attr:`sent`).
         """
         t = np.asarray(t, float)
         dt = float(t[1] - t[0]) if len(t) > 1 else float(t[0] - self.t0)
         step = self.speed * max(dt, 0.0)
         low = float(self._done[a])
         self._done[a] = self.progress(a, q, low, low + 4.0 * step)
-        return self.sample(a, t, cap=self._done[a] + step * np.arange(1, len(t) + 1))
+        s = self._arc(a, t, self._done[a] + step * np.arange(1, len(t) + 1))
+        self._sent[a] = bool(len(s) and s[0] >= float(self._arcs[a][-1]) - 1e-9)
+        return self._at(a, s)
+
+    @property
+    def sent(self) -> bool:
+        """Whether the last :meth:`follow` of every agent commanded its polyline's end first.
+
+        ReKep's action queue is empty: every point of the path has been sent and the arm is
+        on its final move to the subgoal.
+        """
+        return bool(self._sent.all())
 
     def progress(self, a: int, q: np.ndarray, low: float, high: float) -> float:
         """Arc length of the point of agent ``a``'s polyline nearest ``q``, in ``[low, high]``.

@@ -14,10 +14,19 @@ Every ``replan_every`` control steps, from the current observation:
 
 Both solves run dual annealing on the first iteration of a stage and warm-started SLSQP on
 later ones (:mod:`goc_rekep.optimize`). Between re-plans the path is followed at a
-trapezoidal speed profile. A stage completes when its agents are at the subgoal, at rest, and
-its node constraints hold on the observed state; then the node's gripper command is sent
-(a grasp closes, a release opens) and the next stage starts. Entering a grasp stage opens
-its gripper.
+trapezoidal speed profile. As in ReKep's ``main.py``, a stage ends with its final move: once
+every point of the path has been sent, re-planning stops, and the stage is complete when its
+agents are within 3 cm and 3 degrees of the subgoal, or after 2.67 s (ReKep's 40 control
+steps); its subgoal constraints are not checked on the observation. A grasp stage is complete
+when its agents are at the subgoal and at rest and its node constraints hold on the observed
+state (``completion`` sets this for every stage). Then the node's gripper command is sent (a
+grasp closes, a release opens) and the next stage starts. Entering a grasp stage opens its
+gripper.
+
+Grasping is where this departs from ReKep, in ReKep's favour: ReKep stops 5 cm short of the
+grasp pose (within 3 cm) and then pushes 10 cm on along the approach axis before closing,
+so its fingers close wherever that push ends, up to 3 cm off sideways; here the column
+descent ends at the grasp subgoal itself.
 
 Records use goc-framework's slot names so its metrics apply unchanged: ``waypoint`` is the
 subgoal solve, ``timing`` the path solve, ``horizon`` building the command.
@@ -51,6 +60,8 @@ from goc_rekep.optimize import SolveOptions, solve
 from goc_rekep.stages import Stage, linearise, static_assignment
 
 SOLVER_SLOTS = ("waypoint_solver", "timing_solver", "horizon_solver")
+COMPLETIONS = ("reached", "observed")
+"""Values of ``planner.completion``: ReKep's stage completion, or GoC-MPC's node check."""
 NUMERICAL_SLACK = 1e-9
 """A node's constraints hold when violated by at most this (a subgoal on a bound is reached
 up to rounding)."""
@@ -75,6 +86,10 @@ class RekepOptions:
     feas_tol: float
     subgoal_tol: float
     settle_speed: float
+    completion: str
+    reach_tol: float
+    reach_tol_theta: float
+    reach_timeout: float
     backtrack_threshold: float
     patience: int
     finite_differences: bool
@@ -104,6 +119,9 @@ class RekepOptions:
             "feas_tol",
             "subgoal_tol",
             "settle_speed",
+            "reach_tol",
+            "reach_tol_theta",
+            "reach_timeout",
             "backtrack_threshold",
             "plan_tol_scale",
             "theta_scale",
@@ -111,6 +129,10 @@ class RekepOptions:
         for name in positive:
             if not float(getattr(self, name)) > 0:
                 raise ConfigError(f"planner.{name} must be positive, got {getattr(self, name)}")
+        if self.completion not in COMPLETIONS:
+            raise ConfigError(
+                f"planner.completion must be one of {list(COMPLETIONS)}, got {self.completion!r}"
+            )
         for name in ("smooth_weight", "clearance", "approach_height"):
             if float(getattr(self, name)) < 0:
                 raise ConfigError(f"planner.{name} must be >= 0, got {getattr(self, name)}")
@@ -143,6 +165,18 @@ class RekepPlanner(Planner):
         subgoal_tol: The agents are at the subgoal when every coordinate is within this [m]
             (tilt within ``subgoal_tol / theta_scale`` [rad]).
         settle_speed: ... and their speed is at most this [m/s].
+        completion: When a stage without a grasp is complete. ``"reached"`` (ReKep's
+            ``main.py``): once every point of its path has been sent (:attr:`Trajectory.sent`),
+            the stage's agents stop re-planning and the stage is complete when every one is
+            within ``reach_tol`` of its subgoal (tilt within ``reach_tol_theta``), or when
+            ``reach_timeout`` has passed; its node constraints are not checked. ``"observed"``:
+            as a grasp stage, when the agents are at the subgoal (``subgoal_tol``), at rest
+            (``settle_speed``) and the node constraints hold on the observed state (GoC-MPC's
+            own node completion). A grasp stage always uses ``"observed"``.
+        reach_tol: Distance to the subgoal of a reached final move [m] (ReKep: 0.03).
+        reach_tol_theta: Tilt error of a reached final move [rad] (ReKep: 3 degrees).
+        reach_timeout: A final move not reached by then ends anyway [s] (ReKep: 40 control
+            steps at 15 Hz).
         backtrack_threshold: A path constraint violated by more than this (in its own units)
             sends the sequence back to the stage of its edge's source (ReKep: 0.10).
         patience: Give up after this many failed subgoal solves in a row.
@@ -186,6 +220,10 @@ class RekepPlanner(Planner):
         feas_tol: float = 1e-3,
         subgoal_tol: float = 0.01,
         settle_speed: float = 0.02,
+        completion: str = "reached",
+        reach_tol: float = 0.03,
+        reach_tol_theta: float = 0.0524,
+        reach_timeout: float = 2.67,
         backtrack_threshold: float = 0.10,
         patience: int = 40,
         finite_differences: bool = True,
@@ -211,6 +249,10 @@ class RekepPlanner(Planner):
             feas_tol=float(feas_tol),
             subgoal_tol=float(subgoal_tol),
             settle_speed=float(settle_speed),
+            completion=str(completion),
+            reach_tol=float(reach_tol),
+            reach_tol_theta=float(reach_tol_theta),
+            reach_timeout=float(reach_timeout),
             backtrack_threshold=float(backtrack_threshold),
             patience=int(patience),
             finite_differences=bool(finite_differences),
@@ -314,6 +356,7 @@ class RekepPlanner(Planner):
         self.subgoal_x: np.ndarray | None = None
         self.traj: paths.Trajectory | None = None
         self.entered = {}
+        self.final_t: float | None = None
         self.fails = 0
         if self.idx >= len(self.stages):
             return
@@ -336,11 +379,14 @@ class RekepPlanner(Planner):
         obs = self.memory.carry(self.memory.complete(obs), self.held, self.offsets)
         rec = CycleRecord(t=obs.t, times={}, assign=self.assign, remaining=self.remaining)
         if self.status == "running":
+            self._start_final_move(obs)
             self._progress(obs, rec)
             self._end_retreat(obs)
             if self.idx >= len(self.stages):
                 self.status = "done"
-            elif self.need_plan or self.steps_since_plan >= self.options.replan_every:
+            elif self.final_t is None and (
+                self.need_plan or self.steps_since_plan >= self.options.replan_every
+            ):
                 self._backtrack(obs, rec)
                 self._plan(obs, rec)
         t0 = time.perf_counter()
@@ -366,18 +412,51 @@ class RekepPlanner(Planner):
             and speed.max() <= self.options.settle_speed
         )
 
+    def _reach_rule(self) -> bool:
+        """Whether the current stage completes by ReKep's rule (``completion="reached"``)."""
+        node = self.task.nodes[self.stage.node]
+        grasp = any(c.gripper == "close" for c in node.constraints)
+        return self.options.completion == "reached" and not grasp
+
+    def _start_final_move(self, obs: Observation) -> None:
+        """Note when the final move of a stage completing by ReKep's rule begins.
+
+        That is the first step at which every point of the path has been sent; re-planning
+        stops until the stage ends, as ReKep's last, blocking ``execute_action``.
+        """
+        if self.final_t is not None or self.idx >= len(self.stages) or not self._reach_rule():
+            return
+        if self.traj is not None and self.retreat is None and self.traj.sent:
+            self.final_t = obs.t
+
+    def _reached(self, obs: Observation) -> bool:
+        """ReKep's final move is over: within ``reach_tol`` of the subgoal, or timed out."""
+        if self.final_t is None or self.subgoal is None:
+            return False
+        err = np.asarray(obs.q, float)[list(self.stage.agents)] - self.subgoal
+        close = bool(
+            np.linalg.norm(err[:, :3], axis=1).max() < self.options.reach_tol
+            and np.abs(err[:, 3]).max() < self.options.reach_tol_theta
+        )
+        return close or obs.t - self.final_t >= self.options.reach_timeout
+
+    def _node_holds(self, obs: Observation) -> bool:
+        """The current stage's node constraints hold on the observed state."""
+        stage = self.stage
+        return all(
+            c.violation(operand_vector(c, stage.agents, obs, self.offsets)) <= NUMERICAL_SLACK
+            for c in self.task.nodes[stage.node].constraints
+        )
+
     def _progress(self, obs: Observation, rec: CycleRecord) -> None:
-        """Complete the stage when its agents are at the subgoal and its node holds."""
-        if not self._at_subgoal(obs):
+        """Complete the stage (see ``completion``), then send its gripper command."""
+        if self._reach_rule():
+            if not self._reached(obs):
+                return
+        elif not (self._at_subgoal(obs) and self._node_holds(obs)):
             return
         stage = self.stage
         node = self.task.nodes[stage.node]
-        slack = NUMERICAL_SLACK
-        if any(
-            c.violation(operand_vector(c, stage.agents, obs, self.offsets)) > slack
-            for c in node.constraints
-        ):
-            return
         for c in node.constraints:
             if c.gripper is not None:
                 j = stage.agents[getattr(c, "actor_index", 0)]
