@@ -5,33 +5,19 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from goc_kinematic.world import KinematicWorld
-from hydra import compose, initialize_config_dir
-from hydra.core.global_hydra import GlobalHydra
+from hydra import compose
 from test_kinematic_world import SIZE, cube, make_task
 
 from goc_framework import relocation
-from goc_framework.cli import CONF_DIR
 from goc_framework.episode import run_episode
 from goc_framework.errors import ConfigError, GocError
 from goc_framework.graph import Agent
-from goc_framework.hydra_configs import register_plugin_configs
 from goc_framework.relocation import Relocation, draw_spot, pick_body, untouched
 from goc_framework.run import build, disturbances
 
 LEFT = Agent("left", base=np.array([0.0, -0.6, 0.0]), reach=0.85)
 RIGHT = Agent("right", base=np.array([0.0, 0.6, 0.0]), reach=0.85)
 REGION = [[-0.3, -0.3], [0.2, 0.3]]
-
-
-def config(*overrides: str):
-    """The composed ``goc run`` config with ``overrides`` (plugin configs registered)."""
-    register_plugin_configs([CONF_DIR])
-    GlobalHydra.instance().clear()
-    try:
-        with initialize_config_dir(config_dir=str(CONF_DIR), version_base=None):
-            return compose("config", overrides=list(overrides))
-    finally:
-        GlobalHydra.instance().clear()
 
 
 def centres() -> dict[str, np.ndarray]:
@@ -163,8 +149,8 @@ def test_kinematic_relocate_rejects_unknown_parameters_and_objects() -> None:
 
 
 # ------------------------------------------------------------------------------- mix
-def test_mix_config_lists_its_disturbances() -> None:
-    cfg = config("disturbance=mix")
+def test_mix_config_lists_its_disturbances(hydra_configs) -> None:
+    cfg = compose("config", overrides=["disturbance=mix"])
     parts = build(cfg)
     assert [d.kind for d in parts["disturbances"]] == ["knock_out", "relocate"]
     assert parts["disturbances"][1].params["region"] == REGION
@@ -185,9 +171,9 @@ def test_bad_mix_raises_naming_the_entry(dist: dict, match: str) -> None:
         disturbances(dist)
 
 
-def test_block_stacking_recovers_from_the_mix_in_the_kinematic_world() -> None:
+def test_block_stacking_recovers_from_the_mix_in_the_kinematic_world(hydra_configs) -> None:
     """Both disturbances fire; GoC-MPC still stacks the tower (judged by the world)."""
-    cfg = config("disturbance=mix", "seed=1")
+    cfg = compose("config", overrides=["disturbance=mix", "seed=1"])
     parts = build(cfg)
     result = run_episode(
         parts["world"],

@@ -19,13 +19,10 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-from hydra import compose, initialize_config_dir
-from hydra.core.global_hydra import GlobalHydra
+from hydra import compose
 from omegaconf import OmegaConf
 
 from goc_framework import jobs
-from goc_framework.cli import CONF_DIR
-from goc_framework.hydra_configs import register_plugin_configs
 from goc_framework.sweep import BASIC_SWEEPER, SweepCallback, SweepSummary, count_jobs
 
 GOC = [sys.executable, "-m", "goc_framework.cli"]
@@ -58,15 +55,6 @@ def assert_ran(run_dir: Path) -> dict:
 
 
 # --- configuration fingerprints, finished jobs, job counts (in-process, fast) -------------
-
-
-@pytest.fixture(scope="module")
-def hydra_configs():
-    register_plugin_configs([CONF_DIR])
-    GlobalHydra.instance().clear()
-    with initialize_config_dir(config_dir=str(CONF_DIR), version_base=None):
-        yield
-    GlobalHydra.instance().clear()
 
 
 def test_fingerprint_ignores_only_how_a_job_runs(hydra_configs) -> None:
