@@ -236,6 +236,8 @@ def test_an_arm_that_entered_its_column_is_not_sent_back_up_by_ringing() -> None
     assert len(planner._vertical(0, np.vstack([swung, cube]), cube)) == 4  # up, over, down
     inside = np.array([0.305, 0.1, 0.06, 0.0])
     assert len(planner._vertical(0, np.vstack([inside, cube]), cube)) == 2  # descending
+    assert len(planner._vertical(0, np.vstack([swung, cube]), cube)) == 4  # nothing noted
+    planner._note_column(0, inside, cube)  # a re-plan from inside the column
     # the same swing after it has been inside: still descending, straight on
     assert len(planner._vertical(0, np.vstack([swung, cube]), cube)) == 2
     start, end = planner._path_ends(0, swung, cube, grip=True)

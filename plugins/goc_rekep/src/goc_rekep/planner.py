@@ -563,6 +563,8 @@ class RekepPlanner(Planner):
         grip = any(c.gripper is not None for c in self.task.nodes[stage.node].constraints)
         start, end = q.copy(), self.subgoal.copy()
         for a, j in enumerate(stage.agents):
+            if grip:
+                self._note_column(j, q[j], self.subgoal[a])
             start[j], end[a] = self._path_ends(j, q[j], self.subgoal[a], grip)
         prob = paths.build_path_problem(
             self.plan_task,
@@ -669,20 +671,29 @@ class RekepPlanner(Planner):
             lift = lift_point(q, grip_goal, h)
         return lift
 
+    def _note_column(self, j: int, q: np.ndarray, goal: np.ndarray) -> None:
+        """Record agent ``j`` at ``q`` as inside the column above its grasp or release ``goal``.
+
+        Called once per re-plan, before :meth:`_path_ends` and :meth:`_vertical`, which ask
+        :meth:`_in_column` (:func:`~goc_framework.approach.in_column`).
+        """
+        h = self.options.approach_height
+        if h > 0.0 and in_column(q, goal, h):
+            self.entered[j] = np.asarray(goal, float).copy()
+
     def _in_column(self, j: int, q: np.ndarray, goal: np.ndarray) -> bool:
         """Whether agent ``j`` at ``q`` is on its way down to the grasp or release ``goal``.
 
         Inside the column above ``goal`` (:func:`~goc_framework.approach.in_column`); and,
-        once it has been inside during this stage (for a subgoal within half
-        :data:`~goc_framework.approach.LIFT_RADIUS` of this one), anywhere within
-        ``LIFT_RADIUS`` of it below the approach height. A Panda
-        carrying a cube rings by about a centimetre, more than the column's radius; without
-        this hysteresis each re-plan sent it back up, and it bobbed over the tower until the
+        once it has been inside during this stage (:meth:`_note_column`, for a subgoal
+        within half :data:`~goc_framework.approach.LIFT_RADIUS` of this one), anywhere
+        within ``LIFT_RADIUS`` of it below the approach height. A Panda carrying a cube
+        rings by about a centimetre, more than the column's radius; without this
+        hysteresis each re-plan sent it back up, and it bobbed over the tower until the
         cube knocked the one below off.
         """
         h = self.options.approach_height
         if in_column(q, goal, h):
-            self.entered[j] = np.asarray(goal, float).copy()
             return True
         entered = self.entered.get(j)
         same = entered is not None and np.linalg.norm(entered[:2] - goal[:2]) < LIFT_RADIUS / 2
