@@ -8,14 +8,11 @@ from importlib.metadata import entry_points
 from pathlib import Path
 
 import pytest
-from hydra import compose, initialize_config_dir
-from hydra.core.global_hydra import GlobalHydra
+from hydra import compose
 
-from goc_framework.cli import CONF_DIR
-from goc_framework.hydra_configs import register_plugin_configs
 from goc_framework.run import run_from_config
 
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.slow, pytest.mark.usefixtures("hydra_configs")]
 
 
 def names(group: str) -> list[str]:
@@ -23,15 +20,6 @@ def names(group: str) -> list[str]:
 
 
 COMBOS = list(itertools.product(names("waypoint"), names("timing"), names("horizon")))
-
-
-@pytest.fixture(scope="module", autouse=True)
-def hydra_configs():
-    register_plugin_configs([CONF_DIR])
-    GlobalHydra.instance().clear()
-    with initialize_config_dir(config_dir=str(CONF_DIR), version_base=None):
-        yield
-    GlobalHydra.instance().clear()
 
 
 @pytest.mark.parametrize(
