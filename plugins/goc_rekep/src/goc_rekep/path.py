@@ -324,16 +324,12 @@ class Trajectory:
             self.polylines[a] = line[keep]
             self._arcs.append(np.concatenate([[0.0], np.cumsum(seg[seg > 1e-9])]))
 
-    def sample(self, a: int, t: np.ndarray, cap: np.ndarray | None = None) -> np.ndarray:
+    def sample(self, a: int, t: np.ndarray) -> np.ndarray:
         """``(len(t), 4)`` configurations of acting agent ``a`` at world times ``t`` [s].
 
-        Args:
-            a: The acting agent's index in :attr:`agents`.
-            t: World times [s].
-            cap: ``(len(t),)`` largest arc lengths to go to (see the module docstring), or
-                ``None`` for the schedule alone.
+        The schedule alone; :meth:`follow` caps it at the arm's progress.
         """
-        return self._at(a, self._arc(a, t, cap))
+        return self._at(a, self._arc(a, t, None))
 
     def _arc(self, a: int, t: np.ndarray, cap: np.ndarray | None) -> np.ndarray:
         """Arc lengths of agent ``a``'s schedule at times ``t``, at most ``cap`` [m]."""
@@ -380,12 +376,12 @@ class Trajectory:
         Distances are measured in :attr:`metric`; the search window keeps the progress from
         jumping to a later, nearer-looking part of the path (the descent beside the arm).
         """
-        arc, line = self._arcs[a], self.polylines[a]
+        arc = self._arcs[a]
         if len(arc) < 2:
             return 0.0
         high = min(max(high, low), float(arc[-1]))
         grid = np.linspace(low, high, 33)
-        points = np.stack([np.interp(grid, arc, line[:, d]) for d in range(D)], axis=1)
+        points = self._at(a, grid)
         dist = np.linalg.norm((points - np.asarray(q, float)) * self.metric, axis=1)
         return float(grid[int(np.argmin(dist))])
 
