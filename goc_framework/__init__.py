@@ -11,17 +11,17 @@ from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     from goc_framework.errors import GocError, TaskFileError
-    from goc_framework.graph import TaskGraph
-    from goc_framework.task_file import load_task
-    from goc_framework.traversal import AgentPaths, agent_paths
+    from goc_framework.model.graph import TaskGraph
+    from goc_framework.model.task_file import load_task
+    from goc_framework.planning.traversal import AgentPaths, agent_paths
 
 _EXPORTS = {
-    "AgentPaths": "goc_framework.traversal",
-    "agent_paths": "goc_framework.traversal",
+    "AgentPaths": "goc_framework.planning.traversal",
+    "agent_paths": "goc_framework.planning.traversal",
     "GocError": "goc_framework.errors",
     "TaskFileError": "goc_framework.errors",
-    "TaskGraph": "goc_framework.graph",
-    "load_task": "goc_framework.task_file",
+    "TaskGraph": "goc_framework.model.graph",
+    "load_task": "goc_framework.model.task_file",
 }
 
 __all__ = ["AgentPaths", "GocError", "TaskFileError", "TaskGraph", "agent_paths", "load_task"]

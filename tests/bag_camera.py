@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 
 from goc_framework import registry
-from goc_framework.world import Command, Evaluation, Observation, World
+from goc_framework.interfaces.world import Command, Evaluation, Observation, World
 
 SIZE = 96
 """Image width and height [px]."""

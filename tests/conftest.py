@@ -14,8 +14,8 @@ from hydra.core.global_hydra import GlobalHydra  # noqa: E402
 
 from goc_framework import registry  # noqa: E402
 from goc_framework.cli import CONF_DIR  # noqa: E402
-from goc_framework.hydra_configs import register_plugin_configs  # noqa: E402
-from goc_framework.world import Observation  # noqa: E402
+from goc_framework.cli.hydra_configs import register_plugin_configs  # noqa: E402
+from goc_framework.interfaces.world import Observation  # noqa: E402
 
 
 @pytest.fixture(scope="module")

@@ -1,8 +1,8 @@
 """Agent paths and inter-agent tuples, on the paper's Fig. 2 and on hold sequencing."""
 
 from goc_framework import agent_paths
-from goc_framework.task_file import load_task
-from goc_framework.traversal import sequence_holds
+from goc_framework.model.task_file import load_task
+from goc_framework.planning.traversal import sequence_holds
 
 
 def test_paper_figure_2() -> None:

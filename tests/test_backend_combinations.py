@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 from hydra import compose
 
-from goc_framework.run import run_from_config
+from goc_framework.experiments.run import run_from_config
 
 pytestmark = [pytest.mark.slow, pytest.mark.usefixtures("hydra_configs")]
 

@@ -17,9 +17,9 @@ from rosbags.rosbag2 import StoragePlugin, Writer
 from test_bag_replay import AGENTS, TASK, planner, record
 
 from goc_framework import registry
-from goc_framework.episode import run_episode
 from goc_framework.errors import ConfigError, GocError
-from goc_framework.vision import RgbdPerception
+from goc_framework.experiments.episode import run_episode
+from goc_framework.perception.rgbd import RgbdPerception
 
 K = np.array([[150.0, 0, 48], [0, 150.0, 48], [0, 0, 1]])
 

@@ -17,10 +17,10 @@ from goc_bag.world import ReplayWorld
 from goc_bag.writer import BagRecorder
 
 from goc_framework import registry
-from goc_framework.episode import run_episode
 from goc_framework.errors import GocError
-from goc_framework.task_file import load_task
-from goc_framework.vision import RgbdPerception
+from goc_framework.experiments.episode import run_episode
+from goc_framework.model.task_file import load_task
+from goc_framework.perception.rgbd import RgbdPerception
 
 TASK = load_task("block_stacking")
 AGENTS = [a.name for a in TASK.agents]

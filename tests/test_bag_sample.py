@@ -11,8 +11,8 @@ from goc_bag.topics import Topics
 from hydra import compose, initialize_config_dir
 
 from goc_framework.cli import CONF_DIR
-from goc_framework.hydra_configs import register_plugin_configs
-from goc_framework.run import run_from_config
+from goc_framework.cli.hydra_configs import register_plugin_configs
+from goc_framework.experiments.run import run_from_config
 
 DATA = Path(__file__).parent / "data"
 BAGS = sorted(DATA.glob("*.mcap"))

@@ -10,8 +10,8 @@ from pathlib import Path
 
 import pytest
 
-from goc_framework.bench import SCENARIOS, select
 from goc_framework.errors import ConfigError
+from goc_framework.experiments.bench import SCENARIOS, select
 
 FIELDS = {
     "name",

@@ -7,8 +7,8 @@ from hydra import compose, initialize_config_dir
 from hydra.core.global_hydra import GlobalHydra
 
 from goc_framework.cli import CONF_DIR
-from goc_framework.hydra_configs import register_plugin_configs
-from goc_framework.run import build
+from goc_framework.cli.hydra_configs import register_plugin_configs
+from goc_framework.experiments.run import build
 
 
 def built(*overrides: str):

@@ -1,11 +1,11 @@
-"""Clearance geometry of wait and park points (goc_framework.problems.clearance)."""
+"""Clearance geometry of wait and park points (goc_framework.planning.problems.clearance)."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from goc_framework.problems.clearance import ball_intervals, first_clear, last_clear
+from goc_framework.planning.problems.clearance import ball_intervals, first_clear, last_clear
 
 ORIGIN = np.zeros(3)
 X = np.array([1.0, 0.0, 0.0])

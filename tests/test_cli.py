@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from goc_framework.task_file import builtin_task_dir
+from goc_framework.model.task_file import builtin_task_dir
 
 GOC = [sys.executable, "-m", "goc_framework.cli"]
 METRIC_KEYS = {

@@ -10,9 +10,9 @@ from goc_kinematic.cloth import parse_cloth, place_cloth
 from goc_kinematic.world import KinematicWorld
 
 from goc_framework.errors import ConfigError, TaskFileError
-from goc_framework.graph import Agent, KeypointSpec, TaskGraph
-from goc_framework.task_file import load_task, parse_task
-from goc_framework.world import Command
+from goc_framework.interfaces.world import Command
+from goc_framework.model.graph import Agent, KeypointSpec, TaskGraph
+from goc_framework.model.task_file import load_task, parse_task
 
 DT, SUB, SWEEPS = 0.05, 2, 4
 THICK = 0.002

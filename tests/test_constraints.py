@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from goc_framework.constraints import (
+from goc_framework.model.constraints import (
     Above,
     Apart,
     At,

@@ -5,7 +5,7 @@ import pytest
 from conftest import observe
 
 from goc_framework import load_task
-from goc_framework.cycle import HOME, PARK, WAIT, CycleOptions, GocMpc
+from goc_framework.mpc.cycle import HOME, PARK, WAIT, CycleOptions, GocMpc
 
 PICK_PLACE = {
     "name": "pick_place",

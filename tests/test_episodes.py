@@ -7,10 +7,10 @@ import pytest
 from conftest import Recording
 
 from goc_framework import load_task, registry
-from goc_framework.episode import Disturbance, run_episode
-from goc_framework.perception import GroundTruth
-from goc_framework.planner import GocMpcPlanner
-from goc_framework.slots import WaypointSolver
+from goc_framework.experiments.episode import Disturbance, run_episode
+from goc_framework.mpc.planner import GocMpcPlanner
+from goc_framework.perception.sources import GroundTruth
+from goc_framework.planning.slots import WaypointSolver
 
 pytestmark = pytest.mark.slow
 
@@ -150,7 +150,7 @@ def test_pick_and_pour_meets_synchronised_and_tilted(seed) -> None:
 def test_the_episode_loop_runs_on_a_frozen_heap_and_unfreezes_it():
     import gc
 
-    from goc_framework.episode import frozen_heap
+    from goc_framework.experiments.episode import frozen_heap
 
     gc.unfreeze()
     with frozen_heap():

@@ -13,8 +13,8 @@ import pytest
 from conftest import Recording
 
 from goc_framework import load_task, registry
-from goc_framework.episode import run_episode
-from goc_framework.perception import GroundTruth
+from goc_framework.experiments.episode import run_episode
+from goc_framework.perception.sources import GroundTruth
 
 pytestmark = pytest.mark.slow
 

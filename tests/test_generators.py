@@ -3,8 +3,8 @@
 import pytest
 import yaml
 
-from goc_framework.generators import multi_arm_stacking
-from goc_framework.task_file import builtin_task_dir, parse_task
+from goc_framework.model.generators import multi_arm_stacking
+from goc_framework.model.task_file import builtin_task_dir, parse_task
 
 CELLS = [(n, m) for m in (2, 3, 4) for n in (5, 8, 11)] + [(15, 4), (20, 6)]
 

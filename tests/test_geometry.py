@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from goc_framework.geometry import quat_to_matrix
+from goc_framework.model.geometry import quat_to_matrix
 
 
 def test_a_quarter_turn_about_z_and_the_identity():

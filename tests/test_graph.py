@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from goc_framework import load_task
-from goc_framework.graph import GraphCycleError, assignment_matrix, topological_order
+from goc_framework.model.graph import GraphCycleError, assignment_matrix, topological_order
 
 
 @pytest.fixture

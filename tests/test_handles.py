@@ -10,14 +10,14 @@ import pytest
 from goc_kinematic.world import KinematicWorld
 
 from goc_framework import TaskFileError, load_task
-from goc_framework.constraints import Height, Tilt
-from goc_framework.cycle import _still
 from goc_framework.errors import ConfigError
-from goc_framework.problems.waypoint import tightened
-from goc_framework.scene import parse_object
-from goc_framework.task_file import parse_task
-from goc_framework.traversal import hold_intervals
-from goc_framework.world import Command
+from goc_framework.interfaces.world import Command
+from goc_framework.model.constraints import Height, Tilt
+from goc_framework.model.scene import parse_object
+from goc_framework.model.task_file import parse_task
+from goc_framework.mpc.cycle import _still
+from goc_framework.planning.problems.waypoint import tightened
+from goc_framework.planning.traversal import hold_intervals
 
 CUP = {"kind": "cup", "size": [0.12, 0.12, 0.08], "position": [0.0, 0.0]}
 
@@ -155,7 +155,7 @@ def test_a_waiting_agent_is_held_where_it_began_to_wait() -> None:
     """After `meet` the container holder waits (inside the pourer's clearance ball) for
     `upright`: pushed 1 cm off, it is commanded back, not left wherever it drifted."""
     from goc_framework import registry
-    from goc_framework.planner import GocMpcPlanner
+    from goc_framework.mpc.planner import GocMpcPlanner
 
     planner = GocMpcPlanner(
         registry.create("waypoint", "sqp"),
@@ -192,7 +192,7 @@ def test_a_waiting_agent_is_held_where_it_began_to_wait() -> None:
 
 
 def test_rgbd_refuses_offset_keypoints_with_the_sources_that_take_them() -> None:
-    from goc_framework.vision import RgbdPerception
+    from goc_framework.perception.rgbd import RgbdPerception
 
     with pytest.raises(ConfigError, match=r"\['handle'\].*valid for them: ground_truth"):
         RgbdPerception().reset(load_task("pick_and_pour"))

@@ -11,7 +11,7 @@ import scipy.optimize
 import scipy.sparse as sp
 
 from goc_framework.errors import GocError, PluginError
-from goc_framework.problems.horizon import (
+from goc_framework.planning.problems.horizon import (
     FALLBACK_AXIS,
     HorizonProblem,
     HorizonProblemError,
@@ -22,7 +22,7 @@ from goc_framework.problems.horizon import (
     positions_velocities,
     separation_normals,
 )
-from goc_framework.slots import HorizonSolver
+from goc_framework.planning.slots import HorizonSolver
 
 D = 4
 DT = 0.05

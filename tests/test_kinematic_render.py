@@ -10,8 +10,8 @@ from goc_kinematic.render import Box, Camera, intrinsic, look_at, render
 from goc_kinematic.world import KinematicWorld
 
 from goc_framework.errors import ConfigError
-from goc_framework.task_file import load_task
-from goc_framework.vision import RgbdPerception, backproject
+from goc_framework.model.task_file import load_task
+from goc_framework.perception.rgbd import RgbdPerception, backproject
 
 
 def down_camera(height: float = 1.0, size: int = 64) -> Camera:

@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 from goc_kinematic.world import KinematicWorld
 
-from goc_framework.constraints import Above, At, Height
 from goc_framework.errors import ConfigError, GocError
-from goc_framework.graph import Agent, KeypointSpec, TaskGraph
-from goc_framework.world import Command
+from goc_framework.interfaces.world import Command
+from goc_framework.model.constraints import Above, At, Height
+from goc_framework.model.graph import Agent, KeypointSpec, TaskGraph
 
 SIZE = 0.05
 LEFT = Agent("left", base=np.array([0.0, -0.6, 0.0]))

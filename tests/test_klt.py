@@ -17,12 +17,12 @@ from goc_kinematic.render import (
 from goc_kinematic.world import KinematicWorld
 
 from goc_framework import load_task, registry
-from goc_framework.episode import run_episode
 from goc_framework.errors import GocError
-from goc_framework.graph import Agent, KeypointSpec, TaskGraph
-from goc_framework.klt import KltPerception
-from goc_framework.planner import GocMpcPlanner
-from goc_framework.world import Observation
+from goc_framework.experiments.episode import run_episode
+from goc_framework.interfaces.world import Observation
+from goc_framework.model.graph import Agent, KeypointSpec, TaskGraph
+from goc_framework.mpc.planner import GocMpcPlanner
+from goc_framework.perception.klt import KltPerception
 
 CLOTH_ID = 9
 SIZE, HEIGHT = 96, 0.8

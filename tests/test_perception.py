@@ -8,8 +8,8 @@ from conftest import observe
 
 from goc_framework import load_task
 from goc_framework.errors import ConfigError
-from goc_framework.observed import KeypointMemory
-from goc_framework.perception import Degraded
+from goc_framework.perception.sources import Degraded
+from goc_framework.planning.observed import KeypointMemory
 
 TASK = load_task("block_stacking")
 KPS = {
@@ -87,7 +87,7 @@ def test_memory_holds_lost_keypoints_and_ages_them():
 
 @pytest.mark.parametrize(("max_age", "waits"), [(0.2, True), (float("inf"), False)])
 def test_stale_keypoints_do_not_progress(solvers, max_age, waits):
-    from goc_framework.cycle import CycleOptions, GocMpc
+    from goc_framework.mpc.cycle import CycleOptions, GocMpc
 
     mpc = GocMpc(TASK, *solvers, options=CycleOptions(max_keypoint_age=max_age))
     start = observe(Q, KPS, t=0.0)

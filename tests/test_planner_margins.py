@@ -5,10 +5,10 @@ from __future__ import annotations
 import pytest
 
 from goc_framework import load_task, registry
-from goc_framework.episode import run_episode
 from goc_framework.errors import ConfigError
-from goc_framework.perception import GroundTruth
-from goc_framework.planner import GocMpcPlanner
+from goc_framework.experiments.episode import run_episode
+from goc_framework.mpc.planner import GocMpcPlanner
+from goc_framework.perception.sources import GroundTruth
 
 
 def _planner(**options) -> GocMpcPlanner:

@@ -11,8 +11,8 @@ from pathlib import Path
 import pytest
 
 from goc_framework import registry
+from goc_framework.cli.hydra_configs import plugin_defaults
 from goc_framework.errors import ConfigError, PluginError
-from goc_framework.hydra_configs import plugin_defaults
 
 ROOT = Path(__file__).resolve().parents[1]
 GOC = [sys.executable, "-m", "goc_framework.cli"]

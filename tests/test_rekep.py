@@ -19,11 +19,11 @@ from goc_rekep.stages import linearise, static_assignment
 from goc_rekep.subgoal import build_subgoal_problem, search_box
 
 from goc_framework import load_task, registry
-from goc_framework.cycle import CycleOptions
-from goc_framework.episode import Disturbance, run_episode
 from goc_framework.errors import ConfigError
-from goc_framework.perception import GroundTruth
-from goc_framework.problems.waypoint import WaypointOptions
+from goc_framework.experiments.episode import Disturbance, run_episode
+from goc_framework.mpc.cycle import CycleOptions
+from goc_framework.perception.sources import GroundTruth
+from goc_framework.planning.problems.waypoint import WaypointOptions
 
 MOVING = 0.05
 """An agent moves when its speed exceeds this [m/s]."""

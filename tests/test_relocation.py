@@ -8,12 +8,12 @@ from goc_kinematic.world import KinematicWorld
 from hydra import compose
 from test_kinematic_world import SIZE, cube, make_task
 
-from goc_framework import relocation
-from goc_framework.episode import run_episode
 from goc_framework.errors import ConfigError, GocError
-from goc_framework.graph import Agent
-from goc_framework.relocation import Relocation, draw_spot, pick_body, untouched
-from goc_framework.run import build, disturbances
+from goc_framework.experiments.episode import run_episode
+from goc_framework.experiments.run import build, disturbances
+from goc_framework.model.graph import Agent
+from goc_framework.worlds import relocation
+from goc_framework.worlds.relocation import Relocation, draw_spot, pick_body, untouched
 
 LEFT = Agent("left", base=np.array([0.0, -0.6, 0.0]), reach=0.85)
 RIGHT = Agent("right", base=np.array([0.0, 0.6, 0.0]), reach=0.85)

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from goc_framework.errors import GocError
-from goc_framework.report import aggregate, load_runs, report
+from goc_framework.experiments.report import aggregate, load_runs, report
 
 
 def write_run(root: Path, name: str, **metrics) -> None:
@@ -206,8 +206,8 @@ def short_run(tmp_path_factory) -> Path:
     from hydra.core.global_hydra import GlobalHydra
 
     from goc_framework.cli import CONF_DIR
-    from goc_framework.hydra_configs import register_plugin_configs
-    from goc_framework.run import run_from_config
+    from goc_framework.cli.hydra_configs import register_plugin_configs
+    from goc_framework.experiments.run import run_from_config
 
     out = tmp_path_factory.mktemp("sweep") / "goc_mpc-0"
     register_plugin_configs([CONF_DIR])

@@ -7,11 +7,11 @@ import numpy as np
 import pytest
 from goc_solvers.waypoint_sqp import SqpWaypointSolver
 
-import goc_framework.assignment as assignment
-from goc_framework.assignment import SearchOptions, WaypointContext, search
-from goc_framework.assignment_cost import UNREACHABLE, AssignmentCostModel
-from goc_framework.problems.waypoint import WaypointOptions
-from goc_framework.task_file import load_task
+import goc_framework.planning.assignment.search as assignment
+from goc_framework.model.task_file import load_task
+from goc_framework.planning.assignment.cost_model import UNREACHABLE, AssignmentCostModel
+from goc_framework.planning.assignment.search import SearchOptions, WaypointContext, search
+from goc_framework.planning.problems.waypoint import WaypointOptions
 
 Q0 = np.array([[0.0, -0.3, 0.2, 0.0], [0.0, 0.3, 0.2, 0.0]])
 KPS = {

@@ -7,7 +7,7 @@ import pytest
 from scipy.integrate import quad
 
 from goc_framework.errors import GocError
-from goc_framework.splines import HermiteSpline, SplineError, segment_acceleration_cost
+from goc_framework.planning.splines import HermiteSpline, SplineError, segment_acceleration_cost
 
 
 def _random_spline(rng: np.random.Generator, n_seg: int, dim: int) -> HermiteSpline:

@@ -22,8 +22,8 @@ import pytest
 from hydra import compose
 from omegaconf import OmegaConf
 
-from goc_framework import jobs
-from goc_framework.sweep import BASIC_SWEEPER, SweepCallback, SweepSummary, count_jobs
+from goc_framework.experiments import jobs
+from goc_framework.experiments.sweep import BASIC_SWEEPER, SweepCallback, SweepSummary, count_jobs
 
 GOC = [sys.executable, "-m", "goc_framework.cli"]
 SHORT = ["task=block_stacking", "env=kinematic"]
@@ -125,7 +125,7 @@ def test_documented_launcher_configs_compose(hydra_configs) -> None:
 def test_sweep_dir_override_round_trips(path: str) -> None:
     from hydra.core.override_parser.overrides_parser import OverridesParser
 
-    from goc_framework.sweep import _quote
+    from goc_framework.experiments.sweep import _quote
 
     override = OverridesParser.create().parse_override(f"hydra.sweep.dir={_quote(path)}")
     assert override.value() == path

@@ -7,7 +7,7 @@ import pytest
 import yaml
 
 from goc_framework import TaskFileError, load_task
-from goc_framework.task_file import builtin_task_dir
+from goc_framework.model.task_file import builtin_task_dir
 
 BASE = yaml.safe_load((builtin_task_dir() / "block_stacking.yaml").read_text())
 

@@ -10,7 +10,7 @@ import pytest
 from scipy.optimize import minimize, minimize_scalar
 
 from goc_framework.errors import GocError
-from goc_framework.problems.timing import (
+from goc_framework.planning.problems.timing import (
     TimingProblem,
     TimingProblemError,
     arrival_matrix,
@@ -23,8 +23,8 @@ from goc_framework.problems.timing import (
     total_objective,
     unstack_taus,
 )
-from goc_framework.slots import TimingSolver
-from goc_framework.splines import HermiteSpline, segment_acceleration_cost
+from goc_framework.planning.slots import TimingSolver
+from goc_framework.planning.splines import HermiteSpline, segment_acceleration_cost
 
 # backends that minimise the paper's objective (time-optimal ones have their own oracles in
 # tests/conformance/test_timing_backends.py)

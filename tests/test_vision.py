@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from goc_framework.errors import GocError
-from goc_framework.task_file import load_task
-from goc_framework.vision import RgbdPerception, backproject, box_centre, face_yaw
-from goc_framework.world import Observation
+from goc_framework.interfaces.world import Observation
+from goc_framework.model.task_file import load_task
+from goc_framework.perception.rgbd import RgbdPerception, backproject, box_centre, face_yaw
 
 K = np.array([[100.0, 0.0, 32.0], [0.0, 100.0, 24.0], [0.0, 0.0, 1.0]])
 # camera 1 m above the origin looking straight down: world -> camera rotation
@@ -84,7 +84,7 @@ def test_a_partly_hidden_face_keeps_a_consistent_prior_and_follows_a_moved_box()
 
 
 def test_rgbd_waits_for_a_whole_view_of_a_moved_partly_hidden_box():
-    from goc_framework.vision import consistent
+    from goc_framework.perception.rgbd import consistent
 
     half = np.array([0.02, 0.02, 0.02])
     old, new = np.array([0.1, 0.2, 0.02]), np.array([0.16, 0.2, 0.02])

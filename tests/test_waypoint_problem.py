@@ -5,15 +5,15 @@ import importlib.metadata as md
 import numpy as np
 import pytest
 
-from goc_framework.assignment import (
+from goc_framework.model.task_file import load_task
+from goc_framework.planning.assignment.search import (
     SearchOptions,
     WaypointContext,
     candidate,
     search,
     solve_candidate,
 )
-from goc_framework.problems.waypoint import WaypointOptions
-from goc_framework.task_file import load_task
+from goc_framework.planning.problems.waypoint import WaypointOptions
 
 Q0 = np.array([[0.0, -0.3, 0.2, 0.0], [0.0, 0.3, 0.2, 0.0]])
 KPS = {
@@ -118,7 +118,7 @@ def test_constraints_no_waypoint_can_change_are_left_out() -> None:
     # planning tolerance it would make a red 8 mm off the goal infeasible)
     import dataclasses
 
-    from goc_framework.constraints.primitives import At
+    from goc_framework.model.constraints.primitives import At
 
     task = load_task("block_stacking")
     guard = At("red", "goal", tol=0.01)

@@ -25,14 +25,14 @@ import pytest
 import scipy.optimize
 
 from goc_framework.errors import ConfigError, PluginError
-from goc_framework.problems.horizon import (
+from goc_framework.planning.problems.horizon import (
     HorizonProblem,
     HorizonProblemError,
     build_horizon_problem,
     fallback_trajectory,
     solution_quality,
 )
-from goc_framework.slots import HorizonSolution, HorizonSolver
+from goc_framework.planning.slots import HorizonSolution, HorizonSolver
 
 GROUP = "goc_framework.horizon_solvers"
 D = 4

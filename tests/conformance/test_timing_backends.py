@@ -32,7 +32,7 @@ from goc_solvers.timing_varpro import VarProTimingSolver
 from scipy.optimize import brentq, minimize
 
 from goc_framework.errors import ConfigError, PluginError
-from goc_framework.problems.timing import (
+from goc_framework.planning.problems.timing import (
     TimingProblem,
     TimingProblemError,
     constraint_violation,
@@ -41,8 +41,8 @@ from goc_framework.problems.timing import (
     stack_taus,
     total_objective,
 )
-from goc_framework.slots import TimingSolution, TimingSolver
-from goc_framework.splines import segment_acceleration_cost
+from goc_framework.planning.slots import TimingSolution, TimingSolver
+from goc_framework.planning.splines import segment_acceleration_cost
 
 GROUP = "goc_framework.timing_solvers"
 OBJECTIVES = ("paper", "time_optimal")

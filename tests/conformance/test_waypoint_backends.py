@@ -23,11 +23,11 @@ import numpy as np
 import pytest
 from scipy.optimize import minimize
 
-from goc_framework.assignment import WaypointContext, candidate
 from goc_framework.errors import PluginError
-from goc_framework.problems.waypoint import WaypointOptions, WaypointProblem
-from goc_framework.slots import WaypointSolver
-from goc_framework.task_file import load_task
+from goc_framework.model.task_file import load_task
+from goc_framework.planning.assignment.search import WaypointContext, candidate
+from goc_framework.planning.problems.waypoint import WaypointOptions, WaypointProblem
+from goc_framework.planning.slots import WaypointSolver
 
 GROUP = "goc_framework.waypoint_solvers"
 BACKENDS = [pytest.param(ep, id=ep.name) for ep in md.entry_points(group=GROUP)]

@@ -12,7 +12,7 @@ def stacking_world():
     """A ManiSkill world reset on the block-stacking task (seed 0)."""
     from goc_maniskill.world import ManiSkillWorld
 
-    from goc_framework.task_file import load_task
+    from goc_framework.model.task_file import load_task
 
     world = ManiSkillWorld()
     task = load_task("block_stacking")

@@ -7,8 +7,8 @@ import pytest
 import torch
 from goc_maniskill.envs import layout
 
-from goc_framework.scene import jittered_xy, parse_objects
-from goc_framework.world import Command
+from goc_framework.interfaces.world import Command
+from goc_framework.model.scene import jittered_xy, parse_objects
 
 
 def _place(env, name, xyz):
@@ -85,7 +85,7 @@ def test_push_move_object_and_move_goal(stacking_world):
 def _pour_task(tmp_path, liquid):
     import yaml
 
-    from goc_framework.task_file import builtin_task_dir, load_task
+    from goc_framework.model.task_file import builtin_task_dir, load_task
 
     data = yaml.safe_load((builtin_task_dir() / "pick_and_pour.yaml").read_text())
     data["scene"]["liquid"] = liquid
@@ -112,8 +112,8 @@ def test_handle_keypoint_is_the_rotated_offset_and_a_grasp_point():
     from goc_maniskill.binding import Binding
     from goc_maniskill.world import ManiSkillWorld
 
-    from goc_framework.geometry import quat_to_matrix
-    from goc_framework.task_file import load_task
+    from goc_framework.model.geometry import quat_to_matrix
+    from goc_framework.model.task_file import load_task
 
     task = load_task("pick_and_pour")
     world = ManiSkillWorld()
@@ -189,8 +189,8 @@ def test_registered_envs_work_standalone(env_id, kwargs, robots, bodies):
 def test_rgbd_centroids_in_the_block_stacking_scene():
     from goc_maniskill.world import ManiSkillWorld
 
-    from goc_framework.task_file import load_task
-    from goc_framework.vision import RgbdPerception, backproject
+    from goc_framework.model.task_file import load_task
+    from goc_framework.perception.rgbd import RgbdPerception, backproject
 
     task = load_task("block_stacking")
     world = ManiSkillWorld(cameras=True)

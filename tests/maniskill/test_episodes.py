@@ -5,9 +5,9 @@ from __future__ import annotations
 import pytest
 
 from goc_framework import load_task, registry
-from goc_framework.episode import Disturbance, run_episode
-from goc_framework.perception import GroundTruth
-from goc_framework.planner import GocMpcPlanner
+from goc_framework.experiments.episode import Disturbance, run_episode
+from goc_framework.mpc.planner import GocMpcPlanner
+from goc_framework.perception.sources import GroundTruth
 
 pytestmark = pytest.mark.slow
 

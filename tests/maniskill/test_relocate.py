@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from goc_framework.errors import ConfigError
-from goc_framework.relocation import MIN_SHIFT
-from goc_framework.world import Command
+from goc_framework.interfaces.world import Command
+from goc_framework.worlds.relocation import MIN_SHIFT
 
 REGION = [[-0.3, -0.3], [0.2, 0.3]]
 

@@ -7,7 +7,7 @@ import yaml
 from goc_maniskill.world import ManiSkillWorld
 
 from goc_framework.errors import ConfigError
-from goc_framework.task_file import load_task
+from goc_framework.model.task_file import load_task
 
 TWO_CUBES = {
     "name": "probe",

@@ -10,8 +10,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.optimize import minimize
 
-from goc_framework.problems.waypoint import WaypointProblem
-from goc_framework.slots import WaypointSolution, WaypointSolver
+from goc_framework.planning.problems.waypoint import WaypointProblem
+from goc_framework.planning.slots import WaypointSolution, WaypointSolver
 
 
 class AugLagWaypointSolver(WaypointSolver):

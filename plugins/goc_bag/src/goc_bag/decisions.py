@@ -24,7 +24,7 @@ def decisions(records: Sequence[Any]) -> list[dict[str, Any]]:
     """One row per cycle with events: ``{cycle, t, events}`` (events reduced, see above).
 
     Args:
-        records: The run's :class:`~goc_framework.cycle.CycleRecord` list.
+        records: The run's :class:`~goc_framework.mpc.cycle.CycleRecord` list.
     """
     return [
         {"cycle": i, "t": float(r.t), "events": [_discrete(e) for e in r.events]}

@@ -14,7 +14,7 @@ import numpy as np
 from rosbags.typesys import Stores, get_typestore
 
 from goc_framework.errors import GocError
-from goc_framework.geometry import quat_to_matrix
+from goc_framework.model.geometry import quat_to_matrix
 
 TYPESTORE = get_typestore(Stores.ROS2_HUMBLE)
 T = TYPESTORE.types

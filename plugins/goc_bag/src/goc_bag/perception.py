@@ -14,9 +14,9 @@ from typing import Any
 from goc_bag.world import SINK
 from goc_framework import registry
 from goc_framework.errors import ConfigError
-from goc_framework.graph import TaskGraph
-from goc_framework.perception import Perception
-from goc_framework.world import Observation
+from goc_framework.interfaces.perception import Perception
+from goc_framework.interfaces.world import Observation
+from goc_framework.model.graph import TaskGraph
 
 
 class ReplayPerception(Perception):

@@ -6,7 +6,7 @@ topic stamped at or before it (messages are read in stamp order, one at a time):
 agents' configurations ``q`` (from ``{agent}/x, /y, /z, /theta`` joints, else from the
 tool frames on ``tf``: ``theta = atan2(R_21, R_11)``), velocities ``qd`` (the joints'
 velocities, else finite differences), grippers (joint ``{agent}/gripper`` > 0.5), the
-camera frames in the frames format of :mod:`goc_framework.vision` and the true keypoints.
+camera frames in the frames format of :mod:`goc_framework.perception.rgbd` and the true keypoints.
 
 Required: ``joint_states`` or ``tf``; for every camera its colour, depth and
 ``CameraInfo`` topics with a non-zero ``K``, and its pose (the scene metadata's exact

@@ -17,9 +17,9 @@ from omegaconf import DictConfig, OmegaConf
 
 from goc_bag.topics import Topics
 from goc_bag.writer import BagRecorder
-from goc_framework.metrics import write_json
-from goc_framework.run import run_from_config, wanted
-from goc_framework.task_file import load_task
+from goc_framework.experiments.metrics import write_json
+from goc_framework.experiments.run import run_from_config, wanted
+from goc_framework.model.task_file import load_task
 
 log = logging.getLogger("goc.record")
 

@@ -37,12 +37,12 @@ import numpy as np
 from goc_bag.reader import Bag, Step
 from goc_bag.topics import Topics
 from goc_framework.errors import ConfigError, GocError
-from goc_framework.world import Command, Evaluation, Observation, World
+from goc_framework.interfaces.world import Command, Evaluation, Observation, World
 
 if TYPE_CHECKING:
     from collections.abc import Iterator, Mapping
 
-    from goc_framework.graph import TaskGraph
+    from goc_framework.model.graph import TaskGraph
 
 log = logging.getLogger(__name__)
 

@@ -36,7 +36,7 @@ from goc_bag import messages as msg
 from goc_bag.decisions import decisions
 from goc_bag.topics import Topics, optical_frame
 from goc_framework.errors import ConfigError, GocError
-from goc_framework.world import Observation, World
+from goc_framework.interfaces.world import Observation, World
 
 log = logging.getLogger(__name__)
 

@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 
 from goc_framework.errors import ConfigError, GocError
-from goc_framework.world import Command
+from goc_framework.interfaces.world import Command
 
 
 def number(name: str, value: Any, *, minimum: float | None = 0.0, strict: bool = True) -> float:

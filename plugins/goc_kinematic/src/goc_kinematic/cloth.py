@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 
 from goc_framework.errors import ConfigError
-from goc_framework.scene import vector
+from goc_framework.model.scene import vector
 
 GRAVITY = np.array([0.0, 0.0, -9.81])
 """Gravity [m/s^2]."""

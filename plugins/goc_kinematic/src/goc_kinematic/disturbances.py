@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from goc_framework.relocation import PARAMETERS as RELOCATE
+from goc_framework.worlds.relocation import PARAMETERS as RELOCATE
 from goc_kinematic.motion import sideways
 from goc_kinematic.state import State
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from goc_framework.graph import Agent
+from goc_framework.model.graph import Agent
 
 CIRCLE_RADIUS = 0.5
 """Radius of the circle agents without a base are placed on [m]."""

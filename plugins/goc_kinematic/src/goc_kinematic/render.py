@@ -1,6 +1,6 @@
 """A z-buffered numpy renderer of the kinematic world: pinhole RGB-D + segmentation cameras.
 
-Conventions (those of ``goc_framework.vision``): world -> camera ``p_c = R p_w + t`` with
+Conventions (those of ``goc_framework.perception.rgbd``): world -> camera ``p_c = R p_w + t`` with
 the extrinsic ``[R | t]`` in OpenCV axes (``x`` right, ``y`` down, ``z`` forward), and pixel
 ``(u, v)`` (column, row) has its centre at ``K``-coordinates ``(u + 0.5, v + 0.5)``. Depth is
 the camera ``z`` [m] of the nearest surface (0: no return).

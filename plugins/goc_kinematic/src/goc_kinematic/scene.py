@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from goc_framework.scene import (
+from goc_framework.model.scene import (
     OBJECT_KINDS,
     ObjectSpec,
     footprints_overlap,

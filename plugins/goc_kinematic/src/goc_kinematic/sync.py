@@ -13,10 +13,10 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from goc_framework.constraints import Release
+from goc_framework.model.constraints import Release
 
 if TYPE_CHECKING:
-    from goc_framework.graph import TaskGraph
+    from goc_framework.model.graph import TaskGraph
 
 ARRIVED = 0.01
 """Distance from its release point within which an agent has arrived [m] (a node's

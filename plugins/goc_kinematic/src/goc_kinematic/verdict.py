@@ -6,9 +6,9 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
-from goc_framework.constraints import Constraint
 from goc_framework.errors import ConfigError, choices
-from goc_framework.world import Evaluation
+from goc_framework.interfaces.world import Evaluation
+from goc_framework.model.constraints import Constraint
 
 GOAL_TOL = 1e-9
 """A goal constraint holds when ``max phi <= GOAL_TOL``."""

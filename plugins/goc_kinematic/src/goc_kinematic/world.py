@@ -37,9 +37,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from goc_framework import relocation
 from goc_framework.errors import ConfigError, GocError, choices
-from goc_framework.world import (
+from goc_framework.interfaces.world import (
     Command,
     Evaluation,
     Observation,
@@ -47,6 +46,7 @@ from goc_framework.world import (
     agent_index,
     check_disturbance,
 )
+from goc_framework.worlds import relocation
 from goc_kinematic import checks, motion, scene, verdict
 from goc_kinematic.cloth import Cloth, parse_cloth, place_cloth
 from goc_kinematic.disturbances import DISTURBANCES, knock_out, move_object
@@ -55,7 +55,7 @@ from goc_kinematic.sync import SyncRecord
 from goc_kinematic.views import SceneView, make_cameras
 
 if TYPE_CHECKING:
-    from goc_framework.graph import TaskGraph
+    from goc_framework.model.graph import TaskGraph
 
 logger = logging.getLogger(__name__)
 
@@ -240,7 +240,7 @@ class KinematicWorld(World):
         sideways to the agent's base -> centre line), ``move_object`` (``object``;
         ``position`` ``[x, y, z]`` or ``delta`` ``[dx, dy, dz]`` [m]) and ``relocate``
         (``object``, default one untouched body drawn at random; ``region``,
-        ``min_shift``, ``clearance``: see :mod:`goc_framework.relocation`; the spot is
+        ``min_shift``, ``clearance``: see :mod:`goc_framework.worlds.relocation`; the spot is
         drawn from the episode seed). The object is detached (its gripper stays closed)
         and dropped onto its support.
 

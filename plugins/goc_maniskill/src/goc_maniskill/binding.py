@@ -15,10 +15,10 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from goc_framework.errors import ConfigError, choices
-from goc_framework.geometry import quat_to_matrix
+from goc_framework.model.geometry import quat_to_matrix
 
 if TYPE_CHECKING:
-    from goc_framework.graph import TaskGraph
+    from goc_framework.model.graph import TaskGraph
     from goc_maniskill.kinematics import ArmState
 
 HELD_RADIUS = 0.03

@@ -8,7 +8,7 @@
 - ``move_goal`` (``keypoint``: a fixed keypoint; ``position`` or ``delta`` [m]): the goal
   moves (the env's marker and success check follow in our task scenes).
 - ``relocate`` (``object``, default one untouched body drawn at random; ``region``,
-  ``min_shift``, ``clearance``: see :mod:`goc_framework.relocation`): the body is put down
+  ``min_shift``, ``clearance``: see :mod:`goc_framework.worlds.relocation`): the body is put down
   at a random spot drawn from the episode seed.
 """
 
@@ -19,14 +19,14 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import torch
 
-from goc_framework import relocation
 from goc_framework.errors import ConfigError, choices
-from goc_framework.scene import vector
-from goc_framework.world import agent_index, check_disturbance
+from goc_framework.interfaces.world import agent_index, check_disturbance
+from goc_framework.model.scene import vector
+from goc_framework.worlds import relocation
 from goc_maniskill.binding import HOLD_RADIUS, Binding
 
 if TYPE_CHECKING:
-    from goc_framework.graph import TaskGraph
+    from goc_framework.model.graph import TaskGraph
     from goc_maniskill.world import ManiSkillWorld
 
 DISTURBANCES: dict[str, tuple[str, ...]] = {

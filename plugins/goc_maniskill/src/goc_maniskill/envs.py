@@ -23,10 +23,10 @@ from mani_skill.utils.registration import register_env
 from mani_skill.utils.structs.pose import Pose
 
 from goc_framework.errors import ConfigError, choices
-from goc_framework.geometry import quat_to_matrix as quat_matrix
-from goc_framework.graph import TaskGraph
-from goc_framework.scene import ObjectSpec, jittered_xy, parse_objects, stacked_centres
-from goc_framework.task_file import load_task
+from goc_framework.model.geometry import quat_to_matrix as quat_matrix
+from goc_framework.model.graph import TaskGraph
+from goc_framework.model.scene import ObjectSpec, jittered_xy, parse_objects, stacked_centres
+from goc_framework.model.task_file import load_task
 from goc_maniskill.binding import body_point
 from goc_maniskill.kinematics import home_qpos
 
@@ -491,7 +491,7 @@ class MultiArmStackingEnv(TaskSceneEnv):
     **Task Description:**
     ``M`` in {2, 3, 4} Pandas around a round table, ``N`` in {5, 8, 11} cubes on a ring; the
     cubes end in towers of up to three at goal markers near the centre (the task graph of
-    :func:`goc_framework.generators.multi_arm_stacking`).
+    :func:`goc_framework.model.generators.multi_arm_stacking`).
 
     **Randomizations:**
     - Each cube's ``x, y`` is jittered by +-2 cm; its yaw is uniform in ``+-yaw_jitter``.

@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from goc_framework.geometry import quat_to_matrix
+from goc_framework.model.geometry import quat_to_matrix
 
 TCP_LINK = "panda_hand_tcp"
 """The link the planner's gripper position ``q_p`` refers to (between the fingertips)."""

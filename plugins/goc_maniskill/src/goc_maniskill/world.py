@@ -17,9 +17,9 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from goc_framework import relocation
 from goc_framework.errors import ConfigError, GocError, choices
-from goc_framework.world import Command, Evaluation, Observation, World
+from goc_framework.interfaces.world import Command, Evaluation, Observation, World
+from goc_framework.worlds import relocation
 from goc_maniskill import disturbances
 from goc_maniskill.binding import HOLD_RADIUS, Binding, bind
 from goc_maniskill.joint_step import Bodies, JointStepOptions, JointStepSolver, build_joint_step
@@ -27,7 +27,7 @@ from goc_maniskill.kinematics import PandaArm
 from goc_maniskill.orientation import GraspOrientation
 
 if TYPE_CHECKING:
-    from goc_framework.graph import TaskGraph
+    from goc_framework.model.graph import TaskGraph
 
 logger = logging.getLogger(__name__)
 

@@ -35,9 +35,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from goc_framework.constraints import AGENT_DIM, POINT_DIM, Reach
-from goc_framework.graph import TaskGraph
-from goc_framework.problems.waypoint import OperandMap, Term
+from goc_framework.model.constraints import AGENT_DIM, POINT_DIM, Reach
+from goc_framework.model.graph import TaskGraph
+from goc_framework.planning.problems.waypoint import OperandMap, Term
 from goc_rekep.stages import Stage
 
 D = AGENT_DIM

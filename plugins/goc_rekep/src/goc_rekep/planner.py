@@ -43,17 +43,16 @@ from typing import Any
 
 import numpy as np
 
-from goc_framework.approach import LIFT_RADIUS, in_column, lift_point
-from goc_framework.constraints import Hold
-from goc_framework.cycle import CycleOutput, CycleRecord
 from goc_framework.errors import ConfigError
-from goc_framework.graph import TaskGraph
-from goc_framework.observed import KeypointMemory, operand_vector
-from goc_framework.planner import Planner, safer
-from goc_framework.problems.clearance import first_clear
-from goc_framework.problems.waypoint import WaypointOptions, tightened
-from goc_framework.slots import HorizonSolver, TimingSolver, WaypointSolver
-from goc_framework.world import Command, Observation
+from goc_framework.interfaces.planner import CycleOutput, CycleRecord, Planner, safer
+from goc_framework.interfaces.world import Command, Observation
+from goc_framework.model.constraints import Hold
+from goc_framework.model.graph import TaskGraph
+from goc_framework.planning.approach import LIFT_RADIUS, in_column, lift_point
+from goc_framework.planning.observed import KeypointMemory, operand_vector
+from goc_framework.planning.problems.clearance import first_clear
+from goc_framework.planning.problems.waypoint import WaypointOptions, tightened
+from goc_framework.planning.slots import HorizonSolver, TimingSolver, WaypointSolver
 from goc_rekep import path as paths
 from goc_rekep import subgoal as subgoals
 from goc_rekep.optimize import SolveOptions, solve
@@ -288,7 +287,7 @@ class RekepPlanner(Planner):
 
         ``clearance`` is raised to the world's ``clearance`` or ``min_distance``;
         ``approach_height`` and ``plan_tol_scale`` move to the world's values when those
-        are safer (:func:`goc_framework.planner.safer`).
+        are safer (:func:`goc_framework.mpc.planner.safer`).
         """
         moved: dict[str, float] = {}
         wanted = max(float(margins.get(k, 0.0)) for k in ("clearance", "min_distance"))
@@ -659,7 +658,8 @@ class RekepPlanner(Planner):
     def _lift(self, j: int, q: np.ndarray, grip_goal: np.ndarray | None) -> np.ndarray | None:
         """Where agent ``j`` at ``q`` first rises straight up to, or ``None``.
 
-        Low over where it last grasped or released (:func:`~goc_framework.approach.lift_point`),
+        Low over where it last grasped or released
+        (:func:`~goc_framework.planning.approach.lift_point`),
         or low beside the grasp or release subgoal ``grip_goal`` it is reaching for but out
         of its column: an arm nudged out of its descent, or whose subgoal moved with a
         pushed cube, rises before it moves sideways. Going straight for the approach point
@@ -675,7 +675,7 @@ class RekepPlanner(Planner):
         """Record agent ``j`` at ``q`` as inside the column above its grasp or release ``goal``.
 
         Called once per re-plan, before :meth:`_path_ends` and :meth:`_vertical`, which ask
-        :meth:`_in_column` (:func:`~goc_framework.approach.in_column`).
+        :meth:`_in_column` (:func:`~goc_framework.planning.approach.in_column`).
         """
         h = self.options.approach_height
         if h > 0.0 and in_column(q, goal, h):
@@ -684,9 +684,9 @@ class RekepPlanner(Planner):
     def _in_column(self, j: int, q: np.ndarray, goal: np.ndarray) -> bool:
         """Whether agent ``j`` at ``q`` is on its way down to the grasp or release ``goal``.
 
-        Inside the column above ``goal`` (:func:`~goc_framework.approach.in_column`); and,
+        Inside the column above ``goal`` (:func:`~goc_framework.planning.approach.in_column`); and,
         once it has been inside during this stage (:meth:`_note_column`, for a subgoal
-        within half :data:`~goc_framework.approach.LIFT_RADIUS` of this one), anywhere
+        within half :data:`~goc_framework.planning.approach.LIFT_RADIUS` of this one), anywhere
         within ``LIFT_RADIUS`` of it below the approach height. A Panda carrying a cube
         rings by about a centimetre, more than the column's radius; without this
         hysteresis each re-plan sent it back up, and it bobbed over the tower until the
@@ -705,7 +705,7 @@ class RekepPlanner(Planner):
 
         Agent ``j`` outside the stage goes straight to the first point of the segment from
         its position to its start that is at least ``clearance`` from every acting
-        agent's subgoal (:func:`goc_framework.problems.clearance.first_clear`); the stage's
+        agent's subgoal (:func:`goc_framework.planning.problems.clearance.first_clear`); the stage's
         agents hold still until every such retreat is done, so the stages stay sequential.
         An agent holding a keypoint the stage's node constraints read (the container a cup
         is poured into) stays: its retreat would carry the stage's target away, and the

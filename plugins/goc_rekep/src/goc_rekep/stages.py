@@ -20,10 +20,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from goc_framework.constraints import Grasp
 from goc_framework.errors import GocError
-from goc_framework.graph import Edge, TaskGraph, topological_order
-from goc_framework.traversal import sequence_holds
+from goc_framework.model.constraints import Grasp
+from goc_framework.model.graph import Edge, TaskGraph, topological_order
+from goc_framework.planning.traversal import sequence_holds
 
 ENUMERATE_BELOW = 4096
 """Every assignment is scored while there are at most this many (``M ** K``); else greedy."""

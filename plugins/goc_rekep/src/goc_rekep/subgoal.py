@@ -3,7 +3,7 @@
 The subgoal of a stage is the configuration ``W`` of its acting agents that satisfies the
 stage's node constraints ``phi_v(W) <= 0`` closest to their current configurations. It is the
 waypoint problem of goc-framework restricted to the one node ``v`` of the stage
-(:func:`goc_framework.problems.waypoint.build_waypoint_problem`): the same objective (the
+(:func:`goc_framework.planning.problems.waypoint.build_waypoint_problem`): the same objective (the
 smoothed distance from ``q0``), the same constraint rows and reach spheres, and the same
 rigid-motion model (a keypoint carried into ``v`` is the holder's gripper plus its grasp
 offset).
@@ -15,13 +15,13 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from goc_framework.graph import TaskGraph
-from goc_framework.problems.waypoint import (
+from goc_framework.model.graph import TaskGraph
+from goc_framework.planning.problems.waypoint import (
     WaypointOptions,
     WaypointProblem,
     build_waypoint_problem,
 )
-from goc_framework.traversal import agent_paths
+from goc_framework.planning.traversal import agent_paths
 from goc_rekep.stages import Stage
 
 FREE_MARGIN = 0.3

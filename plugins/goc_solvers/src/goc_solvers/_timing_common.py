@@ -6,8 +6,8 @@ from typing import Any
 
 import numpy as np
 
-from goc_framework.problems.timing import TimingModel, TimingProblem, unstack_taus
-from goc_framework.slots import TimingSolution
+from goc_framework.planning.problems.timing import TimingModel, TimingProblem, unstack_taus
+from goc_framework.planning.slots import TimingSolution
 
 __all__ = ["empty_solution", "fallback_solution", "joint_value", "warm_guess"]
 

@@ -1,13 +1,13 @@
 """What the horizon backends that cache a native solver between cycles have in common.
 
 :class:`CachedHorizonSolver` is the template of their :meth:`~CachedHorizonSolver.solve`:
-build the neutral QP (:func:`~goc_framework.problems.horizon.horizon_qp_structure` and
-:func:`~goc_framework.problems.horizon.horizon_qp_values`), refuse non-finite data, set
+build the neutral QP (:func:`~goc_framework.planning.problems.horizon.horizon_qp_structure` and
+:func:`~goc_framework.planning.problems.horizon.horizon_qp_values`), refuse non-finite data, set
 the native solver up afresh when the layout changed (else update it in place), solve, and
-turn the outcome into a :class:`~goc_framework.slots.HorizonSolution` whose ``info`` holds
+turn the outcome into a :class:`~goc_framework.planning.slots.HorizonSolution` whose ``info`` holds
 ``iterations``, ``status``, ``solve_time_s`` (the whole call) and ``setup`` (whether the
 native solver was set up in this call). A failure returns
-:func:`~goc_framework.problems.horizon.fallback_trajectory`. A backend implements the hooks
+:func:`~goc_framework.planning.problems.horizon.fallback_trajectory`. A backend implements the hooks
 :meth:`~CachedHorizonSolver._setup`, :meth:`~CachedHorizonSolver._update` and
 :meth:`~CachedHorizonSolver._solve_native`, and overrides
 :meth:`~CachedHorizonSolver._layout_key` where its layout is not :class:`SignedRowLayout`.
@@ -27,7 +27,7 @@ from typing import Any, ClassVar, Generic, Protocol, TypeVar
 
 import numpy as np
 
-from goc_framework.problems.horizon import (
+from goc_framework.planning.problems.horizon import (
     HorizonProblem,
     HorizonQPStructure,
     HorizonQPValues,
@@ -37,7 +37,7 @@ from goc_framework.problems.horizon import (
     horizon_qp_values,
     positions_velocities,
 )
-from goc_framework.slots import HorizonSolution, HorizonSolver
+from goc_framework.planning.slots import HorizonSolution, HorizonSolver
 
 __all__ = ["CachedHorizonSolver", "NativeOutcome", "SignedRowLayout", "finite_bounds_key"]
 

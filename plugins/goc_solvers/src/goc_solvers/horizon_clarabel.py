@@ -17,7 +17,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from goc_framework.errors import PluginError
-from goc_framework.problems.horizon import HorizonQPStructure, HorizonQPValues
+from goc_framework.planning.problems.horizon import HorizonQPStructure, HorizonQPValues
 from goc_solvers.horizon_base import (
     CachedHorizonSolver,
     NativeOutcome,

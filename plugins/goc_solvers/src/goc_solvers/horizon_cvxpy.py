@@ -1,7 +1,7 @@
 """Horizon slot backend: cvxpy with Parameters (DPP), built once and re-solved every cycle.
 
 The neutral form ``min 1/2 w'Pw + q'w  s.t.  l <= Cw <= u`` of
-:mod:`goc_framework.problems.horizon` is written once per layout as the cvxpy problem
+:mod:`goc_framework.planning.problems.horizon` is written once per layout as the cvxpy problem
 
     ``min  1/2 quad_form(w, P) + q' w``
     ``s.t. A_eq w == b_eq,  A_in w <= b_in``
@@ -28,7 +28,11 @@ import numpy as np
 import scipy.sparse as sp
 
 from goc_framework.errors import ConfigError, choices
-from goc_framework.problems.horizon import HorizonQPStructure, HorizonQPValues, RowSelection
+from goc_framework.planning.problems.horizon import (
+    HorizonQPStructure,
+    HorizonQPValues,
+    RowSelection,
+)
 from goc_solvers._cvxpy import import_cvxpy
 from goc_solvers.horizon_base import (
     CachedHorizonSolver,

@@ -1,7 +1,7 @@
 """Horizon slot backend: PIQP's native sparse solver, updated in place between cycles.
 
-The neutral form ``l <= Cw <= u`` of :mod:`goc_framework.problems.horizon` is split once per
-structure into PIQP's ``A w = b`` (the structure's equality rows), ``h_l <= G w <= h_u`` (the
+The neutral form ``l <= Cw <= u`` of :mod:`goc_framework.planning.problems.horizon` is split once
+per structure into PIQP's ``A w = b`` (the structure's equality rows), ``h_l <= G w <= h_u`` (the
 other rows with a finite side) and ``x_l <= w <= x_u`` (the rows that are a unit entry on one
 variable). While ``structure_key`` (and which rows are open on both sides) is unchanged, every
 cycle only writes new numbers into the cached sparse matrices and vectors and calls
@@ -18,7 +18,11 @@ import numpy as np
 import piqp
 import scipy.sparse as sp
 
-from goc_framework.problems.horizon import HorizonQPStructure, HorizonQPValues, RowSelection
+from goc_framework.planning.problems.horizon import (
+    HorizonQPStructure,
+    HorizonQPValues,
+    RowSelection,
+)
 from goc_solvers.horizon_base import CachedHorizonSolver, NativeOutcome
 
 logger = logging.getLogger(__name__)

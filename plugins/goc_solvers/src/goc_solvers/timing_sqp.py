@@ -1,7 +1,7 @@
 """Timing slot backend: an SQP on the joint variables ``(tau, V)`` with cvxpy QPs.
 
 The objective ``J(tau, V) = sum tau + sum_segments c(tau, V)`` (see
-:mod:`goc_framework.problems.timing`) is minimised over the stacked taus and the *free*
+:mod:`goc_framework.planning.problems.timing`) is minimised over the stacked taus and the *free*
 knot velocities (the start, stop and end velocities are constants) subject to the linear
 rows ``A_le tau <= -gap``, ``A_eq tau = 0`` and the tau bounds. Every iteration solves the
 QP
@@ -45,13 +45,13 @@ import scipy.linalg
 import scipy.sparse as sp
 
 from goc_framework.errors import ConfigError, choices
-from goc_framework.problems.timing import (
+from goc_framework.planning.problems.timing import (
     TimingModel,
     TimingProblem,
     constraint_matrices,
     unstack_taus,
 )
-from goc_framework.slots import TimingSolution, TimingSolver
+from goc_framework.planning.slots import TimingSolution, TimingSolver
 from goc_solvers._cvxpy import import_cvxpy
 from goc_solvers._timing_common import (
     empty_solution,

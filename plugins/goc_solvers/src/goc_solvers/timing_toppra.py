@@ -24,7 +24,7 @@ cost``; it minimises time under per-dimension velocity and acceleration limits
 The cubic Hermite spline that the framework draws through the returned taus and knot
 velocities is not the toppra profile itself: between the knots it can exceed the limits
 (a rest-to-rest Hermite segment peaks at ``1.5 |dx| / tau``). The reported objective is
-the paper objective :func:`~goc_framework.problems.timing.total_objective` at the result.
+the paper objective :func:`~goc_framework.planning.problems.timing.total_objective` at the result.
 
 toppra (imported on first construction; it also imports matplotlib) logs every grid pass:
 its ``"toppra"`` logger is set to ``CRITICAL``.
@@ -43,13 +43,13 @@ import numpy as np
 from scipy.optimize import linprog
 
 from goc_framework.errors import ConfigError, PluginError
-from goc_framework.problems.timing import (
+from goc_framework.planning.problems.timing import (
     TimingProblem,
     constraint_matrices,
     total_objective,
     unstack_taus,
 )
-from goc_framework.slots import TimingSolution, TimingSolver
+from goc_framework.planning.slots import TimingSolution, TimingSolver
 
 __all__ = ["MISSING_TOPPRA", "ToppraTimingSolver"]
 

@@ -1,7 +1,7 @@
 """Variable-projection timing backend: an active-set Newton method on the taus only.
 
 The waypoint velocities are eliminated exactly for every tau vector
-(:meth:`~goc_framework.problems.timing.TimingModel.velocities`), leaving the smooth reduced
+(:meth:`~goc_framework.planning.problems.timing.TimingModel.velocities`), leaving the smooth reduced
 objective ``f(x) = min_V J(x, V)`` of the stacked taus ``x`` with its exact gradient and
 Hessian. ``f`` is minimised over the polyhedron
 
@@ -32,13 +32,13 @@ from typing import Any
 
 import numpy as np
 
-from goc_framework.problems.timing import (
+from goc_framework.planning.problems.timing import (
     TimingModel,
     TimingProblem,
     constraint_matrices,
     unstack_taus,
 )
-from goc_framework.slots import TimingSolution, TimingSolver
+from goc_framework.planning.slots import TimingSolution, TimingSolver
 from goc_solvers._timing_common import (
     empty_solution,
     fallback_solution,

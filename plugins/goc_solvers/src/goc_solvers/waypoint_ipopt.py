@@ -27,8 +27,8 @@ from typing import Any
 import numpy as np
 
 from goc_framework.errors import PluginError
-from goc_framework.problems.waypoint import WaypointProblem
-from goc_framework.slots import WaypointSolution, WaypointSolver
+from goc_framework.planning.problems.waypoint import WaypointProblem
+from goc_framework.planning.slots import WaypointSolution, WaypointSolver
 
 log = logging.getLogger(__name__)
 

@@ -8,8 +8,8 @@ import warnings
 import numpy as np
 from scipy.optimize import minimize
 
-from goc_framework.problems.waypoint import WaypointProblem
-from goc_framework.slots import WaypointSolution, WaypointSolver
+from goc_framework.planning.problems.waypoint import WaypointProblem
+from goc_framework.planning.slots import WaypointSolution, WaypointSolver
 
 log = logging.getLogger(__name__)
 

@@ -65,10 +65,10 @@ import numpy as np
 import piqp
 import scipy.sparse as sp
 
-from goc_framework.constraints import Above, At, Grasp, Height, Tilt
 from goc_framework.errors import ConfigError
-from goc_framework.problems.waypoint import WaypointProblem
-from goc_framework.slots import WaypointSolution, WaypointSolver
+from goc_framework.model.constraints import Above, At, Grasp, Height, Tilt
+from goc_framework.planning.problems.waypoint import WaypointProblem
+from goc_framework.planning.slots import WaypointSolution, WaypointSolver
 
 log = logging.getLogger(__name__)
 

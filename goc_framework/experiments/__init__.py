@@ -1,0 +1,1 @@
+"""Running, sweeping, recording, benchmarking and reporting episodes."""

@@ -1,0 +1,282 @@
+"""``goc bench``: fixed scenarios, single-threaded, cycle-time statistics per scenario.
+
+A benchmark, not a test: it measures, it asserts nothing. Scenarios run in the kinematic
+world with ground-truth perception and the default solver backends; each scenario runs
+``seeds`` episodes and pools their cycles. ``baseline_ratio`` (the ReKep-style baseline's
+average cycle over ours, measured in the same run) is ``null`` while no baseline planner
+is installed.
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import logging
+import platform
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from goc_framework import registry
+from goc_framework.errors import ConfigError, choices
+from goc_framework.experiments.episode import run_episode
+from goc_framework.model.task_file import load_task
+from goc_framework.perception.sources import GroundTruth
+
+log = logging.getLogger(__name__)
+
+SLOTS = ("waypoint", "timing", "horizon")
+WAYPOINT = "sqp"
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A named benchmark case: a task, and how long an episode may take [s]."""
+
+    name: str
+    task: str
+    max_time: float = 120.0
+
+
+SCENARIOS = {
+    s.name: s
+    for s in [
+        Scenario("block_stacking_3x2", "block_stacking", 60.0),
+        Scenario("pick_and_pour", "pick_and_pour", 60.0),
+        *(
+            Scenario(f"stacking_{n}x{m}", f"multi_stacking_{n}x{m}")
+            for m in (2, 3, 4)
+            for n in (5, 8, 11)
+        ),
+        Scenario("stacking_15x4", "multi_stacking_15x4", 180.0),
+        Scenario("stacking_20x6", "multi_stacking_20x6", 240.0),
+    ]
+}
+"""Every scenario; the scalability cells of the paper's Table IV and two beyond."""
+DEFAULT = ("block_stacking_3x2", "pick_and_pour", "stacking_11x4", "stacking_15x4", "stacking_20x6")
+
+
+def make_planner(planner: str = "goc_mpc", **options: Any) -> Any:
+    """A planner with the default backend of every slot."""
+    solvers = {
+        "waypoint_solver": registry.create("waypoint", WAYPOINT),
+        "timing_solver": registry.create("timing", "varpro"),
+        "horizon_solver": registry.create("horizon", "piqp"),
+    }
+    return registry.create("planner", planner, **solvers, **options)
+
+
+def run_scenario(
+    scenario: Scenario,
+    seeds: Sequence[int],
+    planner_factory: Callable[[], Any] = make_planner,
+    on_episode: Callable[[Any], None] | None = None,
+) -> dict[str, Any]:
+    """Run ``scenario`` for each seed and summarise the pooled cycles."""
+    task = load_task(scenario.task)
+    planner_name = "goc_mpc"
+    totals: list[float] = []
+    subs: dict[str, list[float]] = {s: [] for s in SLOTS}
+    successes = 0
+    for seed in seeds:
+        planner = planner_factory()
+        planner_name = getattr(planner, "name", planner_name)
+        world = registry.create("env", "kinematic")
+        result = run_episode(world, GroundTruth(), planner, task, seed, scenario.max_time)
+        successes += bool(result.metrics["success"])
+        for r in result.records:
+            totals.append(r.times.get("total", 0.0))
+            for s in SLOTS:
+                if s in r.times:
+                    subs[s].append(r.times[s])
+        if on_episode:
+            on_episode(planner)
+        log.info("%s seed %d: success=%s", scenario.name, seed, result.metrics["success"])
+    t = np.array(totals)
+    return {
+        "name": scenario.name,
+        "objects": sum(1 for k in task.keypoints.values() if k.object is not None),
+        "agents": task.num_agents,
+        "planner": planner_name,
+        "success": successes / len(seeds),
+        "successes": successes,
+        "seeds": len(seeds),
+        "cycles": len(t),
+        "avg_cycle_s": float(t.mean()),
+        "median_cycle_s": float(np.median(t)),
+        "p95_cycle_s": float(np.percentile(t, 95)),
+        "max_cycle_s": float(t.max()),
+        "subproblems": {s: float(np.median(v)) if v else 0.0 for s, v in subs.items()},
+        "baseline_ratio": None,
+    }
+
+
+def machine() -> dict[str, Any]:
+    """What the figures were measured on."""
+    import os
+
+    return {
+        "cpu": _cpu_name(),
+        "cores": os.cpu_count(),
+        "python": platform.python_version(),
+        "threads": {v: os.environ.get(v) for v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS")},
+    }
+
+
+def _cpu_name() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown"
+
+
+def table(rows: Sequence[dict[str, Any]]) -> str:
+    """The results as a Markdown table (times in ms)."""
+    head = (
+        "| scenario | objects | agents | success | avg ms | median ms | p95 ms | max ms "
+        "| waypoint ms | timing ms | horizon ms | baseline ratio |"
+    )
+    lines = [head, "|" + "---|" * 12]
+    for r in rows:
+        ratio = "n/a" if r["baseline_ratio"] is None else f"{r['baseline_ratio']:.1f}"
+        cells = [
+            r["name"],
+            str(r["objects"]),
+            str(r["agents"]),
+            f"{r['successes']}/{r['seeds']}",
+            *(
+                f"{1e3 * r[k]:.1f}"
+                for k in ("avg_cycle_s", "median_cycle_s", "p95_cycle_s", "max_cycle_s")
+            ),
+            *(f"{1e3 * r['subproblems'][s]:.2f}" for s in SLOTS),
+            ratio,
+        ]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def select(names: str | None) -> list[Scenario]:
+    """Scenarios by comma-separated names (``all`` for every one)."""
+    if not names:
+        return [SCENARIOS[n] for n in DEFAULT]
+    if names == "all":
+        return list(SCENARIOS.values())
+    out = []
+    for n in names.split(","):
+        if n not in SCENARIOS:
+            raise ConfigError(f"unknown scenario {n!r}; valid: all, {choices(SCENARIOS)}")
+        out.append(SCENARIOS[n])
+    return out
+
+
+def bench(names: str | None, seeds: int, out: Path | None, baseline: str | None = "rekep") -> str:
+    """Run the selected scenarios and return the table (and write JSON to ``out``).
+
+    Args:
+        names: Comma-separated scenario names, ``all``, or ``None`` for the default set.
+        seeds: Episodes per scenario.
+        out: Where to write the JSON results, if given.
+        baseline: Planner whose average cycle over ours is ``baseline_ratio``, measured on
+            the same scenarios and seeds in this run; ``None`` (or not installed): no ratio.
+    """
+    if baseline is not None and baseline not in registry.available("planner"):
+        log.info("baseline planner %r is not installed: no baseline ratio", baseline)
+        baseline = None
+    rows = []
+    t0 = time.perf_counter()
+    for sc in select(names):
+        row = run_scenario(sc, range(seeds))
+        if baseline is not None:
+            base = run_scenario(sc, range(seeds), functools.partial(make_planner, baseline))
+            row["baseline_ratio"] = base["avg_cycle_s"] / row["avg_cycle_s"]
+            row["baseline"] = {
+                k: base[k] for k in ("planner", "success", "avg_cycle_s", "max_cycle_s")
+            }
+        rows.append(row)
+        log.info("%s done (%.0f s so far)", sc.name, time.perf_counter() - t0)
+    if out is not None:
+        out.write_text(json.dumps({"machine": machine(), "scenarios": rows}, indent=2) + "\n")
+    return table(rows)
+
+
+__all__ = ["Scenario", "bench", "run_scenario", "select", "table"]
+
+
+GAP_SCENARIOS = (
+    "block_stacking_3x2",
+    "stacking_5x2",
+    "stacking_5x3",
+    "stacking_8x2",
+    "stacking_5x4",
+)
+"""Scenarios where exhaustive assignment search is tractable (``M ** K <= 1024`` at the start)."""
+
+
+def assignment_gap(names: str | None, seeds: int, tolerance: float = 0.01) -> str:
+    """Compare every assignment search of the runs against exhaustive search.
+
+    At each search the cycle makes, the same context is also solved by the ``exhaustive``
+    strategy (every feasible assignment's NLP, no hysteresis); the gap is
+    ``(score_chosen - score_best) / score_best`` with the score of
+    :func:`goc_framework.planning.assignment.search.score`.
+
+    Returns:
+        A Markdown table: searches, the fraction within ``tolerance``, median and max gap.
+    """
+    scenarios = select(names or ",".join(GAP_SCENARIOS))
+    lines = [
+        "| scenario | searches | within 1% | median gap | max gap |",
+        "|---|---|---|---|---|",
+    ]
+    for sc in scenarios:
+        gaps: list[float] = []
+        run_scenario(sc, range(seeds), functools.partial(_probe, gaps))
+        g = np.array(gaps) if gaps else np.zeros(1)
+        lines.append(
+            f"| {sc.name} | {len(gaps)} | {np.mean(g <= tolerance):.1%} | "
+            f"{np.median(g):.2e} | {g.max():.2e} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def _probe(gaps: list[float]) -> _GapProbe:
+    return _GapProbe(make_planner(), gaps)
+
+
+class _GapProbe:
+    """Wraps a GoC-MPC planner and measures each search against exhaustive search."""
+
+    def __init__(self, planner: Any, gaps: list[float]) -> None:
+        self.planner, self.gaps = planner, gaps
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.planner, name)
+
+    def reset(self, task: Any, obs: Any) -> None:
+        self.planner.reset(task, obs)
+        self.planner.mpc.on_search = self._measure
+
+    def step(self, obs: Any) -> Any:
+        return self.planner.step(obs)
+
+    @property
+    def done(self) -> bool:
+        return self.planner.done
+
+    def _measure(self, ctx: Any, incumbent: Any, warm: Any, chosen: Any) -> None:
+        from goc_framework.planning.assignment.search import SearchOptions, score, search
+
+        mpc = self.planner.mpc
+        opts = SearchOptions("exhaustive", balance=mpc.search_options.balance, hysteresis=0.0)
+        best, _ = search(ctx, mpc.waypoint_solver, incumbent, warm, opts)
+        if best is None or chosen is None:
+            return
+        ref = score(best, opts.balance)
+        self.gaps.append(max(0.0, (score(chosen, opts.balance) - ref) / max(ref, 1e-9)))

@@ -1,0 +1,198 @@
+"""One episode: world <-> perception <-> planner, with disturbances, records and metrics."""
+
+from __future__ import annotations
+
+import gc
+import logging
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from goc_framework.errors import ConfigError
+from goc_framework.experiments.metrics import summarize
+from goc_framework.interfaces.perception import Perception
+from goc_framework.interfaces.planner import CycleRecord, Planner
+from goc_framework.interfaces.world import Observation, World
+from goc_framework.model.graph import TaskGraph
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class Disturbance:
+    """A disturbance applied once during the episode.
+
+    Attributes:
+        kind: ``"none"`` or a kind the world's ``disturb`` knows (``knock_out``, ...).
+        at_time: Apply at this world time [s], or
+        after_node: apply ``delay`` seconds after this node completes (``"grasp"``: after
+            the first completed node that closes a gripper).
+        delay: See ``after_node`` [s].
+        params: Passed to ``World.disturb``.
+    """
+
+    kind: str = "none"
+    at_time: float | None = None
+    after_node: str | None = None
+    delay: float = 0.0
+    params: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.kind != "none" and self.at_time is None and self.after_node is None:
+            raise ConfigError(f"disturbance {self.kind!r} needs `at_time` or `after_node`")
+
+
+@dataclass
+class EpisodeResult:
+    """Metrics, one record per cycle, and the event log."""
+
+    metrics: dict[str, Any]
+    records: list[CycleRecord]
+    events: list[dict[str, Any]]
+
+
+class _Trigger:
+    """Decides when a :class:`Disturbance` fires."""
+
+    def __init__(self, dist: Disturbance, task: TaskGraph) -> None:
+        self.dist = dist
+        self.task = task
+        self.due: float | None = dist.at_time
+        self.fired = dist.kind == "none"
+
+    def update(self, rec: CycleRecord) -> None:
+        if self.fired or self.due is not None or self.dist.after_node is None:
+            return
+        for ev in rec.events:
+            if ev["type"] == "progress" and self._matches(ev["node"]):
+                self.due = rec.t + self.dist.delay
+
+    def _matches(self, node: str) -> bool:
+        if self.dist.after_node == "grasp":
+            return self.task.nodes[node].gripper == "close"
+        return node == self.dist.after_node
+
+    def ready(self, t: float) -> bool:
+        return not self.fired and self.due is not None and t >= self.due
+
+
+@contextmanager
+def frozen_heap() -> Iterator[None]:
+    """Keep every object that exists now out of the garbage collector's full collections.
+
+    A simulator's scene and a planner's problems are millions of long-lived objects; a
+    full (generation 2) collection that walks them pauses the process for 50-150 ms in the
+    ManiSkill world, which lands in whichever control cycle it interrupts. After
+    ``gc.collect(1); gc.freeze()`` collections walk only what the loop creates (measured:
+    14 collections, 4 ms in all, over a ManiSkill block-stacking episode). Only the young
+    generations are collected first (a full collection of such a heap costs about 170 ms
+    per episode); old garbage frozen with the rest is unfrozen on exit with everything
+    else, and later collections reclaim it.
+    """
+    gc.collect(1)
+    gc.freeze()
+    try:
+        yield
+    finally:
+        gc.unfreeze()
+
+
+def run_episode(
+    world: World,
+    perception: Perception,
+    planner: Planner,
+    task: TaskGraph,
+    seed: int,
+    max_time: float,
+    disturbances: list[Disturbance] | None = None,
+    on_step: Callable[[float, int], None] | None = None,
+    on_observation: Callable[[World, Observation], None] | None = None,
+) -> EpisodeResult:
+    """Run one episode until the planner finishes or gives up, or ``max_time`` passes.
+
+    The verdict comes from ``world.evaluate()`` (the world's own state), never from the
+    planner's bookkeeping.
+
+    Args:
+        world: The world to act in.
+        perception: Turns the world's observations into keypoints.
+        planner: The planner under test.
+        task: The task graph.
+        seed: Seed of the world's reset.
+        max_time: World time limit [s].
+        disturbances: Disturbances to apply during the episode.
+        on_step: Called after every cycle with the world time [s] and the number of
+            cycles so far (a progress bar, for instance).
+        on_observation: Called with the world and every observation it returns (the
+            first, then one per step), before perception sees it (``goc record`` writes
+            them).
+
+    Returns:
+        The episode's metrics, per-cycle records and events.
+    """
+    triggers = [_Trigger(d, task) for d in disturbances or [] if d.kind != "none"]
+    obs = world.reset(task, seed)
+    if on_observation is not None:
+        on_observation(world, obs)
+    perception.reset(task)
+    obs = perception.observe(obs)
+    planner.adopt_margins(world.margins)
+    planner.reset(task, obs)
+    records: list[CycleRecord] = []
+    events: list[dict[str, Any]] = []
+    q_prev = np.asarray(obs.q, float).copy()
+    length = 0.0
+    makespan: float | None = None
+    with frozen_heap():
+        while obs.t < max_time:
+            out = planner.step(obs)
+            records.append(out.record)
+            events.extend(out.record.events)
+            obs = world.step(out.command)
+            for trig in triggers:
+                trig.update(out.record)
+                if trig.ready(obs.t):
+                    ev = world.disturb(trig.dist.kind, **trig.dist.params)
+                    ev.setdefault("type", "disturbance")
+                    events.append(ev)
+                    trig.fired = True
+                    log.info("disturbance %s at t=%.2f s", trig.dist.kind, obs.t)
+            if on_observation is not None:
+                on_observation(world, obs)
+            obs = perception.observe(obs)
+            length += float(np.linalg.norm(np.asarray(obs.q)[:, :3] - q_prev[:, :3], axis=1).sum())
+            q_prev = np.asarray(obs.q, float).copy()
+            if on_step is not None:
+                on_step(float(obs.t), len(records))
+            if planner.done:
+                makespan = obs.t
+                if planner.status == "done":
+                    world.settle()
+                break
+            if world.episode_over:
+                break
+    verdict = world.evaluate()
+    reason = verdict.reason
+    if planner.status == "infeasible":
+        reason = planner.reason
+    elif planner.status == "running":
+        limit = "the world's step limit" if world.episode_over else f"time limit of {max_time} s"
+        reason = f"{limit} reached" + (f"; {verdict.reason}" if verdict.reason else "")
+    success = verdict.success and planner.status == "done"
+    metrics = summarize(records, events)
+    if perceived := perception.summary():
+        metrics["perception"] = perceived
+    metrics.update(
+        success=bool(success),
+        reason="" if success else reason,
+        planner_status=planner.status,
+        total_path_length_m=length,
+        makespan_s=makespan if makespan is not None else obs.t,
+        seed=int(seed),
+        task=task.name,
+        world=verdict.info,
+    )
+    return EpisodeResult(metrics, records, events)

@@ -1,0 +1,1 @@
+"""The small interfaces between the parts: worlds, perception sources, planners, events."""

@@ -1,0 +1,84 @@
+"""The interface of a planner plugin: one step per control period, a command and a record."""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+
+from goc_framework.interfaces.events import Event
+from goc_framework.interfaces.world import TIGHTENING_MARGINS, Command, Observation
+from goc_framework.model.graph import TaskGraph
+
+
+@dataclass
+class CycleRecord:
+    """What one cycle did (one row of ``cycles.csv``).
+
+    Attributes:
+        t: World time of the observation the cycle planned from [s].
+        times: Wall time per stage (``waypoint``, ``timing``, ``horizon``, ``total``) [s].
+        assign: The assignment the cycle ended with (subtask -> agent).
+        remaining: ``R`` after the cycle, in topological order.
+        events: What happened in the cycle (progress, backtracks, ...).
+        failures: The stages whose solver failed.
+        solves: Waypoint NLP solves in the cycle.
+    """
+
+    t: float
+    times: dict[str, float]
+    assign: tuple[int, ...]
+    remaining: tuple[str, ...]
+    events: list[Event] = field(default_factory=list)
+    failures: list[str] = field(default_factory=list)
+    solves: int = 0
+
+
+@dataclass
+class CycleOutput:
+    """The command for the world and the record of the cycle."""
+
+    command: Command
+    record: CycleRecord
+
+
+class Planner(ABC):
+    """A reactive planner: one :meth:`step` per control period.
+
+    Attributes:
+        status: ``"running"``, ``"done"`` (every node complete) or ``"infeasible"``.
+        reason: Why the planner gave up, when it did.
+    """
+
+    name: str = ""
+    status: str = "running"
+    reason: str = ""
+
+    @abstractmethod
+    def reset(self, task: TaskGraph, obs: Observation) -> None:
+        """Start an episode of ``task`` from its first observation."""
+
+    @abstractmethod
+    def step(self, obs: Observation) -> CycleOutput:
+        """Plan one cycle."""
+
+    @property
+    def done(self) -> bool:
+        """Whether the planner has finished or given up."""
+        return self.status != "running"
+
+    def adopt_margins(self, margins: Mapping[str, float]) -> None:  # noqa: B027 - optional
+        """Raise safety margins to at least a world's margins.
+
+        See :attr:`~goc_framework.interfaces.world.World.margins`.
+
+        The default ignores them (a planner without such margins).
+        """
+
+
+def safer(key: str, value: float, current: float) -> bool:
+    """Whether a world's margin ``value`` for option ``key`` is safer than ``current``.
+
+    Larger is safer, except for :data:`~goc_framework.interfaces.world.TIGHTENING_MARGINS`.
+    """
+    return value < current if key in TIGHTENING_MARGINS else value > current

@@ -1,0 +1,191 @@
+"""The interface between the planner and a world (kinematic, physics simulator, robot).
+
+Configurations are ``q = (x, y, z, theta)`` per agent: gripper position [m] and tilt [rad].
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from goc_framework.errors import ConfigError, choices
+
+if TYPE_CHECKING:
+    from collections.abc import Mapping
+    from pathlib import Path
+
+    from goc_framework.model.graph import TaskGraph
+
+
+TIGHTENING_MARGINS: tuple[str, ...] = ("plan_tol_scale",)
+"""World margins a planner adopts when they are smaller than its own setting: the fraction
+of a constraint's tolerance waypoints are planned with (a physical gripper needs them near
+the middle of the tolerance: it shifts what it grasps by the rest)."""
+
+
+@dataclass
+class Observation:
+    """What the planner sees at time ``t``.
+
+    Attributes:
+        t: World time [s].
+        q: ``(M, 4)`` agent configurations.
+        qd: ``(M, 4)`` agent velocities.
+        gripper_closed: ``(M,)`` whether each gripper is closed.
+        keypoints: Keypoint name -> 3-D position [m].
+        keypoint_age: Keypoint name -> age of its estimate [s] (0 = observed now).
+        keypoint_confidence: Keypoint name -> confidence of its estimate in ``[0, 1]``
+            (a keypoint without an entry counts as 1).
+        frames: Raw sensor data (camera images, ...) for perception sources.
+    """
+
+    t: float
+    q: np.ndarray
+    qd: np.ndarray
+    gripper_closed: np.ndarray
+    keypoints: dict[str, np.ndarray]
+    keypoint_age: dict[str, float] = field(default_factory=dict)
+    keypoint_confidence: dict[str, float] = field(default_factory=dict)
+    frames: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass
+class Command:
+    """What the planner sends each control period.
+
+    Attributes:
+        dt: Spacing of the trajectory samples [s].
+        positions: ``(H, M, 4)`` configurations at ``t + k dt``, ``k = 1..H``.
+        velocities: ``(H, M, 4)`` velocities at those instants.
+        gripper_close: ``(M,)`` desired gripper state (``True`` = closed).
+    """
+
+    dt: float
+    positions: np.ndarray
+    velocities: np.ndarray
+    gripper_close: np.ndarray
+
+
+@dataclass
+class Evaluation:
+    """A world's own verdict on the episode, from its true state.
+
+    Attributes:
+        success: Whether the task's goal holds (objects at rest, nothing held).
+        reason: Why not, when ``success`` is false.
+        info: Extra measurements (e.g. per-constraint violations).
+    """
+
+    success: bool
+    reason: str = ""
+    info: dict[str, Any] = field(default_factory=dict)
+
+
+class World(ABC):
+    """A world the planner acts in.
+
+    Attributes:
+        control_dt: Time one :meth:`step` advances [s].
+        goal_slack: Violation of a goal constraint its verdict accepts [m].
+    """
+
+    name: str = ""
+    control_dt: float = 0.05
+    goal_slack: float = 0.0
+    """How far [m] its own verdict lets a goal constraint be violated (a recording keeps it,
+    so a replay judges the goal as the recorded world did)."""
+
+    @abstractmethod
+    def reset(self, task: TaskGraph, seed: int) -> Observation:
+        """Build the scene for ``task`` (randomised by ``seed``); return the first observation."""
+
+    @abstractmethod
+    def step(self, command: Command) -> Observation:
+        """Apply ``command`` for ``control_dt`` and return the next observation."""
+
+    @abstractmethod
+    def evaluate(self) -> Evaluation:
+        """Judge success from the world's true state."""
+
+    @abstractmethod
+    def disturb(self, kind: str, **params: Any) -> dict[str, Any]:
+        """Apply a disturbance (``knock_out``, ``move_object``, ...); return the event record."""
+
+    @property
+    def margins(self) -> dict[str, float]:
+        """Lower bounds this world's bodies put on a planner's safety margins.
+
+        Keys name planner options (``min_distance``, ``clearance``, ``approach_height``
+        [m]); a planner raises its own setting to at least the value (arms are bulkier
+        than the points of the kinematic world), except for the options in
+        :data:`TIGHTENING_MARGINS`, where the smaller value is the safer one and a planner
+        lowers its setting to at most the value. Empty by default.
+        """
+        return {}
+
+    def settle(self) -> None:  # noqa: B027 - optional hook, a no-op by default
+        """Finish what the last command started (grippers opening, objects coming to rest).
+
+        Called once when the planner is done, before :meth:`evaluate`; the agents hold
+        still. A no-op by default (the kinematic world acts at once).
+        """
+
+    @property
+    def episode_over(self) -> bool:
+        """Whether the world ended the episode itself (e.g. a simulator's step limit)."""
+        return False
+
+    def enable_video(self, directory: Path) -> None:
+        """Record an mp4 of the following episodes into ``directory``.
+
+        Raises:
+            ConfigError: This world cannot record video (the default).
+        """
+        raise ConfigError(
+            f"env {self.name!r} cannot record video; video=true needs a rendering world "
+            "(env=maniskill)"
+        )
+
+    def close(self) -> None:  # noqa: B027 - optional hook, a no-op by default
+        """Release resources (renderers, files)."""
+
+
+def check_disturbance(
+    kind: str, params: Mapping[str, Any], known: Mapping[str, tuple[str, ...]]
+) -> None:
+    """Validate a disturbance request against a world's ``kind -> parameters`` table.
+
+    Raises:
+        ConfigError: Unknown kind or parameter (the message lists the valid ones).
+    """
+    if kind not in known:
+        raise ConfigError(f"unknown disturbance {kind!r}; valid: {choices(known)}")
+    unknown = set(params) - set(known[kind])
+    if unknown:
+        raise ConfigError(
+            f"disturbance {kind}: unknown parameter(s) {choices(unknown)}; "
+            f"valid: {choices(known[kind])}"
+        )
+
+
+def agent_index(task: TaskGraph, agent: Any) -> int:
+    """An agent's index from its index or its name.
+
+    Raises:
+        ConfigError: Unknown name, index out of range, or neither an index nor a name.
+    """
+    if isinstance(agent, str):
+        if agent not in task.agent_index:
+            raise ConfigError(f"unknown agent {agent!r}; valid: {choices(task.agent_index)}")
+        return task.agent_index[agent]
+    if isinstance(agent, bool) or not isinstance(agent, int | np.integer):
+        raise ConfigError(f"agent must be an index or a name, got {agent!r}")
+    if not 0 <= agent < task.num_agents:
+        raise ConfigError(
+            f"agent index {agent} out of range 0..{task.num_agents - 1}; "
+            f"agents: {choices(task.agent_index)}"
+        )
+    return int(agent)

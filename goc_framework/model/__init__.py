@@ -1,0 +1,1 @@
+"""The task model (paper Sec. III-B): graphs of constraints, constraints, task files, scenes."""

@@ -1,0 +1,325 @@
+"""The primitive constraint library of task files.
+
+Notation: ``q = (x, y, z, theta)`` an acting agent's configuration, ``q_p = q[:3]`` its
+gripper position [m], ``theta = q[3]`` its tilt [rad]; ``p_k`` keypoint ``k`` [m]. Every
+constraint is ``phi(z) <= 0`` (see :mod:`goc_framework.model.constraints.base`). Box-shaped
+equalities ``|d| <= tol`` are written as the ``2 * 3`` linear rows ``(d - tol, -d - tol)``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import ClassVar
+
+import numpy as np
+
+from goc_framework.model.constraints.base import (
+    POINT_DIM,
+    Constraint,
+    Operand,
+    actor,
+    keypoint,
+    param,
+)
+
+_EYE3 = np.eye(POINT_DIM)
+
+
+def _box_rows(d: np.ndarray, tol: float) -> np.ndarray:
+    """``(d - tol, -d - tol)``: ``<= 0`` iff ``|d_i| <= tol`` for every component."""
+    return np.concatenate([d - tol, -d - tol])
+
+
+def _box_jacobian(dd_dz: np.ndarray) -> np.ndarray:
+    """Jacobian of :func:`_box_rows` given ``d d / d z`` of shape ``(3, n)``."""
+    return np.vstack([dd_dz, -dd_dz])
+
+
+def _norm_and_unit(e: np.ndarray) -> tuple[float, np.ndarray]:
+    """``(|e|, e / |e|)`` with the unit vector set to zero at ``e = 0``."""
+    n = float(np.linalg.norm(e))
+    return n, (e / n if n > 1e-12 else np.zeros_like(e))
+
+
+@dataclass(repr=False)
+class Grasp(Constraint):
+    """The acting gripper at the keypoint (plus ``offset``); the gripper closes.
+
+    ``d = q_p - p_k - offset``, ``phi = (d - tol, -d - tol)``.
+    """
+
+    type_name: ClassVar[str] = "grasp"
+    gripper: ClassVar[str | None] = "close"
+    keypoint_name: str
+    tol: float = 0.01
+    offset: np.ndarray = field(default_factory=lambda: np.zeros(POINT_DIM))
+    actor_index: int = 0
+
+    def __post_init__(self) -> None:
+        self.offset = np.asarray(self.offset, dtype=float).reshape(POINT_DIM)
+        self.operands = (actor(self.actor_index), keypoint(self.keypoint_name))
+
+    def value(self, z: np.ndarray) -> np.ndarray:
+        q, p = self.split(z)
+        return _box_rows(q[:3] - p - self.offset, self.tol)
+
+    def jacobian(self, z: np.ndarray) -> np.ndarray:
+        dd = np.zeros((POINT_DIM, self.size))
+        dd[:, 0:3] = _EYE3
+        dd[:, 4:7] = -_EYE3
+        return _box_jacobian(dd)
+
+
+@dataclass(repr=False)
+class Release(Constraint):
+    """The gripper opens; no geometric rows (``phi`` is empty)."""
+
+    type_name: ClassVar[str] = "release"
+    gripper: ClassVar[str | None] = "open"
+    keypoint_name: str
+    actor_index: int = 0
+
+    def __post_init__(self) -> None:
+        self.operands = ()
+
+    def value(self, z: np.ndarray) -> np.ndarray:
+        return np.zeros(0)
+
+    def jacobian(self, z: np.ndarray) -> np.ndarray:
+        return np.zeros((0, 0))
+
+    def keypoints(self) -> tuple[str, ...]:
+        return (self.keypoint_name,)
+
+
+@dataclass(repr=False)
+class Hold(Constraint):
+    """Edge constraint: the keypoint moves rigidly with the acting gripper.
+
+    ``e = p_k - q_p - r`` with ``r`` the grasp offset recorded when the grasp completed
+    (parameter ``offset:<keypoint>``); ``phi = |e| - tol``. Its violation triggers
+    backtracking.
+    """
+
+    type_name: ClassVar[str] = "hold"
+    keypoint_name: str
+    tol: float = 0.02
+    actor_index: int = 0
+
+    def __post_init__(self) -> None:
+        self.operands = (
+            actor(self.actor_index),
+            keypoint(self.keypoint_name),
+            param(f"offset:{self.keypoint_name}"),
+        )
+
+    def value(self, z: np.ndarray) -> np.ndarray:
+        q, p, r = self.split(z)
+        return np.array([np.linalg.norm(p - q[:3] - r) - self.tol])
+
+    def jacobian(self, z: np.ndarray) -> np.ndarray:
+        q, p, r = self.split(z)
+        _, u = _norm_and_unit(p - q[:3] - r)
+        jac = np.zeros((1, self.size))
+        jac[0, 0:3] = -u
+        jac[0, 4:7] = u
+        jac[0, 7:10] = -u
+        return jac
+
+
+@dataclass(repr=False)
+class At(Constraint):
+    """Keypoint at a target keypoint plus an offset.
+
+    ``d = p_k - p_t - offset``, ``phi = (d - tol, -d - tol)``.
+    """
+
+    type_name: ClassVar[str] = "at"
+    keypoint_name: str
+    target: str
+    offset: np.ndarray = field(default_factory=lambda: np.zeros(POINT_DIM))
+    tol: float = 0.01
+
+    def __post_init__(self) -> None:
+        self.offset = np.asarray(self.offset, dtype=float).reshape(POINT_DIM)
+        self.operands = (keypoint(self.keypoint_name), keypoint(self.target))
+
+    def value(self, z: np.ndarray) -> np.ndarray:
+        p, t = self.split(z)
+        return _box_rows(p - t - self.offset, self.tol)
+
+    def jacobian(self, z: np.ndarray) -> np.ndarray:
+        return _box_jacobian(np.hstack([_EYE3, -_EYE3]))
+
+
+@dataclass(repr=False)
+class Above(At):
+    """Keypoint directly above a target at ``height`` [m].
+
+    :class:`At` with offset ``(0, 0, height)``.
+    """
+
+    type_name: ClassVar[str] = "above"
+    height: float = 0.0
+
+    def __post_init__(self) -> None:
+        self.offset = np.array([0.0, 0.0, float(self.height)])
+        super().__post_init__()
+
+
+@dataclass(repr=False)
+class Distance(Constraint):
+    """Distance between two keypoints within ``[min, max]`` [m].
+
+    ``n = |p_a - p_b|``, rows ``min - n`` and/or ``n - max``.
+    """
+
+    type_name: ClassVar[str] = "distance"
+    keypoint_name: str
+    other: str
+    min: float | None = None
+    max: float | None = None
+
+    def __post_init__(self) -> None:
+        self.operands = (keypoint(self.keypoint_name), keypoint(self.other))
+
+    def _signs(self) -> list[tuple[float, float]]:
+        """Rows as ``(sign, bound)`` with ``phi = sign * (n - bound)``."""
+        rows = []
+        if self.min is not None:
+            rows.append((-1.0, float(self.min)))
+        if self.max is not None:
+            rows.append((1.0, float(self.max)))
+        return rows
+
+    def value(self, z: np.ndarray) -> np.ndarray:
+        a, b = self.split(z)
+        n = float(np.linalg.norm(a - b))
+        return np.array([s * (n - bound) for s, bound in self._signs()])
+
+    def jacobian(self, z: np.ndarray) -> np.ndarray:
+        a, b = self.split(z)
+        _, u = _norm_and_unit(a - b)
+        return np.array([s * np.concatenate([u, -u]) for s, _ in self._signs()]).reshape(-1, 6)
+
+
+@dataclass(repr=False)
+class Height(Constraint):
+    """Keypoint height at least ``min`` less ``tol`` [m]: ``phi = min - p_z - tol``.
+
+    ``tol`` (default 0) is the slack a world's tracking may use; planning scales it (see
+    :func:`~goc_framework.planning.problems.waypoint.tightened`), so a plan keeps a margin.
+    """
+
+    type_name: ClassVar[str] = "height"
+    keypoint_name: str
+    min: float = 0.0
+    tol: float = 0.0
+
+    def __post_init__(self) -> None:
+        self.operands = (keypoint(self.keypoint_name),)
+
+    def value(self, z: np.ndarray) -> np.ndarray:
+        return np.array([self.min - z[2] - self.tol])
+
+    def jacobian(self, z: np.ndarray) -> np.ndarray:
+        return np.array([[0.0, 0.0, -1.0]])
+
+
+@dataclass(repr=False)
+class Tilt(Constraint):
+    """Tilt of the held object (= the acting gripper's ``theta``) within ``[min, max]`` [rad].
+
+    Rows ``min - theta - tol`` and/or ``theta - max - tol``; ``tol`` [rad] (default 0) is
+    the slack a world's tracking may use, scaled down for planning like every ``tol``.
+    """
+
+    type_name: ClassVar[str] = "tilt"
+    keypoint_name: str
+    min: float | None = None
+    max: float | None = None
+    actor_index: int = 0
+    tol: float = 0.0
+
+    def __post_init__(self) -> None:
+        self.operands = (actor(self.actor_index),)
+
+    def _signs(self) -> list[tuple[float, float]]:
+        rows = []
+        if self.min is not None:
+            rows.append((-1.0, float(self.min)))
+        if self.max is not None:
+            rows.append((1.0, float(self.max)))
+        return rows
+
+    def value(self, z: np.ndarray) -> np.ndarray:
+        return np.array([s * (z[3] - bound) - self.tol for s, bound in self._signs()])
+
+    def jacobian(self, z: np.ndarray) -> np.ndarray:
+        return np.array([[0.0, 0.0, 0.0, s] for s, _ in self._signs()]).reshape(-1, 4)
+
+    def keypoints(self) -> tuple[str, ...]:
+        return (self.keypoint_name,)
+
+
+@dataclass(repr=False)
+class Apart(Constraint):
+    """Two acting agents' grippers at least ``min`` apart [m]: ``phi = min - |q_a,p - q_b,p|``."""
+
+    type_name: ClassVar[str] = "apart"
+    min: float = 0.1
+    actors: tuple[int, int] = (0, 1)
+
+    def __post_init__(self) -> None:
+        self.operands = (actor(self.actors[0]), actor(self.actors[1]))
+
+    def value(self, z: np.ndarray) -> np.ndarray:
+        a, b = self.split(z)
+        return np.array([self.min - np.linalg.norm(a[:3] - b[:3])])
+
+    def jacobian(self, z: np.ndarray) -> np.ndarray:
+        a, b = self.split(z)
+        _, u = _norm_and_unit(a[:3] - b[:3])
+        return np.concatenate([-u, [0.0], u, [0.0]]).reshape(1, 8)
+
+
+@dataclass(repr=False)
+class Reach(Constraint):
+    """Implicit: an agent's gripper inside its reach sphere, ``phi = |q_p - base| - reach``."""
+
+    type_name: ClassVar[str] = "reach"
+    base: np.ndarray = field(default_factory=lambda: np.zeros(POINT_DIM))
+    reach: float = 1.0
+    actor_index: int = 0
+
+    def __post_init__(self) -> None:
+        self.base = np.asarray(self.base, dtype=float).reshape(POINT_DIM)
+        self.operands = (actor(self.actor_index),)
+
+    def value(self, z: np.ndarray) -> np.ndarray:
+        return np.array([np.linalg.norm(z[:3] - self.base) - self.reach])
+
+    def jacobian(self, z: np.ndarray) -> np.ndarray:
+        _, u = _norm_and_unit(z[:3] - self.base)
+        return np.concatenate([u, [0.0]]).reshape(1, 4)
+
+
+CONSTRAINT_TYPES: dict[str, type[Constraint]] = {
+    cls.type_name: cls for cls in (Grasp, Release, Hold, At, Above, Distance, Height, Tilt, Apart)
+}
+"""Constraint classes by their task-file ``type`` (``reach`` is implicit, not in files)."""
+
+__all__ = [
+    "CONSTRAINT_TYPES",
+    "Above",
+    "Apart",
+    "At",
+    "Distance",
+    "Grasp",
+    "Height",
+    "Hold",
+    "Operand",
+    "Reach",
+    "Release",
+    "Tilt",
+]

@@ -1,0 +1,267 @@
+"""Graphs of constraints: agents, keypoints, subtasks, nodes, edges (paper Sec. III-B).
+
+A GoC ``G = (V, E, Phi_V, Phi_E)`` is a DAG whose nodes carry waypoint constraints and
+whose edges carry edge constraints. Each node names who acts at it: the agent that the
+assignment gives a subtask, or a static agent; a node with several actors synchronises
+them. An assignment is stored as a vector ``assign`` of length ``K`` with ``assign[k]`` the
+agent index of subtask ``k``: the row-stochastic matrix ``A`` of the paper is
+:func:`assignment_matrix`.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from functools import cached_property
+from typing import Any, Literal
+
+import numpy as np
+
+from goc_framework.errors import GocError
+from goc_framework.model.constraints import Constraint, Hold
+
+
+@dataclass(frozen=True)
+class Agent:
+    """One agent (robot arm or free gripper).
+
+    Attributes:
+        name: Agent name; its position in :attr:`TaskGraph.agents` is its index.
+        base: Base position [m], or ``None`` when the world supplies its own robots.
+        reach: Reach radius around ``base`` [m], or ``None``.
+    """
+
+    name: str
+    base: np.ndarray | None = None
+    reach: float | None = None
+
+
+@dataclass(frozen=True)
+class KeypointSpec:
+    """A named 3-D point: an object's centroid, a corner of a cloth, or a fixed world point.
+
+    Attributes:
+        name: Keypoint name.
+        object: Object (actor) whose centroid this keypoint tracks, or ``None``.
+        position: Fixed world position [m] when ``object`` is ``None``.
+        corner: ``(sx, sy)`` with entries in ``{-1, 1}``: the keypoint is the corner of the
+            cloth ``object`` in the world direction ``(sx, sy)`` from its centre (as laid
+            out at reset), or ``None``.
+        offset: ``r_o`` [m] in the frame of ``object``: the keypoint is the point
+            ``c + R r_o`` of the body with centre ``c`` and orientation ``R`` (a cup's
+            handle), or ``None`` for the centre itself.
+    """
+
+    name: str
+    object: str | None = None
+    position: np.ndarray | None = None
+    corner: tuple[int, int] | None = None
+    offset: np.ndarray | None = None
+
+
+@dataclass(frozen=True)
+class ActorRef:
+    """Who acts at a node: the agent assigned to a subtask, or a static agent."""
+
+    kind: Literal["subtask", "agent"]
+    name: str
+
+
+@dataclass
+class Node:
+    """A node ``v`` with its waypoint constraints ``phi_v``."""
+
+    id: str
+    actors: tuple[ActorRef, ...]
+    constraints: tuple[Constraint, ...] = ()
+
+    @property
+    def gripper(self) -> str | None:
+        """``"close"``/``"open"`` when a constraint of this node commands the gripper."""
+        for c in self.constraints:
+            if c.gripper is not None:
+                return c.gripper
+        return None
+
+
+@dataclass
+class Edge:
+    """An edge ``(a, b)`` with its edge constraints ``phi_ab``."""
+
+    source: str
+    target: str
+    constraints: tuple[Constraint, ...] = ()
+
+    @property
+    def held_keypoints(self) -> tuple[str, ...]:
+        """Keypoints carried along this edge (its ``hold`` constraints)."""
+        return tuple(c.keypoint_name for c in self.constraints if isinstance(c, Hold))
+
+
+@dataclass
+class TaskGraph:
+    """A validated graph of constraints with its agents, keypoints and subtasks.
+
+    Build one with :func:`goc_framework.model.task_file.load_task`; the constructor assumes
+    valid input (names resolve, the graph is acyclic).
+    """
+
+    name: str
+    agents: tuple[Agent, ...]
+    keypoints: dict[str, KeypointSpec]
+    subtasks: tuple[str, ...]
+    nodes: dict[str, Node]
+    edges: tuple[Edge, ...]
+    scene: dict[str, Any] = field(default_factory=dict)
+    goal: tuple[Constraint, ...] = ()
+    source: str = "<dict>"
+
+    @property
+    def num_agents(self) -> int:
+        """``M``."""
+        return len(self.agents)
+
+    @cached_property
+    def agent_index(self) -> dict[str, int]:
+        """Agent name -> index."""
+        return {a.name: i for i, a in enumerate(self.agents)}
+
+    @cached_property
+    def subtask_index(self) -> dict[str, int]:
+        """Subtask name -> row of ``A``."""
+        return {s: k for k, s in enumerate(self.subtasks)}
+
+    @cached_property
+    def order(self) -> tuple[str, ...]:
+        """Node ids in breadth-first topological order (see :func:`topological_order`)."""
+        return topological_order(list(self.nodes), [(e.source, e.target) for e in self.edges])
+
+    @cached_property
+    def rank(self) -> dict[str, int]:
+        """Node id -> position in :attr:`order`."""
+        return {v: i for i, v in enumerate(self.order)}
+
+    @cached_property
+    def ancestors(self) -> dict[str, frozenset[str]]:
+        """Node id -> every node with a path to it (excluding itself)."""
+        preds: dict[str, list[str]] = {v: [] for v in self.nodes}
+        for e in self.edges:
+            preds[e.target].append(e.source)
+        out: dict[str, frozenset[str]] = {}
+        for v in self.order:
+            acc: set[str] = set()
+            for u in preds[v]:
+                acc.add(u)
+                acc |= out[u]
+            out[v] = frozenset(acc)
+        return out
+
+    def actors_of(self, node: Node, assign: Sequence[int]) -> tuple[int, ...]:
+        """Agent indices acting at ``node`` under the assignment ``assign``."""
+        return tuple(
+            assign[self.subtask_index[r.name]] if r.kind == "subtask" else self.agent_index[r.name]
+            for r in node.actors
+        )
+
+    def subtasks_of(self, node: Node) -> tuple[int, ...]:
+        """Rows of ``A`` (subtask indices) that decide who acts at ``node``."""
+        return tuple(self.subtask_index[r.name] for r in node.actors if r.kind == "subtask")
+
+    def hold_actor(self, edge: Edge) -> int:
+        """Position, among the *target* node's actors, of whoever carries along ``edge``.
+
+        The carrier is the actor of the source that the edge's ``hold`` names (its
+        ``actor_index``), which the task file checks also acts at the target.
+        """
+        hold = next(c for c in edge.constraints if isinstance(c, Hold))
+        ref = self.nodes[edge.source].actors[hold.actor_index]
+        return self.nodes[edge.target].actors.index(ref)
+
+    def holder(self, edge: Edge, assign: Sequence[int]) -> int:
+        """The agent that carries the keypoints of a ``hold`` edge under ``assign``."""
+        return self.actors_of(self.nodes[edge.target], assign)[self.hold_actor(edge)]
+
+    def cut_edges(self, remaining: Iterable[str]) -> list[Edge]:
+        """``E ∩ ((V - R) x R)``: edges from a completed node into a remaining one."""
+        rem = set(remaining)
+        return [e for e in self.edges if e.source not in rem and e.target in rem]
+
+    def edges_within(self, remaining: Iterable[str]) -> list[Edge]:
+        """Edges of the subgraph induced by ``R``."""
+        rem = set(remaining)
+        return [e for e in self.edges if e.source in rem and e.target in rem]
+
+
+def topological_order(nodes: Sequence[str], edges: Iterable[tuple[str, str]]) -> tuple[str, ...]:
+    """Breadth-first topological order (Kahn's algorithm with a FIFO queue).
+
+    Sources come first in the order of ``nodes``; a node joins the queue when its last
+    predecessor leaves it, so the result visits the DAG layer by layer.
+
+    Args:
+        nodes: Node ids; their order breaks ties.
+        edges: ``(source, target)`` pairs.
+
+    Returns:
+        The nodes in topological order.
+
+    Raises:
+        GraphCycleError: The graph has a cycle (the error names its nodes).
+    """
+    position = {v: i for i, v in enumerate(nodes)}
+    succ: dict[str, list[str]] = {v: [] for v in nodes}
+    indeg = dict.fromkeys(nodes, 0)
+    for a, b in edges:
+        succ[a].append(b)
+        indeg[b] += 1
+    ready = deque(sorted((v for v in nodes if indeg[v] == 0), key=position.__getitem__))
+    out: list[str] = []
+    while ready:
+        v = ready.popleft()
+        out.append(v)
+        for w in sorted(succ[v], key=position.__getitem__):
+            indeg[w] -= 1
+            if indeg[w] == 0:
+                ready.append(w)
+    if len(out) < len(nodes):
+        raise GraphCycleError(find_cycle(nodes, succ))
+    return tuple(out)
+
+
+def find_cycle(nodes: Sequence[str], succ: Mapping[str, Sequence[str]]) -> list[str]:
+    """One directed cycle of the graph, as a node list ending where it starts."""
+    color = dict.fromkeys(nodes, 0)
+    stack: list[str] = []
+
+    def visit(v: str) -> list[str] | None:
+        color[v] = 1
+        stack.append(v)
+        for w in succ[v]:
+            if color[w] == 1:
+                return [*stack[stack.index(w) :], w]
+            if color[w] == 0 and (found := visit(w)):
+                return found
+        stack.pop()
+        color[v] = 2
+        return None
+
+    for v in nodes:
+        if color[v] == 0 and (found := visit(v)):
+            return found
+    return []
+
+
+class GraphCycleError(GocError):
+    """The graph is not acyclic."""
+
+    def __init__(self, cycle: list[str]) -> None:
+        self.cycle = cycle
+        super().__init__("cycle: " + " -> ".join(cycle))
+
+
+def assignment_matrix(assign: Sequence[int], num_agents: int) -> np.ndarray:
+    """The row-stochastic ``A in {0,1}^(K x M)`` with ``A[k, assign[k]] = 1``."""
+    a = np.zeros((len(assign), num_agents), dtype=int)
+    a[np.arange(len(assign)), np.asarray(assign, dtype=int)] = 1
+    return a

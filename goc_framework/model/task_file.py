@@ -1,0 +1,596 @@
+"""Task graph files (``tasks/*.yaml``): loading and validation.
+
+Every user-facing error about a task file is raised here as a
+:class:`~goc_framework.errors.TaskFileError` naming the file and the offending entry.
+The schema (keys in brackets are optional)::
+
+    name: str
+    agents: [{name, [base: [x, y, z]], [reach: float]}, ...]      # order = agent index
+    [scene: {objects: {NAME: {kind, size, position, [jitter], [handle]}}}]
+    keypoints: {NAME: {object: OBJ, [corner: [sx, sy] | offset: [x, y, z]]}
+                | {position: [x, y, z]}}
+    [subtasks: [NAME, ...]]                                        # rows of A
+    nodes: [{id, subtask | agent | subtasks: [...] | agents: [...], [constraints: [...]]}]
+    [edges: [{from, to, [constraints: [...]]}]]
+    [goal: [constraint, ...]]                                      # keypoint-only; see below
+
+When ``goal`` is absent, the goal is the keypoint-only constraints of every node that
+releases an object (where an object comes to rest).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from goc_framework.errors import TaskFileError, choices
+from goc_framework.model.constraints import (
+    CONSTRAINT_TYPES,
+    Above,
+    Apart,
+    At,
+    Constraint,
+    Distance,
+    Grasp,
+    Height,
+    Hold,
+    Release,
+    Tilt,
+)
+from goc_framework.model.graph import (
+    ActorRef,
+    Agent,
+    Edge,
+    GraphCycleError,
+    KeypointSpec,
+    Node,
+    TaskGraph,
+    topological_order,
+)
+
+log = logging.getLogger(__name__)
+
+TOP_KEYS = {"name", "agents", "scene", "keypoints", "subtasks", "nodes", "edges", "goal"}
+NODE_KEYS = {"id", "subtask", "agent", "subtasks", "agents", "constraints"}
+EDGE_KEYS = {"from", "to", "constraints"}
+AGENT_ONLY = {"grasp", "release", "tilt", "apart"}
+"""Constraint types that read an acting agent (not allowed in ``goal``)."""
+
+# type -> (required args, optional args); every constraint also takes ``type``.
+ARGS: dict[str, tuple[set[str], set[str]]] = {
+    "grasp": ({"keypoint"}, {"tol", "offset", "actor"}),
+    "release": ({"keypoint"}, {"actor"}),
+    "hold": ({"keypoint"}, {"tol"}),
+    "at": ({"keypoint", "target"}, {"offset", "tol"}),
+    "above": ({"keypoint", "target", "height"}, {"tol"}),
+    "distance": ({"keypoint", "other"}, {"min", "max"}),
+    "height": ({"keypoint", "min"}, {"tol"}),
+    "tilt": ({"keypoint"}, {"min", "max", "actor", "tol"}),
+    "apart": ({"min"}, {"actors"}),
+}
+
+
+class _Ctx:
+    """Where we are in the file, for error messages."""
+
+    def __init__(self, source: str) -> None:
+        self.source = source
+
+    def fail(self, entry: str, message: str) -> TaskFileError:
+        return TaskFileError(self.source, entry, message)
+
+
+def builtin_task_dir() -> Path:
+    """The ``tasks/`` directory shipped with goc-framework."""
+    return Path(__file__).resolve().parents[1] / "tasks"
+
+
+def load_task(
+    spec: str | Path | Mapping[str, Any],
+    search_dirs: Sequence[Path] | None = None,
+) -> TaskGraph:
+    """Load and validate a task graph.
+
+    Args:
+        spec: A task name (``tasks/<name>.yaml`` in a search directory), a path to a YAML
+            file, or an already-parsed mapping.
+        search_dirs: Directories searched for task names; defaults to every registered
+            task directory (:func:`registered_task_dirs`).
+
+    Returns:
+        The validated :class:`TaskGraph`.
+
+    Raises:
+        TaskFileError: The task cannot be found, parsed or validated.
+    """
+    if isinstance(spec, Mapping):
+        return parse_task(spec, "<dict>")
+    path = resolve_task_path(spec, search_dirs)
+    try:
+        data = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as exc:
+        raise TaskFileError(str(path), "", f"not valid YAML: {exc}") from None
+    if not isinstance(data, Mapping):
+        raise TaskFileError(str(path), "", "the file must hold a mapping at the top level")
+    return parse_task(data, str(path))
+
+
+def registered_task_dirs() -> list[Path]:
+    """Directories of task files registered under the ``goc_framework.tasks`` entry points.
+
+    Each entry point names a callable returning a directory (a package that ships task
+    graphs); one that fails is skipped with a warning.
+    """
+    from goc_framework import registry
+
+    dirs = []
+    for name, ep in registry.available("tasks").items():
+        try:
+            dirs.append(Path(ep.load()()))
+        except Exception as exc:  # a broken plugin must not break the others
+            log.warning("task plugin %r (%s) fails to load: %s", name, ep.value, exc)
+    return dirs or [builtin_task_dir()]
+
+
+def resolve_task_path(spec: str | Path, search_dirs: Sequence[Path] | None = None) -> Path:
+    """Resolve a task name or path to an existing YAML file.
+
+    Raises:
+        TaskFileError: Nothing matches; the message lists the known task names.
+    """
+    path = Path(spec).expanduser()
+    if path.suffix in {".yaml", ".yml"} or path.exists():
+        if path.is_file():
+            return path
+        raise TaskFileError(str(path), "", "no such task file")
+    dirs = list(search_dirs) if search_dirs is not None else registered_task_dirs()
+    for d in dirs:
+        for suffix in (".yaml", ".yml"):
+            if (d / f"{spec}{suffix}").is_file():
+                return d / f"{spec}{suffix}"
+    known = [p.stem for d in dirs if d.is_dir() for p in d.glob("*.y*ml")]
+    raise TaskFileError(str(spec), "", f"unknown task; valid tasks: {choices(known)}")
+
+
+def parse_task(data: Mapping[str, Any], source: str = "<dict>") -> TaskGraph:
+    """Validate a parsed task mapping and build its :class:`TaskGraph`.
+
+    Raises:
+        TaskFileError: On the first invalid entry.
+    """
+    ctx = _Ctx(source)
+    _check_keys(ctx, "", data, required={"name", "agents", "keypoints", "nodes"}, allowed=TOP_KEYS)
+    agents = _parse_agents(ctx, data["agents"])
+    keypoints = _parse_keypoints(ctx, data["keypoints"])
+    subtasks = _parse_subtasks(ctx, data.get("subtasks") or [])
+    scene = data.get("scene") or {}
+    if not isinstance(scene, Mapping):
+        raise ctx.fail("scene", "must be a mapping")
+    names = _Names(agents={a.name for a in agents}, subtasks=set(subtasks), keypoints=keypoints)
+    nodes = _parse_nodes(ctx, data["nodes"], names)
+    edges = _parse_edges(ctx, data.get("edges") or [], nodes, names)
+    try:
+        topological_order(list(nodes), [(e.source, e.target) for e in edges])
+    except GraphCycleError as exc:
+        raise ctx.fail("edges", f"the graph has a {exc}") from None
+    goal = _parse_goal(ctx, data.get("goal"), nodes, names)
+    task = TaskGraph(
+        name=_typed(ctx, "name", data["name"], str),
+        agents=agents,
+        keypoints=keypoints,
+        subtasks=subtasks,
+        nodes=nodes,
+        edges=tuple(edges),
+        scene=dict(scene),
+        goal=goal,
+        source=source,
+    )
+    _check_reachable(ctx, task)
+    return task
+
+
+class _Names:
+    """The names a constraint or node may refer to."""
+
+    def __init__(self, agents: set[str], subtasks: set[str], keypoints: dict[str, KeypointSpec]):
+        self.agents = agents
+        self.subtasks = subtasks
+        self.keypoints = keypoints
+
+
+def _check_keys(ctx: _Ctx, entry: str, data: Any, required: set[str], allowed: set[str]) -> None:
+    if not isinstance(data, Mapping):
+        raise ctx.fail(entry or "<top>", f"must be a mapping, got {type(data).__name__}")
+    missing = required - set(data)
+    if missing:
+        raise ctx.fail(entry or "<top>", f"missing key(s): {choices(missing)}")
+    unknown = set(data) - allowed
+    if unknown:
+        raise ctx.fail(
+            entry or "<top>",
+            f"unknown key(s) {choices(map(str, unknown))}; valid: {choices(allowed)}",
+        )
+
+
+def _typed(ctx: _Ctx, entry: str, value: Any, kind: type) -> Any:
+    ok = isinstance(value, kind) and not (kind in (int, float) and isinstance(value, bool))
+    if kind is float and isinstance(value, int) and not isinstance(value, bool):
+        return float(value)
+    if not ok:
+        raise ctx.fail(entry, f"must be a {kind.__name__}, got {value!r}")
+    return value
+
+
+def _number(ctx: _Ctx, entry: str, value: Any, positive: bool = False) -> float:
+    x = _typed(ctx, entry, value, float)
+    if not np.isfinite(x) or (positive and x <= 0):
+        raise ctx.fail(
+            entry, f"must be a {'positive ' if positive else ''}finite number, got {value!r}"
+        )
+    return float(x)
+
+
+def _vec3(ctx: _Ctx, entry: str, value: Any) -> np.ndarray:
+    if (
+        not isinstance(value, Sequence)
+        or isinstance(value, str)
+        or len(value) != 3
+        or not all(isinstance(v, int | float) and not isinstance(v, bool) for v in value)
+    ):
+        raise ctx.fail(entry, f"must be a list of 3 numbers [x, y, z], got {value!r}")
+    return np.asarray(value, dtype=float)
+
+
+def _list(ctx: _Ctx, entry: str, value: Any) -> list[Any]:
+    if not isinstance(value, list):
+        raise ctx.fail(entry, f"must be a list, got {type(value).__name__}")
+    return value
+
+
+def _parse_agents(ctx: _Ctx, raw: Any) -> tuple[Agent, ...]:
+    items = _list(ctx, "agents", raw)
+    if not items:
+        raise ctx.fail("agents", "at least one agent is required")
+    agents: list[Agent] = []
+    for i, a in enumerate(items):
+        entry = f"agents[{i}]"
+        _check_keys(ctx, entry, a, required={"name"}, allowed={"name", "base", "reach"})
+        name = _typed(ctx, f"{entry}.name", a["name"], str)
+        if any(b.name == name for b in agents):
+            raise ctx.fail(f"{entry}.name", f"duplicate agent name {name!r}")
+        base = _vec3(ctx, f"{entry}.base", a["base"]) if "base" in a else None
+        reach = _number(ctx, f"{entry}.reach", a["reach"], positive=True) if "reach" in a else None
+        if reach is not None and base is None:
+            raise ctx.fail(entry, "`reach` needs a `base`")
+        agents.append(Agent(name=name, base=base, reach=reach))
+    return tuple(agents)
+
+
+def _parse_keypoints(ctx: _Ctx, raw: Any) -> dict[str, KeypointSpec]:
+    if not isinstance(raw, Mapping) or not raw:
+        raise ctx.fail(
+            "keypoints", "must be a non-empty mapping NAME: {object: ...} | {position: ...}"
+        )
+    out: dict[str, KeypointSpec] = {}
+    for name, spec in raw.items():
+        entry = f"keypoints.{name}"
+        if not isinstance(spec, Mapping) or len(set(spec) & {"object", "position"}) != 1:
+            raise ctx.fail(
+                entry, "must have exactly one of `object: NAME` or `position: [x, y, z]`"
+            )
+        _check_keys(
+            ctx, entry, spec, required=set(), allowed={"object", "position", "corner", "offset"}
+        )
+        needs = {"corner": "the cloth's `object: NAME`", "offset": "the body's `object: NAME`"}
+        for key, what in needs.items():
+            if key in spec and "object" not in spec:
+                raise ctx.fail(f"{entry}.{key}", f"a `{key}` needs {what}")
+        if "corner" in spec and "offset" in spec:
+            raise ctx.fail(entry, "has both `corner` and `offset`; a keypoint takes one")
+        if "object" in spec:
+            corner = _corner(ctx, f"{entry}.corner", spec["corner"]) if "corner" in spec else None
+            offset = _vec3(ctx, f"{entry}.offset", spec["offset"]) if "offset" in spec else None
+            out[str(name)] = KeypointSpec(
+                str(name),
+                object=_typed(ctx, f"{entry}.object", spec["object"], str),
+                corner=corner,
+                offset=offset,
+            )
+        else:
+            out[str(name)] = KeypointSpec(
+                str(name), position=_vec3(ctx, f"{entry}.position", spec["position"])
+            )
+    return out
+
+
+CORNERS = ((-1, -1), (-1, 1), (1, -1), (1, 1))
+"""The valid ``corner`` values of a cloth keypoint: ``(sx, sy)`` world directions."""
+
+
+def _corner(ctx: _Ctx, entry: str, value: Any) -> tuple[int, int]:
+    """A cloth corner ``[sx, sy]`` with ``sx, sy`` in ``{-1, 1}``."""
+    valid = choices(str(list(c)) for c in CORNERS)
+    if (
+        not isinstance(value, Sequence)
+        or isinstance(value, str)
+        or len(value) != 2
+        or any(isinstance(v, bool) or v not in (-1, 1) for v in value)
+    ):
+        raise ctx.fail(entry, f"must be a cloth corner [sx, sy], got {value!r}; valid: {valid}")
+    return int(value[0]), int(value[1])
+
+
+def _parse_subtasks(ctx: _Ctx, raw: Any) -> tuple[str, ...]:
+    items = _list(ctx, "subtasks", raw)
+    names = [_typed(ctx, f"subtasks[{i}]", s, str) for i, s in enumerate(items)]
+    if len(set(names)) != len(names):
+        dup = sorted({n for n in names if names.count(n) > 1})
+        raise ctx.fail("subtasks", f"duplicate subtask(s): {choices(dup)}")
+    return tuple(names)
+
+
+def _parse_actors(
+    ctx: _Ctx, entry: str, node: Mapping[str, Any], names: _Names
+) -> tuple[ActorRef, ...]:
+    given = [k for k in ("subtask", "agent", "subtasks", "agents") if k in node]
+    if len(given) != 1:
+        raise ctx.fail(
+            entry, "name who acts with exactly one of `subtask`, `agent`, `subtasks`, `agents`"
+        )
+    key = given[0]
+    kind = "subtask" if key.startswith("subtask") else "agent"
+    raw = node[key] if key.endswith("s") else [node[key]]
+    items = _list(ctx, f"{entry}.{key}", raw)
+    if not items:
+        raise ctx.fail(f"{entry}.{key}", "must not be empty")
+    valid = names.subtasks if kind == "subtask" else names.agents
+    refs = []
+    for v in items:
+        if not isinstance(v, str) or v not in valid:
+            raise ctx.fail(f"{entry}.{key}", f"unknown {kind} {v!r}; valid: {choices(valid)}")
+        refs.append(ActorRef(kind, v))  # type: ignore[arg-type]
+    if len(set(refs)) != len(refs):
+        raise ctx.fail(f"{entry}.{key}", "lists the same actor twice")
+    return tuple(refs)
+
+
+def _parse_nodes(ctx: _Ctx, raw: Any, names: _Names) -> dict[str, Node]:
+    items = _list(ctx, "nodes", raw)
+    if not items:
+        raise ctx.fail("nodes", "at least one node is required")
+    nodes: dict[str, Node] = {}
+    for i, n in enumerate(items):
+        entry = f"nodes[{i}]"
+        _check_keys(ctx, entry, n, required={"id"}, allowed=NODE_KEYS)
+        node_id = str(_typed(ctx, f"{entry}.id", n["id"], str))
+        entry = f"nodes[{i}] ({node_id})"
+        if node_id in nodes:
+            raise ctx.fail(entry, f"duplicate node id {node_id!r}")
+        actors = _parse_actors(ctx, entry, n, names)
+        raw_cons = _list(ctx, f"{entry}.constraints", n.get("constraints") or [])
+        cons = tuple(
+            _parse_constraint(ctx, f"{entry}.constraints[{k}]", c, names, actors, where="node")
+            for k, c in enumerate(raw_cons)
+        )
+        nodes[node_id] = Node(node_id, actors, cons)
+    return nodes
+
+
+def _parse_edges(ctx: _Ctx, raw: Any, nodes: dict[str, Node], names: _Names) -> list[Edge]:
+    edges: list[Edge] = []
+    seen: set[tuple[str, str]] = set()
+    for i, e in enumerate(_list(ctx, "edges", raw)):
+        entry = f"edges[{i}]"
+        _check_keys(ctx, entry, e, required={"from", "to"}, allowed=EDGE_KEYS)
+        a, b = e["from"], e["to"]
+        for key, v in (("from", a), ("to", b)):
+            if v not in nodes:
+                raise ctx.fail(f"{entry}.{key}", f"unknown node {v!r}; valid: {choices(nodes)}")
+        entry = f"edges[{i}] ({a} -> {b})"
+        if a == b:
+            raise ctx.fail(entry, "an edge from a node to itself is a cycle")
+        if (a, b) in seen:
+            raise ctx.fail(entry, "duplicate edge")
+        seen.add((a, b))
+        actors = nodes[a].actors
+        raw_cons = _list(ctx, f"{entry}.constraints", e.get("constraints") or [])
+        cons = tuple(
+            _parse_constraint(ctx, f"{entry}.constraints[{k}]", c, names, actors, where="edge")
+            for k, c in enumerate(raw_cons)
+        )
+        cons = tuple(_hold_actor(ctx, entry, c, nodes[a], nodes[b]) for c in cons)
+        edges.append(Edge(a, b, cons))
+    return edges
+
+
+def _hold_actor(ctx: _Ctx, entry: str, c: Constraint, source: Node, target: Node) -> Constraint:
+    """Bind a ``hold`` to the first actor of the source that also acts at the target."""
+    if not isinstance(c, Hold):
+        return c
+    shared = [i for i, r in enumerate(source.actors) if r in target.actors]
+    if not shared:
+        raise ctx.fail(
+            entry, "a `hold` edge must join nodes that share an actor (subtask or agent)"
+        )
+    return dataclasses.replace(c, actor_index=shared[0])
+
+
+def _parse_goal(
+    ctx: _Ctx, raw: Any, nodes: dict[str, Node], names: _Names
+) -> tuple[Constraint, ...]:
+    if raw is None:
+        return tuple(
+            c
+            for n in nodes.values()
+            if n.gripper == "open"
+            for c in n.constraints
+            if not c.uses_agents() and c.rows > 0
+        )
+    items = _list(ctx, "goal", raw)
+    return tuple(
+        _parse_constraint(ctx, f"goal[{k}]", c, names, (), where="goal")
+        for k, c in enumerate(items)
+    )
+
+
+def _actor_index(ctx: _Ctx, entry: str, name: Any, actors: tuple[ActorRef, ...]) -> int:
+    labels = [r.name for r in actors]
+    if name not in labels:
+        raise ctx.fail(entry, f"unknown actor {name!r}; this node's actors: {choices(labels)}")
+    return labels.index(name)
+
+
+def _parse_constraint(
+    ctx: _Ctx,
+    entry: str,
+    raw: Any,
+    names: _Names,
+    actors: tuple[ActorRef, ...],
+    where: str,
+) -> Constraint:
+    if not isinstance(raw, Mapping) or "type" not in raw:
+        raise ctx.fail(
+            entry, f"must be a mapping with a `type`; valid types: {choices(CONSTRAINT_TYPES)}"
+        )
+    kind = raw["type"]
+    if kind not in ARGS:
+        raise ctx.fail(f"{entry}.type", f"unknown constraint type {kind!r}; valid: {choices(ARGS)}")
+    entry = f"{entry} ({kind})"
+    required, optional = ARGS[kind]
+    _check_keys(
+        ctx, entry, raw, required=required | {"type"}, allowed=required | optional | {"type"}
+    )
+    if where == "goal" and kind in AGENT_ONLY | {"hold"}:
+        raise ctx.fail(entry, f"`{kind}` reads an agent; goal constraints may only read keypoints")
+    if kind == "hold" and where != "edge":
+        raise ctx.fail(entry, "`hold` is an edge constraint")
+    if kind in AGENT_ONLY and len(actors) > 1 and "actor" not in raw and kind != "apart":
+        raise ctx.fail(
+            entry,
+            "this node has several actors: say which with `actor:` "
+            f"({choices(r.name for r in actors)})",
+        )
+    for key in ("keypoint", "target", "other"):
+        if key in raw and raw[key] not in names.keypoints:
+            raise ctx.fail(
+                f"{entry}.{key}",
+                f"unknown keypoint {raw[key]!r}; valid: {choices(names.keypoints)}",
+            )
+    builder = _BUILDERS[kind]
+    return builder(ctx, entry, raw, actors)
+
+
+def _tol(ctx: _Ctx, entry: str, raw: Mapping[str, Any], default: float) -> float:
+    return _number(ctx, f"{entry}.tol", raw["tol"], positive=True) if "tol" in raw else default
+
+
+def _bounds(ctx: _Ctx, entry: str, raw: Mapping[str, Any]) -> tuple[float | None, float | None]:
+    lo = _number(ctx, f"{entry}.min", raw["min"]) if "min" in raw else None
+    hi = _number(ctx, f"{entry}.max", raw["max"]) if "max" in raw else None
+    if lo is None and hi is None:
+        raise ctx.fail(entry, "needs `min`, `max` or both")
+    if lo is not None and hi is not None and lo > hi:
+        raise ctx.fail(entry, f"min {lo} > max {hi}")
+    return lo, hi
+
+
+def _grasp(ctx: _Ctx, e: str, r: Mapping[str, Any], actors: tuple[ActorRef, ...]) -> Constraint:
+    _object_keypoint(ctx, e, r)
+    offset = _vec3(ctx, f"{e}.offset", r["offset"]) if "offset" in r else np.zeros(3)
+    idx = _actor_index(ctx, f"{e}.actor", r["actor"], actors) if "actor" in r else 0
+    return Grasp(r["keypoint"], tol=_tol(ctx, e, r, 0.01), offset=offset, actor_index=idx)
+
+
+def _release(ctx: _Ctx, e: str, r: Mapping[str, Any], actors: tuple[ActorRef, ...]) -> Constraint:
+    _object_keypoint(ctx, e, r)
+    idx = _actor_index(ctx, f"{e}.actor", r["actor"], actors) if "actor" in r else 0
+    return Release(r["keypoint"], actor_index=idx)
+
+
+def _hold(ctx: _Ctx, e: str, r: Mapping[str, Any], actors: tuple[ActorRef, ...]) -> Constraint:
+    _object_keypoint(ctx, e, r)
+    return Hold(r["keypoint"], tol=_tol(ctx, e, r, 0.02))
+
+
+def _at(ctx: _Ctx, e: str, r: Mapping[str, Any], actors: tuple[ActorRef, ...]) -> Constraint:
+    offset = _vec3(ctx, f"{e}.offset", r["offset"]) if "offset" in r else np.zeros(3)
+    return At(r["keypoint"], r["target"], offset=offset, tol=_tol(ctx, e, r, 0.01))
+
+
+def _above(ctx: _Ctx, e: str, r: Mapping[str, Any], actors: tuple[ActorRef, ...]) -> Constraint:
+    height = _number(ctx, f"{e}.height", r["height"])
+    return Above(r["keypoint"], r["target"], tol=_tol(ctx, e, r, 0.01), height=height)
+
+
+def _distance(ctx: _Ctx, e: str, r: Mapping[str, Any], actors: tuple[ActorRef, ...]) -> Constraint:
+    lo, hi = _bounds(ctx, e, r)
+    return Distance(r["keypoint"], r["other"], min=lo, max=hi)
+
+
+def _height(ctx: _Ctx, e: str, r: Mapping[str, Any], actors: tuple[ActorRef, ...]) -> Constraint:
+    return Height(r["keypoint"], min=_number(ctx, f"{e}.min", r["min"]), tol=_tol(ctx, e, r, 0.0))
+
+
+def _tilt(ctx: _Ctx, e: str, r: Mapping[str, Any], actors: tuple[ActorRef, ...]) -> Constraint:
+    lo, hi = _bounds(ctx, e, r)
+    idx = _actor_index(ctx, f"{e}.actor", r["actor"], actors) if "actor" in r else 0
+    return Tilt(r["keypoint"], min=lo, max=hi, actor_index=idx, tol=_tol(ctx, e, r, 0.0))
+
+
+def _apart(ctx: _Ctx, e: str, r: Mapping[str, Any], actors: tuple[ActorRef, ...]) -> Constraint:
+    if "actors" in r:
+        pair = _list(ctx, f"{e}.actors", r["actors"])
+        if len(pair) != 2:
+            raise ctx.fail(f"{e}.actors", "must name exactly two actors")
+        idx = tuple(_actor_index(ctx, f"{e}.actors", n, actors) for n in pair)
+    elif len(actors) >= 2:
+        idx = (0, 1)
+    else:
+        raise ctx.fail(e, "`apart` needs a node with at least two actors")
+    return Apart(min=_number(ctx, f"{e}.min", r["min"], positive=True), actors=idx)  # type: ignore[arg-type]
+
+
+def _object_keypoint(ctx: _Ctx, entry: str, raw: Mapping[str, Any]) -> None:
+    """Grasp/release/hold must name a keypoint (checked before); nothing else to check."""
+
+
+_BUILDERS: dict[str, Callable[[_Ctx, str, Mapping[str, Any], tuple[ActorRef, ...]], Constraint]] = {
+    "grasp": _grasp,
+    "release": _release,
+    "hold": _hold,
+    "at": _at,
+    "above": _above,
+    "distance": _distance,
+    "height": _height,
+    "tilt": _tilt,
+    "apart": _apart,
+}
+
+
+def _check_reachable(ctx: _Ctx, task: TaskGraph) -> None:
+    """Every fixed target an agent must bring a keypoint to lies in some agent's reach."""
+    reachers = [a for a in task.agents if a.base is not None and a.reach is not None]
+    if not reachers:
+        return
+    for node in task.nodes.values():
+        for c in node.constraints:
+            if not isinstance(c, At):
+                continue
+            spec = task.keypoints[c.target]
+            if spec.position is None:
+                continue
+            point = spec.position + c.offset
+            dist = min(float(np.linalg.norm(point - a.base)) - float(a.reach) for a in reachers)  # type: ignore[operator]
+            if dist > c.tol:
+                raise ctx.fail(
+                    f"node {node.id}",
+                    f"target {c.target!r}{' + offset' if np.any(c.offset) else ''} at "
+                    f"{np.round(point, 3).tolist()} is out of every agent's reach "
+                    f"(nearest by {dist:.3f} m)",
+                )

@@ -1,0 +1,1 @@
+"""The built-in perception sources: ground truth, degraded, ``rgbd`` and ``klt``."""

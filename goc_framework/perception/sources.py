@@ -1,0 +1,129 @@
+"""The built-in perception sources that need no camera: ground truth, and any source degraded."""
+
+from __future__ import annotations
+
+import dataclasses
+from collections import deque
+from typing import Any
+
+import numpy as np
+
+from goc_framework.errors import ConfigError
+from goc_framework.interfaces.perception import Perception
+from goc_framework.interfaces.world import Observation
+from goc_framework.model.graph import TaskGraph
+
+
+class GroundTruth(Perception):
+    """The world's own keypoints (the reference source)."""
+
+    name = "ground_truth"
+
+    def observe(self, obs: Observation) -> Observation:
+        """Pass the simulator's keypoints through with age 0."""
+        obs.keypoint_age = dict.fromkeys(obs.keypoints, 0.0)
+        return obs
+
+
+class Degraded(Perception):
+    """Another source made worse, for robustness studies: noise, latency, dropout.
+
+    The keypoints of ``source`` (``ground_truth`` by default; ``rgbd``, ...) are delivered
+    ``latency`` seconds late, object keypoints (``{object: ...}``) with Gaussian noise of
+    standard deviation ``noise`` per axis; each object keypoint is missing from a frame with
+    probability ``dropout``, and a whole frame is lost with probability ``frame_dropout``
+    (the first frame is delivered whole). A missing keypoint is simply not in the
+    observation: the planner holds its last estimate and its age grows. Fixed keypoints are
+    known exactly. Delivered keypoints get their true age (``latency`` once the episode is
+    older than that; the first frames are delivered as soon as they exist).
+
+    Args:
+        noise: Standard deviation of the position noise [m].
+        latency: Delay of every estimate [s] (the newest frame at least this old).
+        dropout: Probability that a keypoint is missing from a frame.
+        frame_dropout: Probability that a whole frame is missing.
+        seed: Seed of the noise and dropout draws (reset per episode).
+        source: The perception source made worse (a registered name).
+
+    Raises:
+        ConfigError: A negative value, a probability outside ``[0, 1]``, or an unknown or
+            recursive ``source``.
+    """
+
+    name = "degraded"
+
+    def __init__(
+        self,
+        noise: float = 0.0,
+        latency: float = 0.0,
+        dropout: float = 0.0,
+        frame_dropout: float = 0.0,
+        seed: int = 0,
+        source: str = "ground_truth",
+    ) -> None:
+        from goc_framework import registry
+
+        values = (
+            ("noise", noise),
+            ("latency", latency),
+            ("dropout", dropout),
+            ("frame_dropout", frame_dropout),
+        )
+        for key, value in values:
+            if not float(value) >= 0.0:
+                raise ConfigError(f"perception.{key} must be >= 0, got {value}")
+        for key, value in (("dropout", dropout), ("frame_dropout", frame_dropout)):
+            if float(value) > 1.0:
+                raise ConfigError(f"perception.{key} must be in [0, 1], got {value}")
+        if source == self.name:
+            raise ConfigError("perception.source=degraded would wrap itself; name another source")
+        self.noise, self.latency = float(noise), float(latency)
+        self.dropout, self.frame_dropout = float(dropout), float(frame_dropout)
+        self.seed = int(seed)
+        self.inner: Perception = registry.create("perception", source)
+        self.needs_frames = self.inner.needs_frames
+        self.reset(None)
+
+    def reset(self, task: TaskGraph | None) -> None:
+        """Start a new episode (fresh delay line and random draws)."""
+        self.rng = np.random.default_rng(self.seed)
+        self.fixed = (
+            set()
+            if task is None
+            else {k for k, spec in task.keypoints.items() if spec.object is None}
+        )
+        self.queue: deque[tuple[float, dict[str, np.ndarray], dict[str, float]]] = deque()
+        self.frames, self.lost = 0, 0
+        if task is not None:
+            self.inner.reset(task)
+
+    def observe(self, obs: Observation) -> Observation:
+        """The delayed, noisy, thinned keypoints of the source (see the class docstring)."""
+        seen = self.inner.observe(obs)
+        self.frames += 1
+        kps = {k: np.asarray(p, float) for k, p in seen.keypoints.items()}
+        lost = self.frames > 1 and self.rng.random() < self.frame_dropout
+        self.lost += lost
+        self.queue.append((obs.t, {} if lost else kps, dict(seen.keypoint_age)))
+        while len(self.queue) > 1 and obs.t - self.queue[1][0] >= self.latency - 1e-9:
+            self.queue.popleft()
+        stamp, frame, ages = self.queue[0]  # the newest frame >= latency old (at first: the first)
+        out: dict[str, np.ndarray] = {}
+        first = self.frames == 1  # the planner starts from a whole first frame
+        for k, p in frame.items():
+            if k not in self.fixed and (self.rng.random() >= self.dropout or first):
+                out[k] = p + self.rng.normal(0.0, self.noise, size=p.shape)
+        out.update(
+            {k: np.asarray(obs.keypoints[k], float) for k in self.fixed if k in obs.keypoints}
+        )
+        age = {k: 0.0 if k in self.fixed else obs.t - stamp + ages.get(k, 0.0) for k in out}
+        return dataclasses.replace(
+            seen,
+            keypoints=out,
+            keypoint_age=age,
+            keypoint_confidence={k: seen.keypoint_confidence.get(k, 1.0) for k in out},
+        )
+
+    def summary(self) -> dict[str, Any]:
+        """The wrapped source's summary, and how many frames were lost (``frames_lost``)."""
+        return {**self.inner.summary(), "frames": self.frames, "frames_lost": self.lost}

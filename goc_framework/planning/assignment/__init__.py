@@ -1,0 +1,1 @@
+"""The assignment search (paper Sec. III-C a) and the cheap cost model it ranks candidates by."""

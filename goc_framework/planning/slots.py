@@ -1,0 +1,58 @@
+"""The three solver slots of a GoC-MPC cycle: what a backend is given and returns.
+
+A backend implements one slot: it takes a *built* problem (a pure value from
+:mod:`goc_framework.planning.problems`) and returns a solution (its type is defined beside the
+problem and re-exported here). Backends may keep native solver objects between calls and update
+them in place while the problem's structure (its ``structure_key``) is unchanged. A backend never
+raises on a numerical failure: it returns ``success=False`` and the cycle keeps its previous
+plan.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+
+import numpy as np
+
+from goc_framework.planning.problems.horizon import HorizonProblem, HorizonSolution
+from goc_framework.planning.problems.timing import TimingProblem, TimingSolution
+from goc_framework.planning.problems.waypoint import WaypointProblem, WaypointSolution
+
+__all__ = [
+    "HorizonSolution",
+    "HorizonSolver",
+    "TimingSolution",
+    "TimingSolver",
+    "WaypointSolution",
+    "WaypointSolver",
+]
+
+
+class WaypointSolver(ABC):
+    """Slot 1: waypoints ``W`` for a fixed assignment (the assignment search calls it)."""
+
+    name: str = ""
+
+    @abstractmethod
+    def solve(self, problem: WaypointProblem, w0: np.ndarray) -> WaypointSolution:
+        """Solve from the initial guess ``w0``."""
+
+
+class TimingSolver(ABC):
+    """Slot 2: time deltas and waypoint velocities of every agent's spline."""
+
+    name: str = ""
+
+    @abstractmethod
+    def solve(self, problem: TimingProblem) -> TimingSolution:
+        """Solve; ``problem.tau_init`` is the warm start when given."""
+
+
+class HorizonSolver(ABC):
+    """Slot 3: the short receding-horizon tracking QP."""
+
+    name: str = ""
+
+    @abstractmethod
+    def solve(self, problem: HorizonProblem) -> HorizonSolution:
+        """Solve; backends may warm-start from their previous solution."""

@@ -1,0 +1,1 @@
+"""Pieces shared by the world plugins (they live in their own distributions)."""
