@@ -123,8 +123,12 @@ def test_cutoff_gates_progression(solvers, cutoff) -> None:
 # -- wait points, park points, stops and turns ----------------------------------------------
 def rows(mpc: GocMpc, obs) -> tuple[list[list[str]], list[np.ndarray], list[np.ndarray]]:
     """The per-agent spline rows of the last cycle's plan, seen from ``obs``."""
-    keys, points, stops, _ = mpc._agent_rows(obs, mpc.cand)
-    return keys, points, stops
+    agent_rows = mpc._agent_rows(obs, mpc.cand)
+    return (
+        [r.keys for r in agent_rows],
+        [r.points for r in agent_rows],
+        [r.stops for r in agent_rows],
+    )
 
 
 def distance_to_line(p, a, b) -> float:
@@ -221,12 +225,14 @@ def test_turning_agent_keeps_only_its_velocity_towards_its_next_point(solvers) -
         [[0.0, 0.0, 0.0, 0.0], FAR_B], {"box": BOX}, qd=[[0.1, 0.2, 0.0, 0.3], [0.0] * 4]
     )
     mpc.turning = {0}
+    mpc._end_turns(moving, points)
     v0 = mpc._spline_v0(moving, points)
     np.testing.assert_allclose(v0[0], [0.1, 0.0, 0.0, 0.3])  # across part left out
     assert mpc.turning == {0}
     slow = observe(
         [[0.0, 0.0, 0.0, 0.0], FAR_B], {"box": BOX}, qd=[[0.1, 0.01, 0.0, 0.0], [0.0] * 4]
     )
+    mpc._end_turns(slow, points)
     np.testing.assert_allclose(mpc._spline_v0(slow, points)[0], [0.1, 0.01, 0.0, 0.0])
     assert mpc.turning == set()
 
@@ -239,7 +245,9 @@ def test_approach_height_adds_vertical_approach_and_retreat(solvers) -> None:
     obs = observe([[0.0, -0.3, 0.2, 0.0], FAR_B], {"box": BOX})
     mpc.reset(obs)
     mpc.step(obs)
-    keys, points, _, knots = mpc._agent_rows(obs, mpc.cand)
+    agent_rows = mpc._agent_rows(obs, mpc.cand)
+    keys, points = [r.keys for r in agent_rows], [r.points for r in agent_rows]
+    knots = [r.knots for r in agent_rows]
     path = mpc.cand.paths.paths[0]
     for i, v in enumerate(path):
         assert keys[0][knots[0][i]] == v

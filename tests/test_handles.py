@@ -15,7 +15,7 @@ from goc_framework.interfaces.world import Command
 from goc_framework.model.constraints import Height, Tilt
 from goc_framework.model.scene import parse_object
 from goc_framework.model.task_file import parse_task
-from goc_framework.mpc.cycle import _still
+from goc_framework.planning.agent_rows import still as _still
 from goc_framework.planning.problems.waypoint import tightened
 from goc_framework.planning.traversal import hold_intervals
 

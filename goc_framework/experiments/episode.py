@@ -13,6 +13,8 @@ import numpy as np
 
 from goc_framework.errors import ConfigError
 from goc_framework.experiments.metrics import summarize
+from goc_framework.interfaces.events import Disturbance as DisturbanceEvent
+from goc_framework.interfaces.events import Event, Progress
 from goc_framework.interfaces.perception import Perception
 from goc_framework.interfaces.planner import CycleRecord, Planner
 from goc_framework.interfaces.world import Observation, World
@@ -51,7 +53,7 @@ class EpisodeResult:
 
     metrics: dict[str, Any]
     records: list[CycleRecord]
-    events: list[dict[str, Any]]
+    events: list[Event]
 
 
 class _Trigger:
@@ -67,7 +69,7 @@ class _Trigger:
         if self.fired or self.due is not None or self.dist.after_node is None:
             return
         for ev in rec.events:
-            if ev["type"] == "progress" and self._matches(ev["node"]):
+            if isinstance(ev, Progress) and self._matches(ev.node):
                 self.due = rec.t + self.dist.delay
 
     def _matches(self, node: str) -> bool:
@@ -142,7 +144,7 @@ def run_episode(
     planner.adopt_margins(world.margins)
     planner.reset(task, obs)
     records: list[CycleRecord] = []
-    events: list[dict[str, Any]] = []
+    events: list[Event] = []
     q_prev = np.asarray(obs.q, float).copy()
     length = 0.0
     makespan: float | None = None
@@ -155,9 +157,8 @@ def run_episode(
             for trig in triggers:
                 trig.update(out.record)
                 if trig.ready(obs.t):
-                    ev = world.disturb(trig.dist.kind, **trig.dist.params)
-                    ev.setdefault("type", "disturbance")
-                    events.append(ev)
+                    info = world.disturb(trig.dist.kind, **trig.dist.params)
+                    events.append(DisturbanceEvent(info))
                     trig.fired = True
                     log.info("disturbance %s at t=%.2f s", trig.dist.kind, obs.t)
             if on_observation is not None:

@@ -11,12 +11,13 @@ from typing import Any
 
 import numpy as np
 
+from goc_framework.interfaces.events import Backtrack, Event, Reassign
 from goc_framework.interfaces.planner import CycleRecord
 
 SLOTS = ("waypoint", "timing", "horizon")
 
 
-def summarize(records: Sequence[CycleRecord], events: Sequence[dict[str, Any]]) -> dict[str, Any]:
+def summarize(records: Sequence[CycleRecord], events: Sequence[Event]) -> dict[str, Any]:
     """Cycle-time statistics and event counts.
 
     Returns:
@@ -36,8 +37,8 @@ def summarize(records: Sequence[CycleRecord], events: Sequence[dict[str, Any]]) 
         "cycles": len(records),
         "avg_cycle_s": float(totals.mean()),
         "max_cycle_s": float(totals.max()),
-        "backtracks": sum(e.get("type") == "backtrack" for e in events),
-        "reassignments": sum(e.get("type") == "reassign" for e in events),
+        "backtracks": sum(isinstance(e, Backtrack) for e in events),
+        "reassignments": sum(isinstance(e, Reassign) for e in events),
         "solver_failures": failures,
         "subproblems": subs,
     }
@@ -70,7 +71,7 @@ def record_row(i: int, r: CycleRecord) -> dict[str, Any]:
         "assignment": " ".join(map(str, r.assign)),
         "remaining": " ".join(r.remaining),
         "n_remaining": len(r.remaining),
-        "events": "; ".join(f"{e['type']}:{e.get('node', '')}".rstrip(":") for e in r.events),
+        "events": "; ".join(f"{e.type}:{getattr(e, 'node', '')}".rstrip(":") for e in r.events),
         "failures": " ".join(r.failures),
     }
 
@@ -79,7 +80,7 @@ def write_outputs(
     out_dir: Path,
     metrics: dict[str, Any],
     records: Sequence[CycleRecord],
-    events: Sequence[dict[str, Any]],
+    events: Sequence[Event],
 ) -> None:
     """Write ``cycles.csv``, ``events.json`` and, last, ``metrics.json`` into ``out_dir``.
 
@@ -93,7 +94,7 @@ def write_outputs(
         writer.writeheader()
         for i, r in enumerate(records):
             writer.writerow(record_row(i, r))
-    write_json(out_dir / "events.json", list(events))
+    write_json(out_dir / "events.json", [e.as_dict() for e in events])
     write_json(out_dir / "metrics.json", metrics)
 
 

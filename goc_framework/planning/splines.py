@@ -11,6 +11,8 @@ with the Hermite basis ``h00 = 2u^3 - 3u^2 + 1``, ``h10 = u^3 - 2u^2 + u``,
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 
 from goc_framework.errors import GocError
@@ -221,3 +223,31 @@ class HermiteSpline:
             weights,
         )
         return float(np.sum(costs))
+
+
+def at_rest(q: np.ndarray) -> HermiteSpline:
+    """The constant spline at ``q`` (a reference that stops an agent where it is)."""
+    point = np.asarray(q, float).reshape(1, -1)
+    return HermiteSpline(point, np.zeros_like(point), np.zeros(0))
+
+
+def held_samples(
+    spline: HermiteSpline, ts: np.ndarray, t_hold: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Positions and velocities of ``spline`` at ``ts`` [s], frozen from ``t_hold`` on [s]."""
+    pos, vel = spline.evaluate(np.minimum(ts, t_hold))
+    vel[ts >= t_hold] = 0.0
+    return pos, vel
+
+
+def horizon_reference(
+    splines: Sequence[HermiteSpline], hold: Sequence[float], steps: int, dt: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """The horizon's reference: every spline at ``t_k = k dt``, ``k = 1..H``, held from ``hold``.
+
+    Returns:
+        ``(ref_pos, ref_vel)``, each ``(H, M, d)`` [m, rad; m/s, rad/s].
+    """
+    ts = dt * np.arange(1, steps + 1)
+    samples = [held_samples(s, ts, t_hold) for s, t_hold in zip(splines, hold, strict=True)]
+    return np.stack([p for p, _ in samples], axis=1), np.stack([v for _, v in samples], axis=1)

@@ -9,14 +9,14 @@ indices, in the same order).
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 DISCRETE = ("type", "node", "edge", "agents", "from", "to")
 """The fields of an event that make a decision (``t``, ``violation`` are left out)."""
 
 
-def _discrete(event: dict[str, Any]) -> dict[str, Any]:
+def _discrete(event: Mapping[str, Any]) -> dict[str, Any]:
     return {k: list(v) if isinstance(v, tuple) else v for k, v in event.items() if k in DISCRETE}
 
 
@@ -24,7 +24,7 @@ def decisions(records: Sequence[Any]) -> list[dict[str, Any]]:
     """One row per cycle with events: ``{cycle, t, events}`` (events reduced, see above).
 
     Args:
-        records: The run's :class:`~goc_framework.mpc.cycle.CycleRecord` list.
+        records: The run's :class:`~goc_framework.interfaces.planner.CycleRecord` list.
     """
     return [
         {"cycle": i, "t": float(r.t), "events": [_discrete(e) for e in r.events]}

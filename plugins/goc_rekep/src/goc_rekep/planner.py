@@ -43,7 +43,8 @@ from typing import Any
 
 import numpy as np
 
-from goc_framework.errors import ConfigError
+from goc_framework.interfaces.events import Backtrack, Infeasible, Progress
+from goc_framework.interfaces.options import check_options
 from goc_framework.interfaces.planner import CycleOutput, CycleRecord, Planner, safer
 from goc_framework.interfaces.world import Command, Observation
 from goc_framework.model.constraints import Hold
@@ -100,45 +101,34 @@ class RekepOptions:
     seed: int
 
     def __post_init__(self) -> None:
-        counts = (
-            "replan_every",
-            "horizon_steps",
-            "path_points",
-            "anneal_maxiter",
-            "anneal_maxfun",
-            "local_maxiter",
-            "patience",
+        check_options(
+            self,
+            counts=(
+                "replan_every",
+                "horizon_steps",
+                "path_points",
+                "anneal_maxiter",
+                "anneal_maxfun",
+                "local_maxiter",
+                "patience",
+            ),
+            positive=(
+                "horizon_dt",
+                "penalty",
+                "feas_tol",
+                "subgoal_tol",
+                "settle_speed",
+                "reach_tol",
+                "reach_tol_theta",
+                "reach_timeout",
+                "backtrack_threshold",
+                "plan_tol_scale",
+                "theta_scale",
+            ),
+            one_of={"completion": COMPLETIONS},
+            nonnegative=("smooth_weight", "clearance", "approach_height"),
+            vectors={"v_max": 4, "a_max": 4},
         )
-        for name in counts:
-            if int(getattr(self, name)) < 1:
-                raise ConfigError(f"planner.{name} must be at least 1, got {getattr(self, name)}")
-        positive = (
-            "horizon_dt",
-            "penalty",
-            "feas_tol",
-            "subgoal_tol",
-            "settle_speed",
-            "reach_tol",
-            "reach_tol_theta",
-            "reach_timeout",
-            "backtrack_threshold",
-            "plan_tol_scale",
-            "theta_scale",
-        )
-        for name in positive:
-            if not float(getattr(self, name)) > 0:
-                raise ConfigError(f"planner.{name} must be positive, got {getattr(self, name)}")
-        if self.completion not in COMPLETIONS:
-            raise ConfigError(
-                f"planner.completion must be one of {list(COMPLETIONS)}, got {self.completion!r}"
-            )
-        for name in ("smooth_weight", "clearance", "approach_height"):
-            if float(getattr(self, name)) < 0:
-                raise ConfigError(f"planner.{name} must be >= 0, got {getattr(self, name)}")
-        for name in ("v_max", "a_max"):
-            vec = getattr(self, name)
-            if len(vec) != 4 or min(vec) <= 0:
-                raise ConfigError(f"planner.{name} must be 4 positive numbers, got {list(vec)}")
 
 
 class RekepPlanner(Planner):
@@ -473,9 +463,7 @@ class RekepPlanner(Planner):
                     kp = np.asarray(obs.keypoints[c.keypoint_name], float)
                     self.offsets[c.keypoint_name] = kp - np.asarray(obs.q[holder][:3], float)
                     self.held[c.keypoint_name] = holder
-        rec.events.append(
-            {"type": "progress", "node": stage.node, "agents": list(stage.agents), "t": obs.t}
-        )
+        rec.events.append(Progress(node=stage.node, agents=list(stage.agents), t=obs.t))
         self.idx += 1
         self._enter_stage()
 
@@ -498,14 +486,7 @@ class RekepPlanner(Planner):
             self.held.pop(k, None)
         self.idx = target
         rec.events.append(
-            {
-                "type": "backtrack",
-                "node": self.stage.node,
-                "edge": edge,
-                "agents": list(actors),
-                "violation": viol,
-                "t": obs.t,
-            }
+            Backtrack(node=self.stage.node, edge=edge, agents=list(actors), violation=viol, t=obs.t)
         )
         self._enter_stage()
 
@@ -546,7 +527,7 @@ class RekepPlanner(Planner):
                 f"no feasible subgoal for stage {stage.index} ({stage.node}) in "
                 f"{self.fails} solves in a row (violation {res.violation:.3g})"
             )
-            rec.events.append({"type": "infeasible", "reason": self.reason, "t": obs.t})
+            rec.events.append(Infeasible(reason=self.reason, t=obs.t))
 
     def _solve_path(self, obs: Observation, rec: CycleRecord) -> None:
         """Solve the path between the vertical segments and follow it to the subgoal.
