@@ -14,6 +14,10 @@ The schema (keys in brackets are optional)::
     [edges: [{from, to, [constraints: [...]]}]]
     [goal: [constraint, ...]]                                      # keypoint-only; see below
 
+A constraint is ``{type: TYPE, ARG: value, ...}``; the types, their arguments, which are
+agent-only or edge-only, and how each is read come from the constraint registry
+(:mod:`goc_framework.model.constraints.registry`), never from a table here.
+
 When ``goal`` is absent, the goal is the keypoint-only constraints of every node that
 releases an object (where an object comes to rest).
 """
@@ -22,7 +26,8 @@ from __future__ import annotations
 
 import dataclasses
 import logging
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
+from importlib import resources
 from pathlib import Path
 from typing import Any
 
@@ -30,19 +35,8 @@ import numpy as np
 import yaml
 
 from goc_framework.errors import TaskFileError, choices
-from goc_framework.model.constraints import (
-    CONSTRAINT_TYPES,
-    Above,
-    Apart,
-    At,
-    Constraint,
-    Distance,
-    Grasp,
-    Height,
-    Hold,
-    Release,
-    Tilt,
-)
+from goc_framework.model.constraints import CONSTRAINT_TYPES, Arg, At, Constraint, Hold
+from goc_framework.model.constraints.registry import arg_names, takes_kind
 from goc_framework.model.graph import (
     ActorRef,
     Agent,
@@ -59,21 +53,6 @@ log = logging.getLogger(__name__)
 TOP_KEYS = {"name", "agents", "scene", "keypoints", "subtasks", "nodes", "edges", "goal"}
 NODE_KEYS = {"id", "subtask", "agent", "subtasks", "agents", "constraints"}
 EDGE_KEYS = {"from", "to", "constraints"}
-AGENT_ONLY = {"grasp", "release", "tilt", "apart"}
-"""Constraint types that read an acting agent (not allowed in ``goal``)."""
-
-# type -> (required args, optional args); every constraint also takes ``type``.
-ARGS: dict[str, tuple[set[str], set[str]]] = {
-    "grasp": ({"keypoint"}, {"tol", "offset", "actor"}),
-    "release": ({"keypoint"}, {"actor"}),
-    "hold": ({"keypoint"}, {"tol"}),
-    "at": ({"keypoint", "target"}, {"offset", "tol"}),
-    "above": ({"keypoint", "target", "height"}, {"tol"}),
-    "distance": ({"keypoint", "other"}, {"min", "max"}),
-    "height": ({"keypoint", "min"}, {"tol"}),
-    "tilt": ({"keypoint"}, {"min", "max", "actor", "tol"}),
-    "apart": ({"min"}, {"actors"}),
-}
 
 
 class _Ctx:
@@ -87,8 +66,8 @@ class _Ctx:
 
 
 def builtin_task_dir() -> Path:
-    """The ``tasks/`` directory shipped with goc-framework."""
-    return Path(__file__).resolve().parents[1] / "tasks"
+    """The ``tasks/`` directory shipped inside the goc_framework package."""
+    return Path(str(resources.files("goc_framework").joinpath("tasks")))
 
 
 def load_task(
@@ -454,123 +433,93 @@ def _parse_constraint(
     actors: tuple[ActorRef, ...],
     where: str,
 ) -> Constraint:
+    """Validate one constraint entry against its registered type and build it."""
     if not isinstance(raw, Mapping) or "type" not in raw:
         raise ctx.fail(
             entry, f"must be a mapping with a `type`; valid types: {choices(CONSTRAINT_TYPES)}"
         )
     kind = raw["type"]
-    if kind not in ARGS:
-        raise ctx.fail(f"{entry}.type", f"unknown constraint type {kind!r}; valid: {choices(ARGS)}")
+    if kind not in CONSTRAINT_TYPES:
+        raise ctx.fail(
+            f"{entry}.type",
+            f"unknown constraint type {kind!r}; valid: {choices(CONSTRAINT_TYPES)}",
+        )
+    cls = CONSTRAINT_TYPES[kind]
     entry = f"{entry} ({kind})"
-    required, optional = ARGS[kind]
+    required, optional = arg_names(cls)
     _check_keys(
         ctx, entry, raw, required=required | {"type"}, allowed=required | optional | {"type"}
     )
-    if where == "goal" and kind in AGENT_ONLY | {"hold"}:
-        raise ctx.fail(entry, f"`{kind}` reads an agent; goal constraints may only read keypoints")
-    if kind == "hold" and where != "edge":
-        raise ctx.fail(entry, "`hold` is an edge constraint")
-    if kind in AGENT_ONLY and len(actors) > 1 and "actor" not in raw and kind != "apart":
+    _check_place(ctx, entry, cls, where)
+    if takes_kind(cls, "actor") and len(actors) > 1 and "actor" not in raw:
         raise ctx.fail(
             entry,
             "this node has several actors: say which with `actor:` "
             f"({choices(r.name for r in actors)})",
         )
-    for key in ("keypoint", "target", "other"):
-        if key in raw and raw[key] not in names.keypoints:
+    for arg in cls.args:
+        if arg.kind == "keypoint" and arg.name in raw and raw[arg.name] not in names.keypoints:
             raise ctx.fail(
-                f"{entry}.{key}",
-                f"unknown keypoint {raw[key]!r}; valid: {choices(names.keypoints)}",
+                f"{entry}.{arg.name}",
+                f"unknown keypoint {raw[arg.name]!r}; valid: {choices(names.keypoints)}",
             )
-    builder = _BUILDERS[kind]
-    return builder(ctx, entry, raw, actors)
+    return _build(ctx, entry, cls, raw, actors)
 
 
-def _tol(ctx: _Ctx, entry: str, raw: Mapping[str, Any], default: float) -> float:
-    return _number(ctx, f"{entry}.tol", raw["tol"], positive=True) if "tol" in raw else default
+def _check_place(ctx: _Ctx, entry: str, cls: type[Constraint], where: str) -> None:
+    """Agent-only types may not be goals; edge-only types only sit on edges."""
+    if where == "goal" and cls.agent_only:
+        raise ctx.fail(
+            entry, f"`{cls.type_name}` reads an agent; goal constraints may only read keypoints"
+        )
+    if cls.edge_only and where != "edge":
+        raise ctx.fail(entry, f"`{cls.type_name}` is an edge constraint")
 
 
-def _bounds(ctx: _Ctx, entry: str, raw: Mapping[str, Any]) -> tuple[float | None, float | None]:
-    lo = _number(ctx, f"{entry}.min", raw["min"]) if "min" in raw else None
-    hi = _number(ctx, f"{entry}.max", raw["max"]) if "max" in raw else None
-    if lo is None and hi is None:
-        raise ctx.fail(entry, "needs `min`, `max` or both")
-    if lo is not None and hi is not None and lo > hi:
-        raise ctx.fail(entry, f"min {lo} > max {hi}")
-    return lo, hi
+def _build(
+    ctx: _Ctx,
+    entry: str,
+    cls: type[Constraint],
+    raw: Mapping[str, Any],
+    actors: tuple[ActorRef, ...],
+) -> Constraint:
+    """Read the given arguments by their kind, check the type's own rule, build it.
+
+    Absent optional arguments leave the constraint's dataclass defaults.
+    """
+    given = [a for a in cls.args if a.name in raw]
+    values = {a.name: _read_arg(ctx, f"{entry}.{a.name}", a, raw[a.name], actors) for a in given}
+    problem = cls.check_entry(values, len(actors))
+    if problem is not None:
+        raise ctx.fail(entry, problem)
+    return cls(**{a.target: values[a.name] for a in given})
 
 
-def _grasp(ctx: _Ctx, e: str, r: Mapping[str, Any], actors: tuple[ActorRef, ...]) -> Constraint:
-    _object_keypoint(ctx, e, r)
-    offset = _vec3(ctx, f"{e}.offset", r["offset"]) if "offset" in r else np.zeros(3)
-    idx = _actor_index(ctx, f"{e}.actor", r["actor"], actors) if "actor" in r else 0
-    return Grasp(r["keypoint"], tol=_tol(ctx, e, r, 0.01), offset=offset, actor_index=idx)
+def _read_arg(ctx: _Ctx, entry: str, arg: Arg, value: Any, actors: tuple[ActorRef, ...]) -> Any:
+    """One argument's value, read and checked as its kind says (see :class:`Arg`).
+
+    Keypoint names are checked before (against the file's keypoints) and kept as given.
+    """
+    match arg.kind:
+        case "keypoint":
+            return value
+        case "number" | "positive":
+            return _number(ctx, entry, value, positive=arg.kind == "positive")
+        case "vec3":
+            return _vec3(ctx, entry, value)
+        case "actor":
+            return _actor_index(ctx, entry, value, actors)
+        case "actors":
+            return _actor_pair(ctx, entry, value, actors)
+    raise TypeError(f"argument {arg.name!r} has an unknown kind {arg.kind!r}")
 
 
-def _release(ctx: _Ctx, e: str, r: Mapping[str, Any], actors: tuple[ActorRef, ...]) -> Constraint:
-    _object_keypoint(ctx, e, r)
-    idx = _actor_index(ctx, f"{e}.actor", r["actor"], actors) if "actor" in r else 0
-    return Release(r["keypoint"], actor_index=idx)
-
-
-def _hold(ctx: _Ctx, e: str, r: Mapping[str, Any], actors: tuple[ActorRef, ...]) -> Constraint:
-    _object_keypoint(ctx, e, r)
-    return Hold(r["keypoint"], tol=_tol(ctx, e, r, 0.02))
-
-
-def _at(ctx: _Ctx, e: str, r: Mapping[str, Any], actors: tuple[ActorRef, ...]) -> Constraint:
-    offset = _vec3(ctx, f"{e}.offset", r["offset"]) if "offset" in r else np.zeros(3)
-    return At(r["keypoint"], r["target"], offset=offset, tol=_tol(ctx, e, r, 0.01))
-
-
-def _above(ctx: _Ctx, e: str, r: Mapping[str, Any], actors: tuple[ActorRef, ...]) -> Constraint:
-    height = _number(ctx, f"{e}.height", r["height"])
-    return Above(r["keypoint"], r["target"], tol=_tol(ctx, e, r, 0.01), height=height)
-
-
-def _distance(ctx: _Ctx, e: str, r: Mapping[str, Any], actors: tuple[ActorRef, ...]) -> Constraint:
-    lo, hi = _bounds(ctx, e, r)
-    return Distance(r["keypoint"], r["other"], min=lo, max=hi)
-
-
-def _height(ctx: _Ctx, e: str, r: Mapping[str, Any], actors: tuple[ActorRef, ...]) -> Constraint:
-    return Height(r["keypoint"], min=_number(ctx, f"{e}.min", r["min"]), tol=_tol(ctx, e, r, 0.0))
-
-
-def _tilt(ctx: _Ctx, e: str, r: Mapping[str, Any], actors: tuple[ActorRef, ...]) -> Constraint:
-    lo, hi = _bounds(ctx, e, r)
-    idx = _actor_index(ctx, f"{e}.actor", r["actor"], actors) if "actor" in r else 0
-    return Tilt(r["keypoint"], min=lo, max=hi, actor_index=idx, tol=_tol(ctx, e, r, 0.0))
-
-
-def _apart(ctx: _Ctx, e: str, r: Mapping[str, Any], actors: tuple[ActorRef, ...]) -> Constraint:
-    if "actors" in r:
-        pair = _list(ctx, f"{e}.actors", r["actors"])
-        if len(pair) != 2:
-            raise ctx.fail(f"{e}.actors", "must name exactly two actors")
-        idx = tuple(_actor_index(ctx, f"{e}.actors", n, actors) for n in pair)
-    elif len(actors) >= 2:
-        idx = (0, 1)
-    else:
-        raise ctx.fail(e, "`apart` needs a node with at least two actors")
-    return Apart(min=_number(ctx, f"{e}.min", r["min"], positive=True), actors=idx)  # type: ignore[arg-type]
-
-
-def _object_keypoint(ctx: _Ctx, entry: str, raw: Mapping[str, Any]) -> None:
-    """Grasp/release/hold must name a keypoint (checked before); nothing else to check."""
-
-
-_BUILDERS: dict[str, Callable[[_Ctx, str, Mapping[str, Any], tuple[ActorRef, ...]], Constraint]] = {
-    "grasp": _grasp,
-    "release": _release,
-    "hold": _hold,
-    "at": _at,
-    "above": _above,
-    "distance": _distance,
-    "height": _height,
-    "tilt": _tilt,
-    "apart": _apart,
-}
+def _actor_pair(ctx: _Ctx, entry: str, value: Any, actors: tuple[ActorRef, ...]) -> tuple[int, int]:
+    """Two of the node's actor names, as their indices."""
+    pair = _list(ctx, entry, value)
+    if len(pair) != 2:
+        raise ctx.fail(entry, "must name exactly two actors")
+    return _actor_index(ctx, entry, pair[0], actors), _actor_index(ctx, entry, pair[1], actors)
 
 
 def _check_reachable(ctx: _Ctx, task: TaskGraph) -> None:

@@ -1,8 +1,7 @@
-"""Constraints of a graph of constraints: the base class and the primitive library."""
+"""Constraints of a graph of constraints: the base class, the registry and the primitives."""
 
-from goc_framework.model.constraints.base import AGENT_DIM, POINT_DIM, Constraint, Operand
+from goc_framework.model.constraints.base import AGENT_DIM, POINT_DIM, Arg, Constraint, Operand
 from goc_framework.model.constraints.primitives import (
-    CONSTRAINT_TYPES,
     Above,
     Apart,
     At,
@@ -14,6 +13,12 @@ from goc_framework.model.constraints.primitives import (
     Release,
     Tilt,
 )
+from goc_framework.model.constraints.registry import (
+    CONSTRAINT_TYPES,
+    constraint_table,
+    is_affine,
+    register,
+)
 
 __all__ = [
     "AGENT_DIM",
@@ -21,6 +26,7 @@ __all__ = [
     "POINT_DIM",
     "Above",
     "Apart",
+    "Arg",
     "At",
     "Constraint",
     "Distance",
@@ -31,4 +37,7 @@ __all__ = [
     "Reach",
     "Release",
     "Tilt",
+    "constraint_table",
+    "is_affine",
+    "register",
 ]

@@ -12,9 +12,10 @@ from __future__ import annotations
 
 import itertools
 from abc import ABC, abstractmethod
+from collections.abc import Mapping
 from dataclasses import dataclass
 from functools import cached_property
-from typing import ClassVar, Literal
+from typing import Any, ClassVar, Literal
 
 import numpy as np
 
@@ -24,6 +25,7 @@ AGENT_DIM = 4
 """Dimension of an agent configuration ``q = (x, y, z, theta)`` ([m], [m], [m], [rad])."""
 
 OperandKind = Literal["keypoint", "agent", "param"]
+ArgKind = Literal["keypoint", "number", "positive", "vec3", "actor", "actors"]
 
 
 @dataclass(frozen=True)
@@ -41,6 +43,34 @@ class Operand:
     kind: OperandKind
     ref: str
     dim: int
+
+
+@dataclass(frozen=True)
+class Arg:
+    """One argument of a constraint type's task-file entry (``{type: ..., NAME: value}``).
+
+    Attributes:
+        name: The key in the task-file entry.
+        kind: How the task file reads the value: ``"keypoint"`` (a keypoint name),
+            ``"number"`` (a finite number), ``"positive"`` (a positive finite number),
+            ``"vec3"`` (``[x, y, z]``), ``"actor"`` (the name of one of the node's actors,
+            read as its index) or ``"actors"`` (a list of two such names).
+        doc: What the argument means, with its unit in brackets.
+        required: Whether every entry of the type must give it.
+        field: The dataclass field of the constraint the value sets; ``""`` means
+            :attr:`name`. An absent optional argument leaves the field at its default.
+    """
+
+    name: str
+    kind: ArgKind
+    doc: str
+    required: bool = False
+    field: str = ""
+
+    @property
+    def target(self) -> str:
+        """The dataclass field this argument sets."""
+        return self.field or self.name
 
 
 def keypoint(name: str) -> Operand:
@@ -61,10 +91,23 @@ def param(name: str, dim: int = POINT_DIM) -> Operand:
 class Constraint(ABC):
     """A vector constraint ``phi(z) <= 0`` with an analytic Jacobian.
 
-    Subclasses set :attr:`operands` and implement :meth:`value` and :meth:`jacobian`.
+    Subclasses set :attr:`operands` and implement :meth:`value` and :meth:`jacobian`. A
+    subclass usable in task files also declares its registration (``type_name``,
+    ``summary``, ``args``, ``affine`` and, where they hold, ``agent_only`` / ``edge_only``)
+    and is decorated with :func:`~goc_framework.model.constraints.registry.register`; the
+    task-file schema, the solvers' affine test and the documentation table derive from it.
 
     Attributes:
         type_name: The ``type:`` of this constraint in task files.
+        summary: One line on what the constraint means (the documentation table's cell).
+        args: The task-file arguments besides ``type``, in documentation order.
+        affine: Whether ``phi`` is affine in ``z`` (constant Jacobian), so a solver may
+            evaluate its rows once as ``A w + b``. Read through
+            :func:`~goc_framework.model.constraints.registry.is_affine`, which takes it from
+            the class itself only: a subclass that changes ``phi`` must restate it.
+        agent_only: Whether it reads an acting agent (its configuration or gripper), so it
+            may not appear in a task's ``goal``.
+        edge_only: Whether it may only appear on edges.
         gripper: Gripper command implied when the node completes: ``"close"``, ``"open"``
             or ``None``.
         operands: The operands, in the order they are stacked into ``z``.
@@ -72,9 +115,28 @@ class Constraint(ABC):
     """
 
     type_name: ClassVar[str] = ""
+    summary: ClassVar[str] = ""
+    args: ClassVar[tuple[Arg, ...]] = ()
+    affine: ClassVar[bool] = False
+    agent_only: ClassVar[bool] = False
+    edge_only: ClassVar[bool] = False
     gripper: ClassVar[str | None] = None
     operands: tuple[Operand, ...] = ()
     tol: float = 0.0
+
+    @classmethod
+    def check_entry(cls, values: Mapping[str, Any], n_actors: int) -> str | None:
+        """A rule across a task-file entry's arguments that the entry breaks, if any.
+
+        Args:
+            values: The entry's given arguments by name, already read by their kind
+                (numbers as ``float``, actor names as indices).
+            n_actors: Number of actors of the node or edge the entry is on.
+
+        Returns:
+            ``None`` when the entry is valid, else the error message.
+        """
+        return None
 
     @cached_property
     def rows(self) -> int:

@@ -4,25 +4,59 @@ Notation: ``q = (x, y, z, theta)`` an acting agent's configuration, ``q_p = q[:3
 gripper position [m], ``theta = q[3]`` its tilt [rad]; ``p_k`` keypoint ``k`` [m]. Every
 constraint is ``phi(z) <= 0`` (see :mod:`goc_framework.model.constraints.base`). Box-shaped
 equalities ``|d| <= tol`` are written as the ``2 * 3`` linear rows ``(d - tol, -d - tol)``.
+
+Each class carries its task-file registration (``type_name``, ``summary``, ``args``,
+``affine``, ...; see :mod:`goc_framework.model.constraints.registry`).
 """
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import ClassVar
+from typing import Any, ClassVar
 
 import numpy as np
 
 from goc_framework.model.constraints.base import (
     POINT_DIM,
+    Arg,
     Constraint,
     Operand,
     actor,
     keypoint,
     param,
 )
+from goc_framework.model.constraints.registry import CONSTRAINT_TYPES, register
 
 _EYE3 = np.eye(POINT_DIM)
+
+_ACTOR = Arg(
+    "actor",
+    "actor",
+    "which of the node's actors it binds (needed at nodes with several; default the first)",
+    field="actor_index",
+)
+
+
+def _keypoint_arg(doc: str, name: str = "keypoint") -> Arg:
+    """A required keypoint-name argument (``keypoint`` sets the field ``keypoint_name``)."""
+    field_name = "keypoint_name" if name == "keypoint" else ""
+    return Arg(name, "keypoint", doc, required=True, field=field_name)
+
+
+def _tol_arg(doc: str) -> Arg:
+    """The optional positive ``tol`` argument."""
+    return Arg("tol", "positive", doc)
+
+
+def _bounds_problem(values: Mapping[str, Any]) -> str | None:
+    """What is wrong with an entry's ``min`` / ``max`` pair (at least one, ``min <= max``)."""
+    lo, hi = values.get("min"), values.get("max")
+    if lo is None and hi is None:
+        return "needs `min`, `max` or both"
+    if lo is not None and hi is not None and lo > hi:
+        return f"min {lo} > max {hi}"
+    return None
 
 
 def _box_rows(d: np.ndarray, tol: float) -> np.ndarray:
@@ -41,6 +75,7 @@ def _norm_and_unit(e: np.ndarray) -> tuple[float, np.ndarray]:
     return n, (e / n if n > 1e-12 else np.zeros_like(e))
 
 
+@register
 @dataclass(repr=False)
 class Grasp(Constraint):
     """The acting gripper at the keypoint (plus ``offset``); the gripper closes.
@@ -49,6 +84,15 @@ class Grasp(Constraint):
     """
 
     type_name: ClassVar[str] = "grasp"
+    summary: ClassVar[str] = "the acting gripper at the keypoint (+offset); the gripper closes"
+    args: ClassVar[tuple[Arg, ...]] = (
+        _keypoint_arg("the keypoint the gripper takes"),
+        _tol_arg("per-axis tolerance of the gripper position [m]"),
+        Arg("offset", "vec3", "gripper position relative to the keypoint [m]"),
+        _ACTOR,
+    )
+    affine: ClassVar[bool] = True
+    agent_only: ClassVar[bool] = True
     gripper: ClassVar[str | None] = "close"
     keypoint_name: str
     tol: float = 0.01
@@ -70,11 +114,16 @@ class Grasp(Constraint):
         return _box_jacobian(dd)
 
 
+@register
 @dataclass(repr=False)
 class Release(Constraint):
-    """The gripper opens; no geometric rows (``phi`` is empty)."""
+    """The gripper opens; no geometric rows (``phi`` is empty, so nothing to linearise)."""
 
     type_name: ClassVar[str] = "release"
+    summary: ClassVar[str] = "the gripper opens"
+    args: ClassVar[tuple[Arg, ...]] = (_keypoint_arg("the keypoint the gripper lets go of"), _ACTOR)
+    affine: ClassVar[bool] = False
+    agent_only: ClassVar[bool] = True
     gripper: ClassVar[str | None] = "open"
     keypoint_name: str
     actor_index: int = 0
@@ -92,6 +141,7 @@ class Release(Constraint):
         return (self.keypoint_name,)
 
 
+@register
 @dataclass(repr=False)
 class Hold(Constraint):
     """Edge constraint: the keypoint moves rigidly with the acting gripper.
@@ -102,6 +152,16 @@ class Hold(Constraint):
     """
 
     type_name: ClassVar[str] = "hold"
+    summary: ClassVar[str] = (
+        "the keypoint moves rigidly with the gripper that grasped it; its violation backtracks"
+    )
+    args: ClassVar[tuple[Arg, ...]] = (
+        _keypoint_arg("the grasped keypoint"),
+        _tol_arg("distance tolerance from its rigid position ``|e|`` [m]"),
+    )
+    affine: ClassVar[bool] = False
+    agent_only: ClassVar[bool] = True
+    edge_only: ClassVar[bool] = True
     keypoint_name: str
     tol: float = 0.02
     actor_index: int = 0
@@ -127,6 +187,7 @@ class Hold(Constraint):
         return jac
 
 
+@register
 @dataclass(repr=False)
 class At(Constraint):
     """Keypoint at a target keypoint plus an offset.
@@ -135,6 +196,14 @@ class At(Constraint):
     """
 
     type_name: ClassVar[str] = "at"
+    summary: ClassVar[str] = "keypoint = target + offset (per axis within tol)"
+    args: ClassVar[tuple[Arg, ...]] = (
+        _keypoint_arg("the keypoint placed"),
+        _keypoint_arg("the keypoint it is placed at", name="target"),
+        Arg("offset", "vec3", "keypoint position relative to the target [m]"),
+        _tol_arg("per-axis tolerance [m]"),
+    )
+    affine: ClassVar[bool] = True
     keypoint_name: str
     target: str
     offset: np.ndarray = field(default_factory=lambda: np.zeros(POINT_DIM))
@@ -152,6 +221,7 @@ class At(Constraint):
         return _box_jacobian(np.hstack([_EYE3, -_EYE3]))
 
 
+@register
 @dataclass(repr=False)
 class Above(At):
     """Keypoint directly above a target at ``height`` [m].
@@ -160,6 +230,14 @@ class Above(At):
     """
 
     type_name: ClassVar[str] = "above"
+    summary: ClassVar[str] = "keypoint directly above target at `height`"
+    args: ClassVar[tuple[Arg, ...]] = (
+        _keypoint_arg("the keypoint placed"),
+        _keypoint_arg("the keypoint it is placed above", name="target"),
+        Arg("height", "number", "height of the keypoint above the target [m]", required=True),
+        _tol_arg("per-axis tolerance [m]"),
+    )
+    affine: ClassVar[bool] = True
     height: float = 0.0
 
     def __post_init__(self) -> None:
@@ -167,6 +245,7 @@ class Above(At):
         super().__post_init__()
 
 
+@register
 @dataclass(repr=False)
 class Distance(Constraint):
     """Distance between two keypoints within ``[min, max]`` [m].
@@ -175,6 +254,14 @@ class Distance(Constraint):
     """
 
     type_name: ClassVar[str] = "distance"
+    summary: ClassVar[str] = "distance between two keypoints"
+    args: ClassVar[tuple[Arg, ...]] = (
+        _keypoint_arg("one keypoint"),
+        _keypoint_arg("the other keypoint", name="other"),
+        Arg("min", "number", "least distance [m] (give `min`, `max` or both)"),
+        Arg("max", "number", "greatest distance [m]"),
+    )
+    affine: ClassVar[bool] = False
     keypoint_name: str
     other: str
     min: float | None = None
@@ -182,6 +269,10 @@ class Distance(Constraint):
 
     def __post_init__(self) -> None:
         self.operands = (keypoint(self.keypoint_name), keypoint(self.other))
+
+    @classmethod
+    def check_entry(cls, values: Mapping[str, Any], n_actors: int) -> str | None:
+        return _bounds_problem(values)
 
     def _signs(self) -> list[tuple[float, float]]:
         """Rows as ``(sign, bound)`` with ``phi = sign * (n - bound)``."""
@@ -203,6 +294,7 @@ class Distance(Constraint):
         return np.array([s * np.concatenate([u, -u]) for s, _ in self._signs()]).reshape(-1, 6)
 
 
+@register
 @dataclass(repr=False)
 class Height(Constraint):
     """Keypoint height at least ``min`` less ``tol`` [m]: ``phi = min - p_z - tol``.
@@ -212,6 +304,13 @@ class Height(Constraint):
     """
 
     type_name: ClassVar[str] = "height"
+    summary: ClassVar[str] = "keypoint z >= min - tol"
+    args: ClassVar[tuple[Arg, ...]] = (
+        _keypoint_arg("the keypoint"),
+        Arg("min", "number", "least height of the keypoint [m]", required=True),
+        _tol_arg("slack below `min` a world's tracking may use [m]"),
+    )
+    affine: ClassVar[bool] = True
     keypoint_name: str
     min: float = 0.0
     tol: float = 0.0
@@ -226,6 +325,7 @@ class Height(Constraint):
         return np.array([[0.0, 0.0, -1.0]])
 
 
+@register
 @dataclass(repr=False)
 class Tilt(Constraint):
     """Tilt of the held object (= the acting gripper's ``theta``) within ``[min, max]`` [rad].
@@ -235,6 +335,18 @@ class Tilt(Constraint):
     """
 
     type_name: ClassVar[str] = "tilt"
+    summary: ClassVar[str] = (
+        "tilt of the held object (the gripper's theta) within [min - tol, max + tol]"
+    )
+    args: ClassVar[tuple[Arg, ...]] = (
+        _keypoint_arg("the held keypoint, whose object tilts with the gripper"),
+        Arg("min", "number", "least tilt [rad] (give `min`, `max` or both)"),
+        Arg("max", "number", "greatest tilt [rad]"),
+        _ACTOR,
+        _tol_arg("slack outside [min, max] a world's tracking may use [rad]"),
+    )
+    affine: ClassVar[bool] = True
+    agent_only: ClassVar[bool] = True
     keypoint_name: str
     min: float | None = None
     max: float | None = None
@@ -243,6 +355,10 @@ class Tilt(Constraint):
 
     def __post_init__(self) -> None:
         self.operands = (actor(self.actor_index),)
+
+    @classmethod
+    def check_entry(cls, values: Mapping[str, Any], n_actors: int) -> str | None:
+        return _bounds_problem(values)
 
     def _signs(self) -> list[tuple[float, float]]:
         rows = []
@@ -262,16 +378,30 @@ class Tilt(Constraint):
         return (self.keypoint_name,)
 
 
+@register
 @dataclass(repr=False)
 class Apart(Constraint):
     """Two acting agents' grippers at least ``min`` apart [m]: ``phi = min - |q_a,p - q_b,p|``."""
 
     type_name: ClassVar[str] = "apart"
+    summary: ClassVar[str] = "two acting agents' grippers at least `min` apart"
+    args: ClassVar[tuple[Arg, ...]] = (
+        Arg("min", "positive", "least distance between the two grippers [m]", required=True),
+        Arg("actors", "actors", "the two actors (default: the node's first two)"),
+    )
+    affine: ClassVar[bool] = False
+    agent_only: ClassVar[bool] = True
     min: float = 0.1
     actors: tuple[int, int] = (0, 1)
 
     def __post_init__(self) -> None:
         self.operands = (actor(self.actors[0]), actor(self.actors[1]))
+
+    @classmethod
+    def check_entry(cls, values: Mapping[str, Any], n_actors: int) -> str | None:
+        if "actors" not in values and n_actors < 2:
+            return f"`{cls.type_name}` needs a node with at least two actors"
+        return None
 
     def value(self, z: np.ndarray) -> np.ndarray:
         a, b = self.split(z)
@@ -288,6 +418,7 @@ class Reach(Constraint):
     """Implicit: an agent's gripper inside its reach sphere, ``phi = |q_p - base| - reach``."""
 
     type_name: ClassVar[str] = "reach"
+    affine: ClassVar[bool] = False
     base: np.ndarray = field(default_factory=lambda: np.zeros(POINT_DIM))
     reach: float = 1.0
     actor_index: int = 0
@@ -303,11 +434,6 @@ class Reach(Constraint):
         _, u = _norm_and_unit(z[:3] - self.base)
         return np.concatenate([u, [0.0]]).reshape(1, 4)
 
-
-CONSTRAINT_TYPES: dict[str, type[Constraint]] = {
-    cls.type_name: cls for cls in (Grasp, Release, Hold, At, Above, Distance, Height, Tilt, Apart)
-}
-"""Constraint classes by their task-file ``type`` (``reach`` is implicit, not in files)."""
 
 __all__ = [
     "CONSTRAINT_TYPES",
