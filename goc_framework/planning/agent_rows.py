@@ -25,6 +25,7 @@ import numpy as np
 
 from goc_framework.planning.approach import with_approach
 from goc_framework.planning.problems.clearance import first_clear, last_clear
+from goc_framework.planning.problems.timing import rest_to_rest_duration
 
 HOME = "<home>"
 """Path key of the final return-home waypoint."""
@@ -224,7 +225,7 @@ def warm_taus(
     out = []
     for j, row in enumerate(rows):
         lengths = np.linalg.norm(np.diff(row.points[:, :3], axis=0), axis=1)
-        rest = (36.0 * accel_weight * lengths**2) ** 0.25
+        rest = rest_to_rest_duration(lengths**2, accel_weight)
         taus, prev = [], 0.0
         for i, k in enumerate(row.keys):
             arrival = arrivals.get((j, k))

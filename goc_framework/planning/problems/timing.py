@@ -24,7 +24,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 from scipy.linalg import lapack
@@ -41,12 +41,18 @@ __all__ = [
     "objective_and_gradient",
     "objective_gradient_hessian",
     "optimal_velocities",
+    "rest_to_rest_duration",
+    "segment_mixed_derivatives",
+    "segment_tau_derivatives",
     "solution_quality",
     "stack_taus",
     "timing_model",
     "total_objective",
     "unstack_taus",
 ]
+
+_Real = TypeVar("_Real", float, np.ndarray)
+"""A float or a float array (:func:`rest_to_rest_duration` takes and returns either)."""
 
 
 @dataclass
@@ -368,6 +374,91 @@ def constraint_violation(problem: TimingProblem, x: np.ndarray) -> float:
     return float(np.max(np.concatenate(parts)))
 
 
+# -- one segment in closed form ------------------------------------------------------------
+
+
+def rest_to_rest_duration(length_sq: _Real, accel_weight: float = 1.0) -> _Real:
+    """Optimal duration of a segment that starts and ends at rest.
+
+    With both end velocities zero the segment's part of ``J`` is
+    ``tau + 12 accel_weight length_sq / tau^3``, minimised at
+    ``tau* = (36 accel_weight length_sq)^(1/4)``, evaluated exactly as
+    ``(36.0 * accel_weight * length_sq) ** 0.25``. Scalars work as well as arrays.
+
+    Args:
+        length_sq: Squared segment length ``|dx|^2`` [m^2]; or the weighted square
+            ``sum_k weights_k dx_k^2`` [s^4] with the weights already applied, as in
+            :attr:`TimingModel.length_sq`, and then ``accel_weight = 1``.
+        accel_weight: Weight ``w_a`` of the acceleration cost [s^4/m^2] (``1`` [1] when
+            ``length_sq`` is weighted already).
+
+    Returns:
+        ``tau*`` of the same shape as ``length_sq`` [s].
+    """
+    return (36.0 * accel_weight * length_sq) ** 0.25
+
+
+def segment_tau_derivatives(
+    tau: np.ndarray, a: np.ndarray, b: np.ndarray, q: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """First and second ``tau``-derivatives of ``tau + c`` per segment at fixed velocities.
+
+    With the weighted sums ``a = sum_k w_k dx_k^2`` [s^4],
+    ``b = sum_k w_k dx_k (v0_k + v1_k)`` [s^3] and
+    ``q = sum_k w_k (v0_k^2 + v0_k v1_k + v1_k^2)`` [s^2] (``w`` the effective weights, ``v0`` /
+    ``v1`` the start / end velocity), the cost is ``c = 12 a / tau^3 - 12 b / tau^2 + 4 q / tau``
+    [s] and
+
+    ``d(tau + c)/dtau = 1 - 36 a / tau^4 + 24 b / tau^3 - 4 q / tau^2`` [1],
+    ``d^2 c / dtau^2 = 144 a / tau^5 - 72 b / tau^4 + 8 q / tau^3`` [1/s].
+
+    Args:
+        tau: Segment durations ``(n,)`` [s], ``> 0``.
+        a: ``(n,)`` weighted squared lengths [s^4].
+        b: ``(n,)`` weighted displacement-velocity products [s^3].
+        q: ``(n,)`` weighted velocity quadratic forms [s^2].
+
+    Returns:
+        ``(gradient, curvature)``, both ``(n,)``.
+    """
+    inv = 1.0 / tau
+    inv2 = inv * inv
+    inv3 = inv2 * inv
+    grad = 1.0 - 36.0 * a * inv3 * inv + 24.0 * b * inv3 - 4.0 * q * inv2
+    curv = 144.0 * a * inv3 * inv2 - 72.0 * b * inv3 * inv + 8.0 * q * inv3
+    return grad, curv
+
+
+def segment_mixed_derivatives(
+    tau: np.ndarray, dx: np.ndarray, v0: np.ndarray, v1: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Unweighted mixed derivatives ``d^2 c / (dv dtau)`` of each segment, per axis.
+
+    Per axis ``k`` (weight ``w_k`` left out) the cost is
+    ``c_k = 12 dx_k^2 / tau^3 - 12 dx_k (v0_k + v1_k) / tau^2 + 4 q_k / tau`` with
+    ``q_k = v0_k^2 + v0_k v1_k + v1_k^2``, so
+
+    ``d^2 c_k / (dv0_k dtau) = 24 dx_k / tau^3 - 4 (2 v0_k + v1_k) / tau^2``,
+    ``d^2 c_k / (dv1_k dtau) = 24 dx_k / tau^3 - 4 (v0_k + 2 v1_k) / tau^2``.
+
+    Args:
+        tau: Segment durations ``(n,)`` [s], ``> 0``.
+        dx: Displacements ``(n, d)`` [m, rad].
+        v0: Start velocities ``(n, d)`` [m/s, rad/s].
+        v1: End velocities ``(n, d)`` [m/s, rad/s].
+
+    Returns:
+        ``(d^2 c / dv0 dtau, d^2 c / dv1 dtau)``, both ``(n, d)`` [m/s^3, rad/s^3].
+    """
+    inv = 1.0 / tau
+    inv2 = inv * inv
+    inv3 = inv2 * inv
+    dx_term = 24.0 * dx * inv3[:, None]
+    vsum = v0 + v1
+    four_inv2 = (4.0 * inv2)[:, None]
+    return dx_term - four_inv2 * (v0 + vsum), dx_term - four_inv2 * (v1 + vsum)
+
+
 class TimingModel:
     """Vectorised exact evaluation of ``f(tau) = min_V J(tau, V)`` for one problem.
 
@@ -383,8 +474,8 @@ class TimingModel:
         weights: Effective per-axis weights ``accel_weight * dim_weights`` ``(d,)``.
         dx: Per stacked segment, the displacement ``(n, d)`` [m, rad].
         length_sq: Per stacked segment, the weighted squared length
-            ``sum_k weights_k dx_k^2`` ``(n,)`` [s^4]; ``(36 length_sq)^(1/4)`` is the
-            segment's rest-to-rest optimal duration [s].
+            ``sum_k weights_k dx_k^2`` ``(n,)`` [s^4];
+            :func:`rest_to_rest_duration` of it is the segment's rest-to-rest optimum [s].
         left: Per stacked segment, the index of its start node in the node chain.
         fixed: Per node, whether its velocity is fixed (start, stops, end).
         fixed_values: Per node, the fixed velocity (``v0`` at agent starts, else 0).
@@ -446,7 +537,6 @@ class TimingModel:
         self._rhs_fixed = np.where(fixed[:, None], fixed_values, 0.0)
         self.length_sq = (self.dx**2) @ self.weights
         self._wdx = self.dx * self.weights
-        self._dx24 = 24.0 * self.dx
         self._seg = seg
 
     # -- velocities -----------------------------------------------------------------------
@@ -583,13 +673,10 @@ class TimingModel:
         dv = v1 - v0
         cost = (12.0 * m * m) @ w * inv3 + (dv * dv) @ w * inv
         value = float(np.sum(x) + np.sum(cost))
-        grad = 1.0 - 36.0 * a * inv3 * inv + 24.0 * b * inv3 - 4.0 * q * inv2
+        grad, j_tt = segment_tau_derivatives(x, a, b, q)
         if not hessian:
             return value, grad, None
-        j_tt = 144.0 * a * inv3 * inv2 - 72.0 * b * inv3 * inv + 8.0 * q * inv3
-        dx_term = self._dx24 * inv3[:, None]
-        c_t0 = dx_term - (4.0 * inv2)[:, None] * (v0 + vsum)
-        c_t1 = dx_term - (4.0 * inv2)[:, None] * (v1 + vsum)
+        c_t0, c_t1 = segment_mixed_derivatives(x, self.dx, v0, v1)
         b_mat = np.zeros((self.n_nodes, self.dim, self.n))
         b_mat[self.left, :, self._seg] = c_t0
         b_mat[self.right, :, self._seg] = c_t1

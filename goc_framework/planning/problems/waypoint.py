@@ -13,7 +13,8 @@ model ``h-bar`` makes each keypoint an affine function of ``w`` at every node:
 
 Objective (the paper's geodesic surrogate, summed along each agent's path from its current
 configuration ``q0_j``): ``f(w) = sum_j sum_l cbar(P_j[l-1], P_j[l])`` with ``P_j[-1] = q0_j``
-and ``cbar(a, b) = sqrt(|S (a - b)|^2 + delta^2) - delta`` [m], ``S = diag(1, 1, 1, s_theta)``.
+and ``cbar(a, b) = sqrt(|S (a - b)|^2 + delta^2) - delta`` [m], ``S = diag(1, 1, 1, s_theta)``
+(:mod:`goc_framework.planning.problems.nlp`, shared with the ReKep baseline's path problem).
 Constraints ``g(w) <= 0``: every node constraint at its node, every edge constraint at both
 ends, the reach sphere of every agent with a base. Bounds: ``z >= z_min``, ``|theta| <= pi``.
 A constraint that reads no entry of ``w`` (every operand an observed keypoint nobody moves,
@@ -32,6 +33,14 @@ import numpy as np
 
 from goc_framework.model.constraints import AGENT_DIM, POINT_DIM, At, Constraint, Grasp, Reach
 from goc_framework.model.graph import Edge, TaskGraph
+from goc_framework.planning.problems.nlp import (
+    OperandMap,
+    Term,
+    cbar,
+    cbar_gradient,
+    stack_jacobian,
+    stack_values,
+)
 from goc_framework.planning.traversal import AgentPaths
 
 D = AGENT_DIM
@@ -56,32 +65,6 @@ class WaypointSolution:
     violation: float
     iterations: int = 0
     info: dict[str, Any] = field(default_factory=dict)
-
-
-@dataclass(frozen=True)
-class OperandMap:
-    """How one operand of a constraint is read from ``w``: ``value = w[start:start+dim] + c``.
-
-    ``start < 0`` means a constant operand (``value = c``).
-    """
-
-    start: int
-    dim: int
-    c: np.ndarray
-
-
-@dataclass(frozen=True)
-class Term:
-    """One constraint instance in the problem: the constraint and where its operands live."""
-
-    constraint: Constraint
-    maps: tuple[OperandMap, ...]
-    label: str
-
-    def z(self, w: np.ndarray) -> np.ndarray:
-        """The stacked operand vector at ``w``."""
-        parts = [m.c if m.start < 0 else w[m.start : m.start + m.dim] + m.c for m in self.maps]
-        return np.concatenate(parts) if parts else np.zeros(0)
 
 
 @dataclass
@@ -147,25 +130,26 @@ class WaypointProblem:
 
     def objective(self, w: np.ndarray) -> float:
         """``f(w)`` [m]."""
-        return float(sum(self._seg_value(w, a, b, c)[0] for a, b, c in self._segments()))
+        return float(sum(self._seg_length(w, a, b, c) for a, b, c in self._segments()))
 
     def gradient(self, w: np.ndarray) -> np.ndarray:
         """``df/dw``."""
         g = np.zeros(self.n)
         for a, b, c in self._segments():
-            _, dvec = self._seg_value(w, a, b, c)
+            dvec = cbar_gradient(self._seg_diff(w, a, b, c), self.scale, self.delta)
             g[b : b + D] += dvec
             if a >= 0:
                 g[a : a + D] -= dvec
         return g
 
-    def _seg_value(
-        self, w: np.ndarray, a: int, b: int, c: np.ndarray | None
-    ) -> tuple[float, np.ndarray]:
+    def _seg_diff(self, w: np.ndarray, a: int, b: int, c: np.ndarray | None) -> np.ndarray:
+        """``W(b) - W(a)`` of one segment (``W(a) = c`` when ``a < 0``) ``(4,)``."""
         xa = c if a < 0 else w[a : a + D]
-        d = (w[b : b + D] - xa) * self.scale
-        r = float(np.sqrt(d @ d + self.delta**2))
-        return r - self.delta, d * self.scale / r
+        return w[b : b + D] - xa
+
+    def _seg_length(self, w: np.ndarray, a: int, b: int, c: np.ndarray | None) -> float:
+        """``cbar`` of one segment [m]."""
+        return float(cbar(self._seg_diff(w, a, b, c), self.scale, self.delta))
 
     def agent_lengths(self, w: np.ndarray) -> np.ndarray:
         """``(M,)`` smoothed path length of each agent along its waypoints [m]."""
@@ -173,27 +157,16 @@ class WaypointProblem:
         segs = self._segments()
         owners = [j for j, path in enumerate(self.paths.paths) for _ in path]
         for (a, b, c), j in zip(segs, owners, strict=True):
-            out[j] += self._seg_value(w, a, b, c)[0]
+            out[j] += self._seg_length(w, a, b, c)
         return out
 
     def constraints(self, w: np.ndarray) -> np.ndarray:
         """``g(w)``, shape ``(m,)``; ``<= 0`` is feasible."""
-        vals = [t.constraint.value(t.z(w)) for t in self.terms]
-        return np.concatenate(vals) if vals else np.zeros(0)
+        return stack_values(self.terms, w)
 
     def jacobian(self, w: np.ndarray) -> np.ndarray:
         """``dg/dw``, shape ``(m, n)`` (dense: these problems are small)."""
-        rows = []
-        for t in self.terms:
-            jz = t.constraint.jacobian(t.z(w))
-            jw = np.zeros((jz.shape[0], self.n))
-            col = 0
-            for mp in t.maps:
-                if mp.start >= 0:
-                    jw[:, mp.start : mp.start + mp.dim] += jz[:, col : col + mp.dim]
-                col += mp.dim
-            rows.append(jw)
-        return np.vstack(rows) if rows else np.zeros((0, self.n))
+        return stack_jacobian(self.terms, w, self.n)
 
     def violation(self, w: np.ndarray) -> float:
         """Max violation of constraints and bounds at ``w``."""

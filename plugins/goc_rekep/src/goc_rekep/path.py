@@ -10,10 +10,12 @@ current configuration to its subgoal, ``P_a = [q0_a, X_a(1), ..., X_a(N), g_a]``
            z >= z_min, |theta| <= pi,
 
 with ``cbar(a, b) = sqrt(|S (b - a)|^2 + delta^2) - delta`` and ``S = diag(1, 1, 1, s_theta)``
-(path length plus smoothness). The decision vector ``x`` stacks ``X_a(i)`` agent by agent,
-point by point. As in ReKep, keypoints held by an acting agent move rigidly with its gripper
-(``p_k = X_h(i)[:3] + r_k``), so a ``hold`` path constraint holds on the whole path by
-construction (it is evaluated all the same); other keypoints stay where they were observed.
+(path length plus smoothness; ``cbar`` and the constraint instances are those of
+:mod:`goc_framework.planning.problems.nlp`, shared with GoC-MPC's waypoint problem). The
+decision vector ``x`` stacks ``X_a(i)`` agent by agent, point by point. As in ReKep,
+keypoints held by an acting agent move rigidly with its gripper (``p_k = X_h(i)[:3] + r_k``),
+so a ``hold`` path constraint holds on the whole path by construction (it is evaluated all
+the same); other keypoints stay where they were observed.
 A path constraint none of whose operands the path moves (e.g. another agent's ``hold``
 while that agent holds still) is left out: no path changes it (backtracking checks it).
 
@@ -37,7 +39,14 @@ import numpy as np
 
 from goc_framework.model.constraints import AGENT_DIM, POINT_DIM, Reach
 from goc_framework.model.graph import TaskGraph
-from goc_framework.planning.problems.waypoint import OperandMap, Term
+from goc_framework.planning.problems.nlp import (
+    OperandMap,
+    Term,
+    cbar,
+    cbar_gradient,
+    stack_jacobian,
+    stack_values,
+)
 from goc_rekep.stages import Stage
 
 D = AGENT_DIM
@@ -90,17 +99,14 @@ class PathProblem:
     def objective(self, x: np.ndarray) -> float:
         """``f(x)`` [m]."""
         p = self.points(x)
-        d = np.diff(p, axis=1) * self.scale
-        length = np.sqrt((d * d).sum(axis=2) + self.delta**2) - self.delta
+        length = cbar(np.diff(p, axis=1), self.scale, self.delta)
         s = (p[:, 2:] - 2.0 * p[:, 1:-1] + p[:, :-2]) * self.scale
         return float(length.sum() + self.smooth * (s * s).sum())
 
     def gradient(self, x: np.ndarray) -> np.ndarray:
         """``df/dx``."""
         p = self.points(x)
-        d = np.diff(p, axis=1) * self.scale
-        r = np.sqrt((d * d).sum(axis=2, keepdims=True) + self.delta**2)
-        u = d / r * self.scale  # (A, N + 1, 4)
+        u = cbar_gradient(np.diff(p, axis=1), self.scale, self.delta)  # (A, N + 1, 4)
         g = np.zeros_like(p)
         g[:, 1:] += u
         g[:, :-1] -= u
@@ -112,22 +118,11 @@ class PathProblem:
 
     def constraints(self, x: np.ndarray) -> np.ndarray:
         """``g(x)``; ``<= 0`` is feasible."""
-        vals = [t.constraint.value(t.z(x)) for t in self.terms]
-        return np.concatenate(vals) if vals else np.zeros(0)
+        return stack_values(self.terms, x)
 
     def jacobian(self, x: np.ndarray) -> np.ndarray:
         """``dg/dx``, shape ``(m, n)``."""
-        rows = []
-        for t in self.terms:
-            jz = t.constraint.jacobian(t.z(x))
-            jx = np.zeros((jz.shape[0], self.n))
-            col = 0
-            for mp in t.maps:
-                if mp.start >= 0:
-                    jx[:, mp.start : mp.start + mp.dim] += jz[:, col : col + mp.dim]
-                col += mp.dim
-            rows.append(jx)
-        return np.vstack(rows) if rows else np.zeros((0, self.n))
+        return stack_jacobian(self.terms, x, self.n)
 
 
 def build_path_problem(

@@ -25,11 +25,12 @@ its Parameters change. The trust box keeps ``tau + d_tau`` within ``[tau / 4, 4 
 Armijo backtracking search on ``J`` globalises the step (every iterate is feasible, so
 ``J`` is the merit function).
 
-The start (``problem.tau_init`` when well shaped, else a per-segment heuristic, with a
-second start in the other basin of a first segment whose one-segment cost has two) is
-projected onto the feasible polyhedron by a second cvxpy problem, which also detects
-infeasibility. At convergence the active rows are made exact by a least-squares
-projection and the velocities are set to their exact minimiser for the final taus.
+The start (``problem.tau_init`` when well shaped, else the per-segment heuristic
+:func:`~goc_solvers._timing_common.cold_guesses`, with a second start in the other basin of
+a first segment whose one-segment cost has two) is projected onto the feasible polyhedron
+by a second cvxpy problem, which also detects infeasibility. At convergence the active rows
+are made exact by a least-squares projection and the velocities are set to their exact
+minimiser for the final taus.
 """
 
 from __future__ import annotations
@@ -49,11 +50,14 @@ from goc_framework.planning.problems.timing import (
     TimingModel,
     TimingProblem,
     constraint_matrices,
+    segment_mixed_derivatives,
+    segment_tau_derivatives,
     unstack_taus,
 )
 from goc_framework.planning.slots import TimingSolution, TimingSolver
 from goc_solvers._cvxpy import import_cvxpy
 from goc_solvers._timing_common import (
+    cold_guesses,
     empty_solution,
     fallback_solution,
     joint_value,
@@ -344,27 +348,25 @@ def _local(
     ``work_rows`` are the constraint rows expected active (see :func:`_convexified_factor`).
 
     Per segment (``a``/``b`` its start/end velocity, ``w`` the axis weights),
-    ``c = sum_k w_k (12 dx^2 / tau^3 - 12 dx (a + b) / tau^2 + 4 (a^2 + a b + b^2) / tau)``.
+    ``c = sum_k w_k (12 dx^2 / tau^3 - 12 dx (a + b) / tau^2 + 4 (a^2 + a b + b^2) / tau)``;
+    its ``tau`` and mixed derivatives are
+    :func:`~goc_framework.planning.problems.timing.segment_tau_derivatives` and
+    :func:`~goc_framework.planning.problems.timing.segment_mixed_derivatives`.
     """
     w = model.weights
     dx = model.dx
     va, vb = vel[model.left], vel[model.right]
     inv = 1.0 / tau
     inv2 = inv * inv
-    inv3 = inv2 * inv
-    big_a = model.length_sq
     big_b = np.sum(dx * (va + vb) * w, axis=1)
-    big_q = 4.0 * ((va * va + va * vb + vb * vb) @ w)
+    big_q = (va * va + va * vb + vb * vb) @ w
     value = joint_value(model, tau, vel)
-    g_tau = 1.0 - 36.0 * big_a * inv3 * inv + 24.0 * big_b * inv3 - big_q * inv2
-    h_tt = 144.0 * big_a * inv3 * inv2 - 72.0 * big_b * inv3 * inv + 2.0 * big_q * inv3
+    g_tau, h_tt = segment_tau_derivatives(tau, model.length_sq, big_b, big_q)
     # Unweighted first and mixed derivatives per segment and axis.
     dx12 = 12.0 * dx * inv2[:, None]
     ga = -dx12 + (8.0 * va + 4.0 * vb) * inv[:, None]
     gb = -dx12 + (4.0 * va + 8.0 * vb) * inv[:, None]
-    dx24 = 24.0 * dx * inv3[:, None]
-    ca = dx24 - (8.0 * va + 4.0 * vb) * inv2[:, None]
-    cb = dx24 - (4.0 * va + 8.0 * vb) * inv2[:, None]
+    ca, cb = segment_mixed_derivatives(tau, dx, va, vb)
     n, n_free = layout.n, layout.n_free
     seg = np.arange(n)
     has_l = layout.left_free >= 0
@@ -522,42 +524,6 @@ class SqpTimingSolver(TimingSolver):
 
     # -- starts ---------------------------------------------------------------------------
 
-    @staticmethod
-    def _cold_guesses(problem: TimingProblem, model: TimingModel) -> list[np.ndarray]:
-        """One start, or two when some agent's first segment has two basins.
-
-        Every segment starts at its rest-to-rest optimum ``(36 |dx|_w^2)^(1/4)``. An agent's
-        first segment starts at the best local minimum (on a log grid) of the one-segment
-        cost leaving at ``v0`` and arriving at rest; where that cost has another local
-        minimum away from the best one, a second start takes it.
-        """
-        lo, hi = problem.tau_min, problem.tau_max
-        base = np.clip((36.0 * model.length_sq) ** 0.25, lo, hi)
-        second = base.copy()
-        two = False
-        grid = np.geomspace(lo, hi, 96)
-        w = model.weights
-        for j, n_j in enumerate(problem.sizes):
-            if n_j == 0:
-                continue
-            k = int(problem.offsets[j])
-            dx, v0 = model.dx[k], problem.v0[j]
-            m = dx[None, :] - 0.5 * grid[:, None] * v0[None, :]
-            phi = grid + (12.0 * m**2 / grid[:, None] ** 3 + v0**2 / grid[:, None]) @ w
-            interior = (phi[1:-1] <= phi[:-2]) & (phi[1:-1] <= phi[2:])
-            minima = np.concatenate(
-                ([0] if phi[0] <= phi[1] else [], np.flatnonzero(interior) + 1)
-            ).astype(int)
-            if phi[-1] <= phi[-2]:
-                minima = np.append(minima, grid.size - 1)
-            order = minima[np.argsort(phi[minima])]
-            base[k] = second[k] = grid[order[0]]
-            others = order[np.abs(order - order[0]) > 2]
-            if others.size:
-                second[k] = grid[others[0]]
-                two = True
-        return [base, second] if two else [base]
-
     def _project(
         self, problem: TimingProblem, struct: _Structure, guess: np.ndarray
     ) -> np.ndarray | None:
@@ -617,7 +583,7 @@ class SqpTimingSolver(TimingSolver):
             return self._fallback(problem, best, "non-finite input")
         struct = self._structure(problem)
         warm_x = warm_guess(problem)
-        guesses = [warm_x] if warm_x is not None else self._cold_guesses(problem, model)
+        guesses = [warm_x] if warm_x is not None else cold_guesses(problem, model)
         best["x"] = np.clip(guesses[0], problem.tau_min, problem.tau_max)
         found: tuple[float, np.ndarray, dict[str, Any]] | None = None
         iterations = 0

@@ -16,11 +16,12 @@ backtracking search on ``f`` guards the step. When the reduced gradient vanishes
 inequality with the most negative Lagrange multiplier leaves the working set; when none
 is negative the point is a KKT point.
 
-A feasible start is the warm start ``problem.tau_init`` (or, cold, a per-segment
-heuristic) pushed onto the constraints by a longest-path (Bellman-Ford) pass over the
-arrival times, which also proves infeasibility (a positive cycle of the difference
-constraints). ``f`` need not be convex: a large initial velocity can give an agent's first
-segment two basins, and a cold solve then runs from both and keeps the better optimum.
+A feasible start is the warm start ``problem.tau_init`` (or, cold, the per-segment
+heuristic :func:`~goc_solvers._timing_common.cold_guesses`) pushed onto the constraints by
+a longest-path (Bellman-Ford) pass over the arrival times, which also proves infeasibility
+(a positive cycle of the difference constraints). ``f`` need not be convex: a large initial
+velocity can give an agent's first segment two basins, and a cold solve then runs from both
+and keeps the better optimum.
 """
 
 from __future__ import annotations
@@ -40,6 +41,7 @@ from goc_framework.planning.problems.timing import (
 )
 from goc_framework.planning.slots import TimingSolution, TimingSolver
 from goc_solvers._timing_common import (
+    cold_guesses,
     empty_solution,
     fallback_solution,
     joint_value,
@@ -225,43 +227,6 @@ class VarProTimingSolver(TimingSolver):
             ]
         )
 
-    @staticmethod
-    def _cold_guesses(problem: TimingProblem, model: TimingModel) -> list[np.ndarray]:
-        """One or two heuristic starts.
-
-        Every segment starts at its rest-to-rest optimum ``(36 |dx|_w^2)^(1/4)``. The first
-        segment of each agent instead starts at the global minimiser of the one-segment
-        cost ``phi(tau) = tau + |dx - tau v0 / 2|_w^2 12 / tau^3 + |v0|_w^2 / tau`` (leaving
-        at ``v0``, arriving at rest) on a log grid. With a large ``v0`` that cost can have
-        two local minima (e.g. brake hard, or overshoot and come back); the second start
-        puts those agents' first segments in their other basin.
-        """
-        base = (36.0 * model.length_sq) ** 0.25
-        first = problem.offsets[:-1][np.asarray(problem.sizes) > 0]
-        agents = np.flatnonzero(np.asarray(problem.sizes) > 0)
-        grid = np.geomspace(problem.tau_min, problem.tau_max, 64)[:, None, None]
-        dx = model.dx[first][None]
-        v0 = np.stack([problem.v0[j] for j in agents])[None]
-        m = dx - 0.5 * grid * v0
-        phi = grid[:, :, 0] + (12.0 * m**2 / grid**3 + v0**2 / grid) @ model.weights
-        guess_a = base.copy()
-        guess_b = base.copy()
-        two_basins = False
-        for col, k in enumerate(first):
-            vals = phi[:, col]
-            is_min = np.ones(vals.size, dtype=bool)
-            is_min[1:] &= vals[1:] <= vals[:-1]
-            is_min[:-1] &= vals[:-1] <= vals[1:]
-            minima = np.flatnonzero(is_min)
-            order = minima[np.argsort(vals[minima])]
-            guess_a[k] = guess_b[k] = grid[order[0], 0, 0]
-            # A second basin: another local minimum not adjacent to the best one.
-            others = order[np.abs(order - order[0]) > 1]
-            if others.size:
-                guess_b[k] = grid[others[0], 0, 0]
-                two_basins = True
-        return [guess_a, guess_b] if two_basins else [guess_a]
-
     def _feasible_start(
         self,
         problem: TimingProblem,
@@ -316,7 +281,7 @@ class VarProTimingSolver(TimingSolver):
         h = self._rhs(problem, struct)
         warm_x = warm_guess(problem)
         warm = warm_x is not None
-        guesses = [warm_x] if warm_x is not None else self._cold_guesses(problem, model)
+        guesses = [warm_x] if warm_x is not None else cold_guesses(problem, model)
         best["x"] = np.clip(guesses[0], problem.tau_min, problem.tau_max)
         found: tuple[float, np.ndarray, dict[str, Any]] | None = None
         iterations = 0

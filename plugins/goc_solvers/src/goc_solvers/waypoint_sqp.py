@@ -43,8 +43,9 @@ secant pairs ``s = w_{k+1} - w_k``, ``y = (J(w_{k+1}) - J(w_k))' lam``, started 
 definite. ``hessian="bfgs"`` instead uses a Powell-damped BFGS model of the whole Lagrangian
 Hessian from the callbacks only (about twice the iterations on these problems).
 
-Rows of the affine primitives (``grasp``, ``at``, ``above``, ``height``, ``tilt``) are
-evaluated once per problem and then as ``A w + b``; the other rows call their constraint.
+Rows of the constraints whose class declares ``affine = True`` (among the primitives
+``grasp``, ``at``, ``above``, ``height``, ``tilt``) are evaluated once per problem and then as
+``A w + b``; the other rows call their constraint.
 
 The iteration stops (``"converged"``) when ``|d|_inf <= tol``, when the predicted merit
 decrease ``-Dphi(w_k; d) <= 1e-3 tol (1 + |phi(w_k)|)``, or when after a full step the KKT
@@ -66,7 +67,8 @@ import piqp
 import scipy.sparse as sp
 
 from goc_framework.errors import ConfigError
-from goc_framework.model.constraints import Above, At, Grasp, Height, Tilt
+from goc_framework.model.constraints import is_affine
+from goc_framework.planning.problems.nlp import cbar_hessian
 from goc_framework.planning.problems.waypoint import WaypointProblem
 from goc_framework.planning.slots import WaypointSolution, WaypointSolver
 
@@ -74,9 +76,6 @@ log = logging.getLogger(__name__)
 
 D = 4
 """Dimension of one waypoint ``(x, y, z, theta)``."""
-
-_AFFINE = (Grasp, At, Above, Height, Tilt)
-"""Constraint types whose ``phi`` is affine in its operands (matched by exact type)."""
 
 _ARMIJO = 1e-4
 _MIN_ALPHA = 1e-6
@@ -256,7 +255,7 @@ class _Model:
             for c0, c1, s0, s1 in scatter:
                 jw[:, s0:s1] += jz[:, c0:c1]
             blocks.append((val, jw))
-            if type(term.constraint) not in _AFFINE:
+            if not is_affine(term.constraint):
                 self.nonlinear.append((term, row, row + len(val), scatter))
             row += len(val)
         self.m = row
@@ -320,11 +319,9 @@ class _Model:
         """``H_f(w) = E' blkdiag_s(S (I / r_s - e_s e_s' / r_s^3) S) E``."""
         if self.k == 0:
             return np.zeros((len(w), len(w)))
-        e = ((self.inc @ w - self.seg_c).reshape(self.k, D)) * self.scale
-        r = np.sqrt(np.sum(e * e, axis=1) + self.delta**2)
-        es = e * self.scale
-        blocks = np.diag(self.scale**2)[None] / r[:, None, None]
-        blocks = blocks - es[:, :, None] * es[:, None, :] / r[:, None, None] ** 3
+        blocks = cbar_hessian(
+            (self.inc @ w - self.seg_c).reshape(self.k, D), self.scale, self.delta
+        )
         hd = np.zeros((D * self.k, D * self.k))
         hd[self.blk_r, self.blk_c] = blocks.ravel()
         return self.inc.T @ hd @ self.inc
