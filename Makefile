@@ -10,7 +10,8 @@ export OPENBLAS_NUM_THREADS ?= 1
 
 setup: $(STAMP)
 
-$(STAMP): pyproject.toml constraints.txt Makefile plugins/goc_solvers/pyproject.toml plugins/goc_kinematic/pyproject.toml plugins/goc_rekep/pyproject.toml plugins/goc_maniskill/pyproject.toml plugins/goc_bag/pyproject.toml tools/install-vulkan-driver.sh
+# Editable installs: re-run when a pyproject changes (entry points live in the metadata).
+$(STAMP): pyproject.toml constraints.txt Makefile $(wildcard plugins/*/pyproject.toml) tools/install-vulkan-driver.sh
 	bash tools/install-vulkan-driver.sh
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip

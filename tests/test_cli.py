@@ -121,3 +121,85 @@ def test_help_and_unknown_command(tmp_path: Path) -> None:
     assert goc("--help", cwd=tmp_path).returncode == 0
     res = goc("fly", cwd=tmp_path)
     assert res.returncode == 2 and "valid: run" in res.stderr
+
+
+FAKE_COMMANDS = '''\
+"""Commands of a fake distribution."""
+import sys
+
+from goc_framework.errors import ConfigError
+
+
+def hello(args):
+    """Say hello to the arguments."""
+    sys.stdout.write("hello " + " ".join(args) + "\\n")
+    return 3
+
+
+def bad(args):
+    """Raise a configuration error."""
+    raise ConfigError("bad.setting='x'; valid: y")
+
+
+NOT_CALLABLE = 42
+'''
+
+
+@pytest.fixture
+def fake_plugin(tmp_path: Path) -> dict[str, str]:
+    """A distribution on PYTHONPATH registering working, broken and shadowing commands."""
+    site = tmp_path / "site"
+    info = site / "goc_fake-0.1.dist-info"
+    info.mkdir(parents=True)
+    (info / "METADATA").write_text("Metadata-Version: 2.1\nName: goc-fake\nVersion: 0.1\n")
+    (info / "entry_points.txt").write_text(
+        "[goc_framework.commands]\n"
+        "hello = goc_fake_commands:hello\n"
+        "bad = goc_fake_commands:bad\n"
+        "boom = no_such_module_xyz:main\n"
+        "inert = goc_fake_commands:NOT_CALLABLE\n"
+        "report = goc_fake_commands:hello\n"
+    )
+    (site / "goc_fake_commands.py").write_text(FAKE_COMMANDS)
+    return dict(os.environ, PYTHONPATH=os.pathsep.join([str(site), *sys.path]))
+
+
+def test_plugin_commands(tmp_path: Path, fake_plugin: dict[str, str]) -> None:
+    def run(*args: str) -> subprocess.CompletedProcess:
+        return subprocess.run(
+            [*GOC, *args],
+            cwd=tmp_path,
+            capture_output=True,
+            text=True,
+            env=fake_plugin,
+            timeout=120,
+        )
+
+    text = run("--help").stdout
+    plugin_part = text.split("plugin commands")[1]
+    assert "hello" in plugin_part and "Say hello to the arguments. (goc-fake 0.1)" in plugin_part
+    assert "boom" in plugin_part and "BROKEN" in plugin_part and "record" in plugin_part
+    assert "report" not in plugin_part  # a built-in name is not taken over
+    res = run("hello", "a", "b")
+    assert res.returncode == 3 and res.stdout == "hello a b\n", res.stderr
+    res = run("bad")
+    assert res.returncode == 2 and "error: bad.setting='x'; valid: y" in res.stderr
+    for name, reason in (("boom", "fails to load"), ("inert", "is not callable")):
+        res = run(name)
+        assert res.returncode == 2, (name, res.stderr)
+        assert f"error: goc {name}: command '{name}'" in res.stderr and reason in res.stderr
+        assert "goc-fake 0.1" in res.stderr and "Traceback" not in res.stderr
+    res = run("fly")
+    assert res.returncode == 2
+    assert "valid: run, plugins, bench, report, graph, compare, bad, boom, hello" in res.stderr
+
+
+def test_a_missing_plugin_command_names_its_distribution(monkeypatch, capsys) -> None:
+    from goc_framework import cli
+    from goc_framework.cli import commands
+
+    monkeypatch.setattr(commands, "plugin_commands", lambda builtin=frozenset(): {})
+    assert cli.main(["record", "seed=1"]) == 2
+    assert "goc record is provided by the goc-bag distribution" in capsys.readouterr().err
+    assert cli.main(["--help"]) == 0
+    assert "record            not installed: provided by the goc-bag" in capsys.readouterr().out

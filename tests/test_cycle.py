@@ -2,7 +2,7 @@
 
 import numpy as np
 import pytest
-from conftest import observe
+from goc_test_helpers import observe
 
 from goc_framework import load_task
 from goc_framework.mpc.cycle import HOME, PARK, WAIT, CycleOptions, GocMpc

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import Recording
+from goc_test_helpers import Recording
 
 from goc_framework import load_task, registry
 from goc_framework.experiments.episode import run_episode

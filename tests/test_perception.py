@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import observe
+from goc_test_helpers import observe
 
 from goc_framework import load_task
 from goc_framework.errors import ConfigError

@@ -56,6 +56,8 @@ def test_goc_plugins_json(tmp_path: Path) -> None:
         assert all(r["loads"] and r["error"] is None for r in rows), rows
         assert all(r["distribution"] == "goc-solvers" and r["version"] for r in rows)
     assert {r["name"] for r in table["goc_framework.envs"]} >= {"kinematic"}
+    commands = {r["name"]: r for r in table["goc_framework.commands"]}
+    assert commands["record"]["distribution"] == "goc-bag" and commands["record"]["loads"]
     text = goc("plugins", cwd=tmp_path)
     assert "goc_framework.horizon_solvers:" in text.stdout and "piqp" in text.stdout
 

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from goc_kinematic.world import KinematicWorld
+from goc_test_helpers import SIZE, cube, make_task
 from hydra import compose
-from test_kinematic_world import SIZE, cube, make_task
 
 from goc_framework.errors import ConfigError, GocError
 from goc_framework.experiments.episode import run_episode

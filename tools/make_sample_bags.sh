@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Regenerates the sample ROS 2 bags under tests/data/ (replayed in CI by tests/test_bag_sample.py
+# Regenerates the sample ROS 2 bags under tests/data/ (replayed in CI by plugins/goc_bag/tests/test_bag_sample.py
 # and by `goc run -m +experiment=table5`): one short recorded episode per task in the kinematic
 # world with its RGB-D camera, each a few hundred kB.
 set -euo pipefail

@@ -4,6 +4,10 @@ Errors in the user's input (task files, configuration) print one message and exi
 status 2, without a traceback. A sweep (``goc run -m``) runs all its jobs whatever some of
 them raise; it exits 1 when a job raised, 2 when jobs failed only on bad input, and lists
 the failed jobs on stderr.
+
+Besides the built-in commands, ``goc NAME`` runs a command that a plugin registers under
+the ``goc_framework.commands`` entry-point group (see :mod:`goc_framework.cli.commands`);
+``goc record`` comes from goc-bag that way.
 """
 
 from __future__ import annotations
@@ -12,23 +16,26 @@ import argparse
 import logging
 import os
 import sys
+from collections.abc import Callable
+from importlib import resources
 from pathlib import Path
 from typing import Any
+
+from goc_framework.cli import commands
 
 THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 """Pinned to 1 unless set: threaded BLAS makes these small problems ~10x slower."""
 
 log = logging.getLogger("goc")
 
-CONF_DIR = Path(__file__).resolve().parents[1] / "conf"
+CONF_DIR = Path(str(resources.files("goc_framework").joinpath("conf")))
+"""The primary Hydra config directory, shipped inside the goc_framework package."""
+
 USAGE = """usage: goc COMMAND [ARGS]
 
 commands:
   run [overrides]   run one episode (Hydra overrides, e.g. task=block_stacking seed=3;
                     -m for a multirun sweep); outputs go to the Hydra run directory
-  record [overrides]
-                    run one episode like `run` and write it as a ROS 2 bag (MCAP):
-                    record.path=FILE.mcap (default <run dir>/run.mcap); needs goc-bag
   plugins [--json]  list every registered plugin by group, with whether it loads
   bench [--scenarios A,B|all] [--seeds N] [--out FILE.json]
                     fixed scenarios, single-threaded; prints cycle-time statistics
@@ -41,7 +48,8 @@ commands:
                     re-solve the subproblems recorded by `goc run record_problems=true`
                     with each backend and print a table
 """
-COMMANDS = ("run", "record", "plugins", "compare", "bench", "report", "graph")
+COMMANDS = ("run", "plugins", "bench", "report", "graph", "compare")
+"""The built-in commands (plugins add theirs through ``goc_framework.commands``)."""
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -50,30 +58,43 @@ def main(argv: list[str] | None = None) -> int:
         os.environ.setdefault(var, "1")
     args = list(sys.argv[1:] if argv is None else argv)
     if not args or args[0] in {"-h", "--help", "help"}:
-        sys.stdout.write(USAGE)
+        sys.stdout.write(usage())
         return 0
     command, rest = args[0], args[1:]
-    if command == "run":
-        return _run_hydra(rest)
-    if command == "record":
-        return _record(rest)
-    if command not in COMMANDS:
-        sys.stderr.write(f"goc: unknown command {command!r}; valid: {', '.join(COMMANDS)}\n")
-        return 2
+    handler: Callable[[list[str]], Any]
+    if command in COMMANDS:
+        handler = _BUILTIN[command]
+    else:
+        found = commands.plugin_commands(set(COMMANDS))
+        if command not in found:
+            missing = commands.not_installed_message(command)
+            if missing:
+                sys.stderr.write(f"error: {missing}\n")
+            else:
+                valid = ", ".join([*COMMANDS, *sorted(found)])
+                sys.stderr.write(f"goc: unknown command {command!r}; valid: {valid}\n")
+            return 2
+        try:
+            handler = commands.load_command(found[command])
+        except commands.CommandLoadError as exc:
+            sys.stderr.write(f"error: goc {command}: {exc}\n")
+            return 2
     from goc_framework.errors import GocError
 
     try:
-        handler = {
-            "plugins": _plugins,
-            "compare": _compare,
-            "bench": _bench,
-            "report": _report,
-            "graph": _graph,
-        }[command]
-        return handler(rest)
+        return int(handler(rest) or 0)
     except GocError as exc:
         sys.stderr.write(f"error: {exc}\n")
         return 2
+
+
+def usage() -> str:
+    """``goc --help``: the built-in commands, then those plugins register."""
+    lines = commands.help_lines(set(COMMANDS))
+    if not lines:
+        return USAGE
+    head = "\nplugin commands (goc_framework.commands entry points):\n"
+    return USAGE + head + "\n".join(lines) + "\n"
 
 
 def _plugins(args: list[str]) -> int:
@@ -161,22 +182,29 @@ def _compare(args: list[str]) -> int:
     return 0
 
 
-def _record(overrides: list[str]) -> int:
-    """``goc record``: ``goc run`` with the bag writer of the goc-bag plugin."""
-    from importlib.util import find_spec
+def run_hydra(
+    overrides: list[str],
+    config_name: str = "config",
+    job: Callable[[Any], Any] | None = None,
+    prog: str = "goc run",
+) -> int:
+    """Run a Hydra app on the framework's configs: ``goc run`` and commands built like it.
 
-    if find_spec("goc_bag") is None:
-        sys.stderr.write(
-            "error: goc record needs the goc-bag plugin; "
-            "install it: pip install -c constraints.txt -e plugins/goc_bag\n"
-        )
-        return 2
-    from goc_bag.record import record_job
+    The search path holds :data:`CONF_DIR` and every package registered under
+    ``goc_framework.configs``, so a plugin's command can name a primary config it ships
+    (goc-bag's ``goc record`` uses ``config_name="goc_record"``).
 
-    return _run_hydra(overrides, config_name="goc_record", job=record_job)
+    Args:
+        overrides: Hydra command-line arguments (overrides, ``-m``, ``--cfg job``, ...).
+        config_name: The primary config.
+        job: The task function called with the composed config (default: one ``goc run``
+            episode). A :class:`~goc_framework.errors.GocError` it raises in a single run
+            exits 2 with its message.
+        prog: The command's name in Hydra's ``--help`` output.
 
-
-def _run_hydra(overrides: list[str], config_name: str = "config", job: Any = None) -> int:
+    Returns:
+        The exit status (a sweep's is 1 or 2 when some of its jobs failed).
+    """
     import hydra
 
     from goc_framework.cli.hydra_configs import register_plugin_configs
@@ -196,7 +224,7 @@ def _run_hydra(overrides: list[str], config_name: str = "config", job: Any = Non
             sys.exit(2)
 
     saved = sys.argv
-    sys.argv = ["goc run", *overrides]
+    sys.argv = [prog, *overrides]
     sweep.reset()
     try:
         _app()
@@ -216,6 +244,16 @@ def _sweep_status(summary: Any) -> int:
     for m in summary.failed:
         sys.stderr.write(f"  job {m['num']}: {m['error']} ({m['dir']}/metrics.json)\n")
     return int(summary.exit_code)
+
+
+_BUILTIN: dict[str, Callable[[list[str]], int]] = {
+    "run": run_hydra,
+    "plugins": _plugins,
+    "bench": _bench,
+    "report": _report,
+    "graph": _graph,
+    "compare": _compare,
+}
 
 
 if __name__ == "__main__":

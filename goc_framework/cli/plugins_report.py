@@ -5,12 +5,16 @@ from __future__ import annotations
 from typing import Any
 
 from goc_framework import registry
+from goc_framework.cli.commands import GROUP as COMMANDS_GROUP
 
 
 def plugin_table() -> dict[str, list[dict[str, Any]]]:
-    """``{group: [{"name", "distribution", "version", "loads", "error"}]}`` for every group."""
+    """``{group: [{"name", "distribution", "version", "loads", "error"}]}`` for every group.
+
+    The groups are the registry's and ``goc_framework.commands`` (plugin sub-commands).
+    """
     table: dict[str, list[dict[str, Any]]] = {}
-    for group in registry.GROUPS.values():
+    for group in (*registry.GROUPS.values(), COMMANDS_GROUP):
         rows = []
         for name, ep in sorted(registry.available(group).items()):
             dist = ep.dist

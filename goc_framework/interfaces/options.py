@@ -10,7 +10,7 @@ from __future__ import annotations
 from collections.abc import Iterable, Mapping, Sequence
 from typing import Any
 
-from goc_framework.errors import ConfigError
+from goc_framework.errors import ConfigError, choices
 
 
 def check_options(
@@ -40,7 +40,7 @@ def check_options(
     for name, valid in (one_of or {}).items():
         value = getattr(options, name)
         if value not in valid:
-            raise ConfigError(f"{prefix}.{name}={value!r}; valid: {list(valid)}")
+            raise ConfigError(f"{prefix}.{name}={value!r}; valid: {choices(valid)}")
     for name in positive:
         if not float(getattr(options, name)) > 0:
             raise ConfigError(f"{prefix}.{name} must be positive, got {getattr(options, name)}")

@@ -11,6 +11,15 @@ from test_cli import goc
 from goc_framework.cli import CONF_DIR
 
 
+def test_the_core_does_not_import_goc_bag() -> None:
+    import re
+
+    core = CONF_DIR.parent
+    pattern = re.compile(r"^\s*(from|import)\s+goc_bag\b", re.MULTILINE)
+    offenders = [str(p) for p in core.rglob("*.py") if pattern.search(p.read_text())]
+    assert not offenders, "goc record comes through goc_framework.commands, not an import"
+
+
 def test_record_config_topics_match_the_defaults() -> None:
     import yaml
     from goc_bag.topics import Topics

@@ -14,7 +14,7 @@ from goc_framework.cli import CONF_DIR
 from goc_framework.cli.hydra_configs import register_plugin_configs
 from goc_framework.experiments.run import run_from_config
 
-DATA = Path(__file__).parent / "data"
+DATA = Path(__file__).resolve().parents[3] / "tests" / "data"  # the repository's tests/data/
 BAGS = sorted(DATA.glob("*.mcap"))
 
 

@@ -9,47 +9,16 @@ from typing import Any
 import numpy as np
 import pytest
 from goc_kinematic.world import KinematicWorld
+from goc_test_helpers import SIZE, cube, make_task
 
 from goc_framework.errors import ConfigError, GocError
 from goc_framework.interfaces.world import Command
 from goc_framework.model.constraints import Above, At, Height
 from goc_framework.model.graph import Agent, KeypointSpec, TaskGraph
 
-SIZE = 0.05
-LEFT = Agent("left", base=np.array([0.0, -0.6, 0.0]))
-RIGHT = Agent("right", base=np.array([0.0, 0.6, 0.0]))
-
 
 def v(*xs: float) -> np.ndarray:
     return np.array(xs, dtype=float)
-
-
-def cube(
-    x: float, y: float, z: float = 0.0, size: Any = SIZE, jitter: float = 0.0, kind: str = "cube"
-) -> dict[str, Any]:
-    return {"kind": kind, "size": size, "position": [x, y, z], "jitter": jitter}
-
-
-def make_task(
-    objects: dict[str, Any] | None,
-    *,
-    goal: tuple = (),
-    agents: tuple[Agent, ...] = (LEFT, RIGHT),
-    keypoints: dict[str, KeypointSpec] | None = None,
-) -> TaskGraph:
-    if keypoints is None:
-        keypoints = {n: KeypointSpec(n, object=n) for n in objects or {}}
-    scene = {"objects": objects} if objects is not None else {}
-    return TaskGraph(
-        name="test",
-        agents=agents,
-        keypoints=keypoints,
-        subtasks=(),
-        nodes={},
-        edges=(),
-        scene=scene,
-        goal=goal,
-    )
 
 
 def tower_task(goal: tuple = ()) -> TaskGraph:

@@ -11,12 +11,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import Recording
 from goc_rekep import path as paths
 from goc_rekep.optimize import SolveOptions, solve
 from goc_rekep.planner import RekepPlanner
 from goc_rekep.stages import linearise, static_assignment
 from goc_rekep.subgoal import build_subgoal_problem, search_box
+from goc_test_helpers import Recording
 
 from goc_framework import load_task, registry
 from goc_framework.errors import ConfigError
@@ -433,7 +433,7 @@ def test_a_grasp_still_waits_for_rest_and_its_constraint() -> None:
 
 def test_completion_must_be_a_known_rule() -> None:
     assert RekepPlanner.default_config()["completion"] == "reached"
-    with pytest.raises(ConfigError, match=r"completion.*\['reached', 'observed'\]"):
+    with pytest.raises(ConfigError, match=r"completion='.*'; valid: observed, reached"):
         RekepPlanner(completion="settled")
     with pytest.raises(ConfigError, match="reach_timeout"):
         RekepPlanner(reach_timeout=0.0)

@@ -4,7 +4,8 @@ The configuration is ``goc run``'s plus the ``record`` node (``conf/goc_record.y
 ``record.path`` (default ``<run dir>/run.mcap``), ``record.depth_encoding``,
 ``record.compression`` and ``record.topics``. The run directory gets the usual outputs and
 ``record.json``: the bag's path and size, frames, bytes per frame and the time spent writing
-per step [s].
+per step [s]. The command itself is :func:`goc_bag.command.record_command`, registered
+under the ``goc_framework.commands`` entry-point group.
 """
 
 from __future__ import annotations

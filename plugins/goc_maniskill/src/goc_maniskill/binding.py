@@ -177,3 +177,8 @@ def bind(env: Any, task: TaskGraph) -> Binding:
         n for n, a in objects.items() if getattr(a, "px_body_type", "dynamic") == "dynamic"
     )
     return Binding(actors, fixed, objects, dynamic, offsets)
+
+
+def arm_agents(env: Any) -> list[Any]:
+    """The env's robot agents in order (one for a single-robot env)."""
+    return list(env.agent.agents) if hasattr(env.agent, "agents") else [env.agent]

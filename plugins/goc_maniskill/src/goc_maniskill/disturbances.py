@@ -14,7 +14,7 @@
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 import torch
@@ -24,10 +24,10 @@ from goc_framework.interfaces.world import agent_index, check_disturbance
 from goc_framework.model.scene import vector
 from goc_framework.worlds import relocation
 from goc_maniskill.binding import HOLD_RADIUS, Binding
+from goc_maniskill.kinematics import PandaArm
 
 if TYPE_CHECKING:
     from goc_framework.model.graph import TaskGraph
-    from goc_maniskill.world import ManiSkillWorld
 
 DISTURBANCES: dict[str, tuple[str, ...]] = {
     "knock_out": ("agent", "displacement"),
@@ -41,13 +41,21 @@ KNOCK_DISTANCE = 0.15
 """Default distance a knocked-out body lands from its gripper [m]."""
 
 
-def arm_agents(env: Any) -> list[Any]:
-    """The env's robot agents in order (one for a single-robot env)."""
-    return list(env.agent.agents) if hasattr(env.agent, "agents") else [env.agent]
+class DisturbedWorld(Protocol):
+    """What a disturbance reads and moves of the world (the ManiSkill world provides it)."""
+
+    env: Any
+    binding: Binding
+    arms: list[PandaArm]
+    closed: np.ndarray
+    start: dict[str, np.ndarray]
+    draws: relocation.Draws
+
+    def _qpos(self) -> np.ndarray: ...
 
 
 def apply(
-    world: ManiSkillWorld, task: TaskGraph, kind: str, params: dict[str, Any]
+    world: DisturbedWorld, task: TaskGraph, kind: str, params: dict[str, Any]
 ) -> dict[str, Any]:
     """Apply disturbance ``kind`` with ``params``; return the event record.
 
@@ -109,7 +117,7 @@ def _held_body(points: dict[str, list[np.ndarray]], tcp: np.ndarray) -> str | No
     return min(near)[1] if near else None
 
 
-def _relocate(world: ManiSkillWorld, task: TaskGraph, params: dict[str, Any]) -> dict[str, Any]:
+def _relocate(world: DisturbedWorld, task: TaskGraph, params: dict[str, Any]) -> dict[str, Any]:
     poses = world.binding.poses()
     centres = {n: centre for n, (centre, _) in poses.items()}
     states = [arm.state(q) for arm, q in zip(world.arms, world._qpos(), strict=True)]
@@ -125,7 +133,7 @@ def _relocate(world: ManiSkillWorld, task: TaskGraph, params: dict[str, Any]) ->
 
 
 def _knock_out(
-    world: ManiSkillWorld, task: TaskGraph, agent: Any, displacement: Any
+    world: DisturbedWorld, task: TaskGraph, agent: Any, displacement: Any
 ) -> dict[str, Any]:
     states = [arm.state(q) for arm, q in zip(world.arms, world._qpos(), strict=True)]
     points = world.binding.grasp_points(world.binding.poses())
@@ -151,7 +159,7 @@ def _knock_out(
     return _event(False, None, "", None)
 
 
-def _half_height(world: ManiSkillWorld, name: str) -> float:
+def _half_height(world: DisturbedWorld, name: str) -> float:
     specs = getattr(world.env, "specs", [])
     for s in specs:
         if s.name == name:
@@ -159,7 +167,7 @@ def _half_height(world: ManiSkillWorld, name: str) -> float:
     return 0.02
 
 
-def _move_goal(world: ManiSkillWorld, keypoint: Any, position: Any, delta: Any) -> dict[str, Any]:
+def _move_goal(world: DisturbedWorld, keypoint: Any, position: Any, delta: Any) -> dict[str, Any]:
     fixed = world.binding.fixed
     if keypoint not in fixed:
         raise ConfigError(

@@ -21,7 +21,7 @@ from goc_framework.errors import ConfigError, GocError, choices
 from goc_framework.interfaces.world import Command, Evaluation, Observation, World
 from goc_framework.worlds import relocation
 from goc_maniskill import disturbances
-from goc_maniskill.binding import HOLD_RADIUS, Binding, bind
+from goc_maniskill.binding import HOLD_RADIUS, Binding, arm_agents, bind
 from goc_maniskill.joint_step import Bodies, JointStepOptions, JointStepSolver, build_joint_step
 from goc_maniskill.kinematics import PandaArm
 from goc_maniskill.orientation import GraspOrientation
@@ -194,7 +194,7 @@ class ManiSkillWorld(World):
         self._make(task)
         self._last_obs, _ = self._env.reset(seed=int(seed), options={"layout_seed": int(seed)})
         env = self.env
-        agents = disturbances.arm_agents(env)
+        agents = arm_agents(env)
         if len(agents) != task.num_agents:
             raise ConfigError(
                 f"env {self.id or 'GocTaskScene-v1'} has {len(agents)} robot(s) but task "
@@ -229,7 +229,7 @@ class ManiSkillWorld(World):
         return np.stack(
             [
                 np.asarray(a.robot.get_qpos()[0, :7], float)
-                for a in disturbances.arm_agents(self.env)
+                for a in arm_agents(self.env)
             ]
         )
 
@@ -237,7 +237,7 @@ class ManiSkillWorld(World):
         return np.stack(
             [
                 np.asarray(a.robot.get_qvel()[0, :7], float)
-                for a in disturbances.arm_agents(self.env)
+                for a in arm_agents(self.env)
             ]
         )
 

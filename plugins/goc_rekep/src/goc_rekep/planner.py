@@ -277,7 +277,7 @@ class RekepPlanner(Planner):
 
         ``clearance`` is raised to the world's ``clearance`` or ``min_distance``;
         ``approach_height`` and ``plan_tol_scale`` move to the world's values when those
-        are safer (:func:`goc_framework.mpc.planner.safer`).
+        are safer (:func:`goc_framework.interfaces.planner.safer`).
         """
         moved: dict[str, float] = {}
         wanted = max(float(margins.get(k, 0.0)) for k in ("clearance", "min_distance"))

@@ -1,0 +1,23 @@
+"""``goc record``: the sub-command goc-bag registers under ``goc_framework.commands``.
+
+``goc --help`` imports this module for the command's one-line help, so it imports nothing
+heavy at module level.
+"""
+
+from __future__ import annotations
+
+
+def record_command(args: list[str]) -> int:
+    """Run one episode like `goc run` and write it as a ROS 2 bag (MCAP) at record.path.
+
+    Args:
+        args: Hydra overrides, as for ``goc run`` (``record.path`` defaults to
+            ``<run dir>/run.mcap``; see ``goc_bag/conf/goc_record.yaml``).
+
+    Returns:
+        The exit status.
+    """
+    from goc_bag.record import record_job
+    from goc_framework.cli import run_hydra
+
+    return run_hydra(args, config_name="goc_record", job=record_job, prog="goc record")
