@@ -11,6 +11,11 @@ structure reused while ``R`` and the assignment hold), grasp offsets, the points
 agents hold, the agents turning after a backtrack or a stop, and the previous arrival times
 and horizon (warm starts of slots 2 and 3). Methods that change it are commands named for
 what they do; the geometry of a row is pure (:mod:`goc_framework.planning.agent_rows`).
+
+It is one module of over 500 lines because it is the controller's state between cycles and
+the stages of Algorithm 1 that read and update it; the pure pieces live in
+:mod:`~goc_framework.mpc.progression`, :mod:`~goc_framework.planning.agent_rows` and
+:mod:`~goc_framework.planning.splines`.
 """
 
 from __future__ import annotations
@@ -32,6 +37,7 @@ from goc_framework.planning.agent_rows import (
     STILL,
     WAIT,
     AgentRow,
+    WaitPoint,
     agent_row,
     park_point,
     turn_split,
@@ -184,7 +190,7 @@ class GocMpc:
         for j in stopped:
             splines[j], hold[j] = at_rest(obs.q[j]), np.inf
         for j, (_, point) in self.waiting.items():
-            if j not in stopped:  # held where it began to wait (see _wait)
+            if j not in stopped:  # held where it began to wait (see _hold_waits)
                 splines[j], hold[j] = at_rest(point), np.inf
         t0 = time.perf_counter()
         command = self._solve_horizon(obs, splines, hold, rec)  # lines 24-26
@@ -357,19 +363,28 @@ class GocMpc:
         return fallback
 
     # -- slot 2 ------------------------------------------------------------------------------
-    def _agent_rows(self, obs: Observation, cand: Candidate) -> list[AgentRow]:
+    def _agent_rows(
+        self, obs: Observation, cand: Candidate, waits: list[WaitPoint | None] | None = None
+    ) -> list[AgentRow]:
         """Per agent, its row of spline points (an :class:`AgentRow`).
 
         A node whose waypoint is where the agent already is (:data:`STILL`) is passed at
         rest. An agent whose next node waits for another agent's node (an ``E<=`` row into it)
-        first goes to a wait point on its straight approach (:meth:`_wait`) and holds
-        there. After its last node an agent returns home (``return_home``) or parks
+        first goes to a wait point on its straight approach (:meth:`_wait_points`) and holds
+        there (where it began to wait, :meth:`_hold_waits`, when it is already inside the
+        clearance). After its last node an agent returns home (``return_home``) or parks
         (:func:`~goc_framework.planning.agent_rows.park_point`). With ``approach_height > 0``
         grasp and release waypoints are approached and left vertically.
+
+        Args:
+            obs: The observation.
+            cand: The candidate whose waypoints the rows pass.
+            waits: :meth:`_wait_points` of this cycle (computed when not given).
         """
         assert cand.solution is not None
         wps = cand.problem.waypoints(cand.solution.w)
         q = np.asarray(obs.q, float)
+        waits = self._wait_points(obs, cand) if waits is None else waits
         rows = []
         for j, path in enumerate(cand.paths.paths):
             rows.append(
@@ -379,7 +394,7 @@ class GocMpc:
                     wps[j],
                     [self._passed_at_rest(v, cand) for v in path],
                     self.gripper_nodes,
-                    self._wait(j, q[j], wps, cand.paths.le, path[0] if path else ""),
+                    self._wait_at(j, waits[j]),
                     self._tail(j, q[j], wps),
                     self.opts.approach_height,
                     self.last_gripper.get(j),
@@ -391,32 +406,53 @@ class GocMpc:
         """Whether node ``v`` is a stop: it acts with the gripper or several agents meet there."""
         return v in self.gripper_nodes or len(cand.actors[v]) > 1
 
-    def _wait(
-        self,
-        j: int,
-        qj: np.ndarray,
-        wps: list[np.ndarray],
-        le: tuple[tuple[int, int, int, int], ...],
-        node_id: str,
-    ) -> np.ndarray | None:
-        """Agent ``j``'s wait point before ``node_id``; records where it holds in :attr:`waiting`.
+    def _wait_points(self, obs: Observation, cand: Candidate) -> list[WaitPoint | None]:
+        """Per agent, :func:`~goc_framework.planning.agent_rows.wait_point` before its first node.
 
-        The point is :func:`~goc_framework.planning.agent_rows.wait_point` of the ``E<=``
-        rows into its first node. An agent already inside a blocker's clearance waits where
-        it was when it began to wait for ``node_id``, not wherever it is now, and the horizon
-        holds it exactly there: a wait point that moved with the agent, or a slow spline back
-        to it, would not hold it against a world's drift (an arm sagging under its load would
-        sink on).
+        The blockers are the waypoints of the ``E<=`` rows into the agent's first node.
         """
-        blockers = [wps[ja][la][:3] for ja, la, jb, lb in le if jb == j and lb == 0]
-        wait = wait_point(qj, wps[j][0], blockers, self.clearance_m) if blockers else None
-        if wait is None or not wait.inside:
-            self.waiting.pop(j, None)
-            return None if wait is None else wait.point
-        held = self.waiting.get(j)
-        if held is None or held[0] != node_id:
-            held = self.waiting[j] = (node_id, wait.point)
-        return held[1].copy()
+        assert cand.solution is not None
+        w, paths = cand.solution.w, cand.problem.paths.paths
+
+        def waypoint(j: int, i: int) -> np.ndarray:
+            return np.asarray(cand.problem.waypoint(w, j, paths[j][i]), float)
+
+        q = np.asarray(obs.q, float)
+        out: list[WaitPoint | None] = []
+        for j in range(len(paths)):
+            le = cand.paths.le
+            blockers = [waypoint(ja, la)[:3] for ja, la, jb, lb in le if jb == j and lb == 0]
+            if not blockers:
+                out.append(None)
+                continue
+            out.append(wait_point(q[j], waypoint(j, 0), blockers, self.clearance_m))
+        return out
+
+    def _hold_waits(self, waits: list[WaitPoint | None], cand: Candidate) -> None:
+        """Update :attr:`waiting`: where each agent inside a blocker's clearance holds.
+
+        An agent already inside the clearance waits where it was when it began to wait for
+        its first node, not wherever it is now, and the horizon holds it exactly there: a
+        wait point that moved with the agent, or a slow spline back to it, would not hold it
+        against a world's drift (an arm sagging under its load would sink on). Agents that
+        wait outside the clearance, or not at all, are dropped.
+        """
+        for j, (wait, path) in enumerate(zip(waits, cand.paths.paths, strict=True)):
+            if wait is None or not wait.inside:
+                self.waiting.pop(j, None)
+                continue
+            node_id = path[0] if path else ""
+            held = self.waiting.get(j)
+            if held is None or held[0] != node_id:
+                self.waiting[j] = (node_id, wait.point)
+
+    def _wait_at(self, j: int, wait: WaitPoint | None) -> np.ndarray | None:
+        """The point agent ``j`` waits at this cycle: its held point when inside the clearance."""
+        if wait is None:
+            return None
+        if wait.inside and j in self.waiting:
+            return self.waiting[j][1].copy()
+        return wait.point
 
     def _tail(self, j: int, qj: np.ndarray, wps: list[np.ndarray]) -> tuple[str, np.ndarray] | None:
         """The point after agent ``j``'s last node: ``(HOME, start)``, ``(PARK, p)`` or none."""
@@ -432,7 +468,9 @@ class GocMpc:
         self, obs: Observation, cand: Candidate, rec: CycleRecord
     ) -> tuple[list[AgentRow], TimingSolution]:
         """Lines 11-12: time every agent's row; records the arrivals for the next warm start."""
-        rows = self._agent_rows(obs, cand)
+        waits = self._wait_points(obs, cand)
+        self._hold_waits(waits, cand)
+        rows = self._agent_rows(obs, cand, waits)
 
         def shifted(le_or_eq: tuple[tuple[int, int, int, int], ...]) -> np.ndarray:
             out = [(ja, rows[ja].knots[la], jb, rows[jb].knots[lb]) for ja, la, jb, lb in le_or_eq]
