@@ -20,6 +20,9 @@ agent-only or edge-only, and how each is read come from the constraint registry
 
 When ``goal`` is absent, the goal is the keypoint-only constraints of every node that
 releases an object (where an object comes to rest).
+
+It is one module of over 500 lines because every user-facing task-file error is raised here,
+in one pass over the file's schema.
 """
 
 from __future__ import annotations

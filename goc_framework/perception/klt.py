@@ -27,6 +27,9 @@ over that of a corner (a quarter), clipped to ``[0, 1]``; estimates below
 mean. Object keypoints that are not cloth corners come from :class:`~goc_framework.perception.rgbd.
 RgbdPerception` (segmentation + depth); fixed keypoints pass through. When the world also
 reports true keypoints, the error is recorded per call and summarised.
+
+It is one module of over 500 lines because it is one perception source: detection, tracking,
+re-detection and the estimates share the tracker's state.
 """
 
 from __future__ import annotations

@@ -28,6 +28,10 @@ The neutral form handed to backends is :class:`SparseQP`:
 :attr:`HorizonProblem.structure_key`; :class:`HorizonQPStructure` (built once per key) holds
 the patterns and :func:`horizon_qp_values` the numbers that change between cycles, so a
 backend can update a native solver in place.
+
+It is one module of over 500 lines because the problem, its neutral sparse form (structure
+and values, split for in-place updates) and its solution share the one layout of ``w`` that
+every horizon backend depends on.
 """
 
 from __future__ import annotations
