@@ -19,6 +19,8 @@ from collections.abc import Callable
 from importlib.metadata import EntryPoint, entry_points
 from typing import Any
 
+from goc_framework.errors import PluginError
+
 GROUP = "goc_framework.commands"
 """The entry-point group of ``goc`` sub-commands."""
 
@@ -29,7 +31,7 @@ CommandFunction = Callable[[list[str]], Any]
 """A sub-command: its arguments in, its exit status (``None``: 0) out."""
 
 
-class CommandLoadError(Exception):
+class CommandLoadError(PluginError):
     """A registered command whose entry point cannot be loaded or is not callable.
 
     Attributes:

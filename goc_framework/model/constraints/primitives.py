@@ -59,6 +59,16 @@ def _bounds_problem(values: Mapping[str, Any]) -> str | None:
     return None
 
 
+def _bound_signs(lower: float | None, upper: float | None) -> list[tuple[float, float]]:
+    """``(sign, bound)`` per given bound: ``(-1, lower)`` then ``(1, upper)``."""
+    rows = []
+    if lower is not None:
+        rows.append((-1.0, float(lower)))
+    if upper is not None:
+        rows.append((1.0, float(upper)))
+    return rows
+
+
 def _box_rows(d: np.ndarray, tol: float) -> np.ndarray:
     """``(d - tol, -d - tol)``: ``<= 0`` iff ``|d_i| <= tol`` for every component."""
     return np.concatenate([d - tol, -d - tol])
@@ -276,12 +286,7 @@ class Distance(Constraint):
 
     def _signs(self) -> list[tuple[float, float]]:
         """Rows as ``(sign, bound)`` with ``phi = sign * (n - bound)``."""
-        rows = []
-        if self.min is not None:
-            rows.append((-1.0, float(self.min)))
-        if self.max is not None:
-            rows.append((1.0, float(self.max)))
-        return rows
+        return _bound_signs(self.min, self.max)
 
     def value(self, z: np.ndarray) -> np.ndarray:
         a, b = self.split(z)
@@ -361,12 +366,7 @@ class Tilt(Constraint):
         return _bounds_problem(values)
 
     def _signs(self) -> list[tuple[float, float]]:
-        rows = []
-        if self.min is not None:
-            rows.append((-1.0, float(self.min)))
-        if self.max is not None:
-            rows.append((1.0, float(self.max)))
-        return rows
+        return _bound_signs(self.min, self.max)
 
     def value(self, z: np.ndarray) -> np.ndarray:
         return np.array([s * (z[3] - bound) - self.tol for s, bound in self._signs()])
