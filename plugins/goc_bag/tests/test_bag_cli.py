@@ -28,7 +28,7 @@ def test_record_config_topics_match_the_defaults() -> None:
     record = yaml.safe_load((pkg / "goc_record.yaml").read_text())["record"]["topics"]
     replay = yaml.safe_load((pkg / "env" / "replay.yaml").read_text())["replay"]["topics"]
     assert record == replay == Topics().__dict__
-    assert (CONF_DIR / "experiment" / "table5.yaml").exists()
+    assert (pkg / "experiment" / "table5.yaml").exists()
 
 
 @pytest.mark.slow
