@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from goc_framework.planning.approach import ABOVE, LIFT, with_approach
+from goc_framework.planning.agent_rows import with_approach
+from goc_framework.planning.approach import ABOVE, LIFT
 
 H = 0.06
 GRASP = np.array([0.3, 0.0, 0.02, 0.0])

@@ -7,8 +7,8 @@ a fresh venv outside the repository (no system site-packages; dependencies from 
 index with ``-c constraints.txt``) and runs ``goc`` from an empty directory.
 
 goc-maniskill's wheel is built and checked but not installed: mani-skill, SAPIEN and torch
-take minutes to install and its worlds need a Vulkan driver; ``plugins/goc_maniskill/tests`` covers it
-in the development venv.
+take minutes to install and its worlds need a Vulkan driver; ``plugins/goc_maniskill/tests``
+covers it in the development venv.
 """
 
 from __future__ import annotations

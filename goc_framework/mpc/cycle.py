@@ -472,8 +472,10 @@ class GocMpc:
         self._hold_waits(waits, cand)
         rows = self._agent_rows(obs, cand, waits)
 
+        knots = [row.knots for row in rows]
+
         def shifted(le_or_eq: tuple[tuple[int, int, int, int], ...]) -> np.ndarray:
-            out = [(ja, rows[ja].knots[la], jb, rows[jb].knots[lb]) for ja, la, jb, lb in le_or_eq]
+            out = [(ja, knots[ja][la], jb, knots[jb][lb]) for ja, la, jb, lb in le_or_eq]
             return np.asarray(out, int).reshape(-1, 4)
 
         points = [row.points for row in rows]

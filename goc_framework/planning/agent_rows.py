@@ -10,7 +10,7 @@ physical team needs:
 - a **park point** (:data:`PARK`) for an agent without remaining nodes that is too close to
   another agent's waypoints, or the **home** point (:data:`HOME`) with ``return_home``;
 - vertical approach and retreat points around grasp and release waypoints
-  (:func:`~goc_framework.planning.approach.with_approach`).
+  (:func:`with_approach`).
 
 Everything here is a pure function of its arguments; which point an agent that is already
 inside the clearance keeps waiting at is the cycle's state (:mod:`goc_framework.mpc.cycle`).
@@ -18,12 +18,13 @@ inside the clearance keeps waiting at is the cycle's state (:mod:`goc_framework.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
-from goc_framework.planning.approach import with_approach
+from goc_framework.planning.approach import ABOVE, EPS, LIFT, in_column, lift_point
 from goc_framework.planning.problems.clearance import first_clear, last_clear
 from goc_framework.planning.problems.timing import rest_to_rest_duration
 
@@ -47,17 +48,31 @@ class AgentRow:
 
     Attributes:
         keys: Per spline point after ``q_j``, its key: a node id, :data:`WAIT`,
-            :data:`PARK`, :data:`HOME` or an approach point's key.
+            :data:`PARK`, :data:`HOME`, or an approach point's key
+            (:data:`~goc_framework.planning.approach.ABOVE`, ``LIFT``).
         points: ``(N + 1, 4)`` spline points ``(x, y, z, theta)``, row 0 = ``q_j`` [m, rad].
-        stops: ``(N,)`` whether the agent is at rest at each point after ``q_j``.
-        knots: Per node of the agent's path, in order, its spline knot (0 = the first point
-            after ``q_j``), so the ``E<=`` / ``E=`` rows of the traversal keep their meaning.
+        stops: ``(N,)`` whether the agent is at rest at each point after ``q_j`` (a bool
+            array once :func:`agent_row` assembled the row).
+        index: For every row the row was built from (row 0 = ``q_j``), its row in ``points``.
+        first_node: The input row of the first node of the agent's path.
+        n_nodes: How many nodes of the agent's path the row passes.
     """
 
     keys: list[str]
     points: np.ndarray
-    stops: np.ndarray
-    knots: list[int]
+    stops: Sequence[bool]
+    index: list[int]
+    first_node: int = 1
+    n_nodes: int = -1
+
+    @property
+    def knots(self) -> list[int]:
+        """Per node of the agent's path, in order, its spline knot (0: the first point after q_j).
+
+        With them the ``E<=`` / ``E=`` rows of the traversal keep their meaning.
+        """
+        n = len(self.index) - self.first_node if self.n_nodes < 0 else self.n_nodes
+        return [self.index[self.first_node + i] - 1 for i in range(n)]
 
 
 @dataclass(frozen=True)
@@ -169,15 +184,14 @@ def agent_row(
         stop.append(True)
         key.append(tail[0])
     grip = [k in gripper_keys for k in key]
-    spline = with_approach(
+    row = with_approach(
         key, np.asarray(rows, float).reshape(-1, 4), stop, grip, approach_height, last_grip
     )
-    first = 1 + int(wait is not None)
-    return AgentRow(
-        keys=spline.keys,
-        points=spline.points,
-        stops=np.asarray(spline.stops, bool),
-        knots=[spline.index[first + i] - 1 for i in range(len(path))],
+    return dataclasses.replace(
+        row,
+        stops=np.asarray(row.stops, bool),
+        first_node=1 + int(wait is not None),
+        n_nodes=len(path),
     )
 
 
@@ -236,3 +250,57 @@ def warm_taus(
             prev += taus[-1]
         out.append(np.clip(np.asarray(taus, float), tau_min, tau_max))
     return tuple(out)
+
+
+def with_approach(
+    keys: list[str],
+    points: np.ndarray,
+    stops: list[bool],
+    gripper: list[bool],
+    height: float,
+    last_gripper: np.ndarray | None = None,
+) -> AgentRow:
+    """Insert approach, retreat and lift points into one agent's spline.
+
+    Args:
+        keys: Key of every point after row 0.
+        points: ``(N + 1, 4)`` spline points, row 0 the agent's configuration ``q``.
+        stops: Stop flag of every point after row 0.
+        gripper: Whether each point after row 0 is a gripper node (grasp or release).
+        height: ``h`` [m]; ``0`` returns the spline unchanged.
+        last_gripper: ``(4,)`` where the agent's last completed gripper node was reached,
+            or ``None``.
+
+    Returns:
+        The new row; its ``index`` maps every input row to its row in ``points``.
+    """
+    pts = np.asarray(points, float)
+    if height <= 0.0:
+        return AgentRow(list(keys), pts.copy(), list(stops), list(range(len(pts))))
+    up = np.array([0.0, 0.0, height, 0.0])
+    q = pts[0]
+    out_keys: list[str] = []
+    out_pts: list[np.ndarray] = [q]
+    out_stops: list[bool] = []
+    index = [0]
+
+    def add(key: str, point: np.ndarray, stop: bool) -> None:
+        if key == ABOVE and np.linalg.norm(out_pts[-1][:3] - point[:3]) < EPS:
+            return  # the previous point is this one already
+        out_keys.append(key)
+        out_pts.append(point)
+        out_stops.append(stop)
+
+    lift = lift_point(q, last_gripper, height)
+    if lift is not None:
+        add(LIFT, lift, True)
+    for i, (key, stop, grip) in enumerate(zip(keys, stops, gripper, strict=True)):
+        w = pts[i + 1]
+        first = len(out_keys) == 0
+        if grip and not (first and in_column(q, w, height)):
+            add(ABOVE, w + up, True)
+        add(key, w, stop)
+        index.append(len(out_pts) - 1)
+        if grip:
+            add(ABOVE, w + up, True)
+    return AgentRow(out_keys, np.asarray(out_pts), out_stops, index)
