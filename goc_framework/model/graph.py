@@ -230,26 +230,35 @@ def topological_order(nodes: Sequence[str], edges: Iterable[tuple[str, str]]) ->
 
 
 def find_cycle(nodes: Sequence[str], succ: Mapping[str, Sequence[str]]) -> list[str]:
-    """One directed cycle of the graph, as a node list ending where it starts."""
-    color = dict.fromkeys(nodes, 0)
-    stack: list[str] = []
+    """One directed cycle of the graph, as a node list ending where it starts.
 
-    def visit(v: str) -> list[str] | None:
-        color[v] = 1
-        stack.append(v)
-        for w in succ[v]:
-            if color[w] == 1:
-                return [*stack[stack.index(w) :], w]
-            if color[w] == 0 and (found := visit(w)):
-                return found
-        stack.pop()
-        color[v] = 2
-        return None
-
-    for v in nodes:
-        if color[v] == 0 and (found := visit(v)):
-            return found
+    A depth-first search from each unvisited node in the order of ``nodes``, successors in
+    their listed order; it keeps its own stack (no recursion), so a cycle through thousands
+    of nodes is found as quickly as a short one.
+    """
+    color = dict.fromkeys(nodes, 0)  # 0 unvisited, 1 on the current path, 2 finished
+    for root in nodes:
+        if color[root]:
+            continue
+        path = [root]
+        todo = [iter(succ[root])]
+        color[root] = 1
+        while todo:
+            w = next(todo[-1], None)
+            if w is None:
+                color[path.pop()] = 2
+                todo.pop()
+            elif color[w] == 1:
+                return [*path[path.index(w) :], w]
+            elif color[w] == 0:
+                color[w] = 1
+                path.append(w)
+                todo.append(iter(succ[w]))
     return []
+
+
+CYCLE_SHOWN = 20
+"""Longest cycle a :class:`GraphCycleError` message lists in full (the longer ones are cut)."""
 
 
 class GraphCycleError(GocError):
@@ -257,7 +266,122 @@ class GraphCycleError(GocError):
 
     def __init__(self, cycle: list[str]) -> None:
         self.cycle = cycle
-        super().__init__("cycle: " + " -> ".join(cycle))
+        shown = cycle
+        if len(cycle) > CYCLE_SHOWN:
+            shown = [*cycle[: CYCLE_SHOWN - 4], f"... ({len(cycle) - 1} nodes in all)", *cycle[-3:]]
+        super().__init__("cycle: " + " -> ".join(shown))
+
+
+@dataclass(frozen=True)
+class UnheldHold:
+    """A ``hold`` whose keypoint is not in its carrier's hand at the edge's source.
+
+    Attributes:
+        edge: Index of the edge in the edge list.
+        constraint: Index of the ``hold`` among the edge's constraints.
+        keypoint: The held keypoint.
+        carrier: The source's actor that carries along the edge.
+        in_hand: The keypoints the carrier has in hand at the source.
+    """
+
+    edge: int
+    constraint: int
+    keypoint: str
+    carrier: ActorRef
+    in_hand: tuple[str, ...]
+
+
+def first_unheld_hold(
+    nodes: Mapping[str, Node],
+    edges: Sequence[Edge],
+    keypoints: Mapping[str, KeypointSpec],
+    order: Sequence[str],
+) -> UnheldHold | None:
+    """The first ``hold`` that carries a keypoint its carrier does not have in hand.
+
+    An actor has a keypoint in hand at node ``v`` when a constraint of ``v`` that closes
+    its gripper (``grasp``) names it, or when a ``hold`` edge into ``v`` that it carries
+    (:meth:`TaskGraph.hold_actor`) holds it: a hold chain. A keypoint of a rigid body (an
+    object's centre or a point fixed in its frame, such as a handle) is in hand with any
+    other keypoint of the same body; a cloth corner only by itself. A fixed world point
+    (``position:``) is not checked. Holds must already be bound to their carrier
+    (``actor_index``) and the graph acyclic.
+
+    Args:
+        nodes: The nodes by id.
+        edges: The edges, in file order.
+        keypoints: The keypoints by name.
+        order: The nodes in topological order.
+
+    Returns:
+        The first offending ``hold`` (sources in ``order``, then edges in file order), or
+        ``None``.
+    """
+    into: dict[str, list[Edge]] = {v: [] for v in nodes}
+    out: dict[str, list[int]] = {v: [] for v in nodes}
+    for i, e in enumerate(edges):
+        into[e.target].append(e)
+        out[e.source].append(i)
+    for v in order:
+        hands = _hands(nodes, nodes[v], into[v], keypoints)
+        for i in out[v]:
+            found = _unheld_on(edges[i], i, nodes[v], hands, keypoints)
+            if found is not None:
+                return found
+    return None
+
+
+def _body(keypoints: Mapping[str, KeypointSpec], name: str) -> tuple[str, str]:
+    """What a keypoint moves with: its rigid body, or (a cloth corner, a point) itself."""
+    spec = keypoints.get(name)
+    if spec is not None and spec.object is not None and spec.corner is None:
+        return "body", spec.object
+    return "keypoint", name
+
+
+def _hands(
+    nodes: Mapping[str, Node],
+    node: Node,
+    into: Sequence[Edge],
+    keypoints: Mapping[str, KeypointSpec],
+) -> dict[ActorRef, dict[tuple[str, str], str]]:
+    """Actor -> (body -> keypoint name) of what each actor of ``node`` has in hand there."""
+    hands: dict[ActorRef, dict[tuple[str, str], str]] = {}
+
+    def take(ref: ActorRef, name: str) -> None:
+        hands.setdefault(ref, {}).setdefault(_body(keypoints, name), name)
+
+    for c in node.constraints:
+        if c.gripper == "close":
+            ref = node.actors[int(getattr(c, "actor_index", 0))]
+            for name in c.keypoints():
+                take(ref, name)
+    for e in into:
+        for c in e.constraints:
+            if isinstance(c, Hold):
+                take(nodes[e.source].actors[c.actor_index], c.keypoint_name)
+    return hands
+
+
+def _unheld_on(
+    edge: Edge,
+    index: int,
+    source: Node,
+    hands: Mapping[ActorRef, Mapping[tuple[str, str], str]],
+    keypoints: Mapping[str, KeypointSpec],
+) -> UnheldHold | None:
+    """The first ``hold`` of ``edge`` whose keypoint its carrier lacks at ``source``."""
+    for k, c in enumerate(edge.constraints):
+        if not isinstance(c, Hold):
+            continue
+        spec = keypoints.get(c.keypoint_name)
+        if spec is None or spec.object is None:
+            continue
+        carrier = source.actors[c.actor_index]
+        hand = hands.get(carrier, {})
+        if _body(keypoints, c.keypoint_name) not in hand:
+            return UnheldHold(index, k, c.keypoint_name, carrier, tuple(hand.values()))
+    return None
 
 
 def assignment_matrix(assign: Sequence[int], num_agents: int) -> np.ndarray:

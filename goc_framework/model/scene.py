@@ -3,13 +3,14 @@
 A task file's ``scene.objects`` maps object names to ``{kind, size, position, jitter}``; every
 world builds its objects from these specs (the kinematic world as boxes, ManiSkill as rigid
 bodies). ``jittered_xy`` draws the randomised horizontal layout from a seeded generator, so the
-same seed gives the same layout in every world.
+same seed gives the same layout in every world. ``check_values`` checks the scene's names and
+numbers (strings, finite and bounded) when the task file is read, before any world sees it.
 """
 
 from __future__ import annotations
 
 import logging
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from numbers import Real
 from typing import Any
@@ -17,6 +18,13 @@ from typing import Any
 import numpy as np
 
 from goc_framework.errors import ConfigError, choices
+from goc_framework.model.constraints.base import (
+    MAX_MAGNITUDE,
+    ArgValueError,
+    read_name,
+    read_number,
+)
+from goc_framework.model.yaml_safe import describe
 
 logger = logging.getLogger(__name__)
 
@@ -72,12 +80,27 @@ class ObjectSpec:
 
 def vector(value: Any, length: int, what: str) -> np.ndarray:
     """``value`` as ``length`` finite floats; a ConfigError names ``what``."""
+    if isinstance(value, str | bytes | Mapping):
+        raise ConfigError(f"{what} must be a list of {length} numbers, got {describe(value)}")
     try:
         vec = np.array([float(v) for v in value], dtype=float)
     except (TypeError, ValueError) as exc:
-        raise ConfigError(f"{what} must be a list of {length} numbers, got {value!r}") from exc
+        raise ConfigError(
+            f"{what} must be a list of {length} numbers, got {describe(value)}"
+        ) from exc
     if vec.shape != (length,) or not np.all(np.isfinite(vec)):
-        raise ConfigError(f"{what} must be a list of {length} finite numbers, got {value!r}")
+        raise ConfigError(
+            f"{what} must be a list of {length} finite numbers, got {describe(value)}"
+        )
+    return vec
+
+
+def _bounded(vec: np.ndarray, what: str, raw: Any) -> np.ndarray:
+    """``vec`` when every entry is at most :data:`MAX_MAGNITUDE` [m] in magnitude."""
+    if np.any(np.abs(vec) > MAX_MAGNITUDE):
+        raise ConfigError(
+            f"{what} must be at most {MAX_MAGNITUDE:g} m in magnitude, got {describe(raw)}"
+        )
     return vec
 
 
@@ -99,25 +122,30 @@ def parse_object(name: str, entry: Any) -> ObjectSpec:
     """
     where = f"scene.objects.{name}"
     if not isinstance(entry, Mapping):
-        raise ConfigError(f"{where} must be a mapping, got {entry!r}")
-    kind = str(entry.get("kind", "cube"))
-    if kind not in OBJECT_KINDS:
-        raise ConfigError(f"{where}.kind: unknown kind {kind!r}; valid: {choices(OBJECT_KINDS)}")
+        raise ConfigError(f"{where} must be a mapping, got {describe(entry)}")
+    kind = entry.get("kind", "cube")
+    if not isinstance(kind, str) or kind not in OBJECT_KINDS:
+        raise ConfigError(
+            f"{where}.kind: unknown kind {describe(kind)}; valid: {choices(OBJECT_KINDS)}"
+        )
     size = entry.get("size", DEFAULT_SIZE)
     if isinstance(size, Real):
         size = [size] * 3
-    dims = vector(size, 3, f"{where}.size")
+    dims = _bounded(vector(size, 3, f"{where}.size"), f"{where}.size", size)
     if np.any(dims <= 0):
-        raise ConfigError(f"{where}.size must be positive, got {size!r}")
+        raise ConfigError(f"{where}.size must be positive, got {describe(size)}")
     if "position" not in entry:
         raise ConfigError(f"{where}: missing 'position' ([x, y, z] [m])")
     raw = entry["position"]
     if isinstance(raw, Sequence) and not isinstance(raw, str) and len(raw) == 2:
         raw = [*raw, 0.0]  # [x, y]: z only orders stacking
-    position = vector(raw, 3, f"{where}.position")
+    position = _bounded(vector(raw, 3, f"{where}.position"), f"{where}.position", raw)
     jitter = entry.get("jitter", 0.0)
-    if not isinstance(jitter, Real) or not np.isfinite(jitter) or jitter < 0:
-        raise ConfigError(f"{where}.jitter must be a non-negative number [m], got {jitter!r}")
+    if not isinstance(jitter, Real) or not np.isfinite(jitter) or not 0 <= jitter <= MAX_MAGNITUDE:
+        raise ConfigError(
+            f"{where}.jitter must be a non-negative number [m] of at most {MAX_MAGNITUDE:g}, "
+            f"got {describe(jitter)}"
+        )
     handle, side = _handle(where, kind, entry.get("handle"))
     return ObjectSpec(name, kind, dims / 2.0, position, float(jitter), handle, side)
 
@@ -130,23 +158,135 @@ def _handle(where: str, kind: str, raw: Any) -> tuple[np.ndarray | None, str]:
         raise ConfigError(f"{where}.handle: only a cup has a handle, not a {kind!r}")
     if not isinstance(raw, Mapping) or "size" not in raw:
         raise ConfigError(f"{where}.handle must be {{size: [length, width, height], side}}")
-    unknown = sorted(set(raw) - {"size", "side"})
+    unknown = sorted(str(k)[:40] for k in set(raw) - {"size", "side"})
     if unknown:
         raise ConfigError(f"{where}.handle: unknown key(s) {unknown}; valid: size, side")
-    size = vector(raw["size"], 3, f"{where}.handle.size")
+    size = _bounded(
+        vector(raw["size"], 3, f"{where}.handle.size"), f"{where}.handle.size", raw["size"]
+    )
     if np.any(size <= 0):
-        raise ConfigError(f"{where}.handle.size must be positive, got {raw['size']!r}")
-    side = str(raw.get("side", "+y"))
-    if side not in HANDLE_SIDES:
-        raise ConfigError(f"{where}.handle.side={side!r}; valid: {choices(HANDLE_SIDES)}")
+        raise ConfigError(f"{where}.handle.size must be positive, got {describe(raw['size'])}")
+    side = raw.get("side", "+y")
+    if not isinstance(side, str) or side not in HANDLE_SIDES:
+        raise ConfigError(f"{where}.handle.side={describe(side)}; valid: {choices(HANDLE_SIDES)}")
     return size, side
 
 
 def parse_objects(objects: Any) -> list[ObjectSpec]:
     """Validate ``scene.objects`` (name -> entry) into object specs, in file order."""
     if not isinstance(objects, Mapping):
-        raise ConfigError(f"scene.objects must map object names to entries, got {objects!r}")
-    return [parse_object(str(name), entry) for name, entry in objects.items()]
+        raise ConfigError(
+            f"scene.objects must map object names to entries, got {describe(objects)}"
+        )
+    for name in objects:
+        if not isinstance(name, str):
+            raise ConfigError(
+                f"scene.objects: an object name must be a string, got {describe(name)}"
+            )
+    return [parse_object(name, entry) for name, entry in objects.items()]
+
+
+class SceneValueError(ConfigError):
+    """A name or number of a task's ``scene`` is wrong (the task file names the file).
+
+    Attributes:
+        entry: Where, e.g. ``"scene.objects.red.size"``.
+        message: What is wrong.
+    """
+
+    def __init__(self, entry: str, message: str) -> None:
+        super().__init__(f"{entry}: {message}")
+        self.entry = entry
+        self.message = message
+
+
+def check_values(scene: Mapping[str, Any]) -> None:
+    """The names and numbers of a task's ``scene``, checked when the task file is read.
+
+    Object names and ``kind`` are strings; ``size``, ``position``, ``jitter`` and
+    ``handle.size`` are finite numbers of magnitude at most :data:`MAX_MAGNITUDE` [m]
+    (``size`` positive, ``jitter`` non-negative); no number anywhere in the scene (a cloth's
+    ``damping``, ``liquid.radius``) is NaN or infinite. The rest of each object's shape is
+    its world's to check (:func:`parse_object`, the world plugins).
+
+    Raises:
+        SceneValueError: The first wrong name or number.
+    """
+    objects = scene.get("objects")
+    if objects is not None:
+        if not isinstance(objects, Mapping):
+            raise SceneValueError(
+                "scene.objects", f"must map object names to entries, got {describe(objects)}"
+            )
+        for name, obj in objects.items():
+            _check_object(name, obj)
+    _check_finite("scene", scene)
+
+
+def _checked(entry: str, read: Callable[..., Any], value: Any, *args: Any) -> Any:
+    """``read(value, *args)`` with its :class:`ArgValueError` as a :class:`SceneValueError`."""
+    try:
+        return read(value, *args)
+    except ArgValueError as exc:
+        raise SceneValueError(entry, str(exc)) from None
+
+
+def _check_object(name: Any, obj: Any) -> None:
+    """One ``scene.objects`` entry: its name, ``kind`` and geometry numbers."""
+    _checked("scene.objects", read_name, name, "object name")
+    entry = f"scene.objects.{name}"
+    if not isinstance(obj, Mapping):
+        raise SceneValueError(
+            entry, f"must be a mapping {{kind, size, position}}, got {describe(obj)}"
+        )
+    if "kind" in obj:
+        _checked(f"{entry}.kind", read_name, obj["kind"], "object kind")
+    if "size" in obj:
+        _check_numbers(f"{entry}.size", obj["size"], (2, 3), positive=True, scalar=True)
+    if "position" in obj:
+        _check_numbers(f"{entry}.position", obj["position"], (2, 3))
+    if "jitter" in obj and _checked(f"{entry}.jitter", read_number, obj["jitter"]) < 0:
+        raise SceneValueError(
+            f"{entry}.jitter", f"must not be negative, got {describe(obj['jitter'])}"
+        )
+    handle = obj.get("handle")
+    if isinstance(handle, Mapping) and "size" in handle:
+        _check_numbers(f"{entry}.handle.size", handle["size"], (3,), positive=True)
+
+
+def _check_numbers(
+    entry: str, value: Any, lengths: tuple[int, ...], positive: bool = False, scalar: bool = False
+) -> None:
+    """A list of ``lengths`` finite numbers [m] (or one number, where ``scalar``)."""
+    if scalar and not isinstance(value, list | tuple | np.ndarray):
+        _checked(entry, read_number, value, positive)
+        return
+    if not isinstance(value, list | tuple | np.ndarray) or len(value) not in lengths:
+        counts = " or ".join(map(str, lengths))
+        what = "a number or a list of" if scalar else "a list of"
+        raise SceneValueError(entry, f"must be {what} {counts} numbers [m], got {describe(value)}")
+    for i, v in enumerate(value):
+        _checked(
+            f"{entry}[{i}]", read_number, v.item() if isinstance(v, np.generic) else v, positive
+        )
+
+
+def _check_finite(entry: str, value: Any) -> None:
+    """No NaN or infinity anywhere in ``value`` (in file order, no recursion, shared parts once)."""
+    todo: list[tuple[str, Any]] = [(entry, value)]
+    seen: set[int] = set()
+    while todo:
+        where, v = todo.pop()
+        if isinstance(v, float) and not np.isfinite(v):
+            raise SceneValueError(where, f"must be a finite number, got {describe(v)}")
+        if not isinstance(v, Mapping | list | tuple) or id(v) in seen:
+            continue
+        seen.add(id(v))
+        items = list(v.items() if isinstance(v, Mapping) else enumerate(v))
+        todo.extend(
+            (f"{where}[{k}]" if isinstance(k, int) else f"{where}.{str(k)[:40]}", x)
+            for k, x in reversed(items)
+        )
 
 
 def footprints_overlap(

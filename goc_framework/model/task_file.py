@@ -21,6 +21,14 @@ agent-only or edge-only, and how each is read come from the constraint registry
 When ``goal`` is absent, the goal is the keypoint-only constraints of every node that
 releases an object (where an object comes to rest).
 
+Files are read by :mod:`goc_framework.model.yaml_safe` (UTF-8, YAML 1.2 floats, no duplicate
+keys, bounded size, nesting and aliases). Every name is a string, every number finite and of
+magnitude at most :data:`~goc_framework.model.constraints.base.MAX_MAGNITUDE`, every
+``hold`` carries a keypoint its carrier has in hand, and a task larger than the planner
+handles (:data:`MAX_TASK_NODES`, :data:`MAX_TASK_EDGES`, :data:`MAX_TASK_AGENTS`) is
+refused; messages describe a bad value briefly (:func:`~goc_framework.model.yaml_safe.describe`)
+and never expand it.
+
 It is one module of over 500 lines because every user-facing task-file error is raised here,
 in one pass over the file's schema.
 """
@@ -29,16 +37,21 @@ from __future__ import annotations
 
 import dataclasses
 import logging
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from importlib import resources
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
-import yaml
 
 from goc_framework.errors import TaskFileError, choices
 from goc_framework.model.constraints import CONSTRAINT_TYPES, Arg, At, Constraint, Hold
+from goc_framework.model.constraints.base import (
+    ArgValueError,
+    read_name,
+    read_number,
+    read_vec3,
+)
 from goc_framework.model.constraints.registry import arg_names, takes_kind
 from goc_framework.model.graph import (
     ActorRef,
@@ -48,14 +61,31 @@ from goc_framework.model.graph import (
     KeypointSpec,
     Node,
     TaskGraph,
+    first_unheld_hold,
     topological_order,
 )
+from goc_framework.model.scene import SceneValueError
+from goc_framework.model.scene import check_values as check_scene_values
+from goc_framework.model.yaml_safe import describe, load_yaml
 
 log = logging.getLogger(__name__)
 
 TOP_KEYS = {"name", "agents", "scene", "keypoints", "subtasks", "nodes", "edges", "goal"}
 NODE_KEYS = {"id", "subtask", "agent", "subtasks", "agents", "constraints"}
 EDGE_KEYS = {"from", "to", "constraints"}
+
+MAX_TASK_NODES = 200
+"""Most nodes of a task: the planner's first cycle (assignment search and waypoint solve)
+takes about 40 s for 200 nodes and 20 agents, 150 s for 300 nodes and 530 s (2.2 GB) for
+400 (docs/task-files.md, Limits); the largest shipped task has 40."""
+MAX_TASK_EDGES = 2 * MAX_TASK_NODES
+"""Most edges of a task (a generated stacking task has 0.83 per node)."""
+MAX_TASK_AGENTS = 20
+"""Most agents of a task."""
+MAX_LISTED = 30
+"""Most valid choices an error message lists (the rest are counted)."""
+
+T = TypeVar("T")
 
 
 class _Ctx:
@@ -94,10 +124,7 @@ def load_task(
     if isinstance(spec, Mapping):
         return parse_task(spec, "<dict>")
     path = resolve_task_path(spec, search_dirs)
-    try:
-        data = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as exc:
-        raise TaskFileError(str(path), "", f"not valid YAML: {exc}") from None
+    data = load_yaml(path)
     if not isinstance(data, Mapping):
         raise TaskFileError(str(path), "", "the file must hold a mapping at the top level")
     return parse_task(data, str(path))
@@ -124,13 +151,23 @@ def resolve_task_path(spec: str | Path, search_dirs: Sequence[Path] | None = Non
     """Resolve a task name or path to an existing YAML file.
 
     Raises:
-        TaskFileError: Nothing matches; the message lists the known task names.
+        TaskFileError: Nothing matches (the message lists the known task names), or the
+            path cannot be looked up (a name too long, a NUL byte).
     """
+    try:
+        return _resolve(spec, search_dirs)
+    except (OSError, ValueError) as exc:
+        reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else str(exc)
+        raise TaskFileError(str(spec)[:200], "", f"cannot be looked up: {reason}") from None
+
+
+def _resolve(spec: str | Path, search_dirs: Sequence[Path] | None) -> Path:
     path = Path(spec).expanduser()
     if path.suffix in {".yaml", ".yml"} or path.exists():
         if path.is_file():
             return path
-        raise TaskFileError(str(path), "", "no such task file")
+        what = "a directory, not a task file" if path.is_dir() else "no such task file"
+        raise TaskFileError(str(path), "", what)
     dirs = list(search_dirs) if search_dirs is not None else registered_task_dirs()
     for d in dirs:
         for suffix in (".yaml", ".yml"):
@@ -148,22 +185,25 @@ def parse_task(data: Mapping[str, Any], source: str = "<dict>") -> TaskGraph:
     """
     ctx = _Ctx(source)
     _check_keys(ctx, "", data, required={"name", "agents", "keypoints", "nodes"}, allowed=TOP_KEYS)
+    name = _name(ctx, "name", data["name"], "task name")
     agents = _parse_agents(ctx, data["agents"])
     keypoints = _parse_keypoints(ctx, data["keypoints"])
     subtasks = _parse_subtasks(ctx, data.get("subtasks") or [])
     scene = data.get("scene") or {}
     if not isinstance(scene, Mapping):
-        raise ctx.fail("scene", "must be a mapping")
+        raise ctx.fail("scene", f"must be a mapping, got {describe(scene)}")
+    _check_scene(ctx, scene)
     names = _Names(agents={a.name for a in agents}, subtasks=set(subtasks), keypoints=keypoints)
     nodes = _parse_nodes(ctx, data["nodes"], names)
     edges = _parse_edges(ctx, data.get("edges") or [], nodes, names)
     try:
-        topological_order(list(nodes), [(e.source, e.target) for e in edges])
+        order = topological_order(list(nodes), [(e.source, e.target) for e in edges])
     except GraphCycleError as exc:
         raise ctx.fail("edges", f"the graph has a {exc}") from None
+    _check_holds(ctx, nodes, edges, keypoints, order)
     goal = _parse_goal(ctx, data.get("goal"), nodes, names)
     task = TaskGraph(
-        name=_typed(ctx, "name", data["name"], str),
+        name=name,
         agents=agents,
         keypoints=keypoints,
         subtasks=subtasks,
@@ -174,6 +214,7 @@ def parse_task(data: Mapping[str, Any], source: str = "<dict>") -> TaskGraph:
         source=source,
     )
     _check_reachable(ctx, task)
+    _check_size(ctx, task)
     return task
 
 
@@ -196,37 +237,39 @@ def _check_keys(ctx: _Ctx, entry: str, data: Any, required: set[str], allowed: s
     if unknown:
         raise ctx.fail(
             entry or "<top>",
-            f"unknown key(s) {choices(map(str, unknown))}; valid: {choices(allowed)}",
+            f"unknown key(s) {_valid(str(k)[:40] for k in unknown)}; valid: {choices(allowed)}",
         )
 
 
-def _typed(ctx: _Ctx, entry: str, value: Any, kind: type) -> Any:
-    ok = isinstance(value, kind) and not (kind in (int, float) and isinstance(value, bool))
-    if kind is float and isinstance(value, int) and not isinstance(value, bool):
-        return float(value)
-    if not ok:
-        raise ctx.fail(entry, f"must be a {kind.__name__}, got {value!r}")
-    return value
+def _valid(names: Iterable[str]) -> str:
+    """:func:`~goc_framework.errors.choices`, cut after :data:`MAX_LISTED` names."""
+    listed = sorted(set(names))
+    if len(listed) <= MAX_LISTED:
+        return choices(listed)
+    return f"{choices(listed[:MAX_LISTED])}, ... ({len(listed)} in all)"
+
+
+def _read(ctx: _Ctx, entry: str, read: Callable[..., T], value: Any, *args: Any) -> T:
+    """``read(value, *args)``, its :class:`ArgValueError` as this entry's task-file error."""
+    try:
+        return read(value, *args)
+    except ArgValueError as exc:
+        raise ctx.fail(entry, str(exc)) from None
+
+
+def _name(ctx: _Ctx, entry: str, value: Any, what: str) -> str:
+    """A name field: a string (``what`` says what it names)."""
+    return _read(ctx, entry, read_name, value, what)
 
 
 def _number(ctx: _Ctx, entry: str, value: Any, positive: bool = False) -> float:
-    x = _typed(ctx, entry, value, float)
-    if not np.isfinite(x) or (positive and x <= 0):
-        raise ctx.fail(
-            entry, f"must be a {'positive ' if positive else ''}finite number, got {value!r}"
-        )
-    return float(x)
+    """A finite number of bounded magnitude (see :func:`read_number`)."""
+    return _read(ctx, entry, read_number, value, positive)
 
 
 def _vec3(ctx: _Ctx, entry: str, value: Any) -> np.ndarray:
-    if (
-        not isinstance(value, Sequence)
-        or isinstance(value, str)
-        or len(value) != 3
-        or not all(isinstance(v, int | float) and not isinstance(v, bool) for v in value)
-    ):
-        raise ctx.fail(entry, f"must be a list of 3 numbers [x, y, z], got {value!r}")
-    return np.asarray(value, dtype=float)
+    """``[x, y, z]`` of finite numbers of bounded magnitude (see :func:`read_vec3`)."""
+    return _read(ctx, entry, read_vec3, value)
 
 
 def _list(ctx: _Ctx, entry: str, value: Any) -> list[Any]:
@@ -243,7 +286,7 @@ def _parse_agents(ctx: _Ctx, raw: Any) -> tuple[Agent, ...]:
     for i, a in enumerate(items):
         entry = f"agents[{i}]"
         _check_keys(ctx, entry, a, required={"name"}, allowed={"name", "base", "reach"})
-        name = _typed(ctx, f"{entry}.name", a["name"], str)
+        name = _name(ctx, f"{entry}.name", a["name"], "agent name")
         if any(b.name == name for b in agents):
             raise ctx.fail(f"{entry}.name", f"duplicate agent name {name!r}")
         base = _vec3(ctx, f"{entry}.base", a["base"]) if "base" in a else None
@@ -261,6 +304,7 @@ def _parse_keypoints(ctx: _Ctx, raw: Any) -> dict[str, KeypointSpec]:
         )
     out: dict[str, KeypointSpec] = {}
     for name, spec in raw.items():
+        _name(ctx, "keypoints", name, "keypoint name")
         entry = f"keypoints.{name}"
         if not isinstance(spec, Mapping) or len(set(spec) & {"object", "position"}) != 1:
             raise ctx.fail(
@@ -280,7 +324,7 @@ def _parse_keypoints(ctx: _Ctx, raw: Any) -> dict[str, KeypointSpec]:
             offset = _vec3(ctx, f"{entry}.offset", spec["offset"]) if "offset" in spec else None
             out[str(name)] = KeypointSpec(
                 str(name),
-                object=_typed(ctx, f"{entry}.object", spec["object"], str),
+                object=_name(ctx, f"{entry}.object", spec["object"], "object name"),
                 corner=corner,
                 offset=offset,
             )
@@ -304,13 +348,15 @@ def _corner(ctx: _Ctx, entry: str, value: Any) -> tuple[int, int]:
         or len(value) != 2
         or any(isinstance(v, bool) or v not in (-1, 1) for v in value)
     ):
-        raise ctx.fail(entry, f"must be a cloth corner [sx, sy], got {value!r}; valid: {valid}")
+        raise ctx.fail(
+            entry, f"must be a cloth corner [sx, sy], got {describe(value)}; valid: {valid}"
+        )
     return int(value[0]), int(value[1])
 
 
 def _parse_subtasks(ctx: _Ctx, raw: Any) -> tuple[str, ...]:
     items = _list(ctx, "subtasks", raw)
-    names = [_typed(ctx, f"subtasks[{i}]", s, str) for i, s in enumerate(items)]
+    names = [_name(ctx, f"subtasks[{i}]", s, "subtask name") for i, s in enumerate(items)]
     if len(set(names)) != len(names):
         dup = sorted({n for n in names if names.count(n) > 1})
         raise ctx.fail("subtasks", f"duplicate subtask(s): {choices(dup)}")
@@ -334,8 +380,11 @@ def _parse_actors(
     valid = names.subtasks if kind == "subtask" else names.agents
     refs = []
     for v in items:
-        if not isinstance(v, str) or v not in valid:
-            raise ctx.fail(f"{entry}.{key}", f"unknown {kind} {v!r}; valid: {choices(valid)}")
+        _name(ctx, f"{entry}.{key}", v, f"{kind} name")
+        if v not in valid:
+            raise ctx.fail(
+                f"{entry}.{key}", f"unknown {kind} {describe(v)}; valid: {_valid(valid)}"
+            )
         refs.append(ActorRef(kind, v))  # type: ignore[arg-type]
     if len(set(refs)) != len(refs):
         raise ctx.fail(f"{entry}.{key}", "lists the same actor twice")
@@ -350,7 +399,7 @@ def _parse_nodes(ctx: _Ctx, raw: Any, names: _Names) -> dict[str, Node]:
     for i, n in enumerate(items):
         entry = f"nodes[{i}]"
         _check_keys(ctx, entry, n, required={"id"}, allowed=NODE_KEYS)
-        node_id = str(_typed(ctx, f"{entry}.id", n["id"], str))
+        node_id = _name(ctx, f"{entry}.id", n["id"], "node id")
         entry = f"nodes[{i}] ({node_id})"
         if node_id in nodes:
             raise ctx.fail(entry, f"duplicate node id {node_id!r}")
@@ -370,10 +419,13 @@ def _parse_edges(ctx: _Ctx, raw: Any, nodes: dict[str, Node], names: _Names) -> 
     for i, e in enumerate(_list(ctx, "edges", raw)):
         entry = f"edges[{i}]"
         _check_keys(ctx, entry, e, required={"from", "to"}, allowed=EDGE_KEYS)
-        a, b = e["from"], e["to"]
+        a = _name(ctx, f"{entry}.from", e["from"], "node id")
+        b = _name(ctx, f"{entry}.to", e["to"], "node id")
         for key, v in (("from", a), ("to", b)):
             if v not in nodes:
-                raise ctx.fail(f"{entry}.{key}", f"unknown node {v!r}; valid: {choices(nodes)}")
+                raise ctx.fail(
+                    f"{entry}.{key}", f"unknown node {describe(v)}; valid: {_valid(nodes)}"
+                )
         entry = f"edges[{i}] ({a} -> {b})"
         if a == b:
             raise ctx.fail(entry, "an edge from a node to itself is a cycle")
@@ -421,10 +473,12 @@ def _parse_goal(
     )
 
 
-def _actor_index(ctx: _Ctx, entry: str, name: Any, actors: tuple[ActorRef, ...]) -> int:
+def _actor_index(ctx: _Ctx, entry: str, name: str, actors: tuple[ActorRef, ...]) -> int:
     labels = [r.name for r in actors]
     if name not in labels:
-        raise ctx.fail(entry, f"unknown actor {name!r}; this node's actors: {choices(labels)}")
+        raise ctx.fail(
+            entry, f"unknown actor {describe(name)}; this node's actors: {choices(labels)}"
+        )
     return labels.index(name)
 
 
@@ -442,11 +496,13 @@ def _parse_constraint(
             entry, f"must be a mapping with a `type`; valid types: {choices(CONSTRAINT_TYPES)}"
         )
     kind = raw["type"]
-    if kind not in CONSTRAINT_TYPES:
-        raise ctx.fail(
-            f"{entry}.type",
-            f"unknown constraint type {kind!r}; valid: {choices(CONSTRAINT_TYPES)}",
+    if not isinstance(kind, str) or kind not in CONSTRAINT_TYPES:
+        what = (
+            f"unknown constraint type {describe(kind)}"
+            if isinstance(kind, str)
+            else f"must be a constraint type (a string), got {describe(kind)}"
         )
+        raise ctx.fail(f"{entry}.type", f"{what}; valid: {choices(CONSTRAINT_TYPES)}")
     cls = CONSTRAINT_TYPES[kind]
     entry = f"{entry} ({kind})"
     required, optional = arg_names(cls)
@@ -460,13 +516,7 @@ def _parse_constraint(
             "this node has several actors: say which with `actor:` "
             f"({choices(r.name for r in actors)})",
         )
-    for arg in cls.args:
-        if arg.kind == "keypoint" and arg.name in raw and raw[arg.name] not in names.keypoints:
-            raise ctx.fail(
-                f"{entry}.{arg.name}",
-                f"unknown keypoint {raw[arg.name]!r}; valid: {choices(names.keypoints)}",
-            )
-    return _build(ctx, entry, cls, raw, actors)
+    return _build(ctx, entry, cls, raw, names, actors)
 
 
 def _check_place(ctx: _Ctx, entry: str, cls: type[Constraint], where: str) -> None:
@@ -484,6 +534,7 @@ def _build(
     entry: str,
     cls: type[Constraint],
     raw: Mapping[str, Any],
+    names: _Names,
     actors: tuple[ActorRef, ...],
 ) -> Constraint:
     """Read the given arguments by their kind, check the type's own rule, build it.
@@ -491,38 +542,85 @@ def _build(
     Absent optional arguments leave the constraint's dataclass defaults.
     """
     given = [a for a in cls.args if a.name in raw]
-    values = {a.name: _read_arg(ctx, f"{entry}.{a.name}", a, raw[a.name], actors) for a in given}
+    values = {
+        a.name: _read_arg(ctx, f"{entry}.{a.name}", a, raw[a.name], names, actors) for a in given
+    }
     problem = cls.check_entry(values, len(actors))
     if problem is not None:
         raise ctx.fail(entry, problem)
     return cls(**{a.target: values[a.name] for a in given})
 
 
-def _read_arg(ctx: _Ctx, entry: str, arg: Arg, value: Any, actors: tuple[ActorRef, ...]) -> Any:
-    """One argument's value, read and checked as its kind says (see :class:`Arg`).
+def _read_arg(
+    ctx: _Ctx, entry: str, arg: Arg, value: Any, names: _Names, actors: tuple[ActorRef, ...]
+) -> Any:
+    """One argument's value, read and checked as its kind says (:meth:`Arg.read`).
 
-    Keypoint names are checked before (against the file's keypoints) and kept as given.
+    Then names resolve: a keypoint name must be one of the file's keypoints (and is kept
+    as given), actor names become the indices of the node's actors.
     """
+    read = _read(ctx, entry, arg.read, value)
     match arg.kind:
         case "keypoint":
-            return value
-        case "number" | "positive":
-            return _number(ctx, entry, value, positive=arg.kind == "positive")
-        case "vec3":
-            return _vec3(ctx, entry, value)
+            if read not in names.keypoints:
+                raise ctx.fail(
+                    entry, f"unknown keypoint {describe(read)}; valid: {_valid(names.keypoints)}"
+                )
+            return read
         case "actor":
-            return _actor_index(ctx, entry, value, actors)
+            return _actor_index(ctx, entry, read, actors)
         case "actors":
-            return _actor_pair(ctx, entry, value, actors)
-    raise TypeError(f"argument {arg.name!r} has an unknown kind {arg.kind!r}")
+            return tuple(_actor_index(ctx, entry, name, actors) for name in read)
+    return read
 
 
-def _actor_pair(ctx: _Ctx, entry: str, value: Any, actors: tuple[ActorRef, ...]) -> tuple[int, int]:
-    """Two of the node's actor names, as their indices."""
-    pair = _list(ctx, entry, value)
-    if len(pair) != 2:
-        raise ctx.fail(entry, "must name exactly two actors")
-    return _actor_index(ctx, entry, pair[0], actors), _actor_index(ctx, entry, pair[1], actors)
+def _check_holds(
+    ctx: _Ctx,
+    nodes: dict[str, Node],
+    edges: list[Edge],
+    keypoints: dict[str, KeypointSpec],
+    order: tuple[str, ...],
+) -> None:
+    """Every ``hold`` carries a keypoint its carrier has in hand at the edge's source.
+
+    In hand: grasped there, or held along a ``hold`` edge into it by the same actor (a
+    hold chain); see :func:`~goc_framework.model.graph.first_unheld_hold`.
+    """
+    bad = first_unheld_hold(nodes, edges, keypoints, order)
+    if bad is None:
+        return
+    e = edges[bad.edge]
+    held = choices(bad.in_hand) if bad.in_hand else "nothing"
+    raise ctx.fail(
+        f"edges[{bad.edge}] ({e.source} -> {e.target}).constraints[{bad.constraint}] "
+        "(hold).keypoint",
+        f"keypoint {bad.keypoint!r} is not in the hand of {bad.carrier.kind} "
+        f"{bad.carrier.name!r} (who carries this edge) at {e.source!r}: grasp it there or "
+        f"hold it along an edge into {e.source!r}; that hand holds {held} there",
+    )
+
+
+def _check_scene(ctx: _Ctx, scene: Mapping[str, Any]) -> None:
+    """Names and numbers of ``scene`` (see :func:`~goc_framework.model.scene.check_values`)."""
+    try:
+        check_scene_values(scene)
+    except SceneValueError as exc:
+        raise ctx.fail(exc.entry, exc.message) from None
+
+
+def _check_size(ctx: _Ctx, task: TaskGraph) -> None:
+    """A valid task the planner cannot handle in reasonable time and memory is refused."""
+    for entry, count, limit in (
+        ("nodes", len(task.nodes), MAX_TASK_NODES),
+        ("edges", len(task.edges), MAX_TASK_EDGES),
+        ("agents", len(task.agents), MAX_TASK_AGENTS),
+    ):
+        if count > limit:
+            raise ctx.fail(
+                entry,
+                f"{count} {entry}: more than the planner handles (at most {limit}; "
+                "see Limits in docs/task-files.md)",
+            )
 
 
 def _check_reachable(ctx: _Ctx, task: TaskGraph) -> None:

@@ -12,12 +12,15 @@ from __future__ import annotations
 
 import itertools
 from abc import ABC, abstractmethod
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from functools import cached_property
-from typing import Any, ClassVar, Literal
+from typing import Any, ClassVar, Literal, get_args
 
 import numpy as np
+
+from goc_framework.errors import GocError
+from goc_framework.model.yaml_safe import describe
 
 POINT_DIM = 3
 """Dimension of a keypoint: a 3-D position [m]."""
@@ -26,6 +29,90 @@ AGENT_DIM = 4
 
 OperandKind = Literal["keypoint", "agent", "param"]
 ArgKind = Literal["keypoint", "number", "positive", "vec3", "actor", "actors"]
+ARG_KINDS: tuple[str, ...] = get_args(ArgKind)
+"""Every :attr:`Arg.kind` the task file knows how to read."""
+
+MAX_MAGNITUDE = 100.0
+"""Largest magnitude of a number in a task file [m or rad]: a length, coordinate, tolerance
+or angle beyond it is a typo (a tabletop task spans about a metre), and squares of such
+numbers stay far from overflow."""
+
+
+class ArgValueError(GocError, ValueError):
+    """A task-file value does not have the kind its entry needs; the message says which.
+
+    The task file turns it into a :class:`~goc_framework.errors.TaskFileError` naming the
+    file and the entry.
+    """
+
+
+def read_name(value: Any, what: str = "name") -> str:
+    """A name field (keypoint, node, agent, subtask, ...): a string.
+
+    Args:
+        value: The parsed value.
+        what: What the name names, for the message (``"keypoint name"``).
+
+    Returns:
+        ``value``.
+
+    Raises:
+        ArgValueError: ``value`` is not a string (a list, a mapping, a number).
+    """
+    if not isinstance(value, str):
+        raise ArgValueError(f"must be a {what} (a string), got {describe(value)}")
+    return value
+
+
+def read_number(value: Any, positive: bool = False) -> float:
+    """A finite number of magnitude at most :data:`MAX_MAGNITUDE`, as a float.
+
+    Args:
+        value: The parsed value (an int or a float; a bool is no number).
+        positive: Whether it must be ``> 0``.
+
+    Returns:
+        ``float(value)``.
+
+    Raises:
+        ArgValueError: Not a number, not finite, too large, or not positive when it must be.
+    """
+    if not isinstance(value, int | float) or isinstance(value, bool):
+        raise ArgValueError(f"must be a float, got {describe(value)}")
+    x = float(value)
+    if not np.isfinite(x) or (positive and x <= 0):
+        sign = "positive " if positive else ""
+        raise ArgValueError(f"must be a {sign}finite number, got {describe(value)}")
+    if abs(x) > MAX_MAGNITUDE:
+        raise ArgValueError(
+            f"must be a number of magnitude at most {MAX_MAGNITUDE:g} [m or rad], "
+            f"got {describe(value)}"
+        )
+    return x
+
+
+def read_vec3(value: Any) -> np.ndarray:
+    """``[x, y, z]``: three finite numbers, each of magnitude at most :data:`MAX_MAGNITUDE`.
+
+    Raises:
+        ArgValueError: Not a list of three numbers, or one of them not finite or too large.
+    """
+    if (
+        not isinstance(value, Sequence)
+        or isinstance(value, str)
+        or len(value) != POINT_DIM
+        or not all(isinstance(v, int | float) and not isinstance(v, bool) for v in value)
+    ):
+        raise ArgValueError(f"must be a list of 3 numbers [x, y, z], got {describe(value)}")
+    vec = np.asarray(value, dtype=float)
+    if not np.all(np.isfinite(vec)):
+        raise ArgValueError(f"must be a list of 3 finite numbers [x, y, z], got {describe(value)}")
+    if np.any(np.abs(vec) > MAX_MAGNITUDE):
+        raise ArgValueError(
+            f"must be a list of 3 numbers of magnitude at most {MAX_MAGNITUDE:g} [m], "
+            f"got {describe(value)}"
+        )
+    return vec
 
 
 @dataclass(frozen=True)
@@ -71,6 +158,32 @@ class Arg:
     def target(self) -> str:
         """The dataclass field this argument sets."""
         return self.field or self.name
+
+    def read(self, value: Any) -> Any:
+        """The value of this argument in a task-file entry, checked by its :attr:`kind`.
+
+        Names (``keypoint``, ``actor``, ``actors``) are checked to be strings and returned
+        as given (the task file resolves them); numbers come back as finite floats,
+        ``vec3`` as a ``(3,)`` array.
+
+        Raises:
+            ArgValueError: The value does not have the kind; the message says what it needs.
+            TypeError: :attr:`kind` is unknown (a registration error).
+        """
+        match self.kind:
+            case "keypoint":
+                return read_name(value, "keypoint name")
+            case "number" | "positive":
+                return read_number(value, positive=self.kind == "positive")
+            case "vec3":
+                return read_vec3(value)
+            case "actor":
+                return read_name(value, "actor name")
+            case "actors":
+                if not isinstance(value, Sequence) or isinstance(value, str) or len(value) != 2:
+                    raise ArgValueError(f"must name exactly two actors, got {describe(value)}")
+                return tuple(read_name(v, "actor name") for v in value)
+        raise TypeError(f"argument {self.name!r} has an unknown kind {self.kind!r}")
 
 
 def keypoint(name: str) -> Operand:

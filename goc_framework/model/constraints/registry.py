@@ -6,6 +6,11 @@ A constraint class carries its own registration as class attributes (see
 through the :func:`register` decorator. Everything else derives from it: the task-file
 schema and its error messages (:mod:`goc_framework.model.task_file`), the solvers' affine
 test (:func:`is_affine`) and the documentation table (:func:`constraint_table`).
+
+Every argument's value is read by its kind (:meth:`Arg.read
+<goc_framework.model.constraints.base.Arg.read>`): names must be strings, numbers finite
+and of magnitude at most :data:`~goc_framework.model.constraints.base.MAX_MAGNITUDE`, so
+every registered type gets these checks; :func:`register` refuses an unknown kind.
 """
 
 from __future__ import annotations
@@ -13,7 +18,7 @@ from __future__ import annotations
 import dataclasses
 from typing import Any, TypeVar
 
-from goc_framework.model.constraints.base import Arg, Constraint
+from goc_framework.model.constraints.base import ARG_KINDS, Arg, Constraint
 
 C = TypeVar("C", bound=type[Constraint])
 
@@ -76,6 +81,11 @@ def _check_declaration(cls: type[Constraint]) -> None:
     for arg in cls.args:
         if arg.target not in init_fields:
             raise TypeError(f"{name}: argument {arg.name!r} sets no field {arg.target!r}")
+        if arg.kind not in ARG_KINDS:
+            raise TypeError(
+                f"{name}: argument {arg.name!r} has an unknown kind {arg.kind!r}; "
+                f"valid: {', '.join(ARG_KINDS)}"
+            )
 
 
 def is_affine(constraint: Constraint | type[Constraint]) -> bool:
