@@ -46,3 +46,28 @@ def choices(names: Iterable[str]) -> str:
     """
     listed = sorted(set(names))
     return ", ".join(listed) if listed else "(none)"
+
+
+class ParameterError(ConfigError):
+    """A bad value of one parameter, named relative to what it configures (``max_iter``).
+
+    Attributes:
+        name: The parameter (or its key so far: ``solver.waypoint.max_iter``).
+        detail: The message after the name (`` must be an integer >= 1, got 0``).
+    """
+
+    def __init__(self, name: str, detail: str) -> None:
+        self.name = name
+        self.detail = detail
+        super().__init__(f"{name}{detail}")
+
+    def under(self, prefix: str) -> ParameterError:
+        """The same error, its parameter named under the config key ``prefix``.
+
+        Args:
+            prefix: The config key of what the parameter configures (``solver.waypoint``).
+
+        Returns:
+            The error for ``prefix.name`` (``solver.waypoint.max_iter must be ...``).
+        """
+        return ParameterError(f"{prefix}.{self.name}", self.detail)

@@ -12,7 +12,7 @@ import inspect
 from importlib.metadata import EntryPoint, entry_points
 from typing import Any
 
-from goc_framework.errors import ConfigError, PluginError, choices
+from goc_framework.errors import ConfigError, ParameterError, PluginError, choices
 
 GROUPS = {
     "waypoint": "goc_framework.waypoint_solvers",
@@ -48,23 +48,57 @@ def load(group: str, name: str) -> Any:
         ) from exc
 
 
-def create(group: str, name: str, **params: Any) -> Any:
+def create(group: str, name: str, /, *, config_key: str | None = None, **params: Any) -> Any:
     """Instantiate a plugin class with keyword parameters.
 
+    Args:
+        group: The registry group (``waypoint``, ``env``, ...).
+        name: The plugin's name.
+        config_key: Where the plugin's parameters are in the run's config
+            (``solver.waypoint``, ``planner``): error messages name the full key
+            (``solver.waypoint.max_iter``). ``None`` (a plugin built in code): they name the
+            group and plugin instead. (A plugin cannot take a parameter of this name.)
+        **params: The constructor's keyword arguments.
+
+    Returns:
+        The plugin instance.
+
     Raises:
-        ConfigError: A parameter the plugin does not take (the message lists valid ones).
+        PluginError: Unknown name (the message lists the installed ones) or a failing import.
+        ConfigError: A parameter the plugin does not take (the message lists valid ones), or
+            a value it cannot use (naming the parameter's key when the plugin raises a
+            :class:`~goc_framework.errors.ParameterError`).
     """
-    cls = load(group, name)
+    where = f"{config_key}: " if config_key else ""
+    try:
+        cls = load(group, name)
+    except PluginError as exc:
+        raise PluginError(f"{config_key}.name: {exc}" if config_key else str(exc)) from exc
     sig = inspect.signature(cls)
     accepted = [p for p in sig.parameters.values() if p.kind is not p.VAR_KEYWORD]
     if not any(p.kind is p.VAR_KEYWORD for p in sig.parameters.values()):
         unknown = set(params) - {p.name for p in accepted}
         if unknown:
             raise ConfigError(
-                f"{group} plugin {name!r} has no parameter(s) {choices(unknown)}; "
+                f"{where}{group} plugin {name!r} has no parameter(s) {choices(unknown)}; "
                 f"valid: {choices(p.name for p in accepted)}"
             )
     try:
         return cls(**params)
+    except ConfigError as exc:
+        raise _named(exc, config_key, f"{group} plugin {name!r}") from None
     except (TypeError, ValueError) as exc:
-        raise ConfigError(f"{group} plugin {name!r}: bad parameters: {exc}") from exc
+        raise ConfigError(f"{where}{group} plugin {name!r}: bad parameters: {exc}") from exc
+
+
+def _named(exc: ConfigError, config_key: str | None, plugin: str) -> ConfigError:
+    """A plugin's :class:`ConfigError`, its parameter named under ``config_key``.
+
+    An error that names one parameter relative to its plugin (a
+    :class:`~goc_framework.errors.ParameterError`) gets the full key
+    (``solver.waypoint.max_iter``), or the plugin's name without a key; any other is the
+    plugin's own message, unchanged.
+    """
+    if not isinstance(exc, ParameterError):
+        return exc
+    return exc.under(config_key) if config_key else ConfigError(f"{plugin}: {exc}")

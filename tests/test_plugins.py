@@ -84,7 +84,7 @@ def test_record_and_compare(tmp_path: Path) -> None:
     out = tmp_path / "r"
     res = goc("run", "record_problems=true", f"hydra.run.dir={out}", cwd=tmp_path)
     assert res.returncode == 0, res.stderr
-    problems = out / "problems.pkl.gz"
+    problems = out / "problems.npz"
     assert problems.is_file()
     names = {g: ",".join(sorted(registry.available(g))) for g in ("waypoint", "timing", "horizon")}
     csv_out = tmp_path / "cmp.csv"

@@ -153,10 +153,49 @@ def test_callback_pickles_without_its_bar() -> None:
 
 # --- sweeps through the command line ---------------------------------------------------------
 
+CRASH_PLUGIN = """
+from goc_framework.interfaces.perception import Perception
+
+
+class CrashAfter(Perception):
+    \"\"\"Ground truth until world time ``at``, then a plugin bug (ValueError).\"\"\"
+
+    name = "crash"
+
+    def __init__(self, at: float = 2.0) -> None:
+        self.at = at
+
+    def observe(self, obs):
+        if obs.t >= self.at:
+            raise ValueError(f"oops: crashed at t={obs.t:.2f} s")
+        obs.keypoint_age = dict.fromkeys(obs.keypoints, 0.0)
+        return obs
+"""
+
 
 @pytest.fixture(scope="module")
-def joblib_sweep(tmp_path_factory) -> tuple[Path, list[str], subprocess.CompletedProcess]:
-    """Three jobs on 2 joblib workers; the third raises inside the job (max_time=oops)."""
+def crash_env(tmp_path_factory) -> dict[str, str]:
+    """An installed third-party perception plugin ``crash`` that raises at ``perception.at``.
+
+    A job crashes (not bad input) the way a buggy plugin makes it crash.
+    """
+    site = tmp_path_factory.mktemp("crash_site")
+    info = site / "goc_crash-0.1.dist-info"
+    info.mkdir()
+    (info / "METADATA").write_text("Metadata-Version: 2.1\nName: goc-crash\nVersion: 0.1\n")
+    (info / "entry_points.txt").write_text(
+        "[goc_framework.perception]\ncrash = goc_crash_perception:CrashAfter\n"
+    )
+    (site / "goc_crash_perception.py").write_text(CRASH_PLUGIN)
+    return {"PYTHONPATH": os.pathsep.join([str(site), *sys.path])}
+
+
+
+@pytest.fixture(scope="module")
+def joblib_sweep(
+    tmp_path_factory, crash_env: dict[str, str]
+) -> tuple[Path, list[str], subprocess.CompletedProcess, dict[str, str]]:
+    """Three jobs on 2 joblib workers; the third crashes inside the job (its plugin raises)."""
     root = tmp_path_factory.mktemp("joblib")
     args = [
         "run",
@@ -164,16 +203,17 @@ def joblib_sweep(tmp_path_factory) -> tuple[Path, list[str], subprocess.Complete
         "hydra/launcher=joblib",
         "hydra.launcher.n_jobs=2",
         *SHORT,
-        "max_time=1,1.5,oops",
+        "perception=crash",
+        "max_time=1,1.5,3",
         f"hydra.sweep.dir={root / 'sweep'}",
     ]
-    res = goc(*args, "progress=true", cwd=root)
-    return root / "sweep", args, res
+    res = goc(*args, "progress=true", cwd=root, env=crash_env)
+    return root / "sweep", args, res, crash_env
 
 
 @pytest.mark.slow
 def test_joblib_sweep_records_a_failing_job_and_finishes_the_others(joblib_sweep) -> None:
-    sweep, _, res = joblib_sweep
+    sweep, _, res, _ = joblib_sweep
     out = res.stdout + res.stderr
     assert "Joblib.Parallel(n_jobs=2" in out
     assert res.returncode == 1, out  # a job raised: the sweep says so after running all
@@ -185,7 +225,7 @@ def test_joblib_sweep_records_a_failing_job_and_finishes_the_others(joblib_sweep
     assert failed["success"] is False and failed["status"] == "error"
     assert failed["error_type"] == "ValueError" and "oops" in failed["error"]
     assert failed["config_error"] is False
-    assert "Traceback" in failed["traceback"] and "float(cfg.max_time)" in failed["traceback"]
+    assert "Traceback" in failed["traceback"] and "goc_crash_perception.py" in failed["traceback"]
     assert failed["task"] == "block_stacking" and failed["config"]["planner"] == "goc_mpc"
     marks = jobs.read_marks(sweep)
     assert [m["status"] for m in marks] == ["ok", "ok", "error"]
@@ -196,9 +236,9 @@ def test_joblib_sweep_records_a_failing_job_and_finishes_the_others(joblib_sweep
 
 @pytest.mark.slow
 def test_rerun_skips_finished_jobs_and_retries_failed_ones(joblib_sweep) -> None:
-    sweep, args, _ = joblib_sweep
+    sweep, args, _, crash_env = joblib_sweep
     before = {n: (sweep / n / "metrics.json").stat().st_mtime_ns for n in "012"}
-    res = goc(*args, cwd=sweep.parent)
+    res = goc(*args, cwd=sweep.parent, env=crash_env)
     out = res.stdout + res.stderr
     assert res.returncode == 1, out
     after = {n: (sweep / n / "metrics.json").stat().st_mtime_ns for n in "012"}
@@ -237,9 +277,12 @@ def test_sweep_with_bad_input_in_one_job_exits_2(tmp_path: Path) -> None:
 
 
 @pytest.mark.slow
-def test_single_run_records_a_crash_and_exits_nonzero(tmp_path: Path) -> None:
+def test_single_run_records_a_crash_and_exits_nonzero(
+    tmp_path: Path, crash_env: dict[str, str]
+) -> None:
     out = tmp_path / "run"
-    res = goc("run", *SHORT, "max_time=oops", f"hydra.run.dir={out}", cwd=tmp_path)
+    args = ("run", *SHORT, "perception=crash", "perception.at=0.5", f"hydra.run.dir={out}")
+    res = goc(*args, cwd=tmp_path, env=crash_env)
     assert res.returncode == 1
     assert "ValueError" in res.stderr
     m = metrics(out)

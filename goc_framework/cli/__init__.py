@@ -163,22 +163,30 @@ def _bench(args: list[str]) -> int:
 
 
 def _compare(args: list[str]) -> int:
-    from goc_framework.experiments.compare import compare_slot, markdown, parse_selection, write_csv
+    from goc_framework.experiments.compare import (
+        check_csv_path,
+        compare_slot,
+        markdown,
+        parse_selection,
+        write_csv,
+    )
     from goc_framework.experiments.recording import load_problems
 
     parser = argparse.ArgumentParser(prog="goc compare")
-    parser.add_argument("--problems", required=True, type=Path, help="problems.pkl.gz of a run")
+    parser.add_argument("--problems", required=True, type=Path, help="problems.npz of a run")
     parser.add_argument("selection", nargs="+", help="solver/SLOT=NAME[,NAME...]")
     parser.add_argument("--out", type=Path, help="also write the table as CSV")
     ns = parser.parse_args(args)
-    data = load_problems(ns.problems)
+    selections = [parse_selection(sel) for sel in ns.selection]
+    if ns.out:
+        check_csv_path(ns.out)  # before any work: bad input fails before anything prints
+    recorded = load_problems(ns.problems)
     rows = []
-    for sel in ns.selection:
-        slot, names = parse_selection(sel)
-        rows += compare_slot(slot, names, data["instances"][slot])
-    sys.stdout.write(markdown(rows))
+    for slot, names in selections:
+        rows += compare_slot(slot, names, recorded.slot(slot))
     if ns.out:
         write_csv(rows, ns.out)
+    sys.stdout.write(markdown(rows))
     return 0
 
 
@@ -203,7 +211,9 @@ def run_hydra(
         prog: The command's name in Hydra's ``--help`` output.
 
     Returns:
-        The exit status (a sweep's is 1 or 2 when some of its jobs failed).
+        The exit status: 2 for a config Hydra cannot compose (an unknown group option or
+        key, an override that does not parse: :func:`composition_error`) or a bad value;
+        a sweep's is 1 or 2 when some of its jobs failed.
     """
     import hydra
 
@@ -227,6 +237,10 @@ def run_hydra(
     sys.argv = [prog, *overrides]
     sweep.reset()
     try:
+        problem = composition_error(overrides, config_name)
+        if problem is not None:
+            sys.stderr.write(f"error: {problem}\n")
+            return 2
         _app()
     except SystemExit as exc:
         return int(exc.code or 0)
@@ -234,6 +248,74 @@ def run_hydra(
         sys.argv = saved
         sweep.stop_bar()
     return _sweep_status(sweep.last_summary())
+
+
+HYDRA_ONLY_FLAGS = (
+    "help",
+    "hydra_help",
+    "info",
+    "shell_completion",
+    "experimental_rerun",
+    "config_path",
+    "config_dir",
+)
+"""Hydra flags after which :func:`composition_error` leaves the command line to Hydra."""
+
+
+def composition_error(args: list[str], config_name: str = "config") -> str | None:
+    """Hydra's message when the config of ``goc run ARGS`` cannot be composed, else ``None``.
+
+    Composes the config as ``hydra.main`` does next (the same search path: :data:`CONF_DIR`
+    and the ``goc_framework.configs`` packages; run or multirun mode as ``-m`` says),
+    before any job runs, so that an unknown config-group option or key, or an override that
+    does not parse, is bad input (exit 2) instead of Hydra's error (exit 1). Hydra's message
+    is kept: for a group option it lists the available ones. In a multirun this checks the
+    overrides every job shares; a swept value is composed only by its own job.
+
+    Args:
+        args: Hydra's command-line arguments (flags and overrides).
+        config_name: The primary config (``-cn`` takes precedence).
+
+    Returns:
+        The message, or ``None`` when the config composes, or when the command line is
+        Hydra's to handle: an unknown flag, ``--help``, ``--info``, shell completion,
+        ``--experimental-rerun``, or a config path or directory of its own
+        (:data:`HYDRA_ONLY_FLAGS`).
+    """
+    from hydra import initialize_config_dir
+    from hydra._internal.utils import get_args_parser
+    from hydra.core.global_hydra import GlobalHydra
+    from hydra.errors import ConfigCompositionException, OverrideParseException
+    from hydra.types import RunMode
+
+    parsed, unknown = get_args_parser().parse_known_args(args)
+    if unknown or any(getattr(parsed, flag, None) for flag in HYDRA_ONLY_FLAGS):
+        return None
+    mode = RunMode.MULTIRUN if parsed.multirun else RunMode.RUN
+    with initialize_config_dir(config_dir=str(CONF_DIR), version_base=None):
+        composer = GlobalHydra.instance().hydra
+        assert composer is not None
+        try:
+            composer.compose_config(
+                parsed.config_name or config_name,
+                list(parsed.overrides),
+                run_mode=mode,
+                with_log_configuration=False,
+            )
+        except (ConfigCompositionException, OverrideParseException) as exc:
+            return _hydra_message(exc)
+    return None
+
+
+def _hydra_message(exc: Exception) -> str:
+    """A Hydra error as Hydra prints it: its text, then the first line of an OmegaConf cause."""
+    from omegaconf.errors import OmegaConfBaseException
+
+    text = str(exc).strip()
+    cause = exc.__cause__
+    if isinstance(cause, OmegaConfBaseException) and str(cause).strip():
+        text += "\n" + str(cause).strip().splitlines()[0]
+    return text
 
 
 def _sweep_status(summary: Any) -> int:

@@ -11,7 +11,7 @@ from __future__ import annotations
 import csv
 import time
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Any
 
@@ -46,12 +46,25 @@ def parse_selection(arg: str) -> tuple[str, list[str]]:
     """
     key, sep, value = arg.partition("=")
     slot = key.removeprefix("solver/").removeprefix("solver.")
-    if not sep or slot not in SLOTS or not value:
+    names = [n.strip() for n in value.split(",") if n.strip()]
+    if not sep or slot not in SLOTS or not names:
         raise ConfigError(
             f"cannot read {arg!r}: expected solver/SLOT=NAME[,NAME...] with SLOT one of "
             f"{choices(SLOTS)}"
         )
-    return slot, [n.strip() for n in value.split(",") if n.strip()]
+    return slot, names
+
+
+def check_csv_path(path: Path) -> None:
+    """Raise unless ``path`` can be the CSV file ``--out`` names (checked before any work).
+
+    Raises:
+        ConfigError: ``path`` is a directory, or its directory does not exist.
+    """
+    if path.is_dir():
+        raise ConfigError(f"{path}: --out is a directory; give the CSV file's name")
+    if not path.parent.is_dir():
+        raise ConfigError(f"{path}: --out: the directory {path.parent} does not exist")
 
 
 def quality(slot: str, problem: Any, solution: Any) -> tuple[float, float]:
@@ -152,9 +165,16 @@ def markdown(rows: Sequence[Row]) -> str:
 
 
 def write_csv(rows: Sequence[Row], path: Path) -> None:
-    """Write the rows as CSV."""
-    with path.open("w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=list(asdict(rows[0])))
-        writer.writeheader()
-        for r in rows:
-            writer.writerow(asdict(r))
+    """Write the rows as CSV.
+
+    Raises:
+        ConfigError: The file cannot be written.
+    """
+    try:
+        with path.open("w", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=[fd.name for fd in fields(Row)])
+            writer.writeheader()
+            for r in rows:
+                writer.writerow(asdict(r))
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot write the CSV ({exc.strerror or exc})") from None

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import gc
 import logging
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Mapping
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Any
@@ -15,6 +15,7 @@ from goc_framework.errors import ConfigError
 from goc_framework.experiments.metrics import summarize
 from goc_framework.interfaces.events import Disturbance as DisturbanceEvent
 from goc_framework.interfaces.events import Event, Progress
+from goc_framework.interfaces.options import ParameterError, real_param
 from goc_framework.interfaces.perception import Perception
 from goc_framework.interfaces.planner import CycleRecord, Planner
 from goc_framework.interfaces.world import Observation, World
@@ -34,6 +35,12 @@ class Disturbance:
             the first completed node that closes a gripper).
         delay: See ``after_node`` [s].
         params: Passed to ``World.disturb``.
+
+    Raises:
+        ConfigError: A kind that is not a string, ``at_time`` or ``delay`` not a finite number
+            >= 0, ``after_node`` not a string, ``params`` not a mapping, or neither ``at_time``
+            nor ``after_node`` for a kind other than ``none`` (a
+            :class:`~goc_framework.interfaces.options.ParameterError` naming the field).
     """
 
     kind: str = "none"
@@ -43,6 +50,15 @@ class Disturbance:
     params: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
+        if not isinstance(self.kind, str):
+            raise ParameterError("kind", f" must be a disturbance name, got {self.kind!r}")
+        if self.at_time is not None:
+            self.at_time = real_param("at_time", self.at_time, low=0.0)
+        if self.after_node is not None and not isinstance(self.after_node, str):
+            raise ParameterError("after_node", f" must be a node id, got {self.after_node!r}")
+        self.delay = real_param("delay", self.delay, low=0.0)
+        if not isinstance(self.params, Mapping):
+            raise ParameterError("params", f" must be a mapping, got {self.params!r}")
         if self.kind != "none" and self.at_time is None and self.after_node is None:
             raise ConfigError(f"disturbance {self.kind!r} needs `at_time` or `after_node`")
 

@@ -17,7 +17,9 @@ from goc_framework.experiments.graph_figure import graph_record
 from goc_framework.experiments.metrics import write_json, write_outputs
 from goc_framework.experiments.progress import episode_bar
 from goc_framework.experiments.recording import SLOTS, ProblemRecorder
+from goc_framework.interfaces.options import ParameterError, flag_param, integer_param, real_param
 from goc_framework.interfaces.world import Observation, World
+from goc_framework.model.graph import TaskGraph
 from goc_framework.model.task_file import load_task
 
 log = logging.getLogger("goc.run")
@@ -41,44 +43,87 @@ def build(cfg: DictConfig) -> dict[str, Any]:
     A world option ``cameras: null`` (the default of the camera worlds) becomes whether the
     perception source reads camera frames (:attr:`Perception.needs_frames`), so
     ``perception=rgbd`` renders without ``env.cameras=true``.
+
+    Raises:
+        ConfigError: A top-level key out of its range (:func:`check_settings`), a bad
+            disturbance, or a plugin parameter a plugin cannot use (naming its key).
     """
+    check_settings(cfg)
     task = load_task(str(cfg.task))
     recorder = ProblemRecorder() if cfg.get("record_problems", False) else None
     solvers = {}
     for slot in SLOTS:
         name, params = _params(cfg.solver[slot])
-        solver = registry.create(slot, name, **params)
+        solver = registry.create(slot, name, config_key=f"solver.{slot}", **params)
         solvers[f"{slot}_solver"] = recorder.wrap(slot, solver) if recorder else solver
     env_name, env_params = _params(cfg.env)
     perc_name, perc_params = _params(cfg.perception)
     plan_name, plan_params = _params(cfg.planner)
     dist = OmegaConf.to_container(cfg.disturbance, resolve=True)
     assert isinstance(dist, dict)
-    episode_disturbances = disturbances(dist)  # checked before any plugin is built
-    perception = registry.create("perception", perc_name, **perc_params)
+    episode_disturbances = disturbances(dist, task)  # checked before any plugin is built
+    perception = registry.create("perception", perc_name, config_key="perception", **perc_params)
     if "cameras" in env_params and env_params["cameras"] is None:
         env_params["cameras"] = bool(perception.needs_frames)  # null: as the source needs
     return {
         "task": task,
-        "world": registry.create("env", env_name, **env_params),
+        "world": registry.create("env", env_name, config_key="env", **env_params),
         "perception": perception,
-        "planner": registry.create("planner", plan_name, **solvers, **plan_params),
+        "planner": registry.create(
+            "planner", plan_name, config_key="planner", **solvers, **plan_params
+        ),
         "disturbances": episode_disturbances,
         "recorder": recorder,
     }
 
 
-def disturbances(dist: dict[str, Any]) -> list[Disturbance]:
+def check_settings(cfg: DictConfig) -> None:
+    """Check the top-level keys of a run's config (those it has).
+
+    ``seed`` is an integer >= 0 (``1.0`` is 1, ``1.5`` is refused), ``max_time`` a finite
+    number > 0, ``task`` a string (a task name or file), ``record_problems`` and ``video``
+    booleans, ``skip_finished`` and ``progress`` null or booleans.
+
+    Args:
+        cfg: The run's configuration.
+
+    Raises:
+        ConfigError: Naming the key, what it must be and the value it has.
+    """
+    if "seed" in cfg:
+        integer_param("seed", cfg.seed, low=0)
+    if "max_time" in cfg:
+        real_param("max_time", cfg.max_time, low=0.0, strict=True)
+    if "task" in cfg and not isinstance(cfg.task, str):
+        raise ParameterError("task", f" must be a task name or a task YAML file, got {cfg.task!r}")
+    for key in ("record_problems", "video"):
+        if key in cfg:
+            flag_param(key, cfg[key])
+    for key in ("skip_finished", "progress"):
+        if cfg.get(key) is not None:
+            flag_param(key, cfg[key])
+
+
+def disturbances(dist: dict[str, Any], task: TaskGraph | None = None) -> list[Disturbance]:
     """The episode's disturbances from the ``disturbance`` config.
 
     One disturbance (``kind``, ``at_time`` or ``after_node`` and ``delay``, ``params``), or
     ``kind: mix`` with ``items``: a list of such entries, each applied once.
 
+    Args:
+        dist: The ``disturbance`` config as a dictionary.
+        task: The episode's task: an ``after_node`` must be one of its nodes, or ``grasp``
+            when one of them closes a gripper (``None``: not checked).
+
+    Returns:
+        The disturbances, one per entry.
+
     Raises:
-        ConfigError: An unknown key, a ``mix`` without a list of ``items``, or a nested mix.
+        ConfigError: An unknown key, a ``mix`` without a list of ``items``, a nested mix, or
+            a bad value (``disturbance.delay``, ``disturbance.items[1].after_node``, ...).
     """
     if dist.get("kind") != "mix":
-        return [_disturbance(dist, "disturbance")]
+        return [_disturbance(dist, "disturbance", task)]
     items = dist.get("items")
     extra = set(dist) - {"kind", "items"}
     if not isinstance(items, list) or not items or extra:
@@ -92,17 +137,34 @@ def disturbances(dist: dict[str, Any]) -> list[Disturbance]:
         where = f"disturbance.items[{i}]"
         if not isinstance(item, dict) or item.get("kind") == "mix":
             raise ConfigError(f"{where} must be one disturbance (a mapping, not a mix)")
-        out.append(_disturbance(item, where))
+        out.append(_disturbance(item, where, task))
     return out
 
 
-def _disturbance(entry: dict[str, Any], where: str) -> Disturbance:
+def _disturbance(entry: dict[str, Any], where: str, task: TaskGraph | None) -> Disturbance:
+    """One disturbance from its config entry at ``where`` (``disturbance.items[1]``)."""
     try:
-        return Disturbance(**entry)
+        dist = Disturbance(**entry)
     except TypeError as exc:
         raise ConfigError(
             f"{where}: {exc}; valid keys: kind, at_time, after_node, delay, params"
         ) from None
+    except ParameterError as exc:
+        raise exc.under(where) from None
+    if task is not None and dist.after_node is not None:
+        _check_after_node(dist.after_node, task, f"{where}.after_node")
+    return dist
+
+
+def _check_after_node(node: str, task: TaskGraph, key: str) -> None:
+    """``node`` names a node of ``task``, or is ``grasp`` and some node closes a gripper."""
+    grasps = [v for v, n in task.nodes.items() if n.gripper == "close"]
+    valid = ["grasp", *task.nodes] if grasps else list(task.nodes)
+    if node not in valid:
+        why = "no node of it closes a gripper" if node == "grasp" else "it has no such node"
+        raise ConfigError(
+            f"{key}={node!r} never fires in task {task.name!r} ({why}); valid: {choices(valid)}"
+        )
 
 
 def run_from_config(
@@ -162,7 +224,7 @@ def run_from_config(
     out_dir.mkdir(parents=True, exist_ok=True)
     write_json(out_dir / "graph.json", graph_record(parts["task"], result.records))
     if parts["recorder"] is not None:
-        parts["recorder"].save(out_dir / "problems.pkl.gz", meta={"task": parts["task"].name})
+        parts["recorder"].save(out_dir / "problems.npz", meta={"task": parts["task"].name})
     write_outputs(out_dir, result.metrics, result.records, result.events)
     m = result.metrics
     log.info(
@@ -206,18 +268,19 @@ def run_job(cfg: DictConfig) -> str:
     multirun = hydra_cfg.mode == RunMode.MULTIRUN
     config_sha256 = jobs.fingerprint(cfg)
     status, error = "ok", ""
-    if _skip(cfg, multirun, out_dir, config_sha256):
-        status = "skipped"
-    else:
-        try:
+    try:
+        check_settings(cfg)  # skip_finished and progress are read before the episode is built
+        if _skip(cfg, multirun, out_dir, config_sha256):
+            status = "skipped"
+        else:
             run_from_config(cfg, out_dir, progress=wanted(cfg.get("progress"), multirun))
-        except Exception as exc:
-            jobs.record_failure(out_dir, cfg, exc, config_sha256)
-            if not multirun:
-                raise
-            status = "config_error" if isinstance(exc, GocError) else "error"
-            error = f"{type(exc).__name__}: {exc}"
-            log.error("job failed (%s), recorded in %s", error, out_dir / "metrics.json")
+    except Exception as exc:
+        jobs.record_failure(out_dir, cfg, exc, config_sha256)
+        if not multirun:
+            raise
+        status = "config_error" if isinstance(exc, GocError) else "error"
+        error = f"{type(exc).__name__}: {exc}"
+        log.error("job failed (%s), recorded in %s", error, out_dir / "metrics.json")
     if multirun:
         jobs.mark_job(Path(hydra_cfg.sweep.dir), int(hydra_cfg.job.num), out_dir, status, error)
     return status

@@ -98,7 +98,13 @@ class CycleOptions:
                 "tau_max",
                 "plan_tol_scale",
             ),
-            nonnegative=("turn_speed", "min_distance", "clearance", "horizon_accel_weight"),
+            nonnegative=(
+                "turn_speed",
+                "min_distance",
+                "clearance",
+                "horizon_accel_weight",
+                "sync_gap",
+            ),
             counts=("horizon_steps", "reassign_period", "infeasible_patience", "solve_top"),
             vectors={"v_max": 4, "a_max": 4},
         )

@@ -17,6 +17,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from goc_framework.errors import PluginError
+from goc_framework.interfaces.options import flag_param, integer_param, real_param
 from goc_framework.planning.problems.horizon import HorizonQPStructure, HorizonQPValues
 from goc_solvers.horizon_base import (
     CachedHorizonSolver,
@@ -51,6 +52,8 @@ class ClarabelHorizonSolver(CachedHorizonSolver[_Native]):
 
     Raises:
         PluginError: If the ``clarabel`` package is not installed.
+        ConfigError: A tolerance is not a finite number > 0 or ``max_iter`` not an integer
+            >= 1.
     """
 
     name = "clarabel"
@@ -74,13 +77,13 @@ class ClarabelHorizonSolver(CachedHorizonSolver[_Native]):
             ) from error
         super().__init__()
         self._clarabel: Any = clarabel
-        self.tol_gap_abs = float(tol_gap_abs)
-        self.tol_gap_rel = float(tol_gap_rel)
-        self.tol_feas = float(tol_feas)
-        self.max_iter = int(max_iter)
-        self.iterative_refinement = bool(iterative_refinement)
-        self.update_in_place = bool(update_in_place)
-        self.verbose = bool(verbose)
+        self.tol_gap_abs = real_param("tol_gap_abs", tol_gap_abs, low=0.0, strict=True)
+        self.tol_gap_rel = real_param("tol_gap_rel", tol_gap_rel, low=0.0, strict=True)
+        self.tol_feas = real_param("tol_feas", tol_feas, low=0.0, strict=True)
+        self.max_iter = integer_param("max_iter", max_iter)
+        self.iterative_refinement = flag_param("iterative_refinement", iterative_refinement)
+        self.update_in_place = flag_param("update_in_place", update_in_place)
+        self.verbose = flag_param("verbose", verbose)
 
     def _needs_setup(
         self, native: _Native, structure: HorizonQPStructure, values: HorizonQPValues

@@ -27,7 +27,8 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 
-from goc_framework.errors import ConfigError, choices
+from goc_framework.errors import choices
+from goc_framework.interfaces.options import ParameterError, flag_param
 from goc_framework.planning.problems.horizon import (
     HorizonQPStructure,
     HorizonQPValues,
@@ -129,24 +130,24 @@ class CvxpyHorizonSolver(CachedHorizonSolver[_Native]):
         self._cp: Any = import_cvxpy(MISSING_CVXPY)
         installed = list(self._cp.installed_solvers())
         if not isinstance(solver, str) or solver.upper() not in installed:
-            raise ConfigError(
-                f"horizon solver 'cvxpy': solver {solver!r} is not an installed cvxpy solver; "
-                f"installed: {choices(installed)}"
+            raise ParameterError(
+                "solver",
+                f"={solver!r} is not an installed cvxpy solver; installed: {choices(installed)}",
             )
         if solver_options is not None and not isinstance(solver_options, dict):
-            raise ConfigError(
-                "horizon solver 'cvxpy': solver_options must be a dictionary, "
-                f"got {type(solver_options).__name__}"
+            raise ParameterError(
+                "solver_options", f" must be a dictionary, got {type(solver_options).__name__}"
             )
         reserved = set(solver_options or {}) & set(RESERVED_OPTIONS)
         if reserved:
-            raise ConfigError(
-                f"horizon solver 'cvxpy': solver_options may not set {choices(reserved)} "
-                "(they are constructor parameters or fixed by the backend)"
+            raise ParameterError(
+                "solver_options",
+                f" may not set {choices(reserved)} "
+                "(they are constructor parameters or fixed by the backend)",
             )
         self.solver = solver.upper()
-        self.warm_start = bool(warm_start)
-        self.verbose = bool(verbose)
+        self.warm_start = flag_param("warm_start", warm_start)
+        self.verbose = flag_param("verbose", verbose)
         self.solver_options: dict[str, Any] = dict(solver_options or {})
 
     def _needs_setup(

@@ -18,6 +18,7 @@ import numpy as np
 import piqp
 import scipy.sparse as sp
 
+from goc_framework.interfaces.options import flag_param, integer_param, real_param
 from goc_framework.planning.problems.horizon import (
     HorizonQPStructure,
     HorizonQPValues,
@@ -96,6 +97,10 @@ class PiqpHorizonSolver(CachedHorizonSolver[_Native]):
         eps_rel: Relative tolerance on the residuals.
         max_iter: Maximum interior-point iterations.
         verbose: Let PIQP print its iterations.
+
+    Raises:
+        ConfigError: ``eps_abs`` is not a finite number > 0, ``eps_rel`` not one >= 0 (as
+            PIQP requires), or ``max_iter`` not an integer >= 1.
     """
 
     name = "piqp"
@@ -109,10 +114,10 @@ class PiqpHorizonSolver(CachedHorizonSolver[_Native]):
         verbose: bool = False,
     ) -> None:
         super().__init__()
-        self.eps_abs = float(eps_abs)
-        self.eps_rel = float(eps_rel)
-        self.max_iter = int(max_iter)
-        self.verbose = bool(verbose)
+        self.eps_abs = real_param("eps_abs", eps_abs, low=0.0, strict=True)
+        self.eps_rel = real_param("eps_rel", eps_rel, low=0.0)
+        self.max_iter = integer_param("max_iter", max_iter)
+        self.verbose = flag_param("verbose", verbose)
 
     def _layout_key(
         self, structure: HorizonQPStructure, values: HorizonQPValues

@@ -48,7 +48,8 @@ import numpy as np
 import scipy.linalg
 import scipy.sparse as sp
 
-from goc_framework.errors import ConfigError, choices
+from goc_framework.errors import choices
+from goc_framework.interfaces.options import ParameterError, integer_param, real_param
 from goc_framework.planning.problems.timing import (
     TimingModel,
     TimingProblem,
@@ -457,21 +458,18 @@ class SqpTimingSolver(TimingSolver):
         """
         self._cp = import_cvxpy(MISSING_CVXPY)
         installed = self._cp.installed_solvers()
-        if solver not in installed:
-            raise ConfigError(
-                f"timing solver 'sqp': cvxpy solver {solver!r} is not installed; "
-                f"installed: {choices(installed)}"
+        if not isinstance(solver, str) or solver not in installed:
+            raise ParameterError(
+                "solver",
+                f"={solver!r} is not an installed cvxpy solver; installed: {choices(installed)}",
             )
-        if max_iter < 1 or not (tol > 0.0) or not (feas_tol > 0.0) or max_line_search < 1:
-            raise ConfigError(
-                "timing solver 'sqp' needs max_iter >= 1, tol > 0, feas_tol > 0 and "
-                "max_line_search >= 1"
-            )
+        if solver_options is not None and not isinstance(solver_options, dict):
+            raise ParameterError("solver_options", f" must be a dictionary, got {solver_options!r}")
         self.solver = solver
-        self.max_iter = int(max_iter)
-        self.tol = float(tol)
-        self.feas_tol = float(feas_tol)
-        self.max_line_search = int(max_line_search)
+        self.max_iter = integer_param("max_iter", max_iter)
+        self.tol = real_param("tol", tol, low=0.0, strict=True)
+        self.feas_tol = real_param("feas_tol", feas_tol, low=0.0, strict=True)
+        self.max_line_search = integer_param("max_line_search", max_line_search)
         self.solver_options = dict(solver_options or {})
         self._structures: dict[tuple[Any, ...], _Structure] = {}
 

@@ -42,7 +42,8 @@ from typing import Any, ClassVar
 import numpy as np
 from scipy.optimize import linprog
 
-from goc_framework.errors import ConfigError, PluginError
+from goc_framework.errors import PluginError
+from goc_framework.interfaces.options import ParameterError, integer_param
 from goc_framework.planning.problems.timing import (
     TimingProblem,
     constraint_matrices,
@@ -83,9 +84,12 @@ def _import_toppra() -> Any:
 
 def _limits(value: float | Sequence[float], name: str) -> np.ndarray:
     """A default limit as a positive finite 1-D array (a scalar becomes length 1)."""
-    arr = np.array(value, dtype=float).reshape(-1)
-    if arr.size == 0 or not np.all(np.isfinite(arr) & (arr > 0.0)):
-        raise ConfigError(f"timing solver 'toppra': {name} must be finite and > 0, got {value}")
+    try:
+        arr = np.array(value, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        arr = np.zeros(0)
+    if isinstance(value, bool) or arr.size == 0 or not np.all(np.isfinite(arr) & (arr > 0.0)):
+        raise ParameterError(name, f" must be a finite number > 0 or a list of them, got {value!r}")
     return arr
 
 
@@ -139,12 +143,10 @@ class ToppraTimingSolver(TimingSolver):
             PluginError: If toppra is not installed.
             ConfigError: On non-positive limits or a grid of less than 2 intervals.
         """
-        self._toppra = _import_toppra()
         self.v_max = _limits(v_max, "v_max")
         self.a_max = _limits(a_max, "a_max")
-        if grid_per_segment < 2:
-            raise ConfigError("timing solver 'toppra': grid_per_segment must be >= 2")
-        self.grid_per_segment = int(grid_per_segment)
+        self.grid_per_segment = integer_param("grid_per_segment", grid_per_segment, low=2)
+        self._toppra = _import_toppra()
 
     # -- public ---------------------------------------------------------------------------
 

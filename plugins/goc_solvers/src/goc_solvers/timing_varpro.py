@@ -33,6 +33,7 @@ from typing import Any
 
 import numpy as np
 
+from goc_framework.interfaces.options import integer_param, real_param
 from goc_framework.planning.problems.timing import (
     TimingModel,
     TimingProblem,
@@ -173,11 +174,15 @@ class VarProTimingSolver(TimingSolver):
             max_iter: Maximum outer iterations.
             feas_tol: Feasibility tolerance for accepting a warm start as it is [s].
             max_line_search: Maximum backtracking halvings per step.
+
+        Raises:
+            ConfigError: A tolerance is not a finite number > 0, or a count not an
+                integer >= 1.
         """
-        self.tol = float(tol)
-        self.max_iter = int(max_iter)
-        self.feas_tol = float(feas_tol)
-        self.max_line_search = int(max_line_search)
+        self.tol = real_param("tol", tol, low=0.0, strict=True)
+        self.max_iter = integer_param("max_iter", max_iter)
+        self.feas_tol = real_param("feas_tol", feas_tol, low=0.0, strict=True)
+        self.max_line_search = integer_param("max_line_search", max_line_search)
         self._structures: dict[tuple[object, ...], _Structure] = {}
 
     # -- public ---------------------------------------------------------------------------

@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from goc_framework.errors import PluginError
+from goc_framework.interfaces.options import integer_param, real_param
 from goc_framework.planning.problems.waypoint import WaypointProblem
 from goc_framework.planning.slots import WaypointSolution, WaypointSolver
 
@@ -215,6 +216,8 @@ class IpoptWaypointSolver(WaypointSolver):
 
     Raises:
         PluginError: casadi is not installed.
+        ConfigError: A tolerance is not a finite number > 0, ``max_iter`` not an integer
+            >= 1, ``print_level`` not one of Ipopt's levels 0-12, or ``warm_radius`` NaN.
     """
 
     name = "ipopt"
@@ -227,12 +230,12 @@ class IpoptWaypointSolver(WaypointSolver):
         print_level: int = 0,
         warm_radius: float = 0.05,
     ) -> None:
+        self.tol = real_param("tol", tol, low=0.0, strict=True)
+        self.max_iter = integer_param("max_iter", max_iter)
+        self.feas_tol = real_param("feas_tol", feas_tol, low=0.0, strict=True)
+        self.print_level = integer_param("print_level", print_level, low=0, high=12)
+        self.warm_radius = real_param("warm_radius", warm_radius, finite=False)
         self._ca = _import_casadi()
-        self.tol = float(tol)
-        self.max_iter = int(max_iter)
-        self.feas_tol = float(feas_tol)
-        self.print_level = int(print_level)
-        self.warm_radius = float(warm_radius)
         self._native: dict[tuple[int, int], _Native] = {}
         self._warm: OrderedDict[tuple[Any, ...], _Warm] = OrderedDict()
 

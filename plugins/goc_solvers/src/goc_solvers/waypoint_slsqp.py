@@ -8,6 +8,7 @@ import warnings
 import numpy as np
 from scipy.optimize import minimize
 
+from goc_framework.interfaces.options import integer_param, real_param
 from goc_framework.planning.problems.waypoint import WaypointProblem
 from goc_framework.planning.slots import WaypointSolution, WaypointSolver
 
@@ -26,9 +27,9 @@ class SlsqpWaypointSolver(WaypointSolver):
     name = "slsqp"
 
     def __init__(self, ftol: float = 1e-7, max_iter: int = 100, feas_tol: float = 1e-4) -> None:
-        self.ftol = float(ftol)
-        self.max_iter = int(max_iter)
-        self.feas_tol = float(feas_tol)
+        self.ftol = real_param("ftol", ftol, low=0.0, strict=True)
+        self.max_iter = integer_param("max_iter", max_iter)
+        self.feas_tol = real_param("feas_tol", feas_tol, low=0.0, strict=True)
 
     def solve(self, problem: WaypointProblem, w0: np.ndarray) -> WaypointSolution:
         """Minimise ``f(w)`` s.t. ``g(w) <= 0`` and the bounds, from ``w0``."""

@@ -69,7 +69,7 @@ import numpy as np
 import piqp
 import scipy.sparse as sp
 
-from goc_framework.errors import ConfigError
+from goc_framework.interfaces.options import choice_param, flag_param, integer_param, real_param
 from goc_framework.model.constraints import is_affine
 from goc_framework.planning.problems.nlp import cbar_hessian
 from goc_framework.planning.problems.waypoint import WaypointProblem
@@ -362,7 +362,8 @@ class SqpWaypointSolver(WaypointSolver):
             ``1e8``).
 
     Raises:
-        ConfigError: ``qp`` or ``hessian`` is not one of the names above.
+        ConfigError: ``qp`` or ``hessian`` is not one of the names above, ``max_iter`` is
+            not an integer >= 1, or a tolerance is not a finite number > 0.
     """
 
     name = "sqp"
@@ -376,18 +377,12 @@ class SqpWaypointSolver(WaypointSolver):
         hessian: str = "structured",
         stall_exit: bool = True,
     ) -> None:
-        if qp not in _QP_BACKENDS:
-            raise ConfigError(f"waypoint solver 'sqp': unknown qp {qp!r}; valid: piqp, clarabel")
-        if hessian not in ("structured", "bfgs"):
-            raise ConfigError(
-                f"waypoint solver 'sqp': unknown hessian {hessian!r}; valid: bfgs, structured"
-            )
-        self.max_iter = int(max_iter)
-        self.tol = float(tol)
-        self.feas_tol = float(feas_tol)
-        self.qp = qp
-        self.hessian = hessian
-        self.stall_exit = bool(stall_exit)
+        self.max_iter = integer_param("max_iter", max_iter)
+        self.tol = real_param("tol", tol, low=0.0, strict=True)
+        self.feas_tol = real_param("feas_tol", feas_tol, low=0.0, strict=True)
+        self.qp = choice_param("qp", qp, _QP_BACKENDS)
+        self.hessian = choice_param("hessian", hessian, ("structured", "bfgs"))
+        self.stall_exit = flag_param("stall_exit", stall_exit)
         self._qp = _QP_BACKENDS[qp]()
 
     def solve(self, problem: WaypointProblem, w0: np.ndarray) -> WaypointSolution:
