@@ -111,36 +111,55 @@ def _plugins(args: list[str]) -> int:
 
 
 def _report(args: list[str]) -> int:
-    from goc_framework.experiments.report import report
+    from goc_framework.experiments.report import build_report
 
     parser = argparse.ArgumentParser(prog="goc report")
     parser.add_argument("dir", type=Path, help="a sweep directory (searched recursively)")
     ns = parser.parse_args(args)
-    sys.stdout.write(report(ns.dir))
+    result = build_report(ns.dir)
+    for bad in result.unreadable:
+        sys.stderr.write(
+            f"warning: {bad.path}: unreadable, left out of the report ({bad.reason})\n"
+        )
+    sys.stdout.write(result.text)
     return 0
 
 
 def _graph(args: list[str]) -> int:
-    from goc_framework.experiments.graph_figure import draw_graph, load_graph, run_state
+    from goc_framework.experiments.graph_figure import (
+        check_image_path,
+        draw_graph,
+        load_graph,
+        run_state,
+    )
 
     parser = argparse.ArgumentParser(prog="goc graph")
     parser.add_argument("run_dir", type=Path, help="a run directory (holding graph.json)")
     parser.add_argument("--cycle", type=int, help="draw the state after this cycle (default: end)")
     parser.add_argument("--out", type=Path, help="PNG file (default: RUN_DIR/graph.png)")
     ns = parser.parse_args(args)
+    out = ns.out or ns.run_dir / "graph.png"
+    check_image_path(out)  # before any work: a bad --out fails before the graph is read
     graph = load_graph(ns.run_dir)
     state = run_state(graph, ns.run_dir, ns.cycle)
-    out = draw_graph(graph, state, ns.out or ns.run_dir / "graph.png")
-    sys.stdout.write(f"{out}\n")
+    written = draw_graph(graph, state, out)
+    sys.stdout.write(f"{written}\n")
     return 0
 
 
 def _bench(args: list[str]) -> int:
-    from goc_framework.experiments.bench import assignment_gap, bench, machine
+    from goc_framework.experiments.bench import (
+        assignment_gap,
+        bench,
+        check_json_path,
+        machine,
+        seeds_arg,
+        select,
+    )
 
     parser = argparse.ArgumentParser(prog="goc bench")
     parser.add_argument("--scenarios", help="comma-separated scenario names, or all")
-    parser.add_argument("--seeds", type=int, default=5, help="episodes per scenario")
+    parser.add_argument("--seeds", type=seeds_arg, default=5, help="episodes per scenario (>= 1)")
     parser.add_argument("--out", type=Path, help="write the results as JSON")
     parser.add_argument(
         "--baseline", default="rekep", help="planner for baseline_ratio ('none': skip it)"
@@ -151,6 +170,9 @@ def _bench(args: list[str]) -> int:
         help="measure each assignment search against exhaustive search instead",
     )
     ns = parser.parse_args(args)
+    select(ns.scenarios)  # before any work: unknown names fail with the valid ones listed
+    if ns.out is not None:
+        check_json_path(ns.out)
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     info = machine()
     sys.stdout.write(f"machine: {info['cpu']}, {info['cores']} cores, threads {info['threads']}\n")

@@ -9,6 +9,7 @@ is installed.
 
 from __future__ import annotations
 
+import argparse
 import functools
 import json
 import logging
@@ -176,6 +177,43 @@ def select(names: str | None) -> list[Scenario]:
     return out
 
 
+def seeds_arg(text: str) -> int:
+    """``--seeds``: an integer >= 1 (an argparse ``type``).
+
+    Raises:
+        argparse.ArgumentTypeError: Anything else (argparse prints it and exits 2).
+    """
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {text!r}")
+    return value
+
+
+def check_seeds(seeds: int) -> None:
+    """Raise unless ``seeds`` is a number of episodes (an integer >= 1).
+
+    Raises:
+        ConfigError: It is not.
+    """
+    if isinstance(seeds, bool) or not isinstance(seeds, int) or seeds < 1:
+        raise ConfigError(f"--seeds must be an integer >= 1, got {seeds!r}")
+
+
+def check_json_path(path: Path) -> None:
+    """Raise unless ``path`` can be the JSON file ``--out`` names (checked before any work).
+
+    Raises:
+        ConfigError: ``path`` is a directory, or its directory does not exist.
+    """
+    if path.is_dir():
+        raise ConfigError(f"--out {path}: is a directory; give the JSON file's name")
+    if not path.parent.is_dir():
+        raise ConfigError(f"--out {path}: the directory {path.parent} does not exist")
+
+
 def bench(names: str | None, seeds: int, out: Path | None, baseline: str | None = "rekep") -> str:
     """Run the selected scenarios and return the table (and write JSON to ``out``).
 
@@ -185,13 +223,21 @@ def bench(names: str | None, seeds: int, out: Path | None, baseline: str | None 
         out: Where to write the JSON results, if given.
         baseline: Planner whose average cycle over ours is ``baseline_ratio``, measured on
             the same scenarios and seeds in this run; ``None`` (or not installed): no ratio.
+
+    Raises:
+        ConfigError: An unknown scenario, ``seeds`` < 1, or an ``out`` that cannot be the
+            JSON file (all checked before any episode runs).
     """
+    scenarios = select(names)
+    check_seeds(seeds)
+    if out is not None:
+        check_json_path(out)
     if baseline is not None and baseline not in registry.available("planner"):
         log.info("baseline planner %r is not installed: no baseline ratio", baseline)
         baseline = None
     rows = []
     t0 = time.perf_counter()
-    for sc in select(names):
+    for sc in scenarios:
         row = run_scenario(sc, range(seeds))
         if baseline is not None:
             base = run_scenario(sc, range(seeds), functools.partial(make_planner, baseline))
@@ -206,7 +252,16 @@ def bench(names: str | None, seeds: int, out: Path | None, baseline: str | None 
     return table(rows)
 
 
-__all__ = ["Scenario", "bench", "run_scenario", "select", "table"]
+__all__ = [
+    "Scenario",
+    "bench",
+    "check_json_path",
+    "check_seeds",
+    "run_scenario",
+    "seeds_arg",
+    "select",
+    "table",
+]
 
 
 GAP_SCENARIOS = (
@@ -229,8 +284,12 @@ def assignment_gap(names: str | None, seeds: int, tolerance: float = 0.01) -> st
 
     Returns:
         A Markdown table: searches, the fraction within ``tolerance``, median and max gap.
+
+    Raises:
+        ConfigError: An unknown scenario, or ``seeds`` < 1.
     """
     scenarios = select(names or ",".join(GAP_SCENARIOS))
+    check_seeds(seeds)
     lines = [
         "| scenario | searches | within 1% | median gap | max gap |",
         "|---|---|---|---|---|",

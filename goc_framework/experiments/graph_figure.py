@@ -7,6 +7,10 @@ DAG, rows its subtask (or static agent); each node is filled with the colour of 
 that the assignment gives it (split into wedges where several agents meet), solid with a
 black rim when complete, pale with a dashed rim while it remains. Hold edges (an object
 carried along them) are solid arrows, other edges dashed.
+
+:func:`load_graph` refuses a ``graph.json`` that is not such a record (:func:`graph_problem`)
+and :func:`check_image_path` a file name matplotlib cannot write, each with a
+:class:`~goc_framework.errors.GocError` naming the file.
 """
 
 from __future__ import annotations
@@ -17,12 +21,14 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from goc_framework.errors import GocError
+from goc_framework.errors import ConfigError, GocError
 from goc_framework.interfaces.planner import CycleRecord
 from goc_framework.model.graph import TaskGraph
 
 RADIUS = 0.3
 """Node radius in layout units (one unit between columns and between rows)."""
+NOT_WRITTEN = frozenset({"pgf"})
+"""matplotlib formats left out of ``--out``: ``pgf`` needs a LaTeX installation."""
 
 
 def graph_record(task: TaskGraph, records: Sequence[CycleRecord]) -> dict[str, Any]:
@@ -65,16 +71,139 @@ def graph_record(task: TaskGraph, records: Sequence[CycleRecord]) -> dict[str, A
 
 
 def load_graph(run_dir: Path) -> dict[str, Any]:
-    """``run_dir/graph.json``.
+    """``run_dir/graph.json``, checked to be a :func:`graph_record`.
 
     Raises:
-        GocError: The run directory has no readable ``graph.json``.
+        GocError: ``run_dir`` is not a directory, or has no readable ``graph.json`` (not
+            UTF-8, not JSON, or not a graph record: the message names the entry).
     """
+    if not run_dir.is_dir():
+        raise GocError(f"{run_dir}: no such run directory")
     path = run_dir / "graph.json"
     try:
-        return json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError) as exc:
+        graph = json.loads(path.read_bytes().decode("utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
         raise GocError(f"{path}: cannot read the run's graph ({exc})") from None
+    problem = graph_problem(graph)
+    if problem:
+        raise GocError(f"{path}: not a graph of a goc run: {problem}")
+    return graph
+
+
+def _kind(value: Any) -> str:
+    """A JSON value's kind for a message: ``a string``, ``a list``, ``null``, ..."""
+    names = {str: "a string", list: "a list", dict: "an object", bool: "a boolean"}
+    if value is None:
+        return "null"
+    return names.get(type(value), "a number" if isinstance(value, int | float) else "?")
+
+
+def _got(data: dict[str, Any], key: str) -> str:
+    """What ``data`` holds at ``key``, for a message (``missing`` when nothing)."""
+    return _kind(data[key]) if key in data else "missing"
+
+
+def _list_problem(
+    data: dict[str, Any], key: str, item: type | None = None, where: str = ""
+) -> str | None:
+    """``None`` when ``data[key]`` is a list (of ``item``: ``str`` or ``int``), else the problem."""
+    value = data.get(key)
+    if not isinstance(value, list):
+        return f"{where}{key}: expected a list, got {_got(data, key)}"
+    names = {str: "a string", int: "an integer"}
+    for i, x in enumerate(value):
+        if item is not None and (not isinstance(x, item) or isinstance(x, bool)):
+            return f"{where}{key}[{i}]: expected {names.get(item, item.__name__)}, got {_kind(x)}"
+    return None
+
+
+def _string_problem(data: dict[str, Any], key: str, where: str) -> str | None:
+    """``None`` when ``data[key]`` is a string, else the problem."""
+    if isinstance(data.get(key), str):
+        return None
+    return f"{where}{key}: expected a string, got {_got(data, key)}"
+
+
+def _node_problem(node: Any, where: str) -> str | None:
+    """``None`` when ``node`` is ``{id: str, actors: [{kind: str, name: str}]}``."""
+    if not isinstance(node, dict):
+        return f"{where}: expected an object, got {_kind(node)}"
+    problem = _string_problem(node, "id", f"{where}.") or _list_problem(
+        node, "actors", where=f"{where}."
+    )
+    if problem:
+        return problem
+    for j, actor in enumerate(node["actors"]):
+        if not isinstance(actor, dict):
+            return f"{where}.actors[{j}]: expected an object, got {_kind(actor)}"
+        problem = _string_problem(actor, "kind", f"{where}.actors[{j}].") or _string_problem(
+            actor, "name", f"{where}.actors[{j}]."
+        )
+        if problem:
+            return problem
+    return None
+
+
+def _edge_problem(edge: Any, where: str, order: dict[str, int]) -> str | None:
+    """``None`` when ``edge`` joins two nodes in topological order, with a boolean ``hold``."""
+    if not isinstance(edge, dict):
+        return f"{where}: expected an object, got {_kind(edge)}"
+    for key in ("source", "target"):
+        if not isinstance(edge.get(key), str) or edge[key] not in order:
+            return f"{where}.{key}: {edge.get(key)!r} is not a node"
+    if not isinstance(edge.get("hold"), bool):
+        return f"{where}.hold: expected true or false, got {_got(edge, 'hold')}"
+    if order[edge["source"]] >= order[edge["target"]]:
+        return f"{where}: runs from {edge['source']!r} back to {edge['target']!r}"
+    return None
+
+
+def state_problem(state: Any, where: str = "final") -> str | None:
+    """``None`` when ``state`` is ``{t, cycle, assign, remaining}`` (see :func:`draw_graph`)."""
+    if not isinstance(state, dict):
+        return f"{where}: expected an object, got {_kind(state)}"
+    t, cycle = state.get("t"), state.get("cycle")
+    if isinstance(t, bool) or not isinstance(t, int | float):
+        return f"{where}.t: expected a number, got {_got(state, 't')}"
+    if isinstance(cycle, bool) or not isinstance(cycle, int):
+        return f"{where}.cycle: expected an integer, got {_got(state, 'cycle')}"
+    return _list_problem(state, "assign", int, f"{where}.") or _list_problem(
+        state, "remaining", str, f"{where}."
+    )
+
+
+def graph_problem(graph: Any) -> str | None:
+    """What keeps ``graph`` from being a :func:`graph_record` (``None``: nothing).
+
+    Args:
+        graph: A parsed ``graph.json``.
+
+    Returns:
+        The first problem, naming the entry (``edges[2].target: 'x' is not a node``).
+    """
+    if not isinstance(graph, dict):
+        return f"expected an object, got {_kind(graph)}"
+    problem = (
+        _string_problem(graph, "task", "")
+        or _list_problem(graph, "agents", str)
+        or _list_problem(graph, "subtasks", str)
+        or _list_problem(graph, "nodes")
+        or _list_problem(graph, "edges")
+    )
+    if problem:
+        return problem
+    for i, node in enumerate(graph["nodes"]):
+        problem = _node_problem(node, f"nodes[{i}]")
+        if problem:
+            return problem
+    order = {node["id"]: i for i, node in enumerate(graph["nodes"])}
+    if len(order) < len(graph["nodes"]):
+        return "nodes: two nodes have the same id"
+    for i, edge in enumerate(graph["edges"]):
+        problem = _edge_problem(edge, f"edges[{i}]", order)
+        if problem:
+            return problem
+    return None if graph.get("final") is None else state_problem(graph["final"])
 
 
 def state_at_cycle(run_dir: Path, cycle: int) -> dict[str, Any]:
@@ -88,23 +217,61 @@ def state_at_cycle(run_dir: Path, cycle: int) -> dict[str, Any]:
         ``{t, cycle, assign, remaining}``.
 
     Raises:
-        GocError: No ``cycles.csv``, or no such cycle.
+        GocError: No readable ``cycles.csv``, no such cycle (the message gives the valid
+            range), or a malformed row.
     """
     path = run_dir / "cycles.csv"
     try:
-        with path.open(newline="") as f:
+        with path.open(newline="", encoding="utf-8") as f:
             rows = list(csv.DictReader(f))
-    except OSError as exc:
+    except (OSError, UnicodeDecodeError, csv.Error) as exc:
         raise GocError(f"{path}: cannot read the run's cycles ({exc})") from None
     if not -len(rows) <= cycle < len(rows):
-        raise GocError(f"{path}: no cycle {cycle}; the run has {len(rows)} cycles")
-    row = rows[cycle]
-    return {
-        "t": float(row["t"]),
-        "cycle": int(row["cycle"]),
-        "assign": [int(a) for a in row["assignment"].split()],
-        "remaining": row["remaining"].split(),
-    }
+        valid = (
+            f"valid: --cycle 0 to {len(rows) - 1} (-{len(rows)} to -1 count from the end)"
+            if rows
+            else "it has none to draw"
+        )
+        raise GocError(f"{path}: no cycle {cycle}; the run has {len(rows)} cycles; {valid}")
+    try:
+        row = rows[cycle]
+        return {
+            "t": float(row["t"]),
+            "cycle": int(row["cycle"]),
+            "assign": [int(a) for a in row["assignment"].split()],
+            "remaining": row["remaining"].split(),
+        }
+    except (KeyError, ValueError, TypeError, AttributeError) as exc:
+        raise GocError(
+            f"{path}: row of cycle {cycle} is malformed ({type(exc).__name__}: {exc})"
+        ) from None
+
+
+def image_formats() -> list[str]:
+    """The file name endings ``--out`` takes: what matplotlib's Agg canvas writes."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    return sorted(set(FigureCanvasAgg.get_supported_filetypes()) - NOT_WRITTEN)
+
+
+def check_image_path(out: Path) -> None:
+    """Raise unless ``out`` can be the figure's file (checked before any work).
+
+    Raises:
+        ConfigError: ``out`` is a directory, or its name does not end in ``.png`` or
+            another format matplotlib writes (the message lists them).
+    """
+    if out.is_dir():
+        example = out / "graph.png"
+        raise ConfigError(f"--out {out}: is a directory; give a file name, e.g. {example}")
+    ending = out.suffix.lower().lstrip(".")
+    formats = image_formats()
+    if ending not in formats:
+        got = f"ends in {out.suffix!r}" if out.suffix else "has no file name ending"
+        listed = ", ".join(f".{f}" for f in formats)
+        raise ConfigError(
+            f"--out {out}: {got}; give a .png file (or another format matplotlib writes: {listed})"
+        )
 
 
 def run_state(graph: dict[str, Any], run_dir: Path, cycle: int | None = None) -> dict[str, Any]:
@@ -175,7 +342,10 @@ def draw_graph(
         title: The figure title (default: task, time, cycle and nodes complete).
 
     Returns:
-        ``out``.
+        ``out``, the file written.
+
+    Raises:
+        GocError: ``out`` cannot be written.
     """
     import matplotlib
 
@@ -207,11 +377,24 @@ def draw_graph(
         ax.set_ylim(min(ys) - 0.9, max(ys) + 0.6)
         ax.set_aspect("equal")
         ax.axis("off")
-        out.parent.mkdir(parents=True, exist_ok=True)
-        fig.savefig(out, dpi=100, bbox_inches="tight")
+        _save(fig, out)
     finally:
         plt.close(fig)
     return out
+
+
+def _save(fig: Any, out: Path) -> None:
+    """``fig`` as the file ``out`` (its format from the name).
+
+    Raises:
+        GocError: It cannot be written (its directory cannot be made, no permission, a
+            format matplotlib does not know).
+    """
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        fig.savefig(out, dpi=100, bbox_inches="tight")
+    except (OSError, ValueError, RuntimeError) as exc:
+        raise GocError(f"{out}: cannot write the figure ({exc})") from None
 
 
 def agent_color(i: int) -> tuple[float, float, float, float]:

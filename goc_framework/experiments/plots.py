@@ -59,12 +59,17 @@ def by_condition(runs: Sequence[Run]) -> dict[tuple[str, str, str], list[Run]]:
 
 
 def cycle_times(run_dir: Path) -> np.ndarray:
-    """Wall time of every cycle of a run [s] (``total_s`` of ``cycles.csv``; empty if none)."""
+    """Wall time of every cycle of a run [s] (``total_s`` of ``cycles.csv``).
+
+    Empty when the run has no ``cycles.csv`` or it cannot be read (not UTF-8, not CSV, a
+    row without a number in ``total_s``); non-finite times are left out.
+    """
     try:
-        with (run_dir / "cycles.csv").open(newline="") as f:
-            return np.array([float(row["total_s"]) for row in csv.DictReader(f)])
-    except (OSError, KeyError, ValueError):
+        with (run_dir / "cycles.csv").open(newline="", encoding="utf-8") as f:
+            times = np.array([float(row["total_s"]) for row in csv.DictReader(f)])
+    except (OSError, KeyError, ValueError, TypeError, csv.Error):
         return np.zeros(0)
+    return times[np.isfinite(times)]
 
 
 def _pyplot() -> Any:
@@ -224,7 +229,8 @@ def plot_graph(root: Path, run_dir: Path) -> Path | None:
     """``graph_<run>.png`` in ``root``: the run's graph of constraints halfway through it.
 
     Returns:
-        The PNG file, or ``None`` when the run's graph or cycles cannot be read.
+        The PNG file, or ``None`` when the run's graph or cycles cannot be read (a
+        malformed ``graph.json`` or ``cycles.csv`` included: the report goes on without it).
     """
     from goc_framework.experiments.graph_figure import draw_graph, load_graph, state_at_cycle
 

@@ -11,13 +11,20 @@ Success). Written to ``DIR/report.md`` and
 
 A job that failed (``status: "error"`` in its ``metrics.json``) counts as a run that did
 not succeed, is left out of the time and length statistics, and is counted in ``errors``.
+
+A ``metrics.json`` that cannot be read (not UTF-8, not JSON, not an object, or without the
+figures the report needs: :func:`metrics_problems`) is left out of the tables and the
+figures and listed, with the reason, at the end of ``report.md`` (:func:`unreadable_markdown`;
+``goc report`` also writes each on stderr); the report goes on with the readable runs.
 """
 
 from __future__ import annotations
 
 import csv
 import json
+import math
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -47,27 +54,173 @@ FIELDS = (
 )
 
 
-def load_run_dirs(root: Path) -> list[tuple[Path, dict[str, Any]]]:
-    """Every readable ``metrics.json`` below ``root`` with its run directory.
+Run = tuple[Path, dict[str, Any]]
+"""A run directory and its ``metrics.json``."""
+FIGURES = ("max_cycle_s", "avg_cycle_s", "total_path_length_m")
+"""The numbers every run that ran to its end needs (a failed job has none)."""
+LABELS = ("planner", "disturbance", "env")
+"""The keys of a run's ``config`` that the report reads (strings when present)."""
 
-    Unreadable files (and files that are not a JSON object) are skipped.
+
+@dataclass(frozen=True)
+class Unreadable:
+    """A ``metrics.json`` left out of the report.
+
+    Attributes:
+        path: The file.
+        reason: Why it cannot be used (``not JSON (...)``, ``max_cycle_s missing``, ...).
+    """
+
+    path: Path
+    reason: str
+
+
+@dataclass(frozen=True)
+class Scan:
+    """The ``metrics.json`` files below a sweep directory.
+
+    Attributes:
+        runs: The readable ones, with their run directories, in path order.
+        unreadable: The others, with the reason, in path order.
+    """
+
+    runs: list[Run]
+    unreadable: list[Unreadable]
+
+
+@dataclass(frozen=True)
+class Report:
+    """What :func:`build_report` wrote.
+
+    Attributes:
+        text: The text of ``report.md``.
+        unreadable: The ``metrics.json`` files it left out.
+    """
+
+    text: str
+    unreadable: list[Unreadable]
+
+
+def _kind(value: Any) -> str:
+    """A JSON value's kind for a message: ``a string``, ``a list``, ``null``, ..."""
+    if value is None:
+        return "null"
+    if isinstance(value, bool):
+        return "a boolean"
+    if isinstance(value, int | float):
+        return "a number"
+    names = {str: "a string", list: "a list", dict: "an object"}
+    return names.get(type(value), type(value).__name__)
+
+
+def _string_problem(data: dict[str, Any], key: str, where: str = "") -> list[str]:
+    """``[]`` when ``data[key]`` is absent or a string, else the problem."""
+    if key in data and not isinstance(data[key], str):
+        return [f"{where}{key} is {_kind(data[key])}, not a string"]
+    return []
+
+
+def _number_problem(data: dict[str, Any], key: str, required: bool) -> list[str]:
+    """``[]`` when ``data[key]`` is a finite number >= 0 (or absent and not required)."""
+    if key not in data:
+        return [f"{key} missing"] if required else []
+    value = data[key]
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        return [f"{key} is {_kind(value)}, not a number"]
+    if not math.isfinite(value) or value < 0:
+        return [f"{key} is {json.dumps(value)}, not a finite number >= 0"]
+    return []
+
+
+def metrics_problems(metrics: Any) -> list[str]:
+    """Why a parsed ``metrics.json`` cannot be reported (``[]``: it can).
+
+    A run needs ``task`` (a string); ``config`` (when present) must be a mapping whose
+    ``planner``, ``disturbance`` and ``env`` are strings, ``status`` a string, ``success``
+    true or false; a run that ran to its end (``status`` not ``"error"``) needs
+    ``max_cycle_s``, ``avg_cycle_s`` and ``total_path_length_m``, and ``makespan_s`` when
+    present, as finite numbers >= 0.
+
+    Args:
+        metrics: The file's JSON value.
+
+    Returns:
+        One phrase per problem (``config is a string, not a mapping``).
+    """
+    if not isinstance(metrics, dict):
+        return [f"not a JSON object ({_kind(metrics)})"]
+    problems = ["task missing"] if "task" not in metrics else _string_problem(metrics, "task")
+    cfg = metrics.get("config", {})
+    if isinstance(cfg, dict):
+        for key in LABELS:
+            problems += _string_problem(cfg, key, "config.")
+    else:
+        problems.append(f"config is {_kind(cfg)}, not a mapping")
+    problems += _string_problem(metrics, "status")
+    if "success" in metrics and not isinstance(metrics["success"], bool):
+        problems.append(f"success is {_kind(metrics['success'])}, not true or false")
+    if metrics.get("status", "ok") != "error":
+        for key in FIGURES:
+            problems += _number_problem(metrics, key, required=True)
+    problems += _number_problem(metrics, "makespan_s", required=False)
+    return problems
+
+
+def read_metrics(path: Path) -> dict[str, Any]:
+    """A ``metrics.json`` the report can use (see :func:`metrics_problems`).
 
     Raises:
-        GocError: ``root`` is missing or holds no runs.
+        GocError: Its reason (without the path): unreadable, not UTF-8, not JSON, or
+            incomplete.
     """
-    if not root.is_dir():
+    try:
+        metrics = json.loads(path.read_bytes().decode("utf-8"))
+    except OSError as exc:
+        raise GocError(f"cannot be read ({exc.strerror or exc})") from None
+    except UnicodeDecodeError as exc:
+        raise GocError(f"not UTF-8 text ({exc})") from None
+    except (json.JSONDecodeError, RecursionError) as exc:
+        raise GocError(f"not JSON ({exc})") from None
+    problems = metrics_problems(metrics)
+    if problems:
+        raise GocError("; ".join(problems))
+    return metrics
+
+
+def scan_runs(root: Path) -> Scan:
+    """Every ``metrics.json`` below ``root``: the readable ones and the others.
+
+    Raises:
+        GocError: ``root`` is missing or not a directory, holds no ``metrics.json``, or
+            holds no readable one (the message lists each with its reason).
+    """
+    if not root.exists():
         raise GocError(f"{root}: no such directory")
-    runs = []
+    if not root.is_dir():
+        raise GocError(f"{root}: not a directory (give a sweep directory)")
+    runs, unreadable = [], []
     for path in sorted(root.rglob("metrics.json")):
         try:
-            metrics = json.loads(path.read_text())
-        except (OSError, json.JSONDecodeError):
-            continue
-        if isinstance(metrics, dict):
-            runs.append((path.parent, metrics))
-    if not runs:
+            runs.append((path.parent, read_metrics(path)))
+        except GocError as exc:
+            unreadable.append(Unreadable(path, " ".join(str(exc).split())))
+    if not runs and not unreadable:
         raise GocError(f"{root}: no metrics.json below it (run a sweep into it first)")
-    return runs
+    if not runs:
+        listed = "; ".join(f"{u.path}: {u.reason}" for u in unreadable)
+        raise GocError(f"{root}: no readable metrics.json below it: {listed}")
+    return Scan(runs, unreadable)
+
+
+def load_run_dirs(root: Path) -> list[Run]:
+    """Every readable ``metrics.json`` below ``root`` with its run directory.
+
+    Unreadable files are left out (:func:`scan_runs` lists them).
+
+    Raises:
+        GocError: ``root`` is missing or holds no readable runs.
+    """
+    return scan_runs(root).runs
 
 
 def load_runs(root: Path) -> list[dict[str, Any]]:
@@ -209,20 +362,44 @@ def figures(pngs: Sequence[Path], root: Path) -> str:
     return "\n".join(lines) + "\n"
 
 
-def report(root: Path) -> str:
+def unreadable_markdown(unreadable: Sequence[Unreadable], root: Path) -> str:
+    """A Markdown section listing the ``metrics.json`` files left out, with the reasons."""
+    if not unreadable:
+        return ""
+    lines = ["", "## Unreadable runs (left out)", ""]
+    lines += [f"- `{u.path.relative_to(root).as_posix()}`: {u.reason}" for u in unreadable]
+    return "\n".join(lines) + "\n"
+
+
+def build_report(root: Path) -> Report:
     """Aggregate ``root``, write ``report.md``, ``report.csv`` and the figures into it.
 
     Returns:
-        The text of ``report.md``: the table, then links to the figures.
+        The text of ``report.md`` (the tables, the unreadable files, links to the
+        figures) and the ``metrics.json`` files left out.
+
+    Raises:
+        GocError: ``root`` holds no readable run (:func:`scan_runs`), or the report
+            cannot be written into it.
     """
+    scan = scan_runs(root)
+    try:
+        text = _write(root, scan)
+    except OSError as exc:
+        raise GocError(f"{root}: cannot write the report ({exc})") from None
+    return Report(text, scan.unreadable)
+
+
+def _write(root: Path, scan: Scan) -> str:
     from goc_framework.experiments.plots import write_plots
 
-    runs = load_run_dirs(root)
+    runs = scan.runs
     live = [m for _, m in runs if not is_replay(m)]
     replays = [m for _, m in runs if is_replay(m)]
     rows, replay_rows = aggregate(live), aggregate(replays, replay=True)
     text = markdown(rows) if live else ""
     text += replay_markdown(replay_rows) if replays else ""
+    text += unreadable_markdown(scan.unreadable, root)
     text += figures(write_plots(root, runs), root)
     rows += replay_rows
     (root / "report.md").write_text(text)
@@ -231,3 +408,12 @@ def report(root: Path) -> str:
         writer.writeheader()
         writer.writerows(rows)
     return text
+
+
+def report(root: Path) -> str:
+    """Aggregate ``root``, write ``report.md``, ``report.csv`` and the figures into it.
+
+    Returns:
+        The text of ``report.md`` (see :func:`build_report`).
+    """
+    return build_report(root).text

@@ -13,10 +13,19 @@ Required: ``joint_states`` or ``tf``; for every camera its colour, depth and
 extrinsic, else ``tf_static`` from ``world_frame`` to the ``CameraInfo`` frame id).
 Optional, with a logged warning when missing: segmentation, true keypoints, the scene
 metadata, the exact world time (else ``stamp * 1e-9``).
+
+A bag that cannot be used is a :class:`~goc_framework.errors.GocError` naming the bag and
+what is wrong, whenever it shows: when it is opened (not MCAP, truncated, a topic of
+another message type than :meth:`Bag.types` says, malformed scene metadata) or while its
+messages are read (a corrupt chunk, a message that does not decode).
+
+It is one module of over 500 lines because opening a bag, checking it and reading its
+messages share one file handle and one notion of a corrupt bag.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 from collections.abc import Iterator, Mapping, Sequence
@@ -95,17 +104,44 @@ class Bag:
         objects: Mapping[str, Any] | None = None,
     ) -> None:
         self.path, self.topics = Path(path), topics
-        self.reader = _open(self.path)
-        self.conns = {c.topic: c for c in self.reader.connections}
-        self.meta = self._meta()
         self.agents = list(agents)
-        self.objects = _objects({**dict(objects or {}), **self.meta.get("objects", {})})
-        if self.topics.joint_states not in self.conns:
-            self.require(self.topics.tf, f"{topics.joint_states} or tf (agent tool frames)")
+        self.reader = _open(self.path)
+        try:
+            self._load(objects)
+        except BaseException:
+            self.close()
+            raise
+
+    def _load(self, objects: Mapping[str, Any] | None) -> None:
+        """Read the bag's connections, metadata and cameras (see the class docstring)."""
+        topics = self.topics
+        self.conns = {c.topic: c for c in self.reader.connections}
+        for topic, msgtype in self.types().items():
+            self.check_type(topic, msgtype)
+        self.meta = self._meta()
+        self.objects = self._known_objects(objects)
+        if topics.joint_states not in self.conns:
+            self.require(topics.tf, f"{topics.joint_states} or tf (agent tool frames)")
         self.cameras = self._cameras()
         self.intrinsics = {c: self._intrinsic(c) for c in self.cameras}
         self.extrinsics = self._extrinsics()
         self._warn_optional()
+
+    def types(self) -> dict[str, str]:
+        """The message type of every topic this reader knows apart from the cameras'."""
+        t = self.topics
+        fixed = {t.joint_states: msg.JOINT_STATE, t.tf: msg.TF, t.tf_static: msg.TF}
+        fixed |= {t.keypoints: msg.TF, t.scene: msg.STRING, t.decisions: msg.STRING}
+        return fixed | {t.world_time: msg.FLOAT64}
+
+    def check_type(self, topic: str, msgtype: str) -> None:
+        """Raise a GocError when the bag has ``topic`` with another message type."""
+        conn = self.conns.get(topic)
+        if conn is not None and conn.msgtype != msgtype:
+            raise GocError(
+                f"{self.path}: topic {topic} holds {conn.msgtype} messages, not {msgtype}; "
+                f"the bag has: {self.listing()}"
+            )
 
     def listing(self) -> str:
         """The bag's topics with their types, for error messages."""
@@ -119,11 +155,40 @@ class Bag:
             )
 
     def first(self, topic: str) -> Any:
-        """The first message on ``topic``, deserialised (``None`` when the topic is empty)."""
+        """The first message on ``topic``, deserialised (``None`` when the topic is empty).
+
+        Raises:
+            GocError: The message does not decode, or the bag's index lists messages on
+                ``topic`` that cannot be read (a corrupt bag).
+        """
         conn = self.conns[topic]
         for _, _, raw in self._messages([conn]):
-            return msg.deserialize(raw, conn.msgtype)
+            return self.decode(conn, raw)
+        self.check_count(conn, 0)
         return None
+
+    def check_count(self, conn: Any, read: int) -> None:
+        """Raise a GocError when fewer messages were read on ``conn`` than the bag lists."""
+        listed = int(getattr(conn, "msgcount", 0) or 0)
+        if read < listed:
+            raise GocError(
+                f"{self.path}: corrupt bag: {conn.topic} lists {listed} message(s), "
+                f"{read} could be read"
+            )
+
+    def decode(self, conn: Any, raw: bytes) -> Any:
+        """One message of the connection ``conn`` from its bytes.
+
+        Raises:
+            GocError: The bytes are not such a message (a corrupt bag).
+        """
+        try:
+            return msg.deserialize(raw, conn.msgtype)
+        except Exception as exc:  # rosbags' SerdeError and whatever corrupt bytes cause
+            raise GocError(
+                f"{self.path}: a message on {conn.topic} [{conn.msgtype}] does not decode: "
+                f"corrupt bag ({exc})"
+            ) from None
 
     def _messages(self, conns: list[Any]) -> Iterator[tuple[Any, int, bytes]]:
         try:
@@ -139,11 +204,27 @@ class Bag:
         first = self.first(self.topics.scene)
         try:
             meta = json.loads(first.data) if first is not None else {}
-        except json.JSONDecodeError as exc:
+        except (json.JSONDecodeError, RecursionError) as exc:
             raise GocError(
                 f"{self.path}: scene metadata on {self.topics.scene} is not JSON ({exc})"
             ) from None
-        return meta if isinstance(meta, dict) else {}
+        meta = meta if isinstance(meta, dict) else {}
+        problem = _meta_problem(meta)
+        if problem:
+            raise GocError(
+                f"{self.path}: scene metadata on {self.topics.scene} is malformed: {problem}"
+            )
+        return meta
+
+    def _known_objects(self, given: Mapping[str, Any] | None) -> dict[str, dict[str, Any]]:
+        """``replay.objects`` updated by the metadata's ``objects`` (see :func:`_objects`)."""
+        try:
+            return _objects({**dict(given or {}), **self.meta.get("objects", {})})
+        except (AttributeError, KeyError, TypeError, ValueError) as exc:
+            raise GocError(
+                f"{self.path}: objects (replay.objects or the scene metadata's) must map a "
+                f"name to {{id: int, half: [x, y, z] or null}} ({type(exc).__name__}: {exc})"
+            ) from None
 
     def _cameras(self) -> list[str]:
         listed = sorted(self.meta.get("cameras", {}))
@@ -157,6 +238,9 @@ class Bag:
                     f"{self.path}: camera {name!r} has no intrinsics: CameraInfo topic {info} "
                     f"missing; the bag has: {self.listing()}"
                 )
+            for key in ("color", "depth", "segmentation"):
+                self.check_type(self.topics.camera(key, name), msg.IMAGE)
+            self.check_type(info, msg.CAMERA_INFO)
         return listed or found
 
     def _intrinsic(self, camera: str) -> tuple[np.ndarray, str]:
@@ -177,9 +261,12 @@ class Bag:
                 out[name] = np.asarray(exact, float)
                 continue
             static = self._static_tree() if static is None else static
-            out[name] = _world_to_camera(
-                static, self.topics.world_frame, self.intrinsics[name][1], name
-            )
+            try:
+                out[name] = _world_to_camera(
+                    static, self.topics.world_frame, self.intrinsics[name][1], name
+                )
+            except GocError as exc:
+                raise GocError(f"{self.path}: {exc}") from None
         return out
 
     def _static_tree(self) -> dict[str, tuple[str, np.ndarray]]:
@@ -188,9 +275,12 @@ class Bag:
         if self.topics.tf_static not in self.conns:
             return tree
         conn = self.conns[self.topics.tf_static]
+        read = 0
         for _, _, raw in self._messages([conn]):
-            for tf in msg.deserialize(raw, conn.msgtype).transforms:
+            read += 1
+            for tf in self.decode(conn, raw).transforms:
                 tree[str(tf.child_frame_id)] = (str(tf.header.frame_id), msg.pose(tf))
+        self.check_count(conn, read)
         return tree
 
     def _warn_optional(self) -> None:
@@ -224,27 +314,64 @@ class Bag:
         pending: int | None = None
         for conn, stamp, raw in self._messages(list(self.conns.values())):
             if pending is not None and stamp > pending:
-                yield state.step(pending)
+                step = self._step(state, pending)
+                yield step
                 pending = None
-            state.apply(conn.topic, stamp, msg.deserialize(raw, conn.msgtype))
+            self._apply(state, conn, stamp, raw)
             if conn.topic == ref:
                 pending = stamp
         if pending is not None:
-            yield state.step(pending)
+            step = self._step(state, pending)
+            yield step
+
+    def _apply(self, state: _State, conn: Any, stamp: int, raw: bytes) -> None:
+        """Hand one message to ``state``; a message it cannot take is a GocError."""
+        m = self.decode(conn, raw)
+        try:
+            state.apply(conn.topic, stamp, m)
+        except (AttributeError, IndexError, KeyError, TypeError, ValueError) as exc:
+            raise GocError(
+                f"{self.path}: the message on {conn.topic} [{conn.msgtype}] at stamp {stamp} "
+                f"is malformed ({type(exc).__name__}: {exc})"
+            ) from None
+
+    def _step(self, state: _State, stamp: int) -> Step:
+        """The observation at ``stamp``; what keeps it from being built names the bag."""
+        try:
+            return state.step(stamp)
+        except GocError as exc:
+            if str(self.path) in str(exc):
+                raise
+            raise GocError(f"{self.path}: at stamp {stamp}: {exc}") from None
+        except (IndexError, KeyError, TypeError, ValueError) as exc:
+            raise GocError(
+                f"{self.path}: the observation at stamp {stamp} cannot be built from the "
+                f"recorded messages ({type(exc).__name__}: {exc})"
+            ) from None
 
     def decisions(self) -> list[dict[str, Any]]:
-        """The recorded run's decisions (rows of :func:`goc_bag.decisions.decisions`)."""
+        """The recorded run's decisions (rows of :func:`goc_bag.decisions.decisions`).
+
+        Raises:
+            GocError: A corrupt message, or one that is not JSON.
+        """
         if self.topics.decisions not in self.conns:
             return []
         conn = self.conns[self.topics.decisions]
-        return [
-            json.loads(msg.deserialize(raw, conn.msgtype).data)
-            for _, _, raw in self._messages([conn])
-        ]
+        rows = []
+        for _, _, raw in self._messages([conn]):
+            try:
+                rows.append(json.loads(self.decode(conn, raw).data))
+            except (json.JSONDecodeError, RecursionError) as exc:
+                raise GocError(
+                    f"{self.path}: a decision on {conn.topic} is not JSON ({exc})"
+                ) from None
+        return rows
 
     def close(self) -> None:
-        """Close the file."""
-        self.reader.close()
+        """Close the file (never raises: a corrupt bag may fail to close cleanly)."""
+        with contextlib.suppress(Exception):
+            self.reader.close()
 
 
 def _world_to_camera(
@@ -265,6 +392,40 @@ def _world_to_camera(
         f"camera {camera!r} has no pose: no chain of tf_static transforms from {world!r} to "
         f"its frame {frame!r}; frames there: {choices(tree) if tree else 'none'}"
     )
+
+
+def _meta_problem(meta: dict[str, Any]) -> str | None:
+    """What keeps the scene metadata from being read (``None``: nothing).
+
+    Its ``task`` must be a string, ``agents`` a list of strings, ``cameras``, ``objects``
+    and ``margins`` mappings (each camera's ``extrinsic`` a 3 x 4 matrix of numbers),
+    ``margins`` and ``goal_slack`` numbers; other entries are not read.
+    """
+    if "task" in meta and not isinstance(meta["task"], str):
+        return f"task is {type(meta['task']).__name__}, not a string"
+    agents = meta.get("agents", [])
+    if not isinstance(agents, list) or not all(isinstance(a, str) for a in agents):
+        return "agents is not a list of names"
+    for key in ("cameras", "objects", "margins"):
+        if not isinstance(meta.get(key, {}), dict):
+            return f"{key} is {type(meta[key]).__name__}, not a mapping"
+    for name, cam in meta.get("cameras", {}).items():
+        extrinsic = cam.get("extrinsic") if isinstance(cam, dict) else None
+        if not isinstance(cam, dict) or not (extrinsic is None or _matrix(extrinsic, (3, 4))):
+            return f"camera {name!r}: expected {{extrinsic: 3 x 4 matrix or null}}"
+    numbers = [*meta.get("margins", {}).values(), meta.get("goal_slack", 0.0)]
+    if not all(isinstance(v, int | float) and not isinstance(v, bool) for v in numbers):
+        return "margins and goal_slack must be numbers"
+    return None
+
+
+def _matrix(value: Any, shape: tuple[int, int]) -> bool:
+    """Whether ``value`` is a finite matrix of numbers of ``shape``."""
+    try:
+        array = np.asarray(value, float)
+    except (TypeError, ValueError):
+        return False
+    return array.shape == shape and bool(np.isfinite(array).all())
 
 
 def _objects(data: Mapping[str, Any]) -> dict[str, dict[str, Any]]:
