@@ -348,7 +348,7 @@ def test_out_pointing_at_a_directory(small_file: Path, tmp_path: Path) -> None:
         cwd=tmp_path,
     )  # fmt: skip
     assert res.returncode == 2 and res.stdout == ""
-    assert res.stderr == f"error: {tmp_path}: --out is a directory; give the CSV file's name\n"
+    assert res.stderr == f"error: --out {tmp_path}: is a directory; give the CSV file's name\n"
 
 
 def test_out_in_a_missing_directory(tmp_path: Path, capsys) -> None:

@@ -151,11 +151,11 @@ def _bench(args: list[str]) -> int:
     from goc_framework.experiments.bench import (
         assignment_gap,
         bench,
-        check_json_path,
         machine,
         seeds_arg,
         select,
     )
+    from goc_framework.experiments.metrics import check_out_file
 
     parser = argparse.ArgumentParser(prog="goc bench")
     parser.add_argument("--scenarios", help="comma-separated scenario names, or all")
@@ -172,7 +172,7 @@ def _bench(args: list[str]) -> int:
     ns = parser.parse_args(args)
     select(ns.scenarios)  # before any work: unknown names fail with the valid ones listed
     if ns.out is not None:
-        check_json_path(ns.out)
+        check_out_file(ns.out, "JSON")
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     info = machine()
     sys.stdout.write(f"machine: {info['cpu']}, {info['cores']} cores, threads {info['threads']}\n")
@@ -186,12 +186,12 @@ def _bench(args: list[str]) -> int:
 
 def _compare(args: list[str]) -> int:
     from goc_framework.experiments.compare import (
-        check_csv_path,
         compare_slot,
         markdown,
         parse_selection,
         write_csv,
     )
+    from goc_framework.experiments.metrics import check_out_file
     from goc_framework.experiments.recording import load_problems
 
     parser = argparse.ArgumentParser(prog="goc compare")
@@ -201,7 +201,7 @@ def _compare(args: list[str]) -> int:
     ns = parser.parse_args(args)
     selections = [parse_selection(sel) for sel in ns.selection]
     if ns.out:
-        check_csv_path(ns.out)  # before any work: bad input fails before anything prints
+        check_out_file(ns.out, "CSV")  # before any work: fails before anything prints
     recorded = load_problems(ns.problems)
     rows = []
     for slot, names in selections:

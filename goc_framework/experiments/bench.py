@@ -25,6 +25,7 @@ import numpy as np
 from goc_framework import registry
 from goc_framework.errors import ConfigError, choices
 from goc_framework.experiments.episode import run_episode
+from goc_framework.experiments.metrics import check_out_file
 from goc_framework.model.task_file import load_task
 from goc_framework.perception.sources import GroundTruth
 
@@ -202,18 +203,6 @@ def check_seeds(seeds: int) -> None:
         raise ConfigError(f"--seeds must be an integer >= 1, got {seeds!r}")
 
 
-def check_json_path(path: Path) -> None:
-    """Raise unless ``path`` can be the JSON file ``--out`` names (checked before any work).
-
-    Raises:
-        ConfigError: ``path`` is a directory, or its directory does not exist.
-    """
-    if path.is_dir():
-        raise ConfigError(f"--out {path}: is a directory; give the JSON file's name")
-    if not path.parent.is_dir():
-        raise ConfigError(f"--out {path}: the directory {path.parent} does not exist")
-
-
 def bench(names: str | None, seeds: int, out: Path | None, baseline: str | None = "rekep") -> str:
     """Run the selected scenarios and return the table (and write JSON to ``out``).
 
@@ -231,7 +220,7 @@ def bench(names: str | None, seeds: int, out: Path | None, baseline: str | None 
     scenarios = select(names)
     check_seeds(seeds)
     if out is not None:
-        check_json_path(out)
+        check_out_file(out, "JSON")
     if baseline is not None and baseline not in registry.available("planner"):
         log.info("baseline planner %r is not installed: no baseline ratio", baseline)
         baseline = None
@@ -255,7 +244,6 @@ def bench(names: str | None, seeds: int, out: Path | None, baseline: str | None 
 __all__ = [
     "Scenario",
     "bench",
-    "check_json_path",
     "check_seeds",
     "run_scenario",
     "seeds_arg",

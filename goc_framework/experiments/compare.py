@@ -55,18 +55,6 @@ def parse_selection(arg: str) -> tuple[str, list[str]]:
     return slot, names
 
 
-def check_csv_path(path: Path) -> None:
-    """Raise unless ``path`` can be the CSV file ``--out`` names (checked before any work).
-
-    Raises:
-        ConfigError: ``path`` is a directory, or its directory does not exist.
-    """
-    if path.is_dir():
-        raise ConfigError(f"{path}: --out is a directory; give the CSV file's name")
-    if not path.parent.is_dir():
-        raise ConfigError(f"{path}: --out: the directory {path.parent} does not exist")
-
-
 def quality(slot: str, problem: Any, solution: Any) -> tuple[float, float]:
     """``(objective, max violation)`` of a solution, computed from the problem alone."""
     if slot == "waypoint":

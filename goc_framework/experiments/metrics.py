@@ -11,6 +11,7 @@ from typing import Any
 
 import numpy as np
 
+from goc_framework.errors import ConfigError
 from goc_framework.interfaces.events import Backtrack, Event, Reassign
 from goc_framework.interfaces.planner import CycleRecord
 
@@ -116,3 +117,21 @@ def _jsonable(x: Any) -> Any:
     if isinstance(x, np.generic):
         return x.item()
     return str(x)
+
+
+def check_out_file(path: Path, kind: str) -> None:
+    """Raise unless ``path`` can be the ``kind`` file an ``--out`` option names.
+
+    Checked before any work, so bad input fails before anything is printed or run.
+
+    Args:
+        path: The file to be written.
+        kind: What it holds, for the message (``"JSON"``, ``"CSV"``).
+
+    Raises:
+        ConfigError: ``path`` is a directory, or its directory does not exist.
+    """
+    if path.is_dir():
+        raise ConfigError(f"--out {path}: is a directory; give the {kind} file's name")
+    if not path.parent.is_dir():
+        raise ConfigError(f"--out {path}: the directory {path.parent} does not exist")
