@@ -18,8 +18,8 @@ A constraint is ``{type: TYPE, ARG: value, ...}``; the types, their arguments, w
 agent-only or edge-only, and how each is read come from the constraint registry
 (:mod:`goc_framework.model.constraints.registry`), never from a table here.
 
-When ``goal`` is absent, the goal is the keypoint-only constraints of every node that
-releases an object (where an object comes to rest).
+When ``goal`` is absent, the goal is where every released keypoint ends up: the
+keypoint-only constraints of its last release along the graph (:func:`default_goal`).
 
 Files are read by :mod:`goc_framework.model.yaml_safe` (UTF-8, YAML 1.2 floats, no duplicate
 keys, bounded size, nesting and aliases). Every name is a string, every number finite and of
@@ -201,7 +201,7 @@ def parse_task(data: Mapping[str, Any], source: str = "<dict>") -> TaskGraph:
     except GraphCycleError as exc:
         raise ctx.fail("edges", f"the graph has a {exc}") from None
     _check_holds(ctx, nodes, edges, keypoints, order)
-    goal = _parse_goal(ctx, data.get("goal"), nodes, names)
+    goal = _parse_goal(ctx, data.get("goal"), nodes, names, order)
     task = TaskGraph(
         name=name,
         agents=agents,
@@ -456,20 +456,44 @@ def _hold_actor(ctx: _Ctx, entry: str, c: Constraint, source: Node, target: Node
 
 
 def _parse_goal(
-    ctx: _Ctx, raw: Any, nodes: dict[str, Node], names: _Names
+    ctx: _Ctx, raw: Any, nodes: dict[str, Node], names: _Names, order: Sequence[str]
 ) -> tuple[Constraint, ...]:
     if raw is None:
-        return tuple(
-            c
-            for n in nodes.values()
-            if n.gripper == "open"
-            for c in n.constraints
-            if not c.uses_agents() and c.rows > 0
-        )
+        return default_goal(nodes, order)
     items = _list(ctx, "goal", raw)
     return tuple(
         _parse_constraint(ctx, f"goal[{k}]", c, names, (), where="goal")
         for k, c in enumerate(items)
+    )
+
+
+def default_goal(nodes: Mapping[str, Node], order: Sequence[str]) -> tuple[Constraint, ...]:
+    """The goal of a task file without ``goal``: where each released keypoint ends up.
+
+    For every keypoint a ``release`` lets go of, its *last* release along the graph (the
+    last releasing node in the topological ``order``) gives the keypoint-only constraints of
+    that node; an earlier release of the same keypoint (a relay's hand-over spot, a swap's
+    buffer) is a waypoint of the task, not part of its goal.
+
+    Args:
+        nodes: The task's nodes (their order in the file orders the goal's constraints).
+        order: The nodes in topological order.
+
+    Returns:
+        The constraints of the last releasing nodes, in file order.
+    """
+    last: dict[str, str] = {}
+    for v in order:
+        for c in nodes[v].constraints:
+            if c.type_name == "release":
+                last[c.keypoints()[0]] = v
+    final = set(last.values())
+    return tuple(
+        c
+        for v, n in nodes.items()
+        if v in final
+        for c in n.constraints
+        if not c.uses_agents() and c.rows > 0
     )
 
 
