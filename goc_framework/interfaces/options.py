@@ -189,14 +189,14 @@ def check_options(
         _check_vector(options, name, size, prefix)
 
 
-_FIELD_KINDS = {"float": "float", "int": "int", "bool": "bool"}
+_FIELD_KINDS = frozenset({"float", "int", "bool"})
 """Declared field types :func:`check_options` checks (annotations as strings or types)."""
 
 
 def _field_kind(annotation: Any) -> str | None:
     """``"float"``, ``"int"``, ``"bool"`` for such an annotation, else ``None``."""
-    name = annotation if isinstance(annotation, str) else getattr(annotation, "__name__", "")
-    return _FIELD_KINDS.get(str(name))
+    name = str(annotation if isinstance(annotation, str) else getattr(annotation, "__name__", ""))
+    return name if name in _FIELD_KINDS else None
 
 
 def _check_field_types(options: Any, prefix: str) -> None:

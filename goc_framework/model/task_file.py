@@ -485,7 +485,7 @@ def default_goal(nodes: Mapping[str, Node], order: Sequence[str]) -> tuple[Const
     last: dict[str, str] = {}
     for v in order:
         for c in nodes[v].constraints:
-            if c.type_name == "release":
+            if c.gripper == "open":
                 last[c.keypoints()[0]] = v
     final = set(last.values())
     return tuple(

@@ -30,11 +30,10 @@ from goc_framework.interfaces.planner import CycleOutput, CycleRecord
 from goc_framework.interfaces.world import Command, Observation
 from goc_framework.model.graph import TaskGraph
 from goc_framework.mpc import progression
-from goc_framework.mpc.options import ASSIGNMENT_STRATEGIES, CycleOptions
+from goc_framework.mpc.options import CycleOptions
 from goc_framework.planning.agent_rows import (
     HOME,
     PARK,
-    STILL,
     WAIT,
     AgentRow,
     WaitPoint,
@@ -59,18 +58,7 @@ from goc_framework.planning.problems.waypoint import WaypointOptions, tightened
 from goc_framework.planning.slots import HorizonSolver, TimingSolution, TimingSolver, WaypointSolver
 from goc_framework.planning.splines import HermiteSpline, at_rest, horizon_reference
 
-__all__ = [
-    "ASSIGNMENT_STRATEGIES",
-    "HOME",
-    "PARK",
-    "STILL",
-    "WAIT",
-    "CycleOptions",
-    "CycleOutput",
-    "CycleRecord",
-    "GocMpc",
-    "SearchHook",
-]
+__all__ = ["HOME", "PARK", "WAIT", "CycleOptions", "GocMpc", "SearchHook"]
 
 SearchHook = Callable[
     [WaypointContext, tuple[int, ...], dict[tuple[int, str], np.ndarray], Candidate | None], None
@@ -368,11 +356,12 @@ class GocMpc:
     ) -> list[AgentRow]:
         """Per agent, its row of spline points (an :class:`AgentRow`).
 
-        A node whose waypoint is where the agent already is (:data:`STILL`) is passed at
-        rest. An agent whose next node waits for another agent's node (an ``E<=`` row into it)
-        first goes to a wait point on its straight approach (:meth:`_wait_points`) and holds
-        there (where it began to wait, :meth:`_hold_waits`, when it is already inside the
-        clearance). After its last node an agent returns home (``return_home``) or parks
+        A node whose waypoint is where the agent already is
+        (:data:`~goc_framework.planning.agent_rows.STILL`) is passed at rest. An agent whose
+        next node waits for another agent's node (an ``E<=`` row into it) first goes to a
+        wait point on its straight approach (:meth:`_wait_points`) and holds there (where it
+        began to wait, :meth:`_hold_waits`, when it is already inside the clearance). After
+        its last node an agent returns home (``return_home``) or parks
         (:func:`~goc_framework.planning.agent_rows.park_point`). With ``approach_height > 0``
         grasp and release waypoints are approached and left vertically.
 
