@@ -8,6 +8,8 @@ plugin's test imports these as ``from goc_test_helpers import ...`` even when on
 
 from __future__ import annotations
 
+import itertools
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -80,3 +82,82 @@ def make_task(
         scene=scene,
         goal=goal,
     )
+
+
+# -------------------------------------------------- path lengths of pick-and-place episodes
+ROOT3 = float(np.sqrt(3.0))
+"""A per-axis tolerance ``tol`` allows a distance of up to ``sqrt(3) tol``."""
+HOLD_MARGIN = 0.005
+"""How far beyond its hold tolerance a carried keypoint may drift before a planner
+backtracks (``planner.backtrack_epsilon``) [m]."""
+
+
+def travelled(observations: Sequence[Observation]) -> float:
+    """The summed straight-line steps of every gripper between consecutive observations [m]."""
+    q = np.array([np.asarray(o.q, float)[:, :3] for o in observations])
+    return float(np.linalg.norm(np.diff(q, axis=0), axis=2).sum())
+
+
+def least_path_length(task: TaskGraph, first: Observation, events: Sequence[Any]) -> float:
+    """A lower bound of the grippers' path length in a pick-and-place episode [m].
+
+    Each agent starts where ``first`` shows it and, in the order of the progress events
+    naming it, reaches the point of each node, within a radius the task's tolerances allow:
+
+    - a grasp: its keypoint where ``first`` shows it, plus the grasp's offset, within
+      ``sqrt(3) tol`` of the grasp;
+    - a placement (``at``, ``above``): where its keypoint ends up (its target's end point
+      plus the offset, down to a fixed point) plus the grasp's offset, within the placement
+      tolerances along that chain, the grasp's, and the hold's plus :data:`HOLD_MARGIN`.
+
+    From one point to the next it travels at least their distance less both radii.
+
+    Args:
+        task: The task (grasp, hold, ``at`` and ``above`` constraints; the episode has no
+            backtracks and nothing moves an object before its grasp).
+        first: The episode's first observation (the world's, before any motion).
+        events: The episode's events, in order.
+    """
+    grasp: dict[str, tuple[np.ndarray, float]] = {}  # keypoint -> (offset, radius)
+    place: dict[str, tuple[str, np.ndarray, float]] = {}  # keypoint -> (target, offset, radius)
+    hold: dict[str, float] = {}
+    for node in task.nodes.values():
+        for c in node.constraints:
+            if c.type_name == "grasp":
+                grasp[c.keypoint_name] = (np.asarray(c.offset, float), ROOT3 * c.tol)
+            elif c.type_name in ("at", "above"):
+                place[c.keypoint_name] = (c.target, np.asarray(c.offset, float), ROOT3 * c.tol)
+    for e in task.edges:
+        for c in e.constraints:
+            if c.type_name == "hold":
+                hold[c.keypoint_name] = c.tol + HOLD_MARGIN
+
+    def final(k: str) -> tuple[np.ndarray, float]:
+        """Where keypoint ``k`` ends up, and within what distance of it."""
+        spec = task.keypoints[k]
+        if spec.position is not None:
+            return np.asarray(spec.position, float), 0.0
+        target, offset, radius = place[k]
+        end, within = final(target)
+        return end + offset, within + radius
+
+    def point(node_id: str) -> tuple[np.ndarray, float] | None:
+        for c in task.nodes[node_id].constraints:
+            k = getattr(c, "keypoint_name", "")
+            if c.type_name == "grasp":
+                return np.asarray(first.keypoints[k], float) + grasp[k][0], grasp[k][1]
+            if c.type_name in ("at", "above"):
+                end, within = final(k)
+                return end + grasp[k][0], within + grasp[k][1] + hold.get(k, 0.0)
+        return None
+
+    total = 0.0
+    for j in range(task.num_agents):
+        points = [(np.asarray(first.q, float)[j, :3], 0.0)]
+        for e in events:
+            mine = e["type"] == "progress" and j in e["agents"]
+            if mine and (p := point(e["node"])) is not None:
+                points.append(p)
+        for (a, ra), (b, rb) in itertools.pairwise(points):
+            total += max(float(np.linalg.norm(b - a)) - ra - rb, 0.0)
+    return total

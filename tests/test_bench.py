@@ -70,5 +70,12 @@ def test_bench_json(tmp_path: Path) -> None:
     (row,) = data["scenarios"]
     assert set(row) >= FIELDS
     assert set(row["subproblems"]) == {"waypoint", "timing", "horizon"}
-    assert row["success"] == 1.0 and row["baseline_ratio"] > 0
+    assert row["success"] == 1.0
+    # the ratio is the baseline's average cycle over ours, both in the same file
+    assert row["baseline"]["planner"] == "rekep"
+    ratio = row["baseline"]["avg_cycle_s"] / row["avg_cycle_s"]
+    assert row["baseline_ratio"] == pytest.approx(ratio, rel=1e-12)
+    assert row["median_cycle_s"] <= row["p95_cycle_s"] <= row["max_cycle_s"]
+    assert row["avg_cycle_s"] <= row["max_cycle_s"]
+    assert row["baseline"]["avg_cycle_s"] <= row["baseline"]["max_cycle_s"]
     assert data["machine"]["threads"]["OMP_NUM_THREADS"] == "1"

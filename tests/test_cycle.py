@@ -90,13 +90,26 @@ def test_violated_hold_edge_backtracks_only_its_source(solvers) -> None:
 
 
 def test_node_waits_for_its_remaining_predecessor(solvers) -> None:
-    # agent b sits exactly on its node, but `place` (agent a) is not done yet
-    mpc = controller(solvers)
+    # agent b sits exactly on its node `touch` and every other gate is open: the cutoff
+    # is beyond the longest segment (tau_max), so any crossing is within it; b has no wait
+    # point (it is on its node) and `touch` holds. Only `place`, still in R, keeps it back.
+    opts = CycleOptions()
+    mpc = controller(solvers, cutoff=2.0 * opts.tau_max)
     obs = observe([[0.0, -0.3, 0.2, 0.0], at(GOAL)], {"box": BOX})
     mpc.reset(obs)
-    for _ in range(3):
-        mpc.step(obs)
-    assert "touch" in mpc.remaining
+    for i in range(3):
+        seen = observe([[0.0, -0.3, 0.2, 0.0], at(GOAL)], {"box": BOX}, t=0.05 * i)
+        out = mpc.step(seen)
+        assert "touch" in mpc.remaining and "place" in mpc.remaining
+        assert not out.record.events
+        keys, _, _ = rows(mpc, seen)
+        assert keys[1][0] == "touch"  # next on b's row: no wait point in front of it
+        assert mpc._node_holds("touch", mpc.memory.complete(seen))
+    # the same scene with the predecessors done: nothing else kept `touch` back
+    mpc.remaining -= {"grasp", "place"}
+    out = mpc.step(observe([[0.0, -0.3, 0.2, 0.0], at(GOAL)], {"box": GOAL}, t=0.15))
+    assert [e["node"] for e in out.record.events if e["type"] == "progress"] == ["touch"]
+    assert mpc.remaining == set()
 
 
 def test_all_nodes_done_finishes(solvers) -> None:
@@ -109,15 +122,44 @@ def test_all_nodes_done_finishes(solvers) -> None:
     np.testing.assert_allclose(out.command.positions[0], obs.q)
 
 
-@pytest.mark.parametrize("cutoff", [0.01])
-def test_cutoff_gates_progression(solvers, cutoff) -> None:
-    # far from the box the crossing is later than a tiny cutoff: nothing progresses even
-    # though we fake the observation of the keypoint right at the gripper
+def first_crossing(mpc: GocMpc, agent: int, t: float) -> tuple[str, float]:
+    """The first point of ``agent``'s row in the last cycle and its crossing time from ``t``.
+
+    Args:
+        mpc: The controller after a cycle.
+        agent: The agent.
+        t: The time of the cycle's observation [s].
+
+    Returns:
+        The key of the agent's first spline point and ``Delta_j(0)``, the duration of the
+        segment into it (the arrival recorded by the cycle's timing solve) [s].
+    """
+    mine = {k: a - t for (j, k), a in mpc.arrivals.items() if j == agent}
+    key = min(mine, key=mine.__getitem__)
+    return key, mine[key]
+
+
+@pytest.mark.parametrize(("cutoff_over_tau_min", "progresses"), [(0.8, False), (1.5, True)])
+def test_cutoff_gates_progression(solvers, cutoff_over_tau_min, progresses) -> None:
+    # agent a is on its planned grasp waypoint and the grasp holds; its next crossing is a
+    # segment of the timing problem, never shorter than tau_min. A cutoff below tau_min is
+    # the only thing that keeps `grasp` from progressing; one above it lets it progress.
+    tau_min = CycleOptions().tau_min
+    cutoff = cutoff_over_tau_min * tau_min
     mpc = controller(solvers, cutoff=cutoff)
-    obs = observe([[0.0, -0.3, 0.2, 0.0], FAR_B], {"box": BOX})
-    mpc.reset(obs)
-    mpc.step(obs)
-    assert "grasp" in mpc.remaining
+    obs, out = reach_grasp(mpc)
+    key, crossing = first_crossing(mpc, 0, obs.t)
+    assert key == "grasp"
+    assert crossing >= tau_min - 1e-12
+    assert mpc._node_holds("grasp", mpc.memory.complete(obs))
+    assert (crossing <= cutoff) is progresses
+    progressed = [e["node"] for e in out.record.events if e["type"] == "progress"]
+    assert progressed == (["grasp"] if progresses else [])
+    assert ("grasp" in mpc.remaining) is not progresses
+    if not progresses:  # and it never will, however long a sits on its waypoint
+        for i in range(1, 4):
+            out = mpc.step(observe([obs.q[0], FAR_B], {"box": BOX}, t=obs.t + 0.05 * i))
+            assert "grasp" in mpc.remaining and not out.record.events
 
 
 # -- wait points, park points, stops and turns ----------------------------------------------

@@ -2,14 +2,22 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from typing import Any
+
 import numpy as np
 import pytest
-from goc_test_helpers import Recording
+from goc_test_helpers import Recording, least_path_length, travelled
 
 from goc_framework import load_task, registry
 from goc_framework.experiments.episode import Disturbance, run_episode
+from goc_framework.interfaces.planner import CycleOutput, CycleRecord
+from goc_framework.interfaces.world import Observation
+from goc_framework.model.graph import TaskGraph
 from goc_framework.mpc.planner import GocMpcPlanner
 from goc_framework.perception.sources import GroundTruth
+from goc_framework.planning.assignment.search import Candidate
+from goc_framework.planning.problems.waypoint import WaypointProblem, WaypointSolution
 from goc_framework.planning.slots import WaypointSolver
 
 pytestmark = pytest.mark.slow
@@ -41,7 +49,10 @@ def test_block_stacking_succeeds(seed) -> None:
     assert m["success"], m["reason"]
     assert world.evaluate().success
     assert m["backtracks"] == 0
-    assert m["total_path_length_m"] > 0.5
+    # the metric sums the grippers' steps, and they at least reached every node's point
+    assert m["total_path_length_m"] == pytest.approx(travelled(world.observations), rel=1e-12)
+    task = load_task("block_stacking")
+    assert m["total_path_length_m"] >= least_path_length(task, world.observations[0], result.events)
 
 
 def test_pickups_happen_in_parallel() -> None:
@@ -100,30 +111,120 @@ def test_object_pushed_out_of_reach_ends_infeasible_with_reason() -> None:
     assert m["solver_failures"]["waypoint"] >= 1
 
 
+FAILING = range(40, 44)
+"""The cycles in which every waypoint solve fails (fault injection): four in a row, in the
+middle of the block-stacking episode of seed 0, where no node progresses."""
+
+
 class FlakyWaypoints(WaypointSolver):
-    """Reports failure for solves 40-43 (fault injection), else delegates."""
+    """Fails every solve made in the cycles ``failing`` (fault injection), else delegates.
+
+    Args:
+        inner: The backend that solves outside the failing cycles.
+        cycle: The index of the cycle being planned (read at every solve).
+        failing: The cycles whose solves fail.
+        iterate: The failed solve's ``w`` from its start ``w0`` (where the solver stopped).
+    """
 
     name = "flaky"
 
-    def __init__(self, inner):
-        self.inner = inner
-        self.calls = 0
+    def __init__(
+        self,
+        inner: WaypointSolver,
+        cycle: Callable[[], int],
+        failing: range,
+        iterate: Callable[[np.ndarray], np.ndarray],
+    ) -> None:
+        self.inner, self.cycle, self.failing, self.iterate = inner, cycle, failing, iterate
+        self.failed = 0
 
-    def solve(self, problem, w0):
-        sol = self.inner.solve(problem, w0)
-        self.calls += 1
-        if 40 <= self.calls < 44:
-            sol.success = False
-        return sol
+    def solve(self, problem: WaypointProblem, w0: np.ndarray) -> WaypointSolution:
+        if self.cycle() not in self.failing:
+            return self.inner.solve(problem, w0)
+        self.failed += 1
+        w = self.iterate(np.array(w0, dtype=float))
+        return WaypointSolution(False, w, float("inf"), float("inf"))
+
+
+class PlanLog(GocMpcPlanner):
+    """GoC-MPC that logs, per cycle, the plan it used: the waypoints its timing stage got.
+
+    ``plans[i]`` is ``None`` for a cycle that timed nothing (done, or no plan at all).
+    """
+
+    def reset(self, task: TaskGraph, obs: Observation) -> None:
+        super().reset(task, obs)
+        self.plans: list[list[np.ndarray] | None] = []
+        assert self.mpc is not None
+        solve_timing = self.mpc._solve_timing
+
+        def logged(obs: Observation, cand: Candidate, rec: CycleRecord) -> Any:
+            assert cand.solution is not None
+            self.plans[-1] = [w.copy() for w in cand.problem.waypoints(cand.solution.w)]
+            return solve_timing(obs, cand, rec)
+
+        self.mpc._solve_timing = logged  # type: ignore[method-assign]
+
+    def step(self, obs: Observation) -> CycleOutput:
+        self.plans.append(None)
+        return super().step(obs)
+
+
+def failing_episode(
+    iterate: Callable[[np.ndarray], np.ndarray],
+) -> tuple[dict[str, Any], list[CycleRecord], list[list[np.ndarray] | None], FlakyWaypoints]:
+    """Block stacking (seed 0) whose waypoint solves all fail in the cycles :data:`FAILING`.
+
+    Args:
+        iterate: What a failed solve returns as ``w``, from its start ``w0``.
+
+    Returns:
+        The metrics, the cycle records, the plan each cycle used, and the flaky backend.
+    """
+    world = Recording(registry.create("env", "kinematic"))
+    flaky = FlakyWaypoints(
+        registry.create("waypoint", "slsqp"),
+        lambda: len(world.observations) - 1,  # reset's observation, then one per cycle
+        FAILING,
+        iterate,
+    )
+    planner = PlanLog(
+        flaky, registry.create("timing", "varpro"), registry.create("horizon", "piqp")
+    )
+    result = run_episode(world, GroundTruth(), planner, load_task("block_stacking"), 0, 40.0)
+    records = result.records
+    # R must not change from the cycle before the window to its end: the plan that cycle
+    # made is the one every failed cycle can keep
+    assert not [r.events for r in records[FAILING[0] - 1 : FAILING[-1]] if r.events]
+    return result.metrics, records, planner.plans, flaky
+
+
+def assert_previous_plans_kept(plans: list[list[np.ndarray] | None]) -> None:
+    """Every failed cycle used exactly the plan of the cycle before it."""
+    for i in FAILING:
+        before, used = plans[i - 1], plans[i]
+        assert before is not None and used is not None, f"cycle {i}: no plan"
+        for j, (w_before, w_used) in enumerate(zip(before, used, strict=True)):
+            np.testing.assert_array_equal(w_used, w_before, err_msg=f"cycle {i}, agent {j}")
 
 
 def test_solver_failure_keeps_previous_plan_and_is_counted() -> None:
-    result, _ = episode(0, waypoint=FlakyWaypoints(registry.create("waypoint", "slsqp")))
-    m = result.metrics
-    assert m["success"], m["reason"]
-    assert m["solver_failures"]["waypoint"] >= 1
-    failed = [r for r in result.records if "waypoint" in r.failures]
-    assert all(r.times.get("horizon") is not None for r in failed), "a failed cycle still commands"
+    # a failed solve stops where it started (w0: the warm start, or the heuristic guess of a
+    # fresh candidate): a failed cycle that re-planned would use the guess
+    metrics, records, plans, flaky = failing_episode(lambda w0: w0)
+    assert metrics["success"], metrics["reason"]
+    assert flaky.failed >= len(FAILING)  # each failing cycle solved at least once
+    failed = [i for i, r in enumerate(records) if "waypoint" in r.failures]
+    assert failed == list(FAILING)
+    assert metrics["solver_failures"]["waypoint"] == len(FAILING)
+    assert all(records[i].times.get("horizon") is not None for i in FAILING), "still commands"
+    assert_previous_plans_kept(plans)
+
+
+def test_a_failed_warm_resolve_keeps_previous_plan() -> None:
+    # a failed solve that wandered off (5 cm from where it started)
+    _, _, plans, _ = failing_episode(lambda w0: w0 + 0.05)
+    assert_previous_plans_kept(plans)
 
 
 @pytest.mark.parametrize("seed", range(3))

@@ -250,7 +250,51 @@ def test_constraint_matrices_match_arrival_times() -> None:
             arrival(taus, 1, 1),
         ],
     )
-    assert constraint_violation(problem, x) >= 0.0
+    # the violation is the largest bound, le or |eq| residual (0 when all hold), each from
+    # the arrival times; without the le rows every other term is the largest in some case
+    no_rows = np.zeros((0, 4), dtype=int)
+    only_eq = dataclasses.replace(problem, le=no_rows)
+    cases = [
+        (problem, x),
+        (dataclasses.replace(problem, le=no_rows, eq=no_rows), np.ones(5)),  # all hold: 0
+        *((problem, y) for y in rng.uniform(-1.0, 4.0, size=(20, 5))),
+        *((only_eq, y) for y in rng.uniform(-1.0, 4.0, size=(20, 5))),
+        (only_eq, np.array([-1.0, 1.0, 1.0, 1.0, 0.0])),  # a tau below tau_min
+        (only_eq, np.array([1.0, 1.0, 31.0, 31.0, 2.0])),  # a tau above tau_max
+        (only_eq, np.array([1.0, 1.0, 3.0, 1.0, 1.0])),  # agent 0 arrives later
+        (only_eq, np.array([1.0, 1.0, 1.0, 2.0, 2.0])),  # agent 1 arrives later
+    ]
+    largest: set[str] = set()
+    for prob, y in cases:
+        terms = residuals(prob, y)
+        assert constraint_violation(prob, y) == pytest.approx(max(0.0, *terms.values()))
+        largest.add(max(terms, key=terms.__getitem__))
+    assert largest == {"below", "above", "le", "eq+", "eq-"}
+
+
+def residuals(problem: TimingProblem, x: np.ndarray) -> dict[str, float]:
+    """The largest residual of each kind of timing constraint at the stacked taus ``x``.
+
+    Args:
+        problem: The timing problem.
+        x: Stacked taus [s].
+
+    Returns:
+        ``below``: ``tau_min - tau``; ``above``: ``tau - tau_max``; ``le``: the arrival at
+        a row's first waypoint plus the gap minus the arrival at its second; ``eq+`` and
+        ``eq-``: the difference of an eq row's arrivals and its negative (``-inf`` without
+        rows of the kind) [s].
+    """
+    t = unstack_taus(problem, x)
+    le = [arrival(t, a, la) + problem.gap - arrival(t, b, lb) for a, la, b, lb in problem.le]
+    eq = [arrival(t, a, la) - arrival(t, b, lb) for a, la, b, lb in problem.eq]
+    return {
+        "below": float(np.max(problem.tau_min - x)),
+        "above": float(np.max(x - problem.tau_max)),
+        "le": max(le, default=-np.inf),
+        "eq+": max(eq, default=-np.inf),
+        "eq-": max((-e for e in eq), default=-np.inf),
+    }
 
 
 @pytest.mark.parametrize("seed", range(4))

@@ -295,9 +295,12 @@ class GocMpc:
         else:
             best = self._refreshed_candidate(ctx) or candidate(ctx, self.assign)
             if best is not None:
+                kept = best.solution  # the previous plan, when best is the kept candidate
                 solve_candidate(best, self.waypoint_solver, self.warm)
                 rec.solves = 1
-                best = best if np.isfinite(best.cost) else None
+                if not np.isfinite(best.cost):
+                    best.solution = kept  # a failed iterate must not replace it
+                    best = None
         if best is None:
             return self._waypoint_failure(ctx, obs, rec)
         self.infeasible_cycles = 0

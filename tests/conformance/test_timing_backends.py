@@ -8,8 +8,8 @@ PIQP as its QP solver. A backend class says what it optimises with the class att
 - ``"paper"``: ``sum tau + accel_weight * acceleration cost``. Known answers: the closed
   form of a rest-to-rest segment, ``tau* = (36 w L^2)^(1/4)``; two segments tied by an eq
   row, ``t^4 = 18 w (L0^2 + L1^2)``; an active le row with gap (a scalar root); an
-  independent brute-force joint solve in ``(tau, V)`` (scipy SLSQP from several starts);
-  agreement with the exact variable-projection backend on a larger case.
+  independent brute-force joint solve in ``(tau, V)`` (scipy SLSQP from several starts),
+  on small cases and on a larger one (two agents, four segments each in 4-D, stop, rows).
 - ``"time_optimal"``: minimum time under ``v_max``/``a_max``. Known answers: the trapezoid /
   triangle time of a straight rest-to-rest segment, synchronisation by eq/le rows
   (``max`` of the agents' times, or the time plus the gap), velocity limits at the knots.
@@ -21,6 +21,7 @@ give ``success=False`` without an exception.
 
 from __future__ import annotations
 
+import functools
 import importlib
 import sys
 from dataclasses import dataclass, replace
@@ -28,7 +29,6 @@ from importlib.metadata import EntryPoint, entry_points
 
 import numpy as np
 import pytest
-from goc_solvers.timing_varpro import VarProTimingSolver
 from scipy.optimize import brentq, minimize
 
 from goc_framework.errors import ConfigError, PluginError
@@ -442,8 +442,16 @@ def test_paper_le_row_with_active_gap(paper: TimingSolver, gap: float) -> None:
 # ------------------------------------------------------------- "paper": brute-force joint solve
 
 
-def brute_force(problem: TimingProblem, starts: int = 10) -> float:
-    """Best SLSQP objective of the joint problem in ``(tau, V_free)`` over random starts."""
+def brute_force(problem: TimingProblem, starts: int = 10) -> tuple[float, np.ndarray]:
+    """Best SLSQP point of the joint problem in ``(tau, V_free)`` over random starts.
+
+    Independent of every backend: the objective is summed segment by segment from
+    :func:`~goc_framework.planning.splines.segment_acceleration_cost`, the velocities are
+    free variables (no elimination) and the rows are SLSQP constraints.
+
+    Returns:
+        The best feasible objective and its stacked taus.
+    """
     dim, sizes = problem.dim, problem.sizes
     free = [(j, k) for j, n in enumerate(sizes) for k in range(1, n) if not problem.stops[j][k - 1]]
     n_tau = sum(sizes)
@@ -486,7 +494,7 @@ def brute_force(problem: TimingProblem, starts: int = 10) -> float:
     ]
     bounds = [(problem.tau_min, problem.tau_max)] * n_tau + [(None, None)] * (len(free) * dim)
     rng = np.random.default_rng(0)
-    best = np.inf
+    best, best_taus = np.inf, np.zeros(n_tau)
     for _ in range(starts):
         z0 = np.concatenate([rng.uniform(0.5, 4.0, n_tau), 0.3 * rng.normal(size=len(free) * dim)])
         res = minimize(
@@ -495,10 +503,10 @@ def brute_force(problem: TimingProblem, starts: int = 10) -> float:
         )  # fmt: skip
         taus, _ = unpack(res.x)
         sol = TimingSolution(True, taus, unpack(res.x)[1], float(res.fun))
-        if res.success and solution_quality(problem, sol)[1] <= 1e-8:
-            best = min(best, float(res.fun))
+        if res.success and solution_quality(problem, sol)[1] <= 1e-8 and res.fun < best:
+            best, best_taus = float(res.fun), res.x[:n_tau].copy()
     assert np.isfinite(best), "the reference found no feasible point"
-    return best
+    return best, best_taus
 
 
 BRUTE = {
@@ -516,11 +524,12 @@ def test_paper_matches_brute_force(paper: TimingSolver, case: str) -> None:
     problem = random_problem(sum(map(ord, case)), sizes, 2, v_scale=0.3, **kwargs)  # type: ignore[arg-type]
     sol = paper.solve(problem)
     value = check_solution(problem, sol)
-    assert value == pytest.approx(brute_force(problem), rel=1e-6)
+    assert value == pytest.approx(brute_force(problem)[0], rel=1e-6)
 
 
-def test_paper_agrees_with_varpro(paper: TimingSolver) -> None:
-    problem = random_problem(
+def larger_problem() -> TimingProblem:
+    """Two agents, four segments each in 4-D, a stop, an le row with gap and an eq row."""
+    return random_problem(
         11,
         (4, 4),
         4,
@@ -530,13 +539,21 @@ def test_paper_agrees_with_varpro(paper: TimingSolver) -> None:
         eq=[[0, 3, 1, 3]],
         gap=0.1,
     )
-    ref = VarProTimingSolver().solve(problem)
+
+
+@functools.cache
+def larger_reference() -> tuple[float, np.ndarray]:
+    """:func:`brute_force` on :func:`larger_problem`, once per session (it takes seconds)."""
+    return brute_force(larger_problem(), starts=3)
+
+
+def test_paper_matches_brute_force_on_a_larger_case(paper: TimingSolver) -> None:
+    problem = larger_problem()
     sol = paper.solve(problem)
     value = check_solution(problem, sol)
-    assert value == pytest.approx(ref.objective, rel=1e-8)
-    np.testing.assert_allclose(
-        stack_taus(problem, sol.taus), stack_taus(problem, ref.taus), rtol=1e-5
-    )
+    best, taus = larger_reference()
+    assert value == pytest.approx(best, rel=1e-8)
+    np.testing.assert_allclose(stack_taus(problem, sol.taus), taus, rtol=1e-5)
 
 
 def test_paper_warm_start_reaches_the_same_optimum(paper: TimingSolver) -> None:

@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
-import time
+from typing import Any
 
+import goc_kinematic.cloth as cloth_module
 import numpy as np
 import pytest
-from goc_kinematic.cloth import parse_cloth, place_cloth
+from goc_kinematic.cloth import Cloth, parse_cloth, place_cloth
 from goc_kinematic.world import KinematicWorld
 
 from goc_framework.errors import ConfigError, TaskFileError
@@ -81,18 +82,53 @@ def test_pinching_a_folded_corner_takes_every_layer() -> None:
     assert set(picked) == {top, bottom}
 
 
-def test_an_awake_cloth_step_is_cheap() -> None:
+@pytest.mark.parametrize(("substeps", "sweeps"), [(SUB, SWEEPS), (3, 1)])
+def test_a_cloth_step_costs_its_sweeps_while_awake_and_nothing_asleep(
+    monkeypatch: pytest.MonkeyPatch, substeps: int, sweeps: int
+) -> None:
+    # the work of a step is fixed: ``substeps`` substeps of ``sweeps`` projection sweeps
+    # while the cloth is awake, however it moves; none at all while it sleeps (how fast a
+    # sweep is belongs in `goc bench`, not here)
+    calls = {"substep": 0, "sweep": 0}
+    project, substep = cloth_module._project, Cloth._substep
+
+    def counted_project(*args: Any) -> None:
+        calls["sweep"] += 1
+        project(*args)
+
+    def counted_substep(self: Cloth, *args: Any) -> None:
+        calls["substep"] += 1
+        substep(self, *args)
+
+    monkeypatch.setattr(cloth_module, "_project", counted_project)
+    monkeypatch.setattr(Cloth, "_substep", counted_substep)
+
+    def step(c: Cloth, q0: np.ndarray, q1: np.ndarray) -> tuple[int, int]:
+        before = dict(calls)
+        c.step(DT, q0, q1, substeps, sweeps)
+        return calls["substep"] - before["substep"], calls["sweep"] - before["sweep"]
+
     c = cloth()
+    assert c.asleep  # laid out flat at rest
+    x = c.x.copy()
+    none = np.zeros((0, 3))
+    assert step(c, none, none) == (0, 0)
+    np.testing.assert_array_equal(c.x, x)
     i = c.corner(1, 1)
     q = c.x[i][None].copy()
     c.pinch(0, q[0])
-    t0 = time.perf_counter()
-    for _ in range(20):
+    for _ in range(20):  # dragged by a corner: awake, every step the same work
         nxt = q + np.array([[-0.005, 0.0, 0.004]])
-        c.step(DT, q, nxt, SUB, SWEEPS)
+        assert step(c, q, nxt) == (substeps, substeps * sweeps)
         q = nxt
-    per_step = (time.perf_counter() - t0) / 20
-    assert per_step < 0.02, f"{1e3 * per_step:.1f} ms per cloth step"
+        np.testing.assert_allclose(c.x[i], q[0])
+        assert not c.asleep
+    c.release(0)
+    c.relax(DT, substeps, sweeps, max_time=5.0)
+    assert c.asleep
+    x = c.x.copy()
+    assert step(c, none, none) == (0, 0)  # asleep again: free
+    np.testing.assert_array_equal(c.x, x)
 
 
 @pytest.mark.parametrize(

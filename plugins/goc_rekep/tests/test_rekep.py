@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import csv
 import dataclasses
 import json
 import os
@@ -16,7 +17,7 @@ from goc_rekep.optimize import SolveOptions, solve
 from goc_rekep.planner import RekepPlanner
 from goc_rekep.stages import linearise, static_assignment
 from goc_rekep.subgoal import build_subgoal_problem, search_box
-from goc_test_helpers import Recording
+from goc_test_helpers import Recording, least_path_length, travelled
 
 from goc_framework import load_task, registry
 from goc_framework.errors import ConfigError
@@ -257,9 +258,12 @@ def test_block_stacking_succeeds_with_strictly_sequential_stages(seed) -> None:
     assert m["success"], m["reason"]
     assert world.evaluate().success
     assert m["backtracks"] == 0
-    assert m["total_path_length_m"] > 0.5
     progressed = [e["node"] for e in result.events if e["type"] == "progress"]
     assert sorted(progressed) == sorted(load_task("block_stacking").nodes)
+    # the metric sums the grippers' steps, and they at least reached every node's point
+    assert m["total_path_length_m"] == pytest.approx(travelled(world.observations), rel=1e-12)
+    task = load_task("block_stacking")
+    assert m["total_path_length_m"] >= least_path_length(task, world.observations[0], result.events)
     speeds = np.array([np.linalg.norm(o.qd[:, :3], axis=1) for o in world.observations])
     both = np.all(speeds > MOVING, axis=1)
     assert both.sum() == 0, f"two agents moved at once in {both.sum()} cycles"
@@ -312,7 +316,17 @@ def test_goc_run_planner_rekep_end_to_end(tmp_path: Path) -> None:
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["success"] is True, metrics["reason"]
     assert metrics["planner_status"] == "done"
-    assert metrics["subproblems"]["waypoint"]["max_s"] > 0
+    # the per-slot statistics are those of the cycles' own times, as cycles.csv lists them
+    with (out / "cycles.csv").open(newline="") as f:
+        cycles = list(csv.DictReader(f))
+    assert len(cycles) == metrics["cycles"]
+    for slot in ("waypoint", "timing", "horizon"):
+        times = [float(c[f"{slot}_s"]) for c in cycles if c[f"{slot}_s"]]
+        stats = metrics["subproblems"][slot]
+        assert stats["max_s"] == (max(times) if times else 0.0)
+        assert stats["avg_s"] == pytest.approx(float(np.mean(times)) if times else 0.0)
+    replans = [c for c in cycles if c["waypoint_s"]]
+    assert 0 < len(replans) < len(cycles)  # re-plans every 4 steps, not every cycle
 
 
 # --- following the path on a lagging arm -------------------------------------------------
