@@ -45,5 +45,6 @@ def render(table: dict[str, list[dict[str, Any]]]) -> str:
             lines.append("  (none)")
         for r in rows:
             status = "ok" if r["loads"] else f"FAILS: {r['error']}"
-            lines.append(f"  {r['name']:<16} {r['distribution']} {r['version']:<10} {status}")
+            version = r['version'] or '?'
+            lines.append(f"  {r['name']:<16} {r['distribution']} {version:<10} {status}")
     return "\n".join(lines) + "\n"

@@ -5,6 +5,7 @@ from __future__ import annotations
 import logging
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -18,7 +19,9 @@ from goc_bag.writer import BagRecorder
 
 from goc_framework import registry
 from goc_framework.errors import GocError
-from goc_framework.experiments.episode import run_episode
+from goc_framework.experiments.episode import Disturbance, run_episode
+from goc_framework.interfaces.planner import CycleOutput
+from goc_framework.interfaces.world import Observation
 from goc_framework.model.task_file import load_task
 from goc_framework.perception.rgbd import RgbdPerception
 
@@ -126,6 +129,77 @@ def test_ground_truth_replay_of_the_kinematic_world(tmp_path: Path) -> None:
     rep = replay(path, "ground_truth")
     assert same_decisions(decisions(live.records), decisions(rep.records)) == ""
     assert rep.metrics["success"] and rep.metrics["makespan_s"] == live.metrics["makespan_s"]
+
+
+class CommandLog:
+    """Wraps a planner and keeps every command it sends.
+
+    Args:
+        planner: The planner; everything but ``step`` is passed through to it.
+    """
+
+    def __init__(self, planner: Any) -> None:
+        self.planner = planner
+        self.commands: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+        """Per cycle, the command's ``(positions, velocities, gripper_close)``."""
+
+    def step(self, obs: Observation) -> CycleOutput:
+        """The planner's cycle; its command is kept."""
+        out = self.planner.step(obs)
+        c = out.command
+        self.commands.append((c.positions.copy(), c.velocities.copy(), c.gripper_close.copy()))
+        return out
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.planner, name)
+
+
+def test_a_disturbed_live_run_and_its_replay_agree_event_for_event(tmp_path: Path) -> None:
+    """Live vs replay of the same code on a fresh bag: independent of any stored decision.
+
+    A kinematic run with a block knocked out of its gripper and an untouched one moved
+    (paper Table III's mix) is recorded; its replay must give the same records (every
+    event with all its fields, times and violations included; assignment and ``R``) and the
+    same commands, cycle for cycle.
+    """
+    path = tmp_path / "mix.mcap"
+    world = registry.create("env", "kinematic")
+    mix = [
+        Disturbance("knock_out", after_node="grasp", delay=0.5),
+        Disturbance(
+            "relocate",
+            after_node="grasp",
+            delay=1.0,
+            params={"region": [[-0.3, -0.3], [0.2, 0.3]], "min_shift": 0.2, "clearance": 0.1},
+        ),
+    ]
+    rec = BagRecorder(path, AGENTS, {"task": TASK.name, "seed": 0})
+    live_planner = CommandLog(planner())
+    live = run_episode(
+        world,
+        registry.create("perception", "ground_truth"),
+        live_planner,
+        TASK,
+        0,
+        30.0,
+        disturbances=mix,
+        on_observation=rec.observe,
+    )
+    rec.close(live.records)
+    kinds = {e.type for e in live.events}
+    assert {"disturbance", "backtrack"} <= kinds, "the run was disturbed and backtracked"
+    replay_planner = CommandLog(planner())
+    rep = run_episode(
+        ReplayWorld(str(path)), ReplayPerception("ground_truth"), replay_planner, TASK, 0, 60.0
+    )
+    assert len(rep.records) == len(live.records)
+    for i, (a, b) in enumerate(zip(live.records, rep.records, strict=True)):
+        assert a.t == b.t, i
+        assert [e.as_dict() for e in a.events] == [e.as_dict() for e in b.events], i
+        assert (a.assign, a.remaining) == (b.assign, b.remaining), i
+    for i, (a, b) in enumerate(zip(live_planner.commands, replay_planner.commands, strict=True)):
+        assert all(np.array_equal(x, y) for x, y in zip(a, b, strict=True)), f"command {i}"
+    assert rep.metrics["success"] == live.metrics["success"]
 
 
 def test_realtime_replay_waits_for_the_recorded_times(tmp_path: Path, monkeypatch) -> None:
