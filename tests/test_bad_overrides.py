@@ -2,19 +2,31 @@
 
 Most cases run in-process through :func:`goc_framework.cli.main` (fast); a few run the
 installed ``goc`` script to check the real exit status. A bad value is refused before the
-episode starts, so none of these runs a simulation.
+episode starts, so none of these runs a simulation, except the sweeps below whose good
+jobs run short episodes.
+
+A sweep (``goc run -m``) with a bad swept value: a value Hydra cannot compose
+(``env=kinematic,nope``) is refused before any job runs, naming the job and its
+overrides; a value that composes but is bad (``seed=0,abc``) fails only its job, which the
+summary lists as bad input with its overrides, the other jobs run and keep their results,
+and the sweep exits 2 (1 when a job crashed).
 """
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
+from omegaconf import DictConfig
 
 from goc_framework.cli import main
+from goc_framework.experiments import jobs
+from goc_framework.experiments import run as run_module
+from goc_framework.experiments.sweep import SweepSummary
 
 GOC_SCRIPT = Path(sys.executable).parent / "goc"
 
@@ -94,6 +106,18 @@ BAD = [
     (["solver/waypoint=nope"], "Could not find 'solver/waypoint/nope'"),
     (["seed=["], "no viable alternative at input '['"),
     (["seed=0,1"], "Ambiguous value for argument 'seed=0,1'"),
+    # values that compose but do not resolve
+    (["seed=${nope}"], "seed=${nope} does not resolve: Interpolation key 'nope' not found"),
+    (["seed=???"], "seed is ??? (a mandatory value): give it one"),
+    (
+        ["planner.sync_gap=${oc.env:GOC_TEST_UNSET_VARIABLE}"],
+        "planner.sync_gap=${oc.env:GOC_TEST_UNSET_VARIABLE} does not resolve",
+    ),
+    (["disturbance=knock_out", "disturbance.delay=${planner.nope}"], "disturbance.delay="),
+    # non-finite planner options (the planner's problems refused them mid-episode)
+    (["planner.sync_gap=inf"], "planner.sync_gap must be a finite number, got inf"),
+    (["planner.tau_max=inf"], "planner.tau_max must be a finite number, got inf"),
+    (["planner.v_max=[1,1,1,inf]"], "planner.v_max must be 4 positive numbers (finite)"),
 ]
 
 
@@ -129,6 +153,14 @@ def test_a_bad_value_is_bad_input_in_metrics(in_tmp: Path, capsys) -> None:
     capsys.readouterr()
     text = (in_tmp / "run" / "metrics.json").read_text()
     assert "ParameterError: seed must be an integer >= 0, got -1" in text
+
+
+def test_a_value_that_does_not_resolve_is_bad_input_in_metrics(in_tmp: Path, capsys) -> None:
+    assert _run(["seed=${nope}"], in_tmp / "run") == 2
+    capsys.readouterr()
+    m = json.loads((in_tmp / "run" / "metrics.json").read_text())
+    assert m["status"] == "error" and m["config_error"] is True
+    assert m["error"] == "seed=${nope} does not resolve: Interpolation key 'nope' not found"
 
 
 def test_a_valid_run_still_succeeds(in_tmp: Path, capsys) -> None:
@@ -183,3 +215,149 @@ def test_goc_script_multirun_config_error_exits_2(tmp_path: Path) -> None:
     assert res.returncode == 2, (res.stdout, res.stderr)
     assert "error: Could not override 'planner.nope'" in res.stderr
     assert "Traceback" not in res.stderr and not sweep.exists()
+
+
+# --- bad values swept in a multirun -----------------------------------------------------------
+
+
+def _sweep(args: list[str], sweep: Path) -> int:
+    return main(["run", "-m", "env=kinematic", "max_time=0.3", *args, f"hydra.sweep.dir={sweep}"])
+
+
+def _metrics(run_dir: Path) -> dict:
+    return json.loads((run_dir / "metrics.json").read_text())
+
+
+@pytest.mark.parametrize(
+    ("swept", "overrides", "message"),
+    [
+        (
+            "seed=0,abc",
+            "env=kinematic max_time=0.3 seed=abc",
+            "ParameterError: seed must be an integer >= 0, got 'abc'",
+        ),
+        (
+            "planner.sync_gap=0.5,-3",
+            "env=kinematic max_time=0.3 planner.sync_gap=-3",
+            "planner.sync_gap must be >= 0, got -3",
+        ),
+        (
+            "max_time=0.3,nan",
+            "env=kinematic max_time=nan",  # the swept max_time replaces the shared one
+            "max_time must be a finite number > 0, got nan",
+        ),
+        (
+            "seed=0,${nope}",
+            r"env=kinematic max_time=0.3 seed=$\{nope\}",  # as Hydra writes it back (escaped)
+            "seed=${nope} does not resolve: Interpolation key 'nope' not found",
+        ),
+    ],
+    ids=["seed", "sync_gap", "max_time", "interpolation"],
+)
+def test_a_bad_swept_value_fails_only_its_job_as_bad_input(
+    swept: str, overrides: str, message: str, in_tmp: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    sweep = in_tmp / "sweep"
+    status = _sweep([swept], sweep)
+    err = capsys.readouterr().err
+    assert status == 2, err  # bad input, not a crash (1)
+    assert "Traceback" not in err
+    head, line = err.split("error: ", 1)[1].splitlines()[:2]
+    assert head.startswith("1 job(s) failed; sweep ") and "1 failed (1 on bad input)" in head
+    assert line.startswith("  job 1: ") and message in line, line
+    assert f"(bad input; overrides: {overrides};" in line, line
+    assert line.endswith(f"{sweep / '1'}/metrics.json)")
+    good = _metrics(sweep / "0")  # the other job ran and kept its results
+    assert good["status"] == "ok" and good["cycles"] > 0
+    failed = _metrics(sweep / "1")
+    assert failed["status"] == "error" and failed["config_error"] is True
+    assert message.split(": ", 1)[-1] in failed["error"]
+    assert [m["status"] for m in jobs.read_marks(sweep)] == ["ok", "config_error"]
+
+
+def test_a_sweep_with_a_crash_and_bad_input_exits_1_naming_both(
+    in_tmp: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    real = run_module.run_from_config
+
+    def crash_on_seed_1(cfg: DictConfig, *args, **kwargs):
+        if cfg.seed == 1:
+            raise ValueError("oops: a plugin bug")
+        return real(cfg, *args, **kwargs)
+
+    monkeypatch.setattr(run_module, "run_from_config", crash_on_seed_1)
+    sweep = in_tmp / "sweep"
+    assert _sweep(["seed=0,1,abc"], sweep) == 1  # a crash outweighs bad input
+    err = capsys.readouterr().err.split("error: ", 1)[1]
+    assert (
+        "3 jobs: 1 ran, 0 skipped (already finished), 2 failed (1 on bad input, 1 crashed)" in err
+    )
+    lines = err.splitlines()[1:3]
+    assert lines[0].startswith("  job 1: ValueError: oops: a plugin bug (crashed; overrides: ")
+    assert lines[1].startswith("  job 2: ParameterError: seed must be an integer >= 0, got 'abc'")
+    assert "(bad input; overrides: env=kinematic max_time=0.3 seed=abc;" in lines[1]
+    assert _metrics(sweep / "0")["status"] == "ok"
+    assert _metrics(sweep / "1")["config_error"] is False
+    assert _metrics(sweep / "2")["config_error"] is True
+
+
+@pytest.mark.parametrize(
+    ("swept", "fragments"),
+    [
+        (
+            ["env=kinematic,nope"],
+            ["sweep job 1 (env=nope max_time=0.3) cannot be composed (no job ran)", "env/nope"],
+        ),
+        (
+            ["seed=0,1", "planner.nope=1,2"],
+            [
+                "sweep job 0 (env=kinematic max_time=0.3 seed=0 planner.nope=1) cannot be "
+                "composed (no job ran)",
+                "Could not override 'planner.nope'",
+            ],
+        ),
+        (
+            ["solver/waypoint=sqp,nope"],
+            ["sweep job 1 (", "solver/waypoint=nope", "Could not find 'solver/waypoint/nope'"],
+        ),
+        (
+            ["seed=interval(0,1)"],
+            [
+                "the sweep cannot be expanded (no job ran): seed=interval(0,1): BasicSweeper "
+                "does not support sweep type"
+            ],
+        ),
+    ],
+    ids=["group-option", "key", "solver", "interval"],
+)
+def test_a_swept_value_that_does_not_compose_exits_2_before_any_job(
+    swept: list[str], fragments: list[str], in_tmp: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    sweep = in_tmp / "sweep"
+    status = _sweep(swept, sweep)
+    err = capsys.readouterr().err
+    assert status == 2, err
+    assert err.startswith("error: ") and err.count("error: ") == 1 and "Traceback" not in err
+    for fragment in fragments:
+        assert fragment in err, err
+    assert not sweep.exists()  # nothing ran
+
+
+def test_the_summary_names_each_failed_jobs_overrides(tmp_path: Path) -> None:
+    (tmp_path / "1" / ".hydra").mkdir(parents=True)
+    (tmp_path / "1" / ".hydra" / "overrides.yaml").write_text("- seed=abc\n- max_time=1\n")
+    marks = [
+        {"num": 0, "dir": str(tmp_path / "0"), "status": "ok", "error": ""},
+        {"num": 1, "dir": str(tmp_path / "1"), "status": "config_error", "error": "E: bad"},
+        {"num": 2, "dir": str(tmp_path / "2"), "status": "error", "error": "ValueError: x"},
+    ]
+    summary = SweepSummary(tmp_path, 3, marks)
+    assert summary.describe(marks[1]) == (
+        f"job 1: E: bad (bad input; overrides: seed=abc max_time=1; {tmp_path / '1'}/metrics.json)"
+    )
+    assert summary.describe(marks[2]) == (  # no .hydra/overrides.yaml: left out
+        f"job 2: ValueError: x (crashed; {tmp_path / '2'}/metrics.json)"
+    )
+    assert "2 failed (1 on bad input, 1 crashed)" in summary.text()
+    assert summary.exit_code == 1
+    assert SweepSummary(tmp_path, 3, marks, output_subdir=None).overrides(marks[1]) is None

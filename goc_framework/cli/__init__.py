@@ -2,8 +2,10 @@
 
 Errors in the user's input (task files, configuration) print one message and exit with
 status 2, without a traceback. A sweep (``goc run -m``) runs all its jobs whatever some of
-them raise; it exits 1 when a job raised, 2 when jobs failed only on bad input, and lists
-the failed jobs on stderr.
+them raise; it exits 1 when a job crashed, 2 when jobs failed only on bad input (a swept
+``seed=abc``), and lists the failed jobs with their overrides on stderr. A swept value that
+Hydra cannot compose (``env=kinematic,nope``) is bad input found before any job runs
+(:mod:`goc_framework.cli.bad_input`).
 
 Besides the built-in commands, ``goc NAME`` runs a command that a plugin registers under
 the ``goc_framework.commands`` entry-point group (see :mod:`goc_framework.cli.commands`);
@@ -229,16 +231,20 @@ def run_hydra(
         config_name: The primary config.
         job: The task function called with the composed config (default: one ``goc run``
             episode). A :class:`~goc_framework.errors.GocError` it raises in a single run
-            exits 2 with its message.
+            exits 2 with its message. A config with a value that does not resolve
+            (``seed='${nope}'``, a ``???``) never reaches it: the job is recorded as bad
+            input (:func:`~goc_framework.cli.bad_input.check_job`).
         prog: The command's name in Hydra's ``--help`` output.
 
     Returns:
         The exit status: 2 for a config Hydra cannot compose (an unknown group option or
-        key, an override that does not parse: :func:`composition_error`) or a bad value;
-        a sweep's is 1 or 2 when some of its jobs failed.
+        key, an override that does not parse, in a sweep also a swept value:
+        :func:`composition_error`) or a bad value; a sweep's is 1 when one of its jobs
+        crashed, 2 when its jobs failed only on bad input.
     """
     import hydra
 
+    from goc_framework.cli.bad_input import check_job
     from goc_framework.cli.hydra_configs import register_plugin_configs
     from goc_framework.errors import GocError
     from goc_framework.experiments import sweep
@@ -249,7 +255,15 @@ def run_hydra(
 
     @hydra.main(version_base=None, config_path=str(CONF_DIR), config_name=config_name)
     def _app(cfg: Any) -> None:
+        from hydra.core.hydra_config import HydraConfig
+        from hydra.types import RunMode
+
         try:
+            problem = check_job(cfg)  # recorded; a sweep counts the job as bad input
+            if problem is not None:
+                if HydraConfig.get().mode == RunMode.MULTIRUN:
+                    return
+                raise problem
             task_function(cfg)
         except GocError as exc:  # only a single run raises: a sweep records its failures
             sys.stderr.write(f"error: {exc}\n")
@@ -292,7 +306,9 @@ def composition_error(args: list[str], config_name: str = "config") -> str | Non
     before any job runs, so that an unknown config-group option or key, or an override that
     does not parse, is bad input (exit 2) instead of Hydra's error (exit 1). Hydra's message
     is kept: for a group option it lists the available ones. In a multirun this checks the
-    overrides every job shares; a swept value is composed only by its own job.
+    overrides every job shares, then composes every job of Hydra's basic sweeper
+    (:func:`~goc_framework.cli.bad_input.sweep_job_error`): a swept value that does not
+    compose (``env=kinematic,nope``) names its job and that job's overrides.
 
     Args:
         args: Hydra's command-line arguments (flags and overrides).
@@ -307,8 +323,13 @@ def composition_error(args: list[str], config_name: str = "config") -> str | Non
     from hydra import initialize_config_dir
     from hydra._internal.utils import get_args_parser
     from hydra.core.global_hydra import GlobalHydra
-    from hydra.errors import ConfigCompositionException, OverrideParseException
+    from hydra.errors import HydraException
     from hydra.types import RunMode
+    from omegaconf.errors import OmegaConfBaseException
+
+    from goc_framework.cli.bad_input import composition_message, sweep_job_error
+
+    errors = (HydraException, OmegaConfBaseException, ValueError)  # Hydra's defaults list
 
     parsed, unknown = get_args_parser().parse_known_args(args)
     if unknown or any(getattr(parsed, flag, None) for flag in HYDRA_ONLY_FLAGS):
@@ -317,36 +338,42 @@ def composition_error(args: list[str], config_name: str = "config") -> str | Non
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base=None):
         composer = GlobalHydra.instance().hydra
         assert composer is not None
-        try:
-            composer.compose_config(
+
+        def compose(overrides: list[str]) -> Any:
+            return composer.compose_config(
                 parsed.config_name or config_name,
-                list(parsed.overrides),
+                overrides,
                 run_mode=mode,
                 with_log_configuration=False,
             )
-        except (ConfigCompositionException, OverrideParseException) as exc:
-            return _hydra_message(exc)
+
+        def fails_alone(override: str) -> str | None:
+            try:
+                compose([override])
+            except errors as exc:
+                return composition_message(exc, [], lambda _: None)
+            return None
+
+        try:
+            master = compose(list(parsed.overrides))
+        except errors as exc:
+            return composition_message(exc, list(parsed.overrides), fails_alone)
+        if mode == RunMode.MULTIRUN:
+            return sweep_job_error(composer, master)
     return None
 
 
-def _hydra_message(exc: Exception) -> str:
-    """A Hydra error as Hydra prints it: its text, then the first line of an OmegaConf cause."""
-    from omegaconf.errors import OmegaConfBaseException
-
-    text = str(exc).strip()
-    cause = exc.__cause__
-    if isinstance(cause, OmegaConfBaseException) and str(cause).strip():
-        text += "\n" + str(cause).strip().splitlines()[0]
-    return text
-
-
 def _sweep_status(summary: Any) -> int:
-    """Exit status of ``goc run``: 0, or the sweep's when some of its jobs failed."""
+    """Exit status of ``goc run``: 0, or the sweep's when some of its jobs failed.
+
+    Lists every failed job with its error, whether it failed on bad input or crashed, and
+    its overrides (:meth:`~goc_framework.experiments.sweep.SweepSummary.describe`).
+    """
     if summary is None or not summary.failed:
         return 0
     sys.stderr.write(f"error: {len(summary.failed)} job(s) failed; {summary.text()}\n")
     for m in summary.failed:
-        sys.stderr.write(f"  job {m['num']}: {m['error']} ({m['dir']}/metrics.json)\n")
+        sys.stderr.write(f"  {summary.describe(m)}\n")
     return int(summary.exit_code)
 
 

@@ -57,10 +57,17 @@ def _plain(value: Any) -> Any:
     return str(value)
 
 
-def yaml_config_names(conf_dirs: list[Path]) -> set[str]:
-    """``"group/name"`` of every YAML config in ``conf_dirs`` and registered config packages."""
+def yaml_config_names(conf_dirs: list[Path], found: Any = None) -> set[str]:
+    """``"group/name"`` of every YAML config in ``conf_dirs`` and registered config packages.
+
+    Args:
+        conf_dirs: Primary config directories.
+        found: ``importlib.metadata.entry_points()`` when the caller has it (one scan of
+            the installed distributions, ~10 ms, instead of one per group).
+    """
     roots: list[Any] = list(conf_dirs)
-    for ep in entry_points(group="goc_framework.configs"):
+    found = entry_points() if found is None else found
+    for ep in found.select(group="goc_framework.configs"):
         try:
             roots.append(resources.files(ep.value))
         except (ModuleNotFoundError, TypeError) as exc:
@@ -88,10 +95,12 @@ def register_plugin_configs(conf_dirs: list[Path] | None = None) -> list[str]:
     from hydra.core.config_store import ConfigStore
 
     store = ConfigStore.instance()
-    has_yaml = yaml_config_names(conf_dirs or [])
+    found = entry_points()  # scanned once: every `goc run` registers the configs
+    has_yaml = yaml_config_names(conf_dirs or [], found)
     broken = []
     for group, slot in CONFIG_GROUPS.items():
-        for name, ep in registry.available(slot).items():
+        by_name = {ep.name: ep for ep in found.select(group=registry.GROUPS[slot])}
+        for name, ep in by_name.items():  # as registry.available(slot) lists them
             if f"{group}/{name}" in has_yaml:
                 continue
             try:

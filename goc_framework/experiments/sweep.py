@@ -12,7 +12,11 @@ At the start of a multirun it
   leaves the bar still.
 
 At its end it logs a summary and keeps it for ``goc run`` (:func:`last_summary`), which
-exits 1 when a job raised, 2 when jobs failed only on bad input.
+exits 1 when a job crashed (raised anything but a :class:`~goc_framework.errors.GocError`),
+2 when jobs failed only on bad input (a ``GocError``: a swept ``seed=abc``, a task file
+that does not validate). The summary lists each failed job with its overrides, read from
+its run directory (``.hydra/overrides.yaml``), and whether it failed on bad input or
+crashed.
 """
 
 from __future__ import annotations
@@ -36,6 +40,12 @@ log = logging.getLogger("goc.sweep")
 BASIC_SWEEPER = "hydra._internal.core_plugins.basic_sweeper.BasicSweeper"
 
 
+BAD_INPUT = "config_error"
+"""Marker status of a job that failed on bad input (it raised a ``GocError``)."""
+CRASHED = "error"
+"""Marker status of a job that crashed (it raised anything else)."""
+
+
 @dataclass
 class SweepSummary:
     """How a sweep's jobs ended.
@@ -44,11 +54,14 @@ class SweepSummary:
         sweep_dir: The sweep directory.
         total: Number of jobs, when the sweeper's size is known.
         marks: Every job marker (``{num, dir, status, error}``).
+        output_subdir: Hydra's ``hydra.output_subdir`` of the jobs (where each run
+            directory keeps ``overrides.yaml``; ``None``: none kept).
     """
 
     sweep_dir: Path
     total: int | None
     marks: list[dict[str, Any]] = field(default_factory=list)
+    output_subdir: str | None = ".hydra"
 
     def count(self, *statuses: str) -> int:
         """Jobs that ended with one of ``statuses``."""
@@ -56,23 +69,50 @@ class SweepSummary:
 
     @property
     def failed(self) -> list[dict[str, Any]]:
-        """Markers of the jobs that failed."""
-        return [m for m in self.marks if m.get("status") in ("error", "config_error")]
+        """Markers of the jobs that failed (on bad input or crashed), by job number."""
+        return [m for m in self.marks if m.get("status") in (CRASHED, BAD_INPUT)]
 
     @property
     def exit_code(self) -> int:
-        """0: every job ran; 1: a job raised; 2: jobs failed only on bad input (GocError)."""
-        if self.count("error"):
+        """0: every job ran; 1: a job crashed; 2: jobs failed only on bad input (GocError)."""
+        if self.count(CRASHED):
             return 1
-        return 2 if self.count("config_error") else 0
+        return 2 if self.count(BAD_INPUT) else 0
+
+    def overrides(self, mark: dict[str, Any]) -> list[str] | None:
+        """The job's command-line overrides, from its run directory (``None``: unknown)."""
+        if self.output_subdir is None or not mark.get("dir"):
+            return None
+        path = Path(str(mark["dir"])) / self.output_subdir / "overrides.yaml"
+        try:
+            listed = OmegaConf.to_container(OmegaConf.load(path), resolve=False)
+        except Exception:  # a missing or unreadable file only leaves the overrides out
+            return None
+        return [str(o) for o in listed] if isinstance(listed, list) else None
+
+    def describe(self, mark: dict[str, Any]) -> str:
+        """One failed job: ``job 1: ERROR (bad input; overrides: seed=abc; DIR/metrics.json)``."""
+        kind = "bad input" if mark.get("status") == BAD_INPUT else "crashed"
+        listed = self.overrides(mark)
+        shown = f"; overrides: {' '.join(listed) or '(none)'}" if listed is not None else ""
+        where = f"{mark.get('dir')}/metrics.json"
+        return f"job {mark.get('num')}: {mark.get('error')} ({kind}{shown}; {where})"
 
     def text(self) -> str:
-        """One line: jobs finished, skipped, failed and unaccounted for."""
+        """One line: jobs finished, skipped, failed (on bad input, crashed) and unaccounted for."""
         ended = len(self.marks)
+        kinds = [
+            f"{n} {what}"
+            for n, what in (
+                (self.count(BAD_INPUT), "on bad input"),
+                (self.count(CRASHED), "crashed"),
+            )
+            if n
+        ]
         parts = [
             f"{self.count('ok')} ran",
             f"{self.count('skipped')} skipped (already finished)",
-            f"{len(self.failed)} failed",
+            f"{len(self.failed)} failed" + (f" ({', '.join(kinds)})" if kinds else ""),
         ]
         if self.total is not None and ended < self.total:
             parts.append(f"{self.total - ended} unaccounted for (no marker)")
@@ -102,6 +142,48 @@ def stop_bar() -> None:
         _active.stop()
 
 
+def sweep_arguments(config: DictConfig) -> list[str]:
+    """The basic sweeper's arguments: ``hydra.sweeper.params`` then the command line's.
+
+    The command line's are taken as given, unresolved, as Hydra's multirun takes them
+    (``seed=0,${nope}`` is an override's text, not an interpolation of the config).
+    """
+    params = OmegaConf.select(config, "hydra.sweeper.params") or {}
+    args = [f"{k}={v}" for k, v in params.items()]
+    task = OmegaConf.select(config, "hydra.overrides.task")
+    given = OmegaConf.to_container(task, resolve=False) if task is not None else []
+    return args + [str(o) for o in given]  # type: ignore[union-attr]
+
+
+def sweep_jobs(
+    config: DictConfig, config_loader: Any, arguments: list[str] | None = None
+) -> list[list[str]] | None:
+    """Every job's overrides, in job-number order, as Hydra's basic sweeper launches them.
+
+    Args:
+        config: The multirun's composed configuration.
+        config_loader: Hydra's config loader (``glob()`` sweeps need it).
+        arguments: The sweep's arguments (default: :func:`sweep_arguments`).
+
+    Returns:
+        One list of overrides per job, or ``None`` for another sweeper.
+
+    Raises:
+        hydra.errors.HydraException: The sweep cannot be expanded (an override that does not
+            parse, a sweep the basic sweeper does not support such as ``interval()``).
+    """
+    from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    if OmegaConf.select(config, "hydra.sweeper._target_") != BASIC_SWEEPER:
+        return None
+    parser = OverridesParser.create(config_loader=config_loader)
+    args = sweep_arguments(config) if arguments is None else arguments
+    overrides = parser.parse_overrides(args)
+    batches = BasicSweeper.split_arguments(overrides, max_batch_size=None)
+    return [list(job) for batch in batches for job in batch]
+
+
 def count_jobs(config: DictConfig) -> int | None:
     """Number of jobs the sweep will launch, for Hydra's basic sweeper (else ``None``).
 
@@ -116,11 +198,8 @@ def count_jobs(config: DictConfig) -> int | None:
 
     if OmegaConf.select(config, "hydra.sweeper._target_") != BASIC_SWEEPER:
         return None
-    params = OmegaConf.select(config, "hydra.sweeper.params") or {}
-    args = [f"{k}={v}" for k, v in params.items()]
-    args += list(OmegaConf.select(config, "hydra.overrides.task") or [])
     try:
-        overrides = OverridesParser.create().parse_overrides(args)
+        overrides = OverridesParser.create().parse_overrides(sweep_arguments(config))
         lengths: dict[str, int] = {}
         for o in overrides:
             key = o.get_key_element()
@@ -196,10 +275,16 @@ class SweepCallback(Callback):
         self.stop()
         if self.sweep_dir is None:
             return
-        _last = SweepSummary(self.sweep_dir, self.total, jobs.read_marks(self.sweep_dir))
+        subdir = OmegaConf.select(config, "hydra.output_subdir", default=".hydra")
+        _last = SweepSummary(
+            self.sweep_dir,
+            self.total,
+            jobs.read_marks(self.sweep_dir),
+            None if subdir is None else str(subdir),
+        )
         log.info("%s", _last.text())
         for m in _last.failed:
-            log.error("failed job %s: %s (%s/metrics.json)", m["num"], m["error"], m["dir"])
+            log.error("failed %s", _last.describe(m))
 
     def stop(self) -> None:
         """Stop the progress bar, if one runs."""

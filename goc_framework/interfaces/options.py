@@ -162,10 +162,10 @@ def check_options(
     Args:
         options: The options object (read with ``getattr``).
         prefix: Config key prefix in messages (``planner`` -> ``planner.cutoff``).
-        positive: Options that must be ``> 0``.
-        nonnegative: Options that must be ``>= 0``.
+        positive: Options that must be finite and ``> 0``.
+        nonnegative: Options that must be finite and ``>= 0``.
         counts: Integer options that must be at least 1.
-        vectors: Options that must be sequences of this many positive numbers.
+        vectors: Options that must be sequences of this many positive finite numbers.
         one_of: Options that must be one of the listed strings.
 
     Raises:
@@ -177,10 +177,10 @@ def check_options(
         if value not in valid:
             raise ConfigError(f"{prefix}.{name}={value!r}; valid: {choices(valid)}")
     for name in positive:
-        if not _number(options, name, prefix) > 0:
+        if not _finite(options, name, prefix) > 0:
             raise ConfigError(f"{prefix}.{name} must be positive, got {getattr(options, name)}")
     for name in nonnegative:
-        if _number(options, name, prefix) < 0:
+        if _finite(options, name, prefix) < 0:
             raise ConfigError(f"{prefix}.{name} must be >= 0, got {getattr(options, name)}")
     for name in counts:
         if _count(options, name, prefix) < 1:
@@ -227,6 +227,19 @@ def _number(options: Any, name: str, prefix: str) -> float:
     return float(value)
 
 
+def _finite(options: Any, name: str, prefix: str) -> float:
+    """The option ``name`` as a finite float: an infinity is a :class:`ConfigError` too.
+
+    A positive or non-negative option (a time, a distance, a weight) has no use for
+    ``inf``: the planner's problems refuse it later, in the middle of an episode, without
+    naming the key (``gap must be finite``).
+    """
+    value = _number(options, name, prefix)
+    if not math.isfinite(value):
+        raise ConfigError(f"{prefix}.{name} must be a finite number, got {getattr(options, name)}")
+    return value
+
+
 def _count(options: Any, name: str, prefix: str) -> int:
     """The option ``name`` as an int; anything but an integer is a :class:`ConfigError`."""
     value = getattr(options, name)
@@ -239,7 +252,9 @@ def _check_vector(options: Any, name: str, size: int, prefix: str) -> None:
     """The option ``name`` is a sequence of ``size`` positive numbers."""
     vec = getattr(options, name)
     listed = isinstance(vec, Sequence) and not isinstance(vec, str)
-    if not (listed and len(vec) == size and all(_is_number(v) and v > 0 for v in vec)):
+    good = all(_is_number(v) and 0 < v < math.inf for v in vec) if listed else False
+    if not (listed and len(vec) == size and good):
         raise ConfigError(
-            f"{prefix}.{name} must be {size} positive numbers, got {list(vec) if listed else vec!r}"
+            f"{prefix}.{name} must be {size} positive numbers (finite), "
+            f"got {list(vec) if listed else vec!r}"
         )

@@ -24,6 +24,8 @@ keypoint-only constraints of its last release along the graph (:func:`default_go
 Files are read by :mod:`goc_framework.model.yaml_safe` (UTF-8, YAML 1.2 floats, no duplicate
 keys, bounded size, nesting and aliases). Every name is a string, every number finite and of
 magnitude at most :data:`~goc_framework.model.constraints.base.MAX_MAGNITUDE`, every
+scene object has a ``position`` (and one of the shared kinds reads as the worlds read it),
+every keypoint ``object`` is one of ``scene.objects`` when the task has them, every
 ``hold`` carries a keypoint its carrier has in hand, and a task larger than the planner
 handles (:data:`MAX_TASK_NODES`, :data:`MAX_TASK_EDGES`, :data:`MAX_TASK_AGENTS`) is
 refused; messages describe a bad value briefly (:func:`~goc_framework.model.yaml_safe.describe`)
@@ -44,7 +46,7 @@ from typing import Any, TypeVar
 
 import numpy as np
 
-from goc_framework.errors import TaskFileError, choices
+from goc_framework.errors import ConfigError, TaskFileError, choices
 from goc_framework.model.constraints import CONSTRAINT_TYPES, Arg, At, Constraint, Hold
 from goc_framework.model.constraints.base import (
     ArgValueError,
@@ -64,7 +66,7 @@ from goc_framework.model.graph import (
     first_unheld_hold,
     topological_order,
 )
-from goc_framework.model.scene import SceneValueError
+from goc_framework.model.scene import OBJECT_KINDS, SceneValueError, parse_object
 from goc_framework.model.scene import check_values as check_scene_values
 from goc_framework.model.yaml_safe import describe, load_yaml
 
@@ -193,6 +195,7 @@ def parse_task(data: Mapping[str, Any], source: str = "<dict>") -> TaskGraph:
     if not isinstance(scene, Mapping):
         raise ctx.fail("scene", f"must be a mapping, got {describe(scene)}")
     _check_scene(ctx, scene)
+    _check_keypoint_objects(ctx, keypoints, scene)
     names = _Names(agents={a.name for a in agents}, subtasks=set(subtasks), keypoints=keypoints)
     nodes = _parse_nodes(ctx, data["nodes"], names)
     edges = _parse_edges(ctx, data.get("edges") or [], nodes, names)
@@ -625,11 +628,48 @@ def _check_holds(
 
 
 def _check_scene(ctx: _Ctx, scene: Mapping[str, Any]) -> None:
-    """Names and numbers of ``scene`` (see :func:`~goc_framework.model.scene.check_values`)."""
+    """Names and numbers of ``scene``, and the objects of the kinds every world knows.
+
+    Names and numbers: :func:`~goc_framework.model.scene.check_values`. Every object needs a
+    ``position``; one of the shared kinds (``box``, ``cube``, ``cup``, or no ``kind``: a
+    cube) is read as the worlds read it (:func:`~goc_framework.model.scene.parse_object`:
+    a handle only on a cup, its ``side``, ...), so its error names the file too. Other kinds
+    (the kinematic world's ``cloth``) are their world's to check.
+    """
     try:
         check_scene_values(scene)
     except SceneValueError as exc:
         raise ctx.fail(exc.entry, exc.message) from None
+    objects = scene.get("objects")
+    if not isinstance(objects, Mapping):
+        return
+    for name, obj in objects.items():
+        if "position" not in obj:
+            raise ctx.fail(f"scene.objects.{name}", "missing key(s): position ([x, y, z] [m])")
+        if obj.get("kind", "cube") in OBJECT_KINDS:
+            try:
+                parse_object(name, obj)
+            except ConfigError as exc:
+                raise ctx.fail("", str(exc)) from None
+
+
+def _check_keypoint_objects(
+    ctx: _Ctx, keypoints: Mapping[str, KeypointSpec], scene: Mapping[str, Any]
+) -> None:
+    """With ``scene.objects``, every keypoint's ``object`` is one of them.
+
+    A task without ``scene.objects`` names objects its world brings (ManiSkill's own
+    scenes), which are not checked here.
+    """
+    objects = scene.get("objects")
+    if not isinstance(objects, Mapping):
+        return
+    for name, spec in keypoints.items():
+        if spec.object is not None and spec.object not in objects:
+            raise ctx.fail(
+                f"keypoints.{name}.object",
+                f"unknown object {describe(spec.object)}; valid (scene.objects): {_valid(objects)}",
+            )
 
 
 def _check_size(ctx: _Ctx, task: TaskGraph) -> None:

@@ -12,6 +12,10 @@ PyYAML's safe loader (no arbitrary objects) with these changes:
 - **Aliases**: at most :data:`MAX_ALIASES` alias uses, never an alias inside its own anchor
   (a recursive structure), and at most :data:`MAX_NODES` nodes with every alias expanded,
   counted while composing: a "billion laughs" stops at the count, before anything is built.
+- **Scalars** a tag cannot read (``!!int abc``, ``!!bool maybe``, a date ``2001-13-45``)
+  and integers of magnitude :data:`MAX_INT` or more (``1000...000`` with 400 digits, a huge
+  ``0x...``) are refused with their entry and line, instead of escaping as a ``ValueError``
+  or an ``OverflowError`` of a later ``float()``.
 - **Floats** follow the YAML 1.2 core schema: ``1e-3``, ``1E5``, ``.5``, ``-2.5e+3`` are
   floats (YAML 1.1, PyYAML's default, reads the first two as strings); ``.inf`` and
   ``.nan`` stay floats, which the task-file checks then refuse where a finite number is
@@ -56,6 +60,12 @@ MAX_NODES = 50_000
 """Most YAML nodes with every alias expanded: seven times a task of the planner's largest
 size (200 nodes: 7 100 YAML nodes; the largest shipped task has 1 500)."""
 
+MAX_INT = 2**63
+"""Integers of at least this magnitude are refused: no task-file number needs one (every
+number is at most 100 in magnitude), and beyond it ``float()`` overflows and ``str()`` hits
+Python's digit limit."""
+
+YAML_TAG = "tag:yaml.org,2002:"
 FLOAT_TAG = "tag:yaml.org,2002:float"
 MERGE_TAG = "tag:yaml.org,2002:merge"
 FLOAT_12 = re.compile(
@@ -159,8 +169,7 @@ class _TaskRules:
         node = super().compose_node(parent, index)  # type: ignore[misc]
         if nested:
             self._depth -= 1
-        if isinstance(node, MappingNode):
-            self._paths[id(node)] = self.entry()
+        self._paths[id(node)] = self.entry()
         if event.anchor is not None:
             self._sizes[event.anchor] = self._expanded - start
         return node
@@ -173,6 +182,30 @@ class _TaskRules:
                 self.entry(),
                 f"more than {MAX_NODES} YAML nodes with aliases expanded (line {line})",
             )
+
+    def construct_object(self, node: Node, deep: bool = False) -> Any:
+        """Construct one node, refusing a scalar its tag cannot read and a huge integer.
+
+        PyYAML's constructors raise ``ValueError`` (``!!int abc``, a date ``2001-13-45``, an
+        integer of more than 4300 digits), ``KeyError`` (``!!bool maybe``) or
+        ``AttributeError`` (``!!timestamp abc``) for such scalars; they become a refusal
+        naming the entry and the line.
+        """
+        line = node.start_mark.line + 1
+        try:
+            data = super().construct_object(node, deep=deep)  # type: ignore[misc]
+        except (ValueError, KeyError, AttributeError, TypeError, OverflowError):
+            tag = str(node.tag).replace(YAML_TAG, "!!")
+            shown = describe(node.value) if isinstance(node, ScalarNode) else f"a {node.id}"
+            raise _RefusedError(
+                self._paths.get(id(node), ""), f"cannot read {shown} as {tag} (line {line})"
+            ) from None
+        if isinstance(data, int) and not isinstance(data, bool) and abs(data) >= MAX_INT:
+            raise _RefusedError(
+                self._paths.get(id(node), ""),
+                f"{describe(data)}: out of range, at most 2**63 in magnitude (line {line})",
+            )
+        return data
 
     def construct_mapping(self, node: MappingNode, deep: bool = False) -> dict[Any, Any]:
         """Construct a mapping, refusing a key given twice (merge keys ``<<`` may override)."""
@@ -323,6 +356,8 @@ def parse_yaml(text: str, source: str = "<string>", loader_class: type | None = 
         raise TaskFileError(source, exc.entry, exc.message) from None
     except yaml.YAMLError as exc:
         raise _invalid(source, exc) from None
+    except (ValueError, OverflowError) as exc:  # what the rules above leave to PyYAML
+        raise TaskFileError(source, "", f"not valid YAML: {_clip(str(exc), 600)}") from None
     finally:
         loader.dispose()
 
@@ -356,14 +391,18 @@ def describe(value: Any, limit: int = 60) -> str:
     Returns:
         E.g. ``'1e-3'``, ``[0, 1]``, ``a list of 12 items``, ``a mapping with keys a, b``.
     """
+    if isinstance(value, int) and not isinstance(value, bool) and abs(value) >= MAX_INT:
+        digits = int(value.bit_length() * 0.30103) + 1  # repr() of a huge int may raise
+        return f"an integer of about {digits} digits"
     if isinstance(value, _SCALARS):
         return _clip(repr(value), limit)
     if isinstance(value, list | tuple):
         if len(value) <= 6 and all(isinstance(v, _SCALARS) for v in value):
-            return "[" + ", ".join(_clip(repr(v), 20) for v in value) + "]"
+            return "[" + ", ".join(describe(v, 20) for v in value) + "]"
         return f"a list of {len(value)} items"
     if isinstance(value, dict):
-        keys = [_clip(str(k), 20) for k in list(value)[:5]]
+        first = list(value)[:5]
+        keys = [describe(k, 20) if isinstance(k, int) else _clip(str(k), 20) for k in first]
         more = ", ..." if len(value) > 5 else ""
         return f"a mapping with keys {', '.join(keys)}{more}" if keys else "an empty mapping"
     return f"a {type(value).__name__}"

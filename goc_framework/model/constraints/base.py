@@ -11,6 +11,7 @@ the constraint's Jacobian ``d phi / d z`` with the affine map from its decision 
 from __future__ import annotations
 
 import itertools
+import sys
 from abc import ABC, abstractmethod
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -79,7 +80,7 @@ def read_number(value: Any, positive: bool = False) -> float:
     """
     if not isinstance(value, int | float) or isinstance(value, bool):
         raise ArgValueError(f"must be a float, got {describe(value)}")
-    x = float(value)
+    x = _as_float(value)
     if not np.isfinite(x) or (positive and x <= 0):
         sign = "positive " if positive else ""
         raise ArgValueError(f"must be a {sign}finite number, got {describe(value)}")
@@ -89,6 +90,18 @@ def read_number(value: Any, positive: bool = False) -> float:
             f"got {describe(value)}"
         )
     return x
+
+
+def _as_float(value: int | float) -> float:
+    """``float(value)``; an integer beyond the float range is kept as a large finite float.
+
+    ``float()`` of an integer that large raises ``OverflowError``; whatever it is, it is
+    far beyond :data:`MAX_MAGNITUDE`, so its sign times ``sys.float_info.max`` stands for it.
+    """
+    try:
+        return float(value)
+    except OverflowError:
+        return -sys.float_info.max if value < 0 else sys.float_info.max
 
 
 def read_vec3(value: Any) -> np.ndarray:
@@ -104,7 +117,7 @@ def read_vec3(value: Any) -> np.ndarray:
         or not all(isinstance(v, int | float) and not isinstance(v, bool) for v in value)
     ):
         raise ArgValueError(f"must be a list of 3 numbers [x, y, z], got {describe(value)}")
-    vec = np.asarray(value, dtype=float)
+    vec = np.array([_as_float(v) for v in value], dtype=float)
     if not np.all(np.isfinite(vec)):
         raise ArgValueError(f"must be a list of 3 finite numbers [x, y, z], got {describe(value)}")
     if np.any(np.abs(vec) > MAX_MAGNITUDE):

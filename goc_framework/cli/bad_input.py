@@ -1,0 +1,231 @@
+"""Bad input that Hydra lets through to a job or to a sweep's launch, caught as bad input.
+
+Hydra composes a config without resolving it, and a multirun composes each job's config only
+once the sweep has started. So two kinds of bad input would otherwise reach Hydra's own
+error handling (exit 1, a traceback or Hydra's bare message):
+
+- a value that does not resolve: an interpolation to a missing key (``seed='${nope}'``),
+  an unset environment variable (``${oc.env:NOPE}``), a mandatory value left ``???``.
+  :func:`resolution_error` finds it before the job runs (:func:`check_job` records it);
+- a swept value that does not compose (``env=kinematic,nope``, ``planner.nope=1,2``):
+  :func:`sweep_job_error` composes every job of a sweep before any of them runs, as
+  Hydra's basic sweeper does next, and names the first job that fails.
+
+Messages of what does not compose name the culprit override where Hydra's do not
+(:func:`composition_message`).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+import re
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from omegaconf import DictConfig, OmegaConf
+from omegaconf.errors import MissingMandatoryValue, OmegaConfBaseException
+
+from goc_framework.errors import ConfigError
+
+log = logging.getLogger("goc.run")
+
+_RAISED = re.compile(r"^\w+ raised while resolving interpolation: ")
+"""OmegaConf's prefix naming the Python exception a resolver raised (left out of messages)."""
+_KEY_PART = re.compile(r"\[(\d+)\]|([^.\[\]]+)")
+"""One step of an OmegaConf key: ``[3]`` (a list index) or a name."""
+
+
+def resolution_error(cfg: DictConfig) -> ConfigError | None:
+    """The first value of ``cfg`` that does not resolve, as bad input naming its key.
+
+    Args:
+        cfg: A job's configuration (without Hydra's node).
+
+    Returns:
+        ``None`` when every value resolves, else a :class:`ConfigError` such as
+        ``seed=${nope} does not resolve: Interpolation key 'nope' not found`` or
+        ``planner.sync_gap is ??? (a mandatory value): give it one``.
+    """
+    try:
+        OmegaConf.to_container(cfg, resolve=True, throw_on_missing=True)
+    except OmegaConfBaseException as exc:
+        key = str(getattr(exc, "full_key", "") or "") or "<config>"
+        if isinstance(exc, MissingMandatoryValue):
+            return ConfigError(f"{key} is ??? (a mandatory value): give it one ({key}=...)")
+        reason = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+        reason = _RAISED.sub("", reason)  # "KeyError raised while resolving ...: " -> the cause
+        raw = _raw_value(cfg, key)
+        shown = f"{key}={raw}" if raw is not None else key
+        return ConfigError(f"{shown} does not resolve: {reason}")
+    return None
+
+
+def _raw_value(cfg: DictConfig, key: str) -> str | None:
+    """The unresolved text of ``cfg``'s value at ``key`` (``a.b[1].c``), if it is a scalar."""
+    node: Any = OmegaConf.to_container(cfg, resolve=False)
+    for index, name in _KEY_PART.findall(key):
+        try:
+            node = node[int(index)] if index else node[name]
+        except (KeyError, IndexError, TypeError):
+            return None
+    return node if isinstance(node, str) else None
+
+
+def check_job(cfg: DictConfig) -> ConfigError | None:
+    """Check that a job's configuration resolves; record it as bad input where it does not.
+
+    The job's ``metrics.json`` is written as for any job that failed on bad input
+    (:func:`goc_framework.experiments.jobs.record_failure`); in a multirun the job also
+    drops its marker with status ``config_error``, so the sweep counts it as bad input and
+    goes on with the next job.
+
+    Args:
+        cfg: The job's configuration, inside Hydra's job (``HydraConfig`` is set).
+
+    Returns:
+        ``None`` when it resolves, else the error (already recorded).
+    """
+    from hydra.core.hydra_config import HydraConfig
+    from hydra.types import RunMode
+
+    from goc_framework.experiments import jobs
+
+    problem = resolution_error(cfg)
+    if problem is None:
+        return None
+    hydra_cfg = HydraConfig.get()
+    out_dir = Path(hydra_cfg.runtime.output_dir)
+    digest = hashlib.sha256(OmegaConf.to_yaml(cfg).encode()).hexdigest()  # unresolved
+    jobs.record_failure(out_dir, cfg, problem, digest)
+    if hydra_cfg.mode == RunMode.MULTIRUN:
+        error = f"{type(problem).__name__}: {problem}"
+        log.error("job failed (%s), recorded in %s", error, out_dir / "metrics.json")
+        jobs.mark_job(
+            Path(hydra_cfg.sweep.dir), int(hydra_cfg.job.num), out_dir, "config_error", error
+        )
+    return problem
+
+
+def sweep_job_error(composer: Any, master: DictConfig) -> str | None:
+    """Compose every job of a sweep before any runs; the first that fails, as bad input.
+
+    Only Hydra's basic sweeper is enumerated (:func:`goc_framework.experiments.sweep.
+    sweep_jobs`); it composes every job itself before it launches any, so a job that fails
+    here would have failed the whole sweep there (exit 1). Composing them first costs as
+    much again (some 0.1 s a job), so a sweep whose swept overrides only set values of
+    existing untyped keys (``seed=range(100)``, ``planner.sync_gap=0.1,0.5``: they compose
+    whatever the value) is not composed job by job (:func:`_composes_anyway`).
+
+    Args:
+        composer: Hydra's ``Hydra`` object (its ``config_loader`` composes).
+        master: The multirun's composed configuration.
+
+    Returns:
+        ``None`` when every job composes (or the sweeper is not the basic one), else
+        ``sweep job N (OVERRIDES) cannot be composed (no job ran): HYDRA'S MESSAGE``, or
+        ``the sweep cannot be expanded (no job ran): OVERRIDE: MESSAGE`` for a sweep the
+        basic sweeper cannot expand (``seed=interval(0,1)``, ``seed=0,${nope}``).
+    """
+    from hydra.errors import HydraException
+
+    from goc_framework.experiments.sweep import sweep_arguments, sweep_jobs
+
+    errors = (HydraException, OmegaConfBaseException)
+    try:
+        job_list = sweep_jobs(master, composer.config_loader)
+    except errors as exc:
+        culprit = ""
+        for arg in sweep_arguments(master):  # the override that cannot be expanded alone
+            try:
+                sweep_jobs(master, composer.config_loader, [arg])
+            except errors:
+                culprit = f"{arg}: "
+                break
+        return f"the sweep cannot be expanded (no job ran): {culprit}{hydra_message(exc)}"
+    if job_list is None or _composes_anyway(master, composer.config_loader):
+        return None
+    for num, overrides in enumerate(job_list):
+        try:
+            composer.config_loader.load_sweep_config(master, list(overrides))
+        except errors as exc:
+            shown = " ".join(overrides)
+            return (
+                f"sweep job {num} ({shown}) cannot be composed (no job ran): {hydra_message(exc)}"
+            )
+    return None
+
+
+def _composes_anyway(master: DictConfig, config_loader: Any) -> bool:
+    """Whether every swept override sets a value of a key the master config has, untyped.
+
+    Such an override composes whatever its value (an untyped node takes any value; whether
+    the value is good is the job's to check). Anything else may fail to compose: a config
+    group (``env=kinematic,nope``), a key that is missing (``planner.nope=1,2``) or only
+    exists under another group option, ``+``/``++``/``~``, a typed node (a structured
+    config that refuses ``abc``).
+    """
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+    from omegaconf.nodes import AnyNode
+
+    from goc_framework.experiments.sweep import sweep_arguments
+
+    choices = OmegaConf.select(master, "hydra.runtime.choices") or {}
+    parser = OverridesParser.create(config_loader=config_loader)
+    for o in parser.parse_overrides(sweep_arguments(master)):
+        if not o.is_sweep_override():
+            continue  # composed with the master config already
+        key = o.key_or_group
+        if o.is_add() or o.is_delete() or o.is_force_add() or o.package is not None:
+            return False
+        if "/" in key or key in choices:
+            return False
+        parent, _, leaf = key.rpartition(".")
+        container = OmegaConf.select(master, parent) if parent else master
+        if not isinstance(container, DictConfig) or leaf not in container:
+            return False
+        if not isinstance(container._get_node(leaf), AnyNode):  # typed, or a dict or list
+            return False
+    return True
+
+
+def hydra_message(exc: Exception) -> str:
+    """A Hydra error as Hydra prints it: its text, then the first line of an OmegaConf cause."""
+    text = str(exc).strip()
+    cause = exc.__cause__
+    if isinstance(cause, OmegaConfBaseException) and str(cause).strip():
+        text += "\n" + str(cause).strip().splitlines()[0]
+    return text
+
+
+def composition_message(
+    exc: Exception, overrides: list[str], fails_alone: Callable[[str], str | None]
+) -> str:
+    """:func:`hydra_message` of a config that does not compose, naming the culprit override.
+
+    Hydra names the key in most messages (``Could not override 'planner.nope'``), but not
+    in a parse error of a value (``seed=[``: ``no viable alternative at input '['``) or in
+    what its defaults list raises (``=5``). Then the message starts with the override:
+    the one a parse error carries, else the first that fails the same way on its own.
+
+    Args:
+        exc: What composing raised.
+        overrides: The command line's overrides.
+        fails_alone: The message composing with only this override gives (``None``: none).
+
+    Returns:
+        The message.
+    """
+    from hydra.errors import OverrideParseException
+
+    text = hydra_message(exc)
+    if isinstance(exc, OverrideParseException) and exc.override:
+        return text if exc.override in text else f"override {exc.override!r}: {text}"
+    keys = [re.split(r"[=@]", o.lstrip("+~"), maxsplit=1)[0] for o in overrides]
+    if any(key and key in text for key in keys):
+        return text
+    for override in overrides:
+        if fails_alone(override) == text:
+            return f"override {override!r}: {text}"
+    return text
