@@ -13,6 +13,7 @@ import numpy as np
 
 from goc_framework.errors import ConfigError
 from goc_framework.experiments.metrics import summarize
+from goc_framework.experiments.tracking import TrackingMonitor
 from goc_framework.interfaces.events import Disturbance as DisturbanceEvent
 from goc_framework.interfaces.events import Event, Progress
 from goc_framework.interfaces.options import ParameterError, real_param
@@ -161,6 +162,7 @@ def run_episode(
     planner.reset(task, obs)
     records: list[CycleRecord] = []
     events: list[Event] = []
+    tracking = TrackingMonitor(world.tracking_limits, task.num_agents)
     q_prev = np.asarray(obs.q, float).copy()
     length = 0.0
     makespan: float | None = None
@@ -169,7 +171,13 @@ def run_episode(
             out = planner.step(obs)
             records.append(out.record)
             events.extend(out.record.events)
-            obs = world.step(out.command)
+            before, obs = obs, world.step(out.command)
+            for fault in tracking.update(before, out.command, obs):
+                events.append(fault)
+                log.warning(
+                    "agent %s: arm off its command by %.3f m since t=%.2f s",
+                    task.agents[fault.agent].name, fault.error, fault.since,
+                )
             for trig in triggers:
                 trig.update(out.record)
                 if trig.ready(obs.t):
@@ -199,7 +207,10 @@ def run_episode(
         limit = "the world's step limit" if world.episode_over else f"time limit of {max_time} s"
         reason = f"{limit} reached" + (f"; {verdict.reason}" if verdict.reason else "")
     success = verdict.success and planner.status == "done"
+    if not success and (faults := tracking.describe([a.name for a in task.agents])):
+        reason = f"{reason}; {faults}" if reason else faults
     metrics = summarize(records, events)
+    metrics["max_tracking_error_m"] = float(tracking.max_error.max(initial=0.0))
     if perceived := perception.summary():
         metrics["perception"] = perceived
     metrics.update(

@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 
 from goc_framework.errors import ConfigError
-from goc_framework.interfaces.events import Backtrack, Event, Reassign
+from goc_framework.interfaces.events import Backtrack, Event, Reassign, TrackingFault
 from goc_framework.interfaces.planner import CycleRecord
 
 SLOTS = ("waypoint", "timing", "horizon")
@@ -23,6 +23,7 @@ def summarize(records: Sequence[CycleRecord], events: Sequence[Event]) -> dict[s
 
     Returns:
         ``cycles``, ``avg_cycle_s``, ``max_cycle_s``, ``backtracks``, ``reassignments``,
+        ``tracking_faults``,
         ``solver_failures`` (per slot) and ``subproblems: {slot: {avg_s, max_s}}``.
     """
     totals = np.array([r.times.get("total", 0.0) for r in records]) if records else np.zeros(1)
@@ -40,6 +41,7 @@ def summarize(records: Sequence[CycleRecord], events: Sequence[Event]) -> dict[s
         "max_cycle_s": float(totals.max()),
         "backtracks": sum(isinstance(e, Backtrack) for e in events),
         "reassignments": sum(isinstance(e, Reassign) for e in events),
+        "tracking_faults": sum(isinstance(e, TrackingFault) for e in events),
         "solver_failures": failures,
         "subproblems": subs,
     }

@@ -92,6 +92,28 @@ class Infeasible(Event):
 
 
 @dataclass(frozen=True)
+class TrackingFault(Event):
+    """An agent's arm stayed off its command for longer than its world allows.
+
+    Attributes:
+        agent: The agent's index.
+        error: Largest distance in the judged window between where a command put the
+            gripper and where it was [m].
+        progress: Share of the commanded travel the gripper made good in that window.
+        since: Start of the evidence: the first check off the path, else the window's start
+            [s].
+        t: World time the fault was declared [s].
+    """
+
+    type: ClassVar[str] = "tracking_fault"
+    agent: int
+    error: float
+    progress: float
+    since: float
+    t: float
+
+
+@dataclass(frozen=True)
 class Disturbance(Event):
     """A world applied a disturbance; ``info`` is what the world reports of it.
 

@@ -84,6 +84,48 @@ class Evaluation:
     info: dict[str, Any] = field(default_factory=dict)
 
 
+@dataclass(frozen=True)
+class TrackingLimits:
+    """How far and how long an arm may be off its command before it is a fault.
+
+    An episode judges each arm over the last ``max_time`` (see
+    :mod:`goc_framework.experiments.tracking`): off its path (further than ``max_error``
+    from where a command sent ``lookahead`` earlier put it, in at least ``fraction`` of the
+    checks) or stalled (less than ``min_progress`` of at least ``min_travel`` of commanded
+    travel made good) is a ``tracking_fault`` event.
+
+    Attributes:
+        max_error: Largest tracking error [m] that is not a fault.
+        max_time: The window the error is judged over [s].
+        lookahead: How far ahead of the observation the compared command was sent [s]:
+            each observation is checked against the command sent ``lookahead`` earlier,
+            whose samples say where the gripper should be by now (one step would not do:
+            a planner that re-plans from the measured state commands little motion per
+            step to an arm that stalls).
+        fraction: Share of the window's checks above ``max_error`` that makes a fault.
+        min_travel: Least commanded travel in the window for the stall test [m].
+        min_progress: A gripper that made good less than this share of its commanded
+            travel in the window has stalled.
+    """
+
+    max_error: float = 0.03
+    max_time: float = 1.0
+    lookahead: float = 0.4
+    fraction: float = 0.5
+    min_travel: float = 0.05
+    min_progress: float = 0.3
+
+    def __post_init__(self) -> None:
+        for name in ("fraction", "min_progress"):
+            value = getattr(self, name)
+            if not (isinstance(value, int | float) and 0.0 < value <= 1.0):
+                raise ConfigError(f"tracking {name} must be in (0, 1], got {value!r}")
+        for name in ("max_error", "max_time", "lookahead", "min_travel"):
+            value = getattr(self, name)
+            if not (isinstance(value, int | float) and np.isfinite(value) and value > 0):
+                raise ConfigError(f"tracking {name} must be a positive number, got {value!r}")
+
+
 class World(ABC):
     """A world the planner acts in.
 
@@ -125,6 +167,11 @@ class World(ABC):
         lowers its setting to at most the value. Empty by default.
         """
         return {}
+
+    @property
+    def tracking_limits(self) -> TrackingLimits:
+        """When an arm off its command is a fault (:class:`TrackingLimits`; 3 cm for 1 s)."""
+        return TrackingLimits()
 
     def settle(self) -> None:  # noqa: B027 - optional hook, a no-op by default
         """Finish what the last command started (grippers opening, objects coming to rest).

@@ -89,3 +89,13 @@ def test_the_world_reports_the_scene_envs_goal_slack():
 def test_load_gain_outside_0_1_is_refused(gain):
     with pytest.raises(ConfigError, match=r"env.load_gain must be in \[0, 1\]"):
         ManiSkillWorld(load_gain=gain)
+
+
+@pytest.mark.parametrize(
+    "bad", [{"tracking_error": 0.0}, {"tracking_time": -1.0}, {"tracking_travel": "far"}]
+)
+def test_bad_tracking_limits_are_a_config_error_naming_the_keys(bad):
+    from goc_maniskill.world import ManiSkillWorld
+
+    with pytest.raises(ConfigError, match=r"env\.tracking_error, env\.tracking_time"):
+        ManiSkillWorld(**bad)

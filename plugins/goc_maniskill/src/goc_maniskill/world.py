@@ -18,7 +18,13 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from goc_framework.errors import ConfigError, GocError, choices
-from goc_framework.interfaces.world import Command, Evaluation, Observation, World
+from goc_framework.interfaces.world import (
+    Command,
+    Evaluation,
+    Observation,
+    TrackingLimits,
+    World,
+)
 from goc_framework.worlds import relocation
 from goc_maniskill import disturbances
 from goc_maniskill.binding import HOLD_RADIUS, Binding, arm_agents, bind
@@ -82,6 +88,11 @@ class ManiSkillWorld(World):
             per step here); ``None`` (the default): off here, and in ``goc run`` whether
             the perception source reads frames.
         load_gain: ``k`` of the load compensation (:meth:`_learn_load`); 0 turns it off.
+        tracking_error: ``max_error`` of the :class:`~goc_framework.interfaces.world.
+            TrackingLimits` [m]: a Panda lags a moving plan by up to 8 cm.
+        tracking_time: Their ``max_time`` [s], the window an arm is judged over.
+        tracking_travel: Their ``min_travel`` [m]: a Panda held still under a plan that
+            restarts from rest each cycle is commanded about 4 cm/s.
 
     Raises:
         ConfigError: A parameter has a bad value.
@@ -109,6 +120,9 @@ class ManiSkillWorld(World):
         render_backend: str = "cpu",
         cameras: bool | None = None,
         load_gain: float = 0.5,
+        tracking_error: float = 0.1,
+        tracking_time: float = 2.0,
+        tracking_travel: float = 0.06,
     ) -> None:
         modes = ("pd_joint_pos", "pd_joint_pos_vel")
         if control_mode not in modes:
@@ -133,6 +147,18 @@ class ManiSkillWorld(World):
         self.load_gain = float(load_gain)
         if not 0.0 <= self.load_gain <= 1.0:
             raise ConfigError(f"env.load_gain must be in [0, 1], got {load_gain}")
+        try:
+            self._tracking = TrackingLimits(
+                max_error=float(tracking_error),
+                max_time=float(tracking_time),
+                min_travel=float(tracking_travel),
+            )
+        except (ConfigError, TypeError, ValueError) as exc:
+            raise ConfigError(
+                "env.tracking_error, env.tracking_time and env.tracking_travel must be "
+                f"positive numbers, got {tracking_error!r}, {tracking_time!r}, "
+                f"{tracking_travel!r}"
+            ) from exc
         self._last_obs: Any = None
         self._margins = dict(MARGINS if margins is None else margins)
         self.side_grasp = tuple(str(k) for k in side_grasp)
@@ -153,6 +179,11 @@ class ManiSkillWorld(World):
     def margins(self) -> dict[str, float]:
         """Planner margins for Panda arms (:data:`MARGINS` unless configured)."""
         return dict(self._margins)
+
+    @property
+    def tracking_limits(self) -> TrackingLimits:
+        """When an arm off its command is a fault (``env.tracking_*``)."""
+        return self._tracking
 
     @property
     def episode_over(self) -> bool:
@@ -227,18 +258,12 @@ class ManiSkillWorld(World):
     # -- the loop ---------------------------------------------------------------------------
     def _qpos(self) -> np.ndarray:
         return np.stack(
-            [
-                np.asarray(a.robot.get_qpos()[0, :7], float)
-                for a in arm_agents(self.env)
-            ]
+            [np.asarray(a.robot.get_qpos()[0, :7], float) for a in arm_agents(self.env)]
         )
 
     def _qvel(self) -> np.ndarray:
         return np.stack(
-            [
-                np.asarray(a.robot.get_qvel()[0, :7], float)
-                for a in arm_agents(self.env)
-            ]
+            [np.asarray(a.robot.get_qvel()[0, :7], float) for a in arm_agents(self.env)]
         )
 
     def _observe(self, states: list[Any]) -> Observation:
