@@ -67,3 +67,16 @@ def test_pushed_aside_while_low_still_lifts_straight_up():
     out = with_approach([], _rows(q), [], [], H, last_gripper=GRASP)
     assert out.keys == [LIFT]
     assert np.allclose(out.points[1], [q[0], q[1], GRASP[2] + H, 0.0])
+
+
+def test_an_agent_that_overshot_below_its_waypoint_is_still_in_the_column():
+    from goc_framework.planning.approach import BELOW, in_column
+
+    below = PLACE - np.array([0.0, 0.0, 0.5 * BELOW, 0.0])  # sagged under its load
+    assert in_column(below, PLACE, H)
+    out = with_approach(["p"], _rows(below, PLACE), [True], [True], H)
+    assert out.keys == ["p", ABOVE]  # goes on, not back up to the approach point
+    far_below = PLACE - np.array([0.0, 0.0, 2 * BELOW, 0.0])
+    assert not in_column(far_below, PLACE, H)
+    aside = PLACE + np.array([0.03, 0.0, 0.01, 0.0])
+    assert not in_column(aside, PLACE, H)

@@ -107,3 +107,25 @@ def test_stall_exit_keeps_feasible_solves_unchanged() -> None:
     b = SqpWaypointSolver(stall_exit=False).solve(prob, prob.w_guess)
     assert a.success and b.success
     np.testing.assert_array_equal(a.w, b.w)
+
+
+@pytest.mark.slow
+def test_the_incumbent_is_solved_even_when_the_model_calls_it_unreachable(monkeypatch):
+    """The model's reach test runs on heuristic points (a keypoint where it is, not where it
+    will be put): a false "unreachable" must not drop the plan being carried out."""
+    from goc_framework import load_task, registry
+    from goc_framework.experiments.episode import run_episode
+    from goc_framework.mpc.planner import GocMpcPlanner
+    from goc_framework.perception.sources import GroundTruth
+    from goc_framework.planning.assignment import cost_model
+
+    monkeypatch.setattr(cost_model.AssignmentCostModel, "feasible", lambda self, a: False)
+    planner = GocMpcPlanner(
+        registry.create("waypoint", "slsqp"),
+        registry.create("timing", "varpro"),
+        registry.create("horizon", "piqp"),
+    )
+    world = registry.create("env", "kinematic")
+    result = run_episode(world, GroundTruth(), planner, load_task("block_stacking"), 0, 40.0)
+    assert result.metrics["success"], result.metrics["reason"]
+    assert result.metrics["solver_failures"]["waypoint"] == 0

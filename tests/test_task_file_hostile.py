@@ -535,6 +535,12 @@ BEFORE = {
     "two_blocks": "839c89aa7ee2f38f6017",
 }
 """:func:`fingerprint` of every shipped task, taken with the loader before this hardening."""
+ADDED = {
+    "stack_pyramid": "6d7f334ba921cca1284b",
+    "two_robot_stack_cube_lift_first": "d51cbc2252b5418eb66f",
+}
+"""Tasks shipped after it, fingerprinted when they were added (a later change of how they
+parse shows here)."""
 
 
 @pytest.mark.parametrize(
@@ -543,11 +549,12 @@ BEFORE = {
     ids=lambda p: p.stem,
 )
 def test_every_shipped_task_parses_to_the_same_graph(path: Path) -> None:
-    assert fingerprint(load_task(path)) == BEFORE[path.stem]
+    assert fingerprint(load_task(path)) == {**BEFORE, **ADDED}[path.stem]
 
 
 def test_every_shipped_task_is_fingerprinted() -> None:
-    assert {p.stem for p in builtin_task_dir().glob("*.yaml")} | {EXAMPLE.stem} == set(BEFORE)
+    shipped = {p.stem for p in builtin_task_dir().glob("*.yaml")} | {EXAMPLE.stem}
+    assert shipped == set(BEFORE) | set(ADDED)
 
 
 # --- the command line -------------------------------------------------------------------

@@ -43,6 +43,7 @@ from goc_framework.planning.agent_rows import (
     wait_point,
     warm_taus,
 )
+from goc_framework.planning.approach import lift_point
 from goc_framework.planning.assignment.search import (
     Candidate,
     SearchOptions,
@@ -154,6 +155,7 @@ class GocMpc:
         progression.settle_offsets(obs, self.offsets, self.settling)
         rec = CycleRecord(t=obs.t, times={}, assign=self.assign, remaining=())
         self._backtrack(obs, rec)  # lines 1-6
+        self._end_lifts(obs)
         if not self.remaining:
             self.status, rec.remaining = "done", ()
             return CycleOutput(self._hold_command(obs), rec)
@@ -394,6 +396,19 @@ class GocMpc:
             )
         return rows
 
+    def _end_lifts(self, obs: Observation) -> None:
+        """Forget an agent's last gripper node once it has risen from it or moved away.
+
+        The lift after a gripper node (:func:`~goc_framework.planning.approach.lift_point`)
+        is one rise; an agent that later comes down near that node again (a cube placed
+        within a few centimetres of where it was picked up) goes on to its next point
+        instead of rising once more.
+        """
+        for j in list(self.last_gripper):
+            q = np.asarray(obs.q[j], float)
+            if lift_point(q, self.last_gripper[j], self.opts.approach_height) is None:
+                del self.last_gripper[j]
+
     def _passed_at_rest(self, v: str, cand: Candidate) -> bool:
         """Whether node ``v`` is a stop: it acts with the gripper or several agents meet there."""
         return v in self.gripper_nodes or len(cand.actors[v]) > 1
@@ -436,7 +451,38 @@ class GocMpc:
             node_id = path[0] if path else ""
             held = self.waiting.get(j)
             if held is None or held[0] != node_id:
-                self.waiting[j] = (node_id, wait.point)
+                self.waiting[j] = (node_id, self._retreat(j, wait.point, cand))
+
+    def _retreat(self, j: int, point: np.ndarray, cand: Candidate) -> np.ndarray:
+        """Where agent ``j``, inside a blocker's clearance at ``point``, holds while it waits.
+
+        Where it is, in a world of points (``approach_height`` 0). In a world of bodies an arm
+        waiting there stands in the way of the one it waits for (it holds a cube low beside
+        the goal the other must place on), so it backs off to the first point clear of the
+        other agents' remaining waypoints (:func:`~goc_framework.planning.agent_rows.
+        park_point`) on the way from ``point`` towards ``r = point + c u``: ``u`` the
+        horizontal direction from the nearest of those waypoints to the agent's base (to its
+        start when the task gives no base), ``c`` the clearance [m]; where it is when that
+        way is never clear.
+        """
+        if self.opts.approach_height <= 0.0:
+            return point
+        assert cand.solution is not None
+        wps = cand.problem.waypoints(cand.solution.w)
+        others = [w for k, w in enumerate(wps) if k != j and len(w)]
+        if not others:
+            return point
+        pts = np.vstack([o[:, :3] for o in others])
+        nearest = pts[np.argmin(np.linalg.norm(pts - point[:3], axis=1))]
+        base = self.task.agents[j].base
+        toward = self.home[j][:2] if base is None else np.asarray(base, float)[:2]
+        u = np.zeros(4)
+        u[:2] = toward - nearest[:2]
+        norm = float(np.linalg.norm(u))
+        if norm < 1e-9:
+            return point
+        back = park_point(point, point + self.clearance_m * u / norm, others, self.clearance_m)
+        return point if back is None else back
 
     def _wait_at(self, j: int, wait: WaitPoint | None) -> np.ndarray | None:
         """The point agent ``j`` waits at this cycle: its held point when inside the clearance."""

@@ -10,8 +10,8 @@ place of that node's retreat (the node is no longer in the path).
 The agent stops at these points, so the segments between them and the gripper waypoint are
 straight vertical lines (a cubic Hermite segment with both ends at rest is straight). A
 point the agent has already passed is left out: an agent inside the column
-``|q_xy - W_xy| < r`` between ``W_z`` and ``W_z + h`` is descending (or rising) and goes
-straight on.
+``|q_xy - W_xy| < r`` between ``W_z - b`` and ``W_z + h`` is descending (or rising) and
+goes straight on (``b`` = :data:`BELOW`).
 """
 
 from __future__ import annotations
@@ -29,13 +29,21 @@ LIFT_RADIUS = 0.05
 still lifts straight up from where it is before going on (pushed aside while low, it must
 not sweep sideways through what it just released) [m]."""
 EPS = 1e-3
-"""Tolerance of the column's ends and of a repeated approach point [m]."""
+"""Tolerance of the column's top and of a repeated approach point [m]."""
+BELOW = 0.02
+"""The column reaches this far below its waypoint [m]: a gripper that overshoots its
+waypoint on the way down (an arm sagging under a load, a target on the boundary of a
+``distance`` bound) is still descending in the column, not a gripper to bring back up
+to the approach point."""
 
 
 def in_column(q: np.ndarray, w: np.ndarray, h: float, radius: float = COLUMN_RADIUS) -> bool:
-    """Whether ``q`` lies in the column of height ``h`` and ``radius`` above waypoint ``w``."""
+    """Whether ``q`` lies in the column of ``radius`` above waypoint ``w``.
+
+    The column spans from :data:`BELOW` under ``w`` to ``h`` above it.
+    """
     horizontal = float(np.linalg.norm(q[:2] - w[:2]))
-    return horizontal < radius and w[2] - EPS <= q[2] <= w[2] + h + EPS
+    return horizontal < radius and w[2] - BELOW <= q[2] <= w[2] + h + EPS
 
 
 def lift_point(q: np.ndarray, last_gripper: np.ndarray | None, h: float) -> np.ndarray | None:

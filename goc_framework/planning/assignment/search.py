@@ -258,7 +258,10 @@ def _model_search(
             pool[tuple(a)] = c
     ranked = sorted((c, a) for a, c in pool.items() if model.feasible(a))
     chosen = [a for _, a in ranked[: options.solve_top]]
-    if tuple(incumbent) not in chosen and model.feasible(incumbent):
+    if tuple(incumbent) not in chosen:
+        # solved even when the model calls it unreachable: the model's points come from
+        # heuristic guesses (a keypoint where it is now, not where it will be put), and a
+        # false "unreachable" must not drop the plan the agents are carrying out
         chosen.append(tuple(incumbent))
     cands = [c for a in chosen if (c := _built(ctx, a, built))]
     for c in cands:

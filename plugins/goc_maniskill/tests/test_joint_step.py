@@ -15,13 +15,23 @@ from goc_maniskill.kinematics import ArmState
 from scipy.spatial.transform import Rotation
 
 DT = 0.05
-RNG = np.random.default_rng(0)
 
 
-def _arm(tcp, spheres, jac=None, sphere_jac=None, qpos=None) -> ArmState:
+@pytest.fixture
+def rng() -> np.random.Generator:
+    """The test's own seeded generator: what one test draws does not depend on the others."""
+    return np.random.default_rng(0)
+
+
+def _arm(
+    tcp, spheres, jac=None, sphere_jac=None, qpos=None, rng: np.random.Generator | None = None
+) -> ArmState:
+    """An arm state; Jacobians not given are drawn from ``rng`` (then required)."""
     spheres = np.atleast_2d(np.asarray(spheres, float))
-    jac = RNG.normal(size=(6, 7)) if jac is None else jac
-    sj = RNG.normal(size=(len(spheres), 3, 7)) * 0.3 if sphere_jac is None else sphere_jac
+    if (jac is None or sphere_jac is None) and rng is None:
+        raise ValueError("random Jacobians need the test's generator (the rng fixture)")
+    jac = rng.normal(size=(6, 7)) if jac is None else jac
+    sj = rng.normal(size=(len(spheres), 3, 7)) * 0.3 if sphere_jac is None else sphere_jac
     return ArmState(
         np.zeros(7) if qpos is None else qpos, np.asarray(tcp, float), np.eye(3), jac, spheres, sj
     )
@@ -51,20 +61,20 @@ def test_rotation_log_near_pi():
     assert np.allclose(np.abs(rotation_log(r.as_matrix())), np.abs(r.as_rotvec()), atol=1e-4)
 
 
-def test_free_step_tracks_the_target_to_first_order():
-    arm = _arm([0.3, 0.0, 0.3], [[0.3, 0.0, 0.6]])
+def test_free_step_tracks_the_target_to_first_order(rng):
+    arm = _arm([0.3, 0.0, 0.3], [[0.3, 0.0, 0.6]], rng=rng)
     _, dq = _solve([arm], [[0.31, 0.005, 0.295]])
     assert np.allclose(arm.jac[:3] @ dq, [0.01, 0.005, -0.005], atol=5e-4)
 
 
-def test_joint_speed_and_position_limits_hold():
-    arm = _arm([0.3, 0.0, 0.3], [[0.3, 0.0, 0.6]], qpos=np.array([1.99, 0, 0, 0, 0, 0, 0]))
+def test_joint_speed_and_position_limits_hold(rng):
+    qpos = np.array([1.99, 0, 0, 0, 0, 0, 0])
+    arm = _arm([0.3, 0.0, 0.3], [[0.3, 0.0, 0.6]], qpos=qpos, rng=rng)
     opts = JointStepOptions(qd_max=1.0)
     _, dq = _solve([arm], [[0.5, 0.2, 0.1]], opts)
     assert np.all(np.abs(dq) <= 1.0 * DT + 1e-7)
     # joint 0 starts inside the margin band [1.98, 2.0]: it may stay or back off, never go on
-    # (the bound was "back to 1.98", which held only for some random Jacobians: the test
-    # passed or failed with the order the file's tests drew them in)
+    # (not "back to 1.98": that holds only for some random Jacobians)
     assert dq[0] <= 1e-7
 
 
@@ -106,10 +116,10 @@ def test_too_close_pairs_separate_at_the_push_speed():
     assert (dq[7] - dq[0]) == pytest.approx(0.2 * DT, abs=5e-4)
 
 
-def test_shape_is_fixed_whatever_the_geometry():
-    a = _arm([0, 0, 0.5], [[0, 0, 0.5], [0, 0, 0.6]])
-    far = _arm([2, 0, 0.5], [[2, 0, 0.5], [2, 0, 0.6]])
-    near = _arm([0.05, 0, 0.5], [[0.05, 0, 0.5], [0.05, 0, 0.6]])
+def test_shape_is_fixed_whatever_the_geometry(rng):
+    a = _arm([0, 0, 0.5], [[0, 0, 0.5], [0, 0, 0.6]], rng=rng)
+    far = _arm([2, 0, 0.5], [[2, 0, 0.5], [2, 0, 0.6]], rng=rng)
+    near = _arm([0.05, 0, 0.5], [[0.05, 0, 0.5], [0.05, 0, 0.6]], rng=rng)
     opts = JointStepOptions()
     qp_far, _ = _solve([a, far], [[0, 0, 0.5], [2, 0, 0.5]], opts, radii=np.array([0.05, 0.05]))
     qp_near, _ = _solve(
@@ -118,3 +128,20 @@ def test_shape_is_fixed_whatever_the_geometry():
     assert qp_far.G.shape == qp_near.G.shape == (num_rows(2, 2, opts), 14)
     assert np.count_nonzero(qp_far.G[-opts.pairs_per_arm_pair :]) == 0
     assert np.count_nonzero(qp_near.G[-opts.pairs_per_arm_pair :]) > 0
+
+
+def test_a_large_turn_is_tracked_at_most_max_rot_step_and_keeps_the_tcp(rng):
+    """A wrist turning half a radian to a new grasp yaw does not pull the TCP off its target."""
+    arm = _arm([0.3, 0.0, 0.3], [[0.3, 0.0, 0.6]], rng=rng)
+    turned = Rotation.from_rotvec([0.0, 0.0, 0.55]).as_matrix()[None]
+    opts = JointStepOptions(qd_max=100.0)  # no joint bound active: the weights decide
+    _, dq = _solve([arm], [arm.tcp], opts, rots=turned)
+    turn = arm.jac[3:] @ dq
+    # it turns towards the target by the truncated error, not the whole 0.55 rad ...
+    assert np.linalg.norm(turn) <= opts.max_rot_step + 1e-6
+    assert turn[2] > 0.5 * opts.max_rot_step
+    # ... and the TCP stays where it is
+    assert np.linalg.norm(arm.jac[:3] @ dq) < 2e-3
+    untruncated = JointStepOptions(qd_max=100.0, max_rot_step=10.0)
+    _, dq_full = _solve([arm], [arm.tcp], untruncated, rots=turned)
+    assert np.linalg.norm(arm.jac[3:] @ dq_full) > 2 * opts.max_rot_step

@@ -65,3 +65,24 @@ def test_home_pose_points_down_in_front_of_the_base(stacking_world):
         assert np.isclose((s.tcp[:2] - base[:2]) @ toward, 0.3, atol=0.01)
         assert np.isclose(s.tcp[2], 0.2, atol=0.01)
         assert s.rot[2, 2] < -0.99  # TCP z axis points down
+
+
+def test_body_sphere_jacobians_match_finite_differences(arm):
+    panda, q = arm
+    s = panda.state(q)
+    fd = _fd(panda, q, lambda st: st.body_spheres)
+    assert s.body_spheres.shape == (len(panda.body_spheres), 3)
+    assert np.allclose(s.body_sphere_jac, fd, atol=2e-4)
+
+
+def test_the_palm_cover_stays_above_the_fingers(arm):
+    """The cover kept from bodies ends above the TCP (a gripper may reach between cubes)."""
+    panda, q = arm
+    s = panda.state(q)
+    hand = [i for i, sp in enumerate(panda.body_spheres) if sp.link == "panda_hand"]
+    down = -s.rot[:, 2]  # the TCP z axis points down: up is -z
+    lowest = min(float((s.body_spheres[i] - s.tcp) @ down) - panda.body_radii[i] for i in hand)
+    assert lowest > 0.03
+    # the main cover's hand sphere reaches much lower (it is kept from the table and arms)
+    main = [i for i, sp in enumerate(panda.spheres) if sp.link == "panda_hand"]
+    assert min(float((s.spheres[i] - s.tcp) @ down) - panda.radii[i] for i in main) < 0.01

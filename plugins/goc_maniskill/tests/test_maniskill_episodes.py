@@ -12,12 +12,16 @@ from goc_framework.perception.sources import GroundTruth
 pytestmark = pytest.mark.slow
 
 
-def episode(task, seed=0, max_time=40.0, disturbance=None, **world):
-    planner = GocMpcPlanner(
+def _planner():
+    return GocMpcPlanner(
         registry.create("waypoint", "sqp"),
         registry.create("timing", "varpro"),
         registry.create("horizon", "piqp"),
     )
+
+
+def episode(task, seed=0, max_time=40.0, disturbance=None, **world):
+    planner = _planner()
     env = registry.create("env", "maniskill", **world)
     try:
         result = run_episode(
@@ -72,12 +76,44 @@ def test_knock_out_finds_a_container_held_by_its_handle():
     assert knocked[0]["object"] == "container" and knocked[0]["agent"] == "right"
 
 
-def test_two_robot_stack_cube_from_a_task_file():
-    result, verdict = episode(
-        "two_robot_stack_cube", 1, id="TwoRobotStackCube-v1", max_episode_steps=800
-    )
+@pytest.mark.parametrize("seed", range(5))
+@pytest.mark.parametrize("task", ["two_robot_stack_cube", "two_robot_stack_cube_lift_first"])
+def test_two_robot_stack_cube_from_a_task_file(task, seed):
+    result, verdict = episode(task, seed, id="TwoRobotStackCube-v1", max_episode_steps=800)
     assert result.metrics["success"], result.metrics["reason"]
     assert verdict.info["is_cubeA_on_cubeB"] and verdict.info["cubeB_placed"]
+    assert result.metrics["tracking_faults"] == 0
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_stack_pyramid_from_a_task_file(seed):
+    """ManiSkill's own StackPyramid-v1 (a Panda with a wrist camera), cubes 6 cm apart."""
+    result, verdict = episode("stack_pyramid", seed, id="StackPyramid-v1")
+    assert result.metrics["success"], result.metrics["reason"]
+    assert verdict.success
+    assert result.metrics["tracking_faults"] == 0
+
+
+def test_an_arm_that_cannot_follow_is_a_tracking_fault():
+    """The arms hold still whatever they are commanded: faults, counted, with the reason."""
+    from goc_maniskill.world import ManiSkillWorld
+
+    class Frozen(ManiSkillWorld):
+        def _send(self, goal, qpos):
+            super()._send(qpos + self.bias, qpos)
+
+    env = Frozen(load_gain=0.0)  # no load compensation: nothing moves them
+    try:
+        result = run_episode(env, GroundTruth(), _planner(), load_task("block_stacking"), 0, 5.0)
+    finally:
+        env.close()
+    m = result.metrics
+    faults = [e for e in result.events if e["type"] == "tracking_fault"]
+    assert faults and {f["agent"] for f in faults} <= {0, 1}
+    assert m["tracking_faults"] == len(faults) and not m["success"]
+    assert "did not follow its command" in m["reason"]
+    lim = env.tracking_limits
+    assert all(f["progress"] < lim.min_progress or f["error"] > lim.max_error for f in faults)
 
 
 def test_multi_arm_stacking_8_cubes_3_arms():

@@ -8,6 +8,7 @@ from goc_maniskill.binding import HANDLE
 from goc_maniskill.orientation import (
     DOWN,
     QUARTER,
+    SWITCH_MARGIN,
     GraspOrientation,
     down_yaw,
     nearest_yaw,
@@ -111,3 +112,74 @@ def test_a_gripper_keeps_its_grasp_while_it_rises_from_what_it_released():
     assert policy.angle[0] == pytest.approx(0.0)  # low over it: the wrist does not turn
     policy.update(np.array([[0.0, 0.0, 0.1]]), open_, released, np.array([[0.0, 0.0, 0.09]]))
     assert policy.angle[0] == pytest.approx(0.5)  # clear of it: the cube's grasp again
+
+
+def _finger_line(policy: GraspOrientation) -> np.ndarray:
+    """The TCP y axis (the line through the fingers) of agent 0, horizontal part."""
+    return policy.rotation(0, 0.0)[:2, 1]
+
+
+def test_a_target_between_two_boxes_keeps_the_box_it_is_aligned_to():
+    home = np.stack([nominal("down", 0.0)])
+    policy = GraspOrientation(home, np.array([[-0.6, 0.0]]), radius=0.06)
+    bodies = {
+        "a": (np.array([0.0, 0.0]), 0.3, "cube"),
+        "b": (np.array([0.06, 0.0]), -0.4, "cube"),  # along x: clear of either's fingers
+    }
+    closed = np.array([False])
+    policy.update(np.array([[0.02, 0.0, 0.1]]), closed, bodies)
+    assert policy.aligned == ["a"] and policy.angle[0] == pytest.approx(0.3)
+    # past the midpoint, but b is not nearer by the margin: still a's grasp
+    policy.update(np.array([[0.03 + 0.4 * SWITCH_MARGIN, 0.0, 0.1]]), closed, bodies)
+    assert policy.aligned == ["a"] and policy.angle[0] == pytest.approx(0.3)
+    # clearly nearer b: b's grasp
+    policy.update(np.array([[0.03 + SWITCH_MARGIN, 0.0, 0.1]]), closed, bodies)
+    assert policy.aligned == ["b"] and policy.angle[0] == pytest.approx(-0.4)
+
+
+@pytest.mark.parametrize("neighbour_yaw", [0.0, 0.7])
+def test_open_fingers_are_turned_away_from_a_neighbouring_box(neighbour_yaw):
+    home = np.stack([nominal("down", 0.0)])
+    policy = GraspOrientation(home, np.array([[-0.6, 0.0]]), radius=0.06)
+    # at yaw 0 the fingers lie along y; a neighbour 6 cm along y is where one would land
+    bodies = {
+        "a": (np.array([0.0, 0.0]), 0.0, "cube"),
+        "b": (np.array([0.0, 0.06]), neighbour_yaw, "cube"),
+    }
+    policy.update(np.array([[0.0, 0.0, 0.1]]), np.array([False]), bodies)
+    line = _finger_line(policy)
+    assert abs(line[1]) < 1e-9 and abs(line[0]) == pytest.approx(1.0)  # along x: clear
+    k = policy.angle[0] / QUARTER
+    assert k == pytest.approx(round(k))  # still a symmetry of box a
+    # with the neighbour far away, the grasp nearest home
+    far = {"a": bodies["a"], "b": (np.array([0.0, 0.3]), neighbour_yaw, "cube")}
+    policy = GraspOrientation(home, np.array([[-0.6, 0.0]]), radius=0.06)
+    policy.update(np.array([[0.0, 0.0, 0.1]]), np.array([False]), far)
+    assert policy.angle[0] == pytest.approx(0.0)
+
+
+def test_a_held_box_is_turned_a_quarter_when_its_fingers_would_hit_the_neighbour():
+    home = np.stack([nominal("down", 0.0)])
+    policy = GraspOrientation(home, np.array([[-0.6, 0.0]]), radius=0.06)
+    box = {"a": (np.array([0.3, 0.0]), 0.0, "cube")}
+    policy.update(np.array([[0.3, 0.0, 0.1]]), np.array([False]), box)  # grasped at yaw 0
+    assert policy.angle[0] == pytest.approx(0.0)
+    closed = np.array([True])
+    neighbour = {"b": (np.array([0.0, 0.0]), 0.0, "cube")}
+    # placing it 5.6 cm from b along y: fingers along y would land on b
+    policy.update(np.array([[0.0, 0.056, 0.1]]), closed, neighbour)
+    assert abs(_finger_line(policy)[1]) < 1e-9
+    assert abs(abs(policy.angle[0]) - QUARTER) < 1e-9
+    # placing it on top of b (b is under the target): no turn
+    policy = GraspOrientation(home, np.array([[-0.6, 0.0]]), radius=0.06)
+    policy.update(np.array([[0.3, 0.0, 0.1]]), np.array([False]), box)
+    policy.update(np.array([[0.0, 0.0, 0.14]]), closed, neighbour)
+    assert policy.angle[0] == pytest.approx(0.0)
+    # a held cup (not a box) is never turned
+    policy = GraspOrientation(home, np.array([[-0.6, 0.0]]), radius=0.06)
+    policy.update(
+        np.array([[0.3, 0.0, 0.1]]), np.array([False]), {"cup": (np.array([0.3, 0.0]), 0.0, "cup")}
+    )
+    before = policy.angle[0]
+    policy.update(np.array([[0.0, 0.056, 0.1]]), closed, neighbour)
+    assert policy.angle[0] == pytest.approx(before)

@@ -12,7 +12,8 @@ arms at once (so arm-arm separation couples them):
          n^T (J_s dq_a - J_t dq_b) >= r_s + r_t + c_arm - d_st               (arm a vs arm b)
          n^T J_s dq_j >= r_s + r_o + c_obj - d_so                            (arm j vs bodies)
 
-with ``e_p = p_ref - p_tcp`` [m] and ``e_o = log(R_ref R^T)`` [rad] (world frame). A separation
+with ``e_p = p_ref - p_tcp`` [m] and ``e_o = log(R_ref R^T)`` [rad] (world frame), each
+truncated to its largest step (``max_step``, ``max_rot_step``). A separation
 row whose right-hand side exceeds ``v_push dt`` (already too close) is capped there, so the QP
 stays feasible and moves the pair apart at a bounded rate. The arm-arm rows are the
 ``pairs_per_arm_pair`` closest sphere pairs of every pair of arms, the body rows the
@@ -55,6 +56,10 @@ class JointStepOptions:
         body_clearance: ``c_obj`` between arm spheres and bodies [m].
         body_pairs_per_arm: Body rows per arm.
         max_step: Longest TCP position error tracked in one period [m].
+        max_rot_step: Largest TCP orientation error tracked in one period [rad]: a wrist
+            turning to a new grasp yaw turns at most ``max_rot_step / dt`` and never pulls
+            the TCP off its path (an untruncated half-radian error outweighs 15 cm of
+            position error at the default weights).
     """
 
     w_pos: float = 1.0
@@ -73,6 +78,7 @@ class JointStepOptions:
     body_clearance: float = 0.005
     body_pairs_per_arm: int = 4
     max_step: float = 0.05
+    max_rot_step: float = 0.08
 
 
 @dataclass
@@ -83,11 +89,14 @@ class Bodies:
         centres: ``(K, 3)`` centres [m].
         radii: ``(K,)`` radii [m].
         ignore: ``(M, K)``: arm ``j`` may touch body ``k`` (it holds it or reaches for it).
+        arm_radii: ``(B,)`` radii of the arms' body cover (:attr:`ArmState.body_spheres`)
+            [m]; ``None``: the arms' main cover (``radii`` of :func:`build_joint_step`).
     """
 
     centres: np.ndarray
     radii: np.ndarray
     ignore: np.ndarray
+    arm_radii: np.ndarray | None = None
 
 
 @dataclass
@@ -166,6 +175,9 @@ def build_joint_step(
         if norm > opts.max_step:
             e_p *= opts.max_step / norm
         e_o = rotation_log(target_rots[j] @ arm.rot.T)
+        turn = float(np.linalg.norm(e_o))
+        if turn > opts.max_rot_step:
+            e_o *= opts.max_rot_step / turn
         jv, jw = arm.jac[:3], arm.jac[3:]
         p_mat[sl, sl] = 2.0 * (
             opts.w_pos * jv.T @ jv
@@ -206,7 +218,11 @@ def _body_rows(
     centres, body_r = bodies.centres[keep], bodies.radii[keep]
     if len(body_r) == 0:
         return
-    diff = arm.spheres[:, None, :] - centres[None, :, :]
+    if bodies.arm_radii is not None and arm.body_spheres is not None:
+        spheres, sphere_jac, radii = arm.body_spheres, arm.body_sphere_jac, bodies.arm_radii
+    else:
+        spheres, sphere_jac = arm.spheres, arm.sphere_jac
+    diff = spheres[:, None, :] - centres[None, :, :]
     dist = np.linalg.norm(diff, axis=2)
     reach = radii.max() + body_r.max() + opts.body_clearance + opts.activation
     n = ARM_DOF
@@ -214,7 +230,7 @@ def _body_rows(
         u, v = np.unravel_index(flat, dist.shape)
         d = float(dist[u, v])
         if 1e-9 < d < reach:
-            g[row, j * n : (j + 1) * n] = (diff[u, v] / d) @ arm.sphere_jac[u]
+            g[row, j * n : (j + 1) * n] = (diff[u, v] / d) @ sphere_jac[u]
             h_l[row] = _cap(radii[u] + body_r[v] + opts.body_clearance - d, dt, opts)
         row += 1
 

@@ -45,7 +45,20 @@ PANDA_SPHERES: tuple[Sphere, ...] = (
     Sphere("panda_link7", (0.0, 0.0, 0.08), 0.07),
     Sphere("panda_hand", (0.0, 0.0, 0.04), 0.055),
 )
-"""A coarse sphere cover of the Panda from the elbow to the hand (the fingers excluded)."""
+"""A coarse sphere cover of the Panda from the elbow to the hand (the fingers excluded), for
+the table and for the other arms."""
+
+PANDA_BODY_SPHERES: tuple[Sphere, ...] = (
+    *PANDA_SPHERES[:-1],
+    Sphere("panda_hand", (0.0, -0.05, 0.03), 0.035),
+    Sphere("panda_hand", (0.0, 0.0, 0.03), 0.035),
+    Sphere("panda_hand", (0.0, 0.05, 0.03), 0.035),
+)
+"""The cover kept away from free bodies: the hand as three spheres along the palm instead of
+one round the whole hand. The palm's lowest point is 3.8 cm above the TCP, so a gripper
+reaching down to a cube may pass above its neighbours (cubes 6 cm apart, as ManiSkill's
+StackPyramid-v1 lays them out); the single hand sphere reaches 8 mm above the TCP and kept
+such a gripper 7 cm from every neighbour."""
 
 
 def skew(c: np.ndarray) -> np.ndarray:
@@ -64,6 +77,9 @@ class ArmState:
         jac: ``(6, 7)`` TCP Jacobian, linear rows then angular rows ([m/rad], [1]).
         spheres: ``(S, 3)`` collision sphere centres [m].
         sphere_jac: ``(S, 3, 7)`` their linear Jacobians [m/rad].
+        body_spheres: ``(B, 3)`` centres of the cover kept from free bodies [m]
+            (:data:`PANDA_BODY_SPHERES`); ``None``: that is ``spheres``.
+        body_sphere_jac: ``(B, 3, 7)`` their linear Jacobians [m/rad].
     """
 
     qpos: np.ndarray
@@ -72,6 +88,8 @@ class ArmState:
     jac: np.ndarray
     spheres: np.ndarray
     sphere_jac: np.ndarray
+    body_spheres: np.ndarray | None = None
+    body_sphere_jac: np.ndarray | None = None
 
 
 class PandaArm:
@@ -79,21 +97,31 @@ class PandaArm:
 
     Args:
         robot: The ManiSkill articulation of the arm (``agent.robot``).
-        spheres: Collision spheres.
+        spheres: Collision spheres for the table and the other arms.
+        body_spheres: Collision spheres kept from free bodies.
 
     Raises:
         KeyError: A sphere names a link the robot does not have.
     """
 
-    def __init__(self, robot: Any, spheres: tuple[Sphere, ...] = PANDA_SPHERES) -> None:
+    def __init__(
+        self,
+        robot: Any,
+        spheres: tuple[Sphere, ...] = PANDA_SPHERES,
+        body_spheres: tuple[Sphere, ...] = PANDA_BODY_SPHERES,
+    ) -> None:
         self.model = robot.create_pinocchio_model()
         names = [link.name for link in robot.links]
         self.link_index = {n: i for i, n in enumerate(names)}
         self.tcp_index = self.link_index[TCP_LINK]
         self.spheres = spheres
         self.radii = np.array([s.radius for s in spheres])
-        self._sphere_links = [self.link_index[s.link] for s in spheres]
-        self._offsets = np.array([s.offset for s in spheres], float)
+        self.body_spheres = body_spheres
+        self.body_radii = np.array([s.radius for s in body_spheres])
+        self._covers = [
+            ([self.link_index[s.link] for s in cover], np.array([s.offset for s in cover], float))
+            for cover in (spheres, body_spheres)
+        ]
         self.dof = len(robot.get_qpos()[0])
         lim = np.asarray(robot.get_qlimits()[0], float)[:ARM_DOF]
         self.q_min, self.q_max = lim[:, 0], lim[:, 1]
@@ -111,18 +139,21 @@ class PandaArm:
         mat = np.asarray(pose.to_transformation_matrix(), float)
         return mat[:3, 3], mat[:3, :3]
 
-    def state(self, qpos: np.ndarray) -> ArmState:
-        """Forward kinematics and Jacobians at ``qpos`` (``(7,)`` or the full ``(9,)``)."""
-        full = self._full(np.asarray(qpos, float))
-        self.model.compute_forward_kinematics(full)
-        p, r = self._link(self.tcp_index)
-        jb = self.model.compute_single_link_local_jacobian(full, self.tcp_index)[:, :ARM_DOF]
-        rw = self.base_r @ r
-        jac = np.vstack([rw @ jb[:3], rw @ jb[3:]])
-        centres = np.zeros((len(self.spheres), 3))
-        sjac = np.zeros((len(self.spheres), 3, ARM_DOF))
-        cache: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
-        for s, (i, c) in enumerate(zip(self._sphere_links, self._offsets, strict=True)):
+    def _cover(
+        self,
+        full: np.ndarray,
+        links: list[int],
+        offsets: np.ndarray,
+        cache: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]],
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Centres ``(S, 3)`` [m] and linear Jacobians ``(S, 3, 7)`` of one sphere cover.
+
+        Call after ``compute_forward_kinematics(full)``; ``cache`` keeps each link's pose and
+        local Jacobian across covers.
+        """
+        centres = np.zeros((len(links), 3))
+        sjac = np.zeros((len(links), 3, ARM_DOF))
+        for s, (i, c) in enumerate(zip(links, offsets, strict=True)):
             if i not in cache:
                 lp, lr = self._link(i)
                 lj = self.model.compute_single_link_local_jacobian(full, i)[:, :ARM_DOF]
@@ -131,8 +162,20 @@ class PandaArm:
             rwl = self.base_r @ lr
             centres[s] = self.base_p + self.base_r @ (lp + lr @ c)
             sjac[s] = rwl @ (lj[:3] - skew(c) @ lj[3:])
+        return centres, sjac
+
+    def state(self, qpos: np.ndarray) -> ArmState:
+        """Forward kinematics and Jacobians at ``qpos`` (``(7,)`` or the full ``(9,)``)."""
+        full = self._full(np.asarray(qpos, float))
+        self.model.compute_forward_kinematics(full)
+        p, r = self._link(self.tcp_index)
+        jb = self.model.compute_single_link_local_jacobian(full, self.tcp_index)[:, :ARM_DOF]
+        rw = self.base_r @ r
+        jac = np.vstack([rw @ jb[:3], rw @ jb[3:]])
+        cache: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+        (centres, sjac), (body, bjac) = (self._cover(full, *c, cache) for c in self._covers)
         tcp = self.base_p + self.base_r @ p
-        return ArmState(full[:ARM_DOF].copy(), tcp, rw, jac, centres, sjac)
+        return ArmState(full[:ARM_DOF].copy(), tcp, rw, jac, centres, sjac, body, bjac)
 
 
 def home_qpos(robot: Any, inset: float, height: float, start: np.ndarray) -> np.ndarray:

@@ -18,9 +18,15 @@ the world's. Two grasps:
   ``R = S(phi) R_z(theta)`` with ``S(phi)`` the side grasp at heading ``phi``.
 
 An open gripper whose target lies within ``radius`` of a free body takes that body's grasp;
-a closed gripper keeps the grasp it closed with; an open gripper far from every body keeps
-its last grasp, and so does one whose TCP is still within :data:`RELEASE_KEEP` of where it
-last opened (a wrist turning with the fingers around what it just released drags it along).
+once it has one, a different body must be nearer by :data:`SWITCH_MARGIN` to take over (a
+target passing between two cubes a few centimetres apart would otherwise swing the wrist
+back and forth between their yaws). A box (a body that is neither a handle nor a cup) is
+gripped across whichever pair of faces keeps the open fingers clear of its neighbours, and a
+held box is turned a quarter turn when its closed fingers would hit a neighbour where it is
+placed. Otherwise a closed gripper keeps the grasp it closed with; an open gripper far from
+every body keeps its last grasp, and so does one whose TCP is still within
+:data:`RELEASE_KEEP` of where it last opened (a wrist turning with the fingers around what it
+just released drags it along).
 The observed ``theta`` is the rotation about the grasp's tilt axis that best matches the
 TCP's orientation (well defined while the wrist turns between grasps).
 """
@@ -53,6 +59,23 @@ yaw: a Panda tilts a top-gripped cup about that line by +-2.4 rad without moving
 against about 0.8 rad one way at the neutral yaw (measured by IK at the pouring spot)."""
 
 
+FINGER_SPAN = 0.045
+"""Distance from the TCP to an open finger's outer face along the finger line [m]."""
+FINGER_CLEARANCE = 0.045
+"""Open fingers this close to a neighbour's centre would land on it [m] (a 4 cm cube's
+corner lies 2.8 cm from its centre)."""
+CLEARANCE_GAIN = 0.01
+"""A box is gripped across its other pair of faces only when that gives this much more room
+[m] (see :meth:`GraspOrientation._clear_yaw`)."""
+HELD_SPAN = 0.03
+"""Distance from the TCP to a finger's outer face closed on a 4 cm box [m]."""
+HELD_REACH = 0.1
+"""A held box is turned only for bodies this close to its target [m]."""
+UNDER = 0.02
+"""Bodies this close to a held box's target are what it is placed on [m]."""
+SWITCH_MARGIN = 0.015
+"""An open gripper aligned to one body turns to another only when that one is nearer to its
+target by this much [m]."""
 RELEASE_KEEP = 0.05
 """An open gripper keeps its grasp until its TCP is this far from where it opened [m]."""
 
@@ -110,6 +133,19 @@ def nearest_yaw(body_yaw: float, neutral: float, period: float = QUARTER) -> flo
     return neutral + wrap(body_yaw + k * period - neutral)
 
 
+def _finger_room(
+    xy: np.ndarray, yaw: float, others: list[np.ndarray], span: float = FINGER_SPAN
+) -> float:
+    """Least distance [m] from the fingers of a grasp at ``xy``, ``yaw`` to ``others``.
+
+    The fingers lie ``span`` [m] either side of ``xy`` on the finger line, the TCP ``y``
+    axis ``R_z(yaw) D e_y = (sin yaw, -cos yaw)``.
+    """
+    line = np.array([np.sin(yaw), -np.cos(yaw)])
+    tips = (xy + span * line, xy - span * line)
+    return min(float(np.linalg.norm(t - o)) for t in tips for o in others)
+
+
 class GraspOrientation:
     """Per-agent grasp mode and angle (see the module docstring).
 
@@ -139,6 +175,10 @@ class GraspOrientation:
         self.side_kinds = tuple(side_kinds)
         self.turned_kinds = tuple(turned_kinds)
         self.opened_at: list[np.ndarray | None] = [None] * m
+        self.aligned: list[str | None] = [None] * m
+        self.box = [False] * m
+        """Whether each gripper's grasp is of a box (either pair of faces; see _clear_yaw)."""
+        """The body (grasp candidate name) each gripper's grasp was last taken from."""
 
     def opened(self, j: int, tcp: np.ndarray) -> None:
         """Gripper ``j`` opened with its TCP at ``tcp`` [m]."""
@@ -167,15 +207,18 @@ class GraspOrientation:
             tcps: ``(M, 3)`` current TCP positions [m] (``None``: no release keeping).
         """
         for j in range(len(self.mode)):
+            if closed[j] and self.box[j] and bodies:
+                self._turn_held(j, targets[j, :2], bodies)
             if closed[j] or not bodies:
                 continue
             if self._releasing(j, None if tcps is None else tcps[j]):
                 continue
-            xy, yaw, kind = min(
-                bodies.values(), key=lambda b: float(np.linalg.norm(b[0] - targets[j, :2]))
-            )
-            if np.linalg.norm(xy - targets[j, :2]) > self.radius:
+            name = self._nearest(j, targets[j, :2], bodies)
+            if name is None:
                 continue
+            self.aligned[j] = name
+            xy, yaw, kind = bodies[name]
+            self.box[j] = False
             if kind == HANDLE:
                 # the finger line (TCP y) across the handle: yaw = direction + k pi
                 self.mode[j], self.angle[j] = "down", nearest_yaw(yaw, self.neutral[j], np.pi)
@@ -183,9 +226,78 @@ class GraspOrientation:
                 rel = xy - self.bases[j]
                 heading = float(np.arctan2(rel[1], rel[0])) + SIDE_TURN
                 self.mode[j], self.angle[j] = "side", heading
+            elif kind in self.turned_kinds:
+                self.mode[j], self.angle[j] = "down", nearest_yaw(yaw, self.neutral[j] + QUARTER)
             else:
-                turn = QUARTER if kind in self.turned_kinds else 0.0
-                self.mode[j], self.angle[j] = "down", nearest_yaw(yaw, self.neutral[j] + turn)
+                others = [b[0] for n, b in bodies.items() if n.split("@")[0] != name]
+                self.mode[j], self.angle[j] = "down", self._clear_yaw(j, xy, yaw, others)
+                self.box[j] = True
+
+    def _turn_held(
+        self, j: int, target: np.ndarray, bodies: Mapping[str, tuple[np.ndarray, float, str]]
+    ) -> None:
+        """Turn a held box a quarter turn when its fingers would hit a neighbour at ``target``.
+
+        A box turned by a quarter turn about the vertical fills the same place, so a gripper
+        carrying one may grip it the other way round: it does when the closed fingers
+        (:data:`HELD_SPAN` from the centre) would come within :data:`FINGER_CLEARANCE` of a
+        body within :data:`HELD_REACH` of ``target`` (``x, y`` [m]; bodies nearer than
+        :data:`UNDER` are the stack it is placed on) and the turn gives
+        :data:`CLEARANCE_GAIN` more room.
+        """
+        others = [
+            b[0]
+            for b in bodies.values()
+            if UNDER < float(np.linalg.norm(b[0] - target)) < HELD_REACH
+        ]
+        if not others:
+            return
+        now = float(self.angle[j])
+        turned = now + (QUARTER if wrap(self.neutral[j] - now) > 0 else -QUARTER)
+        room_now = _finger_room(target, now, others, HELD_SPAN)
+        room_turned = _finger_room(target, turned, others, HELD_SPAN)
+        if room_now < FINGER_CLEARANCE and room_turned > room_now + CLEARANCE_GAIN:
+            self.angle[j] = turned
+
+    def _clear_yaw(self, j: int, xy: np.ndarray, yaw: float, others: list[np.ndarray]) -> float:
+        """The grasp yaw of a box at ``xy`` whose fingers keep clear of its neighbours [rad].
+
+        A box may be gripped across either pair of faces: ``body_yaw + k pi/2`` nearest the
+        neutral yaw, or the next quarter turn towards it. The other is taken when the open
+        fingers (:data:`FINGER_SPAN` either side of the centre along the finger line) of
+        the first come within :data:`FINGER_CLEARANCE` of a neighbour's centre (``others``,
+        ``x, y`` [m]) and the other has :data:`CLEARANCE_GAIN` more room. "The first" is the
+        yaw the gripper already has when it is one of the two (so the choice does not flip
+        back and forth as the target moves), else the one nearest the neutral yaw.
+        """
+        first = nearest_yaw(yaw, self.neutral[j])
+        second = first + (QUARTER if wrap(self.neutral[j] - first) > 0 else -QUARTER)
+        if not others:
+            return first
+        room = {a: _finger_room(xy, a, others) for a in (first, second)}
+        kept = min(room, key=lambda a: abs(wrap(a - self.angle[j])))
+        base = kept if abs(wrap(kept - self.angle[j])) < QUARTER / 2 else first
+        other = second if base == first else first
+        if room[base] < FINGER_CLEARANCE and room[other] > room[base] + CLEARANCE_GAIN:
+            return other
+        return base
+
+    def _nearest(
+        self, j: int, target: np.ndarray, bodies: Mapping[str, tuple[np.ndarray, float, str]]
+    ) -> str | None:
+        """The body whose grasp gripper ``j`` takes (``None``: none within :attr:`radius`).
+
+        The nearest body to ``target`` (``x, y`` [m]), unless the body it is aligned to is
+        also within the radius and no more than :data:`SWITCH_MARGIN` farther.
+        """
+        dist = {n: float(np.linalg.norm(b[0] - target)) for n, b in bodies.items()}
+        best = min(dist, key=lambda n: dist[n])
+        if dist[best] > self.radius:
+            return None
+        kept = self.aligned[j]
+        if kept in dist and dist[kept] <= min(self.radius, dist[best] + SWITCH_MARGIN):
+            return kept
+        return best
 
     def rotation(self, j: int, theta: float) -> np.ndarray:
         """Target TCP orientation of agent ``j`` at tilt ``theta`` [rad]."""

@@ -393,7 +393,7 @@ class ManiSkillWorld(World):
                 near = self.closed[j] and np.linalg.norm(pts - s.tcp, axis=1).min() < HOLD_RADIUS
                 below = np.linalg.norm(pts[:, :2] - targets[j, :2], axis=1).min() <= TOUCH_RADIUS
                 ignore[j, i] = bool(near or below)  # what it holds; the stack it reaches down to
-        return Bodies(centres, radii, ignore)
+        return Bodies(centres, radii, ignore, self.arms[0].body_radii)
 
     def _send(self, goal: np.ndarray, qpos: np.ndarray) -> None:
         grip = np.where(self.closed, -1.0, 1.0)
