@@ -19,8 +19,10 @@ Two signs, each judged over the last ``max_time`` [s] (the world's
   motion per step, so the first sign misses it; commands that dither about a point add up
   to no travel and are not judged).
 
-A fault is one :class:`~goc_framework.interfaces.events.TrackingFault`; it ends when the
-window shows neither sign, and a later one is a new fault.
+A fault is one :class:`~goc_framework.interfaces.events.TrackingFault`; it ends when a
+window has no check off the path and the arm made good at least :data:`RECOVERED` of its
+commanded travel (at least half ``min_travel``), or was hardly commanded to move (less
+than a quarter of it); a later one is a new fault.
 """
 
 from __future__ import annotations
@@ -50,6 +52,12 @@ def expected_positions(before: Observation, command: Command, t_next: float) -> 
         return samples[0].copy()
     w = (lag - times[k]) / (times[k + 1] - times[k])
     return (1.0 - w) * samples[k] + w * samples[k + 1]
+
+
+RECOVERED = 0.5
+"""A stalled arm's fault ends once it makes good this share of its commanded travel over a
+window (and no check is off its path): an arm creeping at about the stall threshold is one
+fault, not one every few steps."""
 
 
 @dataclass
@@ -135,7 +143,9 @@ class TrackingMonitor:
         new: list[TrackingFault] = []
         for j in range(self.num_agents):
             faulty = bool(off[j] >= lim.fraction or stalled[j])
-            if not faulty and off[j] == 0.0 and not stalled[j]:
+            idle = travel[j] < 0.25 * lim.min_travel  # hardly commanded to move at all
+            moving = idle or (travel[j] >= 0.5 * lim.min_travel and progress[j] >= RECOVERED)
+            if off[j] == 0.0 and moving:
                 self._declared[j] = False
             if faulty and not self._declared[j]:
                 self._declared[j] = True

@@ -113,7 +113,7 @@ class TrackingLimits:
     lookahead: float = 0.4
     fraction: float = 0.5
     min_travel: float = 0.05
-    min_progress: float = 0.3
+    min_progress: float = 0.15
 
     def __post_init__(self) -> None:
         for name in ("fraction", "min_progress"):

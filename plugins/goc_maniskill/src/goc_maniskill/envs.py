@@ -514,6 +514,25 @@ class MultiArmStackingEnv(TaskSceneEnv):
         super().__init__(*args, **kwargs)
 
 
+def missing_assets(env_id: str) -> list[str]:
+    """The asset ids a registered ManiSkill env needs that are not downloaded.
+
+    ManiSkill's own check, which would otherwise ask on stdin and exit.
+    """
+    from mani_skill.utils import assets
+    from mani_skill.utils.registration import REGISTERED_ENVS
+
+    missing: list[str] = []
+    for asset_id in REGISTERED_ENVS[env_id].asset_download_ids or []:
+        ids = (
+            assets.expand_data_group_into_individual_data_source_ids(asset_id)
+            if asset_id in assets.DATA_GROUPS
+            else [asset_id]
+        )
+        missing += [a for a in ids if not assets.is_data_source_downloaded(a)]
+    return missing
+
+
 def make_env(
     env_id: str | None,
     task: TaskGraph,
@@ -554,13 +573,23 @@ def make_env(
         "render_backend": backends[1],
         "control_mode": control_mode,
     }
+    if missing := missing_assets(eid):
+        more = f" and {len(missing) - 5} more" if len(missing) > 5 else ""
+        raise ConfigError(
+            f"env.id={eid!r} needs ManiSkill assets that are not installed here: "
+            f"{', '.join(missing[:5])}{more} (python -m mani_skill.utils.download_asset "
+            f"{eid}, where the network reaches ManiSkill's asset hosts)"
+        )
     if issubclass(REGISTERED_ENVS[eid].cls, TaskSceneEnv):
         kwargs.update(task=task, render_size=render_size, reward_mode="none")
     if max_episode_steps is not None:
         kwargs["max_episode_steps"] = int(max_episode_steps)
     if video_dir is not None:
         kwargs["render_mode"] = "rgb_array"
-    env = gym.make(eid, **kwargs)
+    try:
+        env = gym.make(eid, **kwargs)
+    except ImportError as exc:
+        raise ConfigError(f"env.id={eid!r} needs a package that is not installed: {exc}") from exc
     if video_dir is not None:
         from mani_skill.utils.wrappers.record import RecordEpisode
 

@@ -29,7 +29,7 @@ from goc_framework.worlds import relocation
 from goc_maniskill import disturbances
 from goc_maniskill.binding import HOLD_RADIUS, Binding, arm_agents, bind
 from goc_maniskill.joint_step import Bodies, JointStepOptions, JointStepSolver, build_joint_step
-from goc_maniskill.kinematics import PandaArm
+from goc_maniskill.kinematics import ARM_DOF, PandaArm
 from goc_maniskill.orientation import GraspOrientation
 
 if TYPE_CHECKING:
@@ -236,8 +236,10 @@ class ManiSkillWorld(World):
         self.kinds = {spec.name: spec.kind for spec in specs}
         self.body_radius = {spec.name: float(np.linalg.norm(spec.half)) for spec in specs}
         self.arms = [PandaArm(a.robot) for a in agents]
+        self.grippers = self._grippers(len(agents))
         self.uids = list(env.agent.agents_dict) if hasattr(env.agent, "agents_dict") else None
         qpos = self._qpos()
+        self._check_start(qpos)
         self.rest = qpos.copy()
         states = [arm.state(q) for arm, q in zip(self.arms, qpos, strict=True)]
         bases = np.array([a.robot.pose.p[0, :2].cpu().numpy() for a in agents], float)
@@ -254,6 +256,32 @@ class ManiSkillWorld(World):
         self._task, self._steps, self._over = task, 0, False
         self.events: list[dict[str, Any]] = []
         return self._observe(states)
+
+    def _check_start(self, qpos: np.ndarray) -> None:
+        """Refuse arms that start outside their joint limits (the joint QP keeps them there).
+
+        Raises:
+            ConfigError: An arm's joint is outside its limits; names env, arm and joint.
+        """
+        for j, (arm, q) in enumerate(zip(self.arms, qpos, strict=True)):
+            out = np.flatnonzero((q < arm.q_min - 1e-6) | (q > arm.q_max + 1e-6))
+            if out.size:
+                k = int(out[0])
+                raise ConfigError(
+                    f"env {self.id or 'GocTaskScene-v1'}: arm {j} starts outside its joint "
+                    f"limits (joint {k + 1} at {q[k]:.3f} rad, limits [{arm.q_min[k]:.3f}, "
+                    f"{arm.q_max[k]:.3f}]); the world drives arms from a start inside them"
+                )
+
+    def _grippers(self, m: int) -> list[bool]:
+        """Per robot, whether its action ends with a gripper command.
+
+        A ``panda_stick`` has none: its action is the arm's joints alone.
+        """
+        space = self._env.unwrapped.single_action_space
+        spaces = list(space.spaces.values()) if hasattr(space, "spaces") else [space]
+        arm = ARM_DOF * (2 if self.control_mode == "pd_joint_pos_vel" else 1)
+        return [int(np.prod(sp.shape)) > arm for sp in spaces[:m]]
 
     # -- the loop ---------------------------------------------------------------------------
     def _qpos(self) -> np.ndarray:
@@ -402,7 +430,9 @@ class ManiSkillWorld(World):
             row = [goal[j]]
             if self.control_mode == "pd_joint_pos_vel":
                 row.append((goal[j] - qpos[j]) / self.control_dt)
-            rows.append(np.concatenate([*row, [grip[j]]]).astype(np.float32))
+            if self.grippers[j]:
+                row.append([grip[j]])
+            rows.append(np.concatenate(row).astype(np.float32))
         action: Any = dict(zip(self.uids, rows, strict=True)) if self.uids else rows[0]
         self._last_obs, _, _, truncated, _ = self._env.step(action)
         self._over = bool(np.asarray(truncated).any())
