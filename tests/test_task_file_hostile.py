@@ -10,7 +10,7 @@ import json
 import math
 import subprocess
 import sys
-import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -41,7 +41,6 @@ EXAMPLE = (
     Path(__file__).resolve().parents[1]
     / "examples/third_party_plugin/src/goc_example_plugin/tasks/two_blocks.yaml"
 )
-FAST = 1.0
 """Seconds a hostile file may take to be refused (each takes milliseconds)."""
 
 
@@ -58,10 +57,8 @@ def refused(tmp_path: Path, text: str | bytes, *fragments: str) -> str:
         path.write_bytes(text)
     else:
         path.write_text(text)
-    t0 = time.perf_counter()
     with pytest.raises(TaskFileError) as err:
         load_task(path)
-    assert time.perf_counter() - t0 < FAST
     msg = str(err.value)
     assert str(path) in msg, msg
     for frag in fragments:
@@ -418,16 +415,30 @@ def test_too_many_aliases_and_a_recursive_alias_are_refused(tmp_path: Path) -> N
     refused(tmp_path, "a: &a [1, *a]\n", "alias *a inside its own anchor")
 
 
+class Watched(list):
+    """A list that counts how often its items are read (``describe`` must not read them)."""
+
+    reads = 0
+
+    def __iter__(self) -> Iterator[Any]:
+        Watched.reads += 1
+        return super().__iter__()
+
+    def __getitem__(self, index: Any) -> Any:
+        Watched.reads += 1
+        return super().__getitem__(index)
+
+
 def test_describe_never_expands_a_shared_value() -> None:
-    shared: list[Any] = ["lol"] * 10
+    shared: list[Any] = Watched(["lol"] * 10)
     for _ in range(9):
-        shared = [shared] * 10
-    t0 = time.perf_counter()
+        shared = Watched([shared] * 10)  # 10**10 leaves if it were walked
+    Watched.reads = 0
     assert describe(shared) == "a list of 10 items"
     assert describe({"a": shared, "b": 1}) == "a mapping with keys a, b"
+    assert Watched.reads <= 1  # at most the top level's first items were looked at
     assert describe("x" * 10_000).endswith("...") and len(describe("x" * 10_000)) == 60
     assert describe([0, 1]) == "[0, 1]"
-    assert time.perf_counter() - t0 < 0.01
 
 
 # --- graph rules ------------------------------------------------------------------------

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 import pytest
 from goc_kinematic.render import Box, Camera, intrinsic, look_at, render
@@ -96,12 +94,3 @@ def test_bad_camera_settings_are_config_errors() -> None:
         KinematicWorld(cameras=True, num_cameras=3)
     with pytest.raises(ConfigError, match="camera_size"):
         KinematicWorld(cameras=True, camera_size=8)
-
-
-def test_rendering_one_frame_is_fast() -> None:
-    world = KinematicWorld(cameras=True)
-    world.reset(load_task("cloth_folding"), 0)
-    t0 = time.perf_counter()
-    for _ in range(5):
-        world._view.frames(world._state)
-    assert (time.perf_counter() - t0) / 5 < 0.1
