@@ -21,7 +21,7 @@ import sys
 from pathlib import Path
 
 import pytest
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
 
 from goc_framework.cli import main
 from goc_framework.experiments import jobs
@@ -118,6 +118,75 @@ BAD = [
     (["planner.sync_gap=inf"], "planner.sync_gap must be a finite number, got inf"),
     (["planner.tau_max=inf"], "planner.tau_max must be a finite number, got inf"),
     (["planner.v_max=[1,1,1,inf]"], "planner.v_max must be 4 positive numbers (finite)"),
+    # GoC-MPC's options that had no range (CycleOptions), a pair out of order, huge counts
+    (["planner.v_max=abc"], "planner.v_max must be 4 positive numbers (finite), got 'abc'"),
+    (["planner.a_max=[1,2,3,a]"], "planner.a_max must be 4 positive numbers (finite)"),
+    (["planner.theta_scale=-1"], "planner.theta_scale must be positive, got -1"),
+    (["planner.epsilon=-1"], "planner.epsilon must be >= 0, got -1"),
+    (["planner.backtrack_epsilon=inf"], "planner.backtrack_epsilon must be a finite number"),
+    (["planner.approach_height=-0.1"], "planner.approach_height must be >= 0, got -0.1"),
+    (["planner.balance=abc"], "planner.balance must be a number, got 'abc'; valid: a finite"),
+    (["planner.hysteresis=1.5"], "planner.hysteresis must be in [0, 1], got 1.5"),
+    (["planner.z_min=inf"], "planner.z_min must be a finite number, got inf"),
+    (
+        ["planner.max_keypoint_age=-1"],
+        "planner.max_keypoint_age must be >= 0 (inf: no limit), got -1",
+    ),
+    (["planner.grasp_settle=-inf"], "planner.grasp_settle must be >= 0 (inf: no limit)"),
+    (
+        ["planner.tau_min=50"],
+        "planner.tau_min must be <= planner.tau_max, got tau_min=50 and tau_max=30.0",
+    ),
+    (
+        ["planner.horizon_steps=100000000"],
+        "planner.horizon_steps must be an integer in [1, 10000], got 100000000",
+    ),
+    (["planner.solve_top=0"], "planner.solve_top must be an integer in [1, 10000], got 0"),
+    # the ReKep baseline's options
+    (["planner=rekep", "planner.finite_differences=maybe"], "planner.finite_differences must"),
+    (["planner=rekep", "planner.seed=-1"], "planner.seed must be >= 0, got -1"),
+    (["planner=rekep", "planner.v_max=abc"], "planner.v_max must be 4 positive numbers"),
+    (["planner=rekep", "planner.replan_every=abc"], "planner.replan_every must be an integer"),
+    # the kinematic world's parameters (registry.create names the env.* key)
+    (["env.control_dt=0"], "env.control_dt must be a finite number > 0, got 0"),
+    (["env.v_max=[1,1,-1,1]"], "env.v_max[2] must be a finite number > 0, got -1"),
+    (["env.home_height=-1"], "env.home_height must be a finite number > table_height (0)"),
+    (["env.cameras=maybe"], "env.cameras must be true, false or null, got 'maybe'"),
+    (["env.camera_size=8"], "env.camera_size must be an integer in [16, 2048], got 8"),
+    (["env.num_cameras=3"], "env.num_cameras must be 1 or 2 (front, back), got 3"),
+    (["env.cloth_substeps=1.5"], "env.cloth_substeps must be an integer in [1, 100], got 1.5"),
+    # the degraded perception source
+    (["perception=degraded", "perception.noise=abc"], "perception.noise must be a finite number"),
+    (["perception=degraded", "perception.noise=inf"], "perception.noise must be a finite number"),
+    (["perception=degraded", "perception.latency=true"], "perception.latency must be a finite"),
+    (
+        ["perception=degraded", "perception.dropout=1.5"],
+        "perception.dropout must be a finite number in [0, 1], got 1.5",
+    ),
+    (["perception=degraded", "perception.seed=-1"], "perception.seed must be an integer >= 0"),
+    (
+        ["perception=degraded", "perception.source=nope"],
+        "perception.source='nope'; valid: ground_truth,",
+    ),
+    (["perception=degraded", "perception.source=degraded"], "perception.source=degraded would"),
+    # disturbances the world does not know, checked once it is built
+    (
+        ["disturbance=knock_out", "disturbance.kind=nope"],
+        "disturbance.kind='nope': env 'kinematic' has no such disturbance; valid: knock_out, mix,",
+    ),
+    (
+        ["disturbance=knock_out", "+disturbance.params.force=3"],
+        "disturbance.params: disturbance 'knock_out' of env 'kinematic' has no parameter(s) "
+        "force; valid: agent, displacement",
+    ),
+    (
+        [MIX, f"disturbance.items=[{ITEM},{{kind:nope,after_node:grasp}}]"],
+        "disturbance.items[1].kind='nope': env 'kinematic' has no such disturbance",
+    ),
+    # a top-level key only the command line adds
+    (["+max_tme=3"], "unknown top-level key(s) 'max_tme' (added with `+`"),
+    (["+max_tme=3"], "valid: disturbance, env, max_time, perception, planner,"),
+    (["++extra.key=1"], "unknown top-level key(s) 'extra'"),
 ]
 
 
@@ -166,6 +235,52 @@ def test_a_value_that_does_not_resolve_is_bad_input_in_metrics(in_tmp: Path, cap
 def test_a_valid_run_still_succeeds(in_tmp: Path, capsys) -> None:
     assert _run(["seed=1.0", "max_time=0.5", "solver.waypoint.max_iter=50.0"], in_tmp / "r") == 0
     assert '"status": "ok"' in (in_tmp / "r" / "metrics.json").read_text()
+
+
+@pytest.mark.parametrize(
+    "overrides",
+    [
+        [
+            *("planner.grasp_settle=inf", "planner.max_keypoint_age=inf", "planner.tau_min=30"),
+            *("planner.hysteresis=1", "planner.balance=0", "planner.z_min=-0.5", "++seed=2"),
+            *("env.cameras=false", "env.num_cameras=2.0", "env.cloth_substeps=3"),
+        ],
+        [
+            *("perception=degraded", "perception.noise=0.001", "perception.dropout=1"),
+            *("perception.seed=3", "disturbance=knock_out", "+disturbance.params.agent=0"),
+        ],
+    ],
+    ids=["edges-of-the-ranges", "degraded-and-knock-out"],
+)
+def test_valid_values_at_the_edges_of_the_ranges_run(
+    overrides: list[str], in_tmp: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    status = _run(["max_time=0.3", *overrides], in_tmp / "r")
+    assert status == 0, capsys.readouterr().err
+    assert '"status": "ok"' in (in_tmp / "r" / "metrics.json").read_text()
+
+
+def test_added_top_level_keys_are_only_those_the_command_line_put_there() -> None:
+    cfg = OmegaConf.create(
+        {
+            "seed": 2,
+            "replay": {"path": None, "perception_params": {"min_pixels": 10}},
+            "max_tme": 3,
+            "extra": {"a": {"b": 1}},
+            "launcher_node": {"n": 1},
+        }
+    )
+    overrides = [
+        "++seed=2",  # a key of the framework's config: never added
+        "+replay.perception_params.min_pixels=10",  # under a key a config file sets
+        "+max_tme=3",
+        "+extra.a.b=1",
+        "+launcher_node=big",  # a config group's option (its own package)
+        "env=kinematic",
+    ]
+    added = run_module.added_top_level_keys(cfg, overrides, groups=["launcher_node", "env"])
+    assert added == ["extra", "max_tme"]
+    assert run_module.added_top_level_keys(cfg, ["seed=["]) == []  # Hydra refuses it itself
 
 
 @pytest.mark.parametrize(

@@ -22,16 +22,19 @@ checks the same ones; a failing case is named by its seed, its index and what wa
   truncation, tabs, unclosed quotes, undefined aliases, explicit tags that cannot read
   their scalar, huge integer literals, control characters.
 - Overrides (:func:`override_cases`): strings, negative numbers, zero, NaN, infinities,
-  lists, mappings, booleans and null for the keys of ``planner.*``, ``solver.waypoint.*``,
-  ``solver.timing.*``, ``solver.horizon.*``, ``disturbance.*``, ``perception.*``
-  (``degraded``), ``env.*`` (the kinematic world), ``seed``, ``max_time`` and the other
-  top-level keys; unknown config-group options and keys (with and without ``+``),
-  overrides that do not parse, interpolations that do not resolve, mandatory ``???``; and
-  a few sweeps (``goc run -m``) whose every job is bad input.
+  huge counts, lists, mappings, booleans and null for the keys of ``planner.*``,
+  ``solver.waypoint.*``, ``solver.timing.*``, ``solver.horizon.*``, ``disturbance.*``
+  (``kind`` too), ``perception.*`` (``degraded``: its ``seed`` and ``source`` too),
+  ``env.*`` (the kinematic world, its cameras too), ``seed``, ``max_time`` and the other
+  top-level keys; ``tau_min > tau_max``; unknown config-group options and keys (with and
+  without ``+``, top-level keys and disturbance parameters too), overrides that do not
+  parse, interpolations that do not resolve, mandatory ``???``; a few sweeps (``goc run
+  -m``) whose every job is bad input; and every bad override that once got through
+  (:data:`FIXED_GAPS`).
 
 Bad input that ``goc run`` does not refuse that way yet, where the fix lies outside the
 files this module was written with, is listed in :data:`KNOWN_GAPS` (a strict xfail each)
-and left out of the generated values.
+and left out of the generated values (none at present).
 
 Speed: one in-process ``goc run`` costs about 0.4 s on a 2-core machine (Hydra composes
 the config three times), so every override case runs through the command line (a seeded
@@ -730,9 +733,18 @@ POOLS = {
     "positive": ["abc", "0", "-1", "-0.5", "nan", "inf", "-inf", "[1,2]", "{a:1}", "true", "null"],
     "nonneg": ["abc", "-1", "-1e-6", "nan", "inf", "-inf", "[0.1]", "{a:1}", "false", "null"],
     "optional_nonneg": ["abc", "-1", "-1e-6", "nan", "inf", "-inf", "[0.1]", "{a:1}", "false"],
-    "degraded": ["-1", "-1e-6", "nan", "-inf"],
-    "degraded_unit": ["-0.1", "1.5", "nan", "2"],
+    "nonneg_or_inf": ["abc", "-1", "-1e-6", "nan", "-inf", "[0.1]", "{a:1}", "false", "null"],
+    "unit": ["-0.1", "1.5", "nan", "inf", "-inf", "abc", "true", "null", "[0.5]"],
+    "degraded": [
+        *("abc", "-1", "-1e-6", "nan", "inf", "-inf", "true", "false", "null", "[0.1]"),
+        "{a:1}",
+    ],
+    "degraded_unit": ["-0.1", "1.5", "nan", "2", "inf", "abc", "true", "null", "[0.5]"],
     "count": ["abc", "0", "-3", "1.5", "nan", "inf", "[1]", "true", "null", "1e400"],
+    "bounded_count": [
+        *("abc", "0", "-3", "1.5", "nan", "inf", "[1]", "true", "null", "1e400"),
+        *("100000000", "10001"),
+    ],
     "number": ["abc", "nan", "[1]", "{a:1}", "true", "null"],
     "finite": ["abc", "nan", "inf", "-inf", "[0]", "true", "null"],
     "flag": ["maybe", "1", "0", "yes", "null", "[true]"],
@@ -743,7 +755,6 @@ POOLS = {
         *("abc", "1", "[a,b,c,d]", "null"),
     ],
     "seed": ["-1", "abc", "1.5", "true", "nan", "inf", "[0]", "null", "1e400", "-0.5"],
-    "listed4": ["[1,2]", "[1,2,3]", "[1,2,3,0]", "[1,2,3,-1]", "[1,2,3,nan]", "[1,2,3,inf]"],
     "node": ["nope", "[grasp]", "5", "{a:1}"],
     "task": ["null", "[a]", "5", "{a:1}"],
 }
@@ -758,19 +769,20 @@ PLANNER = {
         ["turn_speed", "min_distance", "clearance", "horizon_accel_weight", "sync_gap"], "nonneg"
     ),
     **dict.fromkeys(
-        ["horizon_steps", "reassign_period", "infeasible_patience", "solve_top"], "count"
+        ["horizon_steps", "reassign_period", "infeasible_patience", "solve_top"], "bounded_count"
     ),
-    **dict.fromkeys(
-        ["epsilon", "backtrack_epsilon", "z_min", "max_keypoint_age", "approach_height"], "number"
-    ),
-    **dict.fromkeys(["grasp_settle", "theta_scale", "balance", "hysteresis"], "number"),
+    **dict.fromkeys(["epsilon", "backtrack_epsilon", "approach_height", "balance"], "nonneg"),
+    **dict.fromkeys(["max_keypoint_age", "grasp_settle"], "nonneg_or_inf"),
+    "z_min": "finite",
+    "theta_scale": "positive",
+    "hysteresis": "unit",
     "return_home": "flag",
     "assignment": "choice",
-    "v_max": "listed4",
-    "a_max": "listed4",
+    "v_max": "vector4",
+    "a_max": "vector4",
 }
-"""GoC-MPC's options (``CycleOptions``) by what they take (see :data:`KNOWN_GAPS` for the
-values left out: negative weights and tolerances, non-lists for ``v_max``)."""
+"""GoC-MPC's options (``CycleOptions``) by what they take (their ranges: the docstring of
+:class:`~goc_framework.mpc.options.CycleOptions`)."""
 
 KEYS: list[tuple[str, str, tuple[str, ...]]] = [
     *((f"planner.{k}", kind, ()) for k, kind in PLANNER.items()),
@@ -793,13 +805,20 @@ KEYS: list[tuple[str, str, tuple[str, ...]]] = [
     ("env.v_max", "vector4", ()),
     ("env.a_max", "vector4", ()),
     ("env.table_height", "finite", ()),
+    ("env.home_height", "finite", ()),
     ("env.home_inset", "nonneg", ()),
-    ("env.cloth_substeps", "positive", ()),
-    ("env.cloth_sweeps", "positive", ()),
+    ("env.cameras", "flag_or_null", ()),
+    ("env.camera_size", "bounded_count", ()),
+    ("env.num_cameras", "bounded_count", ()),
+    ("env.cloth_substeps", "bounded_count", ()),
+    ("env.cloth_sweeps", "bounded_count", ()),
     ("perception.noise", "degraded", ("perception=degraded",)),
     ("perception.latency", "degraded", ("perception=degraded",)),
     ("perception.dropout", "degraded_unit", ("perception=degraded",)),
     ("perception.frame_dropout", "degraded_unit", ("perception=degraded",)),
+    ("perception.seed", "seed", ("perception=degraded",)),
+    ("perception.source", "choice", ("perception=degraded",)),
+    ("disturbance.kind", "choice", ("disturbance=knock_out",)),
     ("disturbance.delay", "nonneg", ("disturbance=knock_out",)),
     ("disturbance.after_node", "node", ("disturbance=knock_out",)),
     ("disturbance.at_time", "optional_nonneg", ("disturbance=move_object",)),  # null: unset
@@ -813,67 +832,29 @@ KEYS: list[tuple[str, str, tuple[str, ...]]] = [
 ]
 """``(key, what it takes, overrides it needs)`` of every key the override cases set."""
 
-KNOWN_GAPS: list[tuple[tuple[str, ...], str, str]] = [
-    (
-        ("env.control_dt=0",),
-        "env.control_dt",
-        "goc_kinematic/checks.py raises a ConfigError naming `control_dt`, not a "
-        "ParameterError that registry.create names `env.control_dt`",
-    ),
-    (
-        ("env.cameras=maybe",),
-        "env.cameras",
-        "goc_kinematic takes any value as bool(cameras); camera_size, num_cameras unchecked",
-    ),
-    (
-        ("planner.v_max=abc",),
-        "planner.v_max",
-        "mpc/planner.py converts v_max/a_max with float() before CycleOptions checks them "
-        "(`bad parameters: could not convert string to float`)",
-    ),
-    (
-        ("planner.theta_scale=-1",),
-        "planner.theta_scale",
-        "mpc/options.py checks no range for epsilon, backtrack_epsilon, approach_height, "
-        "max_keypoint_age, grasp_settle, theta_scale, balance, hysteresis (negatives run)",
-    ),
-    (
-        ("planner.tau_min=50",),
-        "planner.tau_min",
-        "tau_min > tau_max passes CycleOptions and fails in the timing problem, mid-episode, "
-        "without the key (`need 0 < tau_min <= tau_max < inf`)",
-    ),
-    (
-        ("planner.horizon_steps=100000000",),
-        "planner.horizon_steps",
-        "counts have no upper bound: a huge horizon is accepted (memory, time)",
-    ),
-    (
-        ("perception=degraded", "perception.noise=abc"),
-        "perception.noise",
-        "perception/sources.py converts with float() (`bad parameters: could not convert`); "
-        "true/false and inf are accepted",
-    ),
-    (
-        ("perception=degraded", "perception.source=nope"),
-        "perception.source",
-        "the message names the plugin `nope`, not the key perception.source",
-    ),
-    (
-        ("disturbance=knock_out", "disturbance.kind=nope"),
-        "disturbance.kind",
-        "experiments/run.py checks no disturbance kind (or params) before the episode: "
-        "World.disturb refuses it when it fires, mid-episode",
-    ),
-    (
-        ("+max_tme=3",),
-        "max_tme",
-        "check_settings ignores unknown top-level keys: a typo added with + is silently unused",
-    ),
+FIXED_GAPS: list[tuple[tuple[str, ...], Culprit]] = [
+    (("env.control_dt=0",), _all("env.control_dt", "> 0")),
+    (("env.cameras=maybe",), _all("env.cameras", "true, false or null")),
+    (("planner.v_max=abc",), _all("planner.v_max", "4 positive numbers")),
+    (("planner.theta_scale=-1",), _all("planner.theta_scale", "positive")),
+    (("planner.tau_min=50",), _all("planner.tau_min", "planner.tau_max")),
+    (("planner.horizon_steps=100000000",), _all("planner.horizon_steps", "[1, 10000]")),
+    (("perception=degraded", "perception.noise=abc"), _all("perception.noise", ">= 0")),
+    (("perception=degraded", "perception.noise=inf"), _all("perception.noise", ">= 0")),
+    (("perception=degraded", "perception.seed=-1"), _all("perception.seed", ">= 0")),
+    (("perception=degraded", "perception.source=nope"), _all("perception.source", "ground_truth")),
+    (("disturbance=knock_out", "disturbance.kind=nope"), _all("disturbance.kind", "knock_out")),
+    (("+max_tme=3",), _all("max_tme", "max_time")),
 ]
+"""Bad overrides that ``goc run`` once let through (formerly :data:`KNOWN_GAPS`), with what
+the message must name (the key and its range or choices): always among the override cases,
+whatever the sample of keys (their values are in :data:`POOLS` too)."""
+
+KNOWN_GAPS: list[tuple[tuple[str, ...], str, str]] = []
 """Bad overrides ``goc run`` does not yet refuse as this module asks, with the fix's place
 (outside what this module's author could change): checked by
-:func:`test_known_gaps_are_still_open`, which fails once one is fixed."""
+:func:`test_known_gaps_are_still_open`, which fails once one is fixed (then move it to
+:data:`FIXED_GAPS`). None at present."""
 
 GROUPS = ("env", "planner", "perception", "disturbance", "solver/waypoint", "solver/timing")
 GROUPS += ("solver/horizon",)
@@ -884,12 +865,8 @@ UNPARSED = ("[", "(", "=1", "0,[", "{a:")
 
 
 def _key_named(key: str) -> tuple[str, ...]:
-    """What names ``key`` in a message: the key; for ``env.*`` also the bare parameter.
-
-    The kinematic world names its parameters without ``env.`` (``control_dt must be >
-    0.0``): see :func:`test_env_parameters_are_named_by_their_full_key`.
-    """
-    return (key, key.split(".", 1)[1]) if key.startswith("env.") else (key,)
+    """What names ``key`` in a message: the full key (``env.control_dt``, not ``control_dt``)."""
+    return (key,)
 
 
 @functools.cache
@@ -940,6 +917,18 @@ def override_cases(seed: int = SEED) -> list[Case]:
         add("unknown-config-key", (*needs, f"{prefix}.{name}=1"), _all(f"{prefix}.{name}"))
         if prefix != "perception" and (FULL or n % 2 == 0):  # ground_truth takes none
             add("unknown-config-key", (*needs, f"+{prefix}.{name}=1"), _all(name))
+    for overrides, culprit in FIXED_GAPS:
+        add("fixed-gap", overrides, culprit)
+    name = f"nope{rng.randrange(100)}"
+    add("unknown-top-level-key", (f"+{name}=1",), _all(f"'{name}'", "valid: ", "max_time"))
+    add("unknown-top-level-key", (f"+{name}.x=1",), _all(f"'{name}'", "valid: "))
+    name = f"nope{rng.randrange(100)}"
+    add(
+        "unknown-disturbance-param",
+        ("disturbance=knock_out", f"+disturbance.params.{name}=1"),
+        _all("disturbance.params", name, "valid: agent, displacement"),
+    )
+    add("cross-key", ("planner.tau_min=2", "planner.tau_max=1"), _all("tau_min", "tau_max"))
     add("existing-key", ("+seed=1",), _all("'seed'"))
     add("existing-key", ("~seed=5",), _all("'seed'"))
     add("existing-key", ("seed=0,1",), _all("seed=0,1"))

@@ -255,3 +255,74 @@ def test_report_draws_a_representative_graph(short_run: Path) -> None:
     text = report(short_run.parent)
     assert "![graph_goc_mpc-0](graph_goc_mpc-0.png)" in text
     image(short_run.parent / "graph_goc_mpc-0.png")
+
+
+# --- CPU times -----------------------------------------------------------------------------
+
+
+def timed(max_s: float, avg_s: float, cpu_share: float) -> dict:
+    """The cycle figures of a run since CPU accounting: CPU time ``cpu_share`` of wall."""
+    wall = {"avg": avg_s, "p50": 0.8 * avg_s, "p95": 0.5 * max_s, "p99": 0.9 * max_s}
+    figures = {f"{k}_cycle_s": v for k, v in wall.items()} | {"max_cycle_s": max_s}
+    cpu = {f"{k}_cycle_cpu_s": cpu_share * v for k, v in wall.items()}
+    return figures | cpu | {"max_cycle_cpu_s": cpu_share * max_s}
+
+
+def cpu_runs(root: Path) -> None:
+    """block_stacking: two runs with CPU times, one older without; pick_and_pour: older only."""
+    common = {"success": True, "total_path_length_m": 2.0}
+    cfg = {"config": {"planner": "goc_mpc", "disturbance": "none"}}
+    write_run(root, "new-0", task="block_stacking", **common, **cfg, **timed(0.02, 0.004, 0.5))
+    write_run(root, "new-1", task="block_stacking", **common, **cfg, **timed(0.04, 0.006, 0.25))
+    old = {"max_cycle_s": 0.03, "avg_cycle_s": 0.005}
+    write_run(root, "old-0", task="block_stacking", **common, **cfg, **old)
+    write_run(root, "old-1", task="pick_and_pour", **common, **cfg, **old)
+    write_run(  # a CPU figure that is not a number is left out; the run is still reported
+        root, "odd-0", task="pick_and_pour", **common, **cfg, **old, max_cycle_cpu_s="fast"
+    )
+
+
+def test_report_shows_cpu_beside_wall_and_copes_with_older_runs(tmp_path: Path) -> None:
+    cpu_runs(tmp_path)
+    rows = {r["task"]: r for r in aggregate(load_runs(tmp_path))}
+    new, old = rows["block_stacking"], rows["pick_and_pour"]
+    # the wall figures of every run, the CPU ones of the runs that have them
+    assert new["runs"] == 3 and new["cpu_runs"] == 2 and old["runs"] == 2 and old["cpu_runs"] == 0
+    assert new["max_time_mean"] == pytest.approx(0.03)
+    assert new["max_cpu_mean"] == pytest.approx(np.mean([0.01, 0.01]))
+    assert new["avg_cpu_mean"] == pytest.approx(np.mean([0.002, 0.0015]))
+    assert new["avg_cpu_std"] == pytest.approx(np.std([0.002, 0.0015]))
+    assert new["p99_time_mean"] == pytest.approx(np.mean([0.018, 0.036]))
+    assert new["p99_cpu_mean"] == pytest.approx(np.mean([0.009, 0.009]))
+    assert new["p50_cpu_std"] == pytest.approx(np.std([0.0016, 0.0012]))
+    assert all(np.isnan(old[f"{k}_mean"]) for k in ("max_cpu", "avg_cpu", "p99_time", "p50_cpu"))
+    text = report(tmp_path)
+    assert "Max Time (s) | Avg. Time (s) | Max CPU (s) | Avg. CPU (s) | Total Length (m)" in text
+    line = next(x for x in text.splitlines() if x.startswith("| block_stacking | none"))
+    cells = line.split(" | ")
+    assert cells[4:8] == ["0.03 +- 0.00816", "0.005 +- 0.000816", "0.01 +- 0", "0.00175 +- 0.00025"]
+    line = next(x for x in text.splitlines() if x.startswith("| pick_and_pour | none"))
+    assert line.split(" | ")[6:8] == ["-", "-"]  # older runs: no CPU times
+    section = text[text.index("## Cycle times") :]
+    line = next(x for x in section.splitlines() if x.startswith("| block_stacking"))
+    cells = line.strip("| ").split(" | ")
+    assert cells[3:6] == ["live", "3", "2"]
+    assert cells[6:] == [
+        _pm_text([0.0032, 0.0048]),
+        _pm_text([0.01, 0.02]),
+        _pm_text([0.018, 0.036]),
+        "0.03 +- 0.00816",
+        _pm_text([0.0016, 0.0012]),
+        _pm_text([0.005, 0.005]),
+        _pm_text([0.009, 0.009]),
+        "0.01 +- 0",
+    ]
+    line = next(x for x in section.splitlines() if x.startswith("| pick_and_pour"))
+    assert line.strip("| ").split(" | ")[6:] == ["-", "-", "-", "0.03 +- 0", "-", "-", "-", "-"]
+    csv_rows = {r["task"]: r for r in csv.DictReader((tmp_path / "report.csv").open())}
+    assert float(csv_rows["block_stacking"]["avg_cpu_mean"]) == pytest.approx(0.00175)
+    assert csv_rows["pick_and_pour"]["cpu_runs"] == "0"
+
+
+def _pm_text(values: list[float]) -> str:
+    return f"{np.mean(values):.3g} +- {np.std(values):.3g}"

@@ -2,9 +2,12 @@
 
 A benchmark, not a test: it measures, it asserts nothing. Scenarios run in the kinematic
 world with ground-truth perception and the default solver backends; each scenario runs
-``seeds`` episodes and pools their cycles. ``baseline_ratio`` (the ReKep-style baseline's
-average cycle over ours, measured in the same run) is ``null`` while no baseline planner
-is installed.
+``seeds`` episodes and pools their cycles. Every figure is given as wall time and as CPU
+time of the planner's thread (:attr:`~goc_framework.interfaces.planner.CycleRecord.cpu`),
+and also in units of ``u``: the median cycle CPU time of ``block_stacking_3x2`` in the same
+run (:data:`UNIT_SCENARIO`; measured on one seed when that scenario is not selected).
+``baseline_ratio`` (the ReKep-style baseline's average cycle over ours, measured in the
+same run) is ``null`` while no baseline planner is installed.
 """
 
 from __future__ import annotations
@@ -25,7 +28,7 @@ import numpy as np
 from goc_framework import registry
 from goc_framework.errors import ConfigError, choices
 from goc_framework.experiments.episode import run_episode
-from goc_framework.experiments.metrics import check_out_file
+from goc_framework.experiments.metrics import PERCENTILES, check_out_file, cycle_stats
 from goc_framework.model.task_file import load_task
 from goc_framework.perception.sources import GroundTruth
 
@@ -60,6 +63,18 @@ SCENARIOS = {
 }
 """Every scenario; the scalability cells of the paper's Table IV and two beyond."""
 DEFAULT = ("block_stacking_3x2", "pick_and_pour", "stacking_11x4", "stacking_15x4", "stacking_20x6")
+UNIT_SCENARIO = "block_stacking_3x2"
+"""The scenario whose median cycle CPU time is the unit ``u`` (``unit_s``)."""
+UNIT_STAT = "p50_cycle_cpu_s"
+"""The statistic of :data:`UNIT_SCENARIO` that is ``u``."""
+UNIT_SEEDS = (0,)
+"""The seeds of the short run measuring ``u`` when :data:`UNIT_SCENARIO` is not selected."""
+CYCLE_KEYS = tuple(
+    f"{stat}_cycle_{clock}"
+    for clock in ("s", "cpu_s")
+    for stat in ("avg", *(f"p{p}" for p in PERCENTILES), "max")
+)
+"""The per-scenario cycle figures [s]: wall (``avg_cycle_s`` ... ``max_cycle_s``), then CPU."""
 
 
 def make_planner(planner: str = "goc_mpc", **options: Any) -> Any:
@@ -78,11 +93,22 @@ def run_scenario(
     planner_factory: Callable[[], Any] = make_planner,
     on_episode: Callable[[Any], None] | None = None,
 ) -> dict[str, Any]:
-    """Run ``scenario`` for each seed and summarise the pooled cycles."""
+    """Run ``scenario`` for each seed and summarise the pooled cycles.
+
+    Returns:
+        The scenario's row: ``name``, ``objects``, ``agents``, ``planner``, ``success``
+        (fraction), ``successes``, ``seeds``, ``cycles``, the cycle figures of
+        :data:`CYCLE_KEYS` and ``median_cycle_s`` (= ``p50_cycle_s``) [s],
+        ``subproblems`` and ``subproblems_cpu`` (per slot, the median over the cycles that
+        ran it, wall and CPU [s]), ``baseline_ratio`` and ``baseline_cpu_ratio`` (``None``;
+        :func:`bench` sets them).
+    """
     task = load_task(scenario.task)
     planner_name = "goc_mpc"
     totals: list[float] = []
+    cpu_totals: list[float] = []
     subs: dict[str, list[float]] = {s: [] for s in SLOTS}
+    cpu_subs: dict[str, list[float]] = {s: [] for s in SLOTS}
     successes = 0
     for seed in seeds:
         planner = planner_factory()
@@ -92,13 +118,17 @@ def run_scenario(
         successes += bool(result.metrics["success"])
         for r in result.records:
             totals.append(r.times.get("total", 0.0))
+            cpu_totals.append(r.cpu.get("total", 0.0))
             for s in SLOTS:
                 if s in r.times:
                     subs[s].append(r.times[s])
+                if s in r.cpu:
+                    cpu_subs[s].append(r.cpu[s])
         if on_episode:
             on_episode(planner)
         log.info("%s seed %d: success=%s", scenario.name, seed, result.metrics["success"])
     t = np.array(totals)
+    wall, cpu = cycle_stats(t, "s"), cycle_stats(np.array(cpu_totals), "cpu_s")
     return {
         "name": scenario.name,
         "objects": sum(1 for k in task.keypoints.values() if k.object is not None),
@@ -108,13 +138,20 @@ def run_scenario(
         "successes": successes,
         "seeds": len(seeds),
         "cycles": len(t),
-        "avg_cycle_s": float(t.mean()),
-        "median_cycle_s": float(np.median(t)),
-        "p95_cycle_s": float(np.percentile(t, 95)),
-        "max_cycle_s": float(t.max()),
-        "subproblems": {s: float(np.median(v)) if v else 0.0 for s, v in subs.items()},
+        "avg_cycle_s": wall["avg_cycle_s"],
+        "median_cycle_s": wall["p50_cycle_s"],
+        **wall,
+        **cpu,
+        "subproblems": _medians(subs),
+        "subproblems_cpu": _medians(cpu_subs),
         "baseline_ratio": None,
+        "baseline_cpu_ratio": None,
     }
+
+
+def _medians(samples: dict[str, list[float]]) -> dict[str, float]:
+    """Per slot, the median of its samples (0 for none) [s]."""
+    return {s: float(np.median(v)) if v else 0.0 for s, v in samples.items()}
 
 
 def machine() -> dict[str, Any]:
@@ -139,29 +176,88 @@ def _cpu_name() -> str:
     return platform.processor() or "unknown"
 
 
-def table(rows: Sequence[dict[str, Any]]) -> str:
-    """The results as a Markdown table (times in ms)."""
-    head = (
-        "| scenario | objects | agents | success | avg ms | median ms | p95 ms | max ms "
-        "| waypoint ms | timing ms | horizon ms | baseline ratio |"
-    )
-    lines = [head, "|" + "---|" * 12]
+def table(rows: Sequence[dict[str, Any]], unit_s: float | None = None) -> str:
+    """The results as a Markdown table: in ms, or in units of ``unit_s`` when given.
+
+    Args:
+        rows: Rows of :func:`run_scenario` (with ``baseline_ratio`` and, when a baseline
+            ran, ``baseline_cpu_ratio``).
+        unit_s: The unit ``u`` [s]; ``None`` gives milliseconds. A unit that is not a
+            positive number gives ``n/a`` cells.
+
+    Returns:
+        One line per scenario: success, the wall then the CPU cycle figures (avg, p50,
+        p95, p99, max), the per-slot medians (wall, then CPU) and the baseline's ratios
+        (average cycle over ours, wall then CPU).
+    """
+    unit = "ms" if unit_s is None else "u"
+    figures = [f"{stat} {unit}" for stat in ("avg", *(f"p{p}" for p in PERCENTILES), "max")]
+    head = [
+        "scenario",
+        "objects",
+        "agents",
+        "success",
+        *figures,
+        *(f"CPU {f}" for f in figures),
+        *(f"{s} {unit}" for s in SLOTS),
+        *(f"{s} CPU {unit}" for s in SLOTS),
+        "baseline ratio",
+        "baseline CPU ratio",
+    ]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in rows:
-        ratio = "n/a" if r["baseline_ratio"] is None else f"{r['baseline_ratio']:.1f}"
         cells = [
             r["name"],
             str(r["objects"]),
             str(r["agents"]),
             f"{r['successes']}/{r['seeds']}",
-            *(
-                f"{1e3 * r[k]:.1f}"
-                for k in ("avg_cycle_s", "median_cycle_s", "p95_cycle_s", "max_cycle_s")
-            ),
-            *(f"{1e3 * r['subproblems'][s]:.2f}" for s in SLOTS),
-            ratio,
+            *(_in_unit(r[k], unit_s, 1) for k in CYCLE_KEYS),
+            *(_in_unit(r["subproblems"][s], unit_s, 2) for s in SLOTS),
+            *(_in_unit(r.get("subproblems_cpu", {}).get(s), unit_s, 2) for s in SLOTS),
+            *(_ratio(r.get(k)) for k in ("baseline_ratio", "baseline_cpu_ratio")),
         ]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
+
+
+def _in_unit(seconds: float | None, unit_s: float | None, digits: int) -> str:
+    """``seconds`` in ms (``unit_s`` None, ``digits`` decimals) or in units of ``unit_s``."""
+    if seconds is None:
+        return "n/a"
+    if unit_s is None:
+        return f"{1e3 * seconds:.{digits}f}"
+    if not unit_s > 0:
+        return "n/a"
+    return f"{seconds / unit_s:.2f}"
+
+
+def _ratio(value: float | None) -> str:
+    return "n/a" if value is None else f"{value:.1f}"
+
+
+def unit_line(unit: dict[str, Any]) -> str:
+    """The line saying what ``u`` is in this run (``unit`` as in the ``--out`` JSON)."""
+    seconds = unit["unit_s"]
+    value = "n/a" if seconds is None else f"{1e3 * seconds:.3f} ms"
+    return (
+        f"u = {value}: median cycle CPU time of {unit['scenario']} in this run "
+        f"({unit['seeds']} seed{'s' if unit['seeds'] != 1 else ''})\n"
+    )
+
+
+def _unit(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """``u`` from the row of :data:`UNIT_SCENARIO`, or from a short run of it when absent."""
+    row = next((r for r in rows if r["name"] == UNIT_SCENARIO), None)
+    if row is None:
+        row = run_scenario(SCENARIOS[UNIT_SCENARIO], UNIT_SEEDS)
+        log.info("unit: %s over %d seed(s)", UNIT_SCENARIO, len(UNIT_SEEDS))
+    seconds = row[UNIT_STAT]
+    return {
+        "unit_s": float(seconds) if seconds > 0 else None,
+        "scenario": UNIT_SCENARIO,
+        "statistic": UNIT_STAT,
+        "seeds": row["seeds"],
+    }
 
 
 def select(names: str | None) -> list[Scenario]:
@@ -204,14 +300,28 @@ def check_seeds(seeds: int) -> None:
 
 
 def bench(names: str | None, seeds: int, out: Path | None, baseline: str | None = "rekep") -> str:
-    """Run the selected scenarios and return the table (and write JSON to ``out``).
+    """Run the selected scenarios and return the tables (and write JSON to ``out``).
+
+    The unit ``u`` is the median cycle CPU time of :data:`UNIT_SCENARIO` in this run: of
+    its row when it is selected, else of a short run of it (:data:`UNIT_SEEDS`, GoC-MPC
+    only) after the selected scenarios.
 
     Args:
         names: Comma-separated scenario names, ``all``, or ``None`` for the default set.
         seeds: Episodes per scenario.
-        out: Where to write the JSON results, if given.
-        baseline: Planner whose average cycle over ours is ``baseline_ratio``, measured on
-            the same scenarios and seeds in this run; ``None`` (or not installed): no ratio.
+        out: Where to write the JSON results, if given: ``unit_s`` (``u`` [s], ``null``
+            when it is not positive), ``unit`` (what it was measured on: ``scenario``,
+            ``statistic``, ``seeds``), ``machine`` and
+            ``scenarios`` (the rows of :func:`run_scenario`; with a baseline also
+            ``baseline``: its ``planner``, ``success`` and wall and CPU ``avg_cycle`` and
+            ``max_cycle`` figures).
+        baseline: Planner whose average cycle over ours is ``baseline_ratio`` (wall) and
+            ``baseline_cpu_ratio`` (CPU), measured on the same scenarios and seeds in this
+            run; ``None`` (or not installed): no ratios.
+
+    Returns:
+        The line saying what ``u`` is, the table in ms and the same table in units of ``u``
+        (:func:`table`).
 
     Raises:
         ConfigError: An unknown scenario, ``seeds`` < 1, or an ``out`` that cannot be the
@@ -231,17 +341,41 @@ def bench(names: str | None, seeds: int, out: Path | None, baseline: str | None 
         if baseline is not None:
             base = run_scenario(sc, range(seeds), functools.partial(make_planner, baseline))
             row["baseline_ratio"] = base["avg_cycle_s"] / row["avg_cycle_s"]
+            row["baseline_cpu_ratio"] = (
+                base["avg_cycle_cpu_s"] / row["avg_cycle_cpu_s"]
+                if row["avg_cycle_cpu_s"] > 0
+                else None
+            )
             row["baseline"] = {
-                k: base[k] for k in ("planner", "success", "avg_cycle_s", "max_cycle_s")
+                k: base[k]
+                for k in (
+                    "planner",
+                    "success",
+                    "avg_cycle_s",
+                    "max_cycle_s",
+                    "avg_cycle_cpu_s",
+                    "max_cycle_cpu_s",
+                )
             }
         rows.append(row)
         log.info("%s done (%.0f s so far)", sc.name, time.perf_counter() - t0)
+    unit = _unit(rows)
     if out is not None:
-        out.write_text(json.dumps({"machine": machine(), "scenarios": rows}, indent=2) + "\n")
-    return table(rows)
+        about = {k: v for k, v in unit.items() if k != "unit_s"}
+        data = {"unit_s": unit["unit_s"], "unit": about, "machine": machine(), "scenarios": rows}
+        out.write_text(json.dumps(data, indent=2) + "\n")
+    return (
+        unit_line(unit)
+        + "\n"
+        + table(rows)
+        + "\nIn units of u:\n\n"
+        + table(rows, unit["unit_s"] if unit["unit_s"] is not None else 0.0)
+    )
 
 
 __all__ = [
+    "CYCLE_KEYS",
+    "UNIT_SCENARIO",
     "Scenario",
     "bench",
     "check_seeds",
@@ -249,6 +383,7 @@ __all__ = [
     "seeds_arg",
     "select",
     "table",
+    "unit_line",
 ]
 
 

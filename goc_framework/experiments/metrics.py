@@ -16,29 +16,77 @@ from goc_framework.interfaces.events import Backtrack, Event, Reassign, Tracking
 from goc_framework.interfaces.planner import CycleRecord
 
 SLOTS = ("waypoint", "timing", "horizon")
+PERCENTILES = (50, 95, 99)
+"""The percentiles of the cycle times in ``metrics.json`` and ``goc bench`` [%]."""
+
+
+def cycle_stats(xs: np.ndarray, suffix: str) -> dict[str, float]:
+    """Average, percentiles and maximum of cycle times.
+
+    Args:
+        xs: Cycle times [s] (at least one).
+        suffix: The keys' ending: ``"s"`` (wall) or ``"cpu_s"`` (CPU).
+
+    Returns:
+        ``avg_cycle_<suffix>``, ``p50_cycle_<suffix>``, ``p95_cycle_<suffix>``,
+        ``p99_cycle_<suffix>`` and ``max_cycle_<suffix>`` [s]; the percentiles are numpy's
+        (linear interpolation between the closest ranks).
+    """
+    pct = np.percentile(xs, PERCENTILES)
+    return {
+        f"avg_cycle_{suffix}": float(xs.mean()),
+        **{f"p{p}_cycle_{suffix}": float(v) for p, v in zip(PERCENTILES, pct, strict=True)},
+        f"max_cycle_{suffix}": float(xs.max()),
+    }
+
+
+def measures_cpu(records: Sequence[CycleRecord]) -> bool:
+    """Whether the planner recorded CPU times (:attr:`CycleRecord.cpu`) in any cycle."""
+    return any(r.cpu for r in records)
 
 
 def summarize(records: Sequence[CycleRecord], events: Sequence[Event]) -> dict[str, Any]:
     """Cycle-time statistics and event counts.
 
+    A cycle without a ``total`` time (the last one of a finished episode, which plans
+    nothing) counts as 0 s, of wall and of CPU time alike.
+
     Returns:
-        ``cycles``, ``avg_cycle_s``, ``max_cycle_s``, ``backtracks``, ``reassignments``,
-        ``tracking_faults``,
-        ``solver_failures`` (per slot) and ``subproblems: {slot: {avg_s, max_s}}``.
+        ``cycles``, ``avg_cycle_s``, ``max_cycle_s``, ``p50_cycle_s``, ``p95_cycle_s``,
+        ``p99_cycle_s`` (wall time of a whole cycle [s]), ``avg_cycle_cpu_s``,
+        ``p50_cycle_cpu_s``, ``p95_cycle_cpu_s``, ``p99_cycle_cpu_s``, ``max_cycle_cpu_s``
+        (CPU time of the planner's thread [s]; ``None`` when the planner records none),
+        ``backtracks``, ``reassignments``, ``tracking_faults``, ``solver_failures`` (per
+        slot) and ``subproblems: {slot: {avg_s, max_s, avg_cpu_s, max_cpu_s}}`` [s] over
+        the cycles that ran the slot (0 when none did; the CPU ones ``None`` when the
+        planner records no CPU times).
     """
     totals = np.array([r.times.get("total", 0.0) for r in records]) if records else np.zeros(1)
-    subs = {}
+    wall = cycle_stats(totals, "s")
+    timed = measures_cpu(records)
+    if timed:
+        cpu: dict[str, float | None] = dict(
+            cycle_stats(np.array([r.cpu.get("total", 0.0) for r in records]), "cpu_s")
+        )
+    else:
+        cpu = dict.fromkeys(cycle_stats(np.zeros(1), "cpu_s"))
+    subs: dict[str, dict[str, float | None]] = {}
     for slot in SLOTS:
         xs = np.array([r.times[slot] for r in records if slot in r.times])
+        cs = np.array([r.cpu[slot] for r in records if slot in r.cpu])
         subs[slot] = {
             "avg_s": float(xs.mean()) if xs.size else 0.0,
             "max_s": float(xs.max()) if xs.size else 0.0,
+            "avg_cpu_s": (float(cs.mean()) if cs.size else 0.0) if timed else None,
+            "max_cpu_s": (float(cs.max()) if cs.size else 0.0) if timed else None,
         }
     failures = {slot: sum(slot in r.failures for r in records) for slot in SLOTS}
     return {
         "cycles": len(records),
-        "avg_cycle_s": float(totals.mean()),
-        "max_cycle_s": float(totals.max()),
+        "avg_cycle_s": wall["avg_cycle_s"],
+        "max_cycle_s": wall["max_cycle_s"],
+        **{f"p{p}_cycle_s": wall[f"p{p}_cycle_s"] for p in PERCENTILES},
+        **cpu,
         "backtracks": sum(isinstance(e, Backtrack) for e in events),
         "reassignments": sum(isinstance(e, Reassign) for e in events),
         "tracking_faults": sum(isinstance(e, TrackingFault) for e in events),
@@ -60,11 +108,20 @@ CSV_FIELDS = (
     "n_remaining",
     "events",
     "failures",
+    "total_cpu_s",
+    "waypoint_cpu_s",
+    "timing_cpu_s",
+    "horizon_cpu_s",
 )
+"""The columns of ``cycles.csv``; the CPU times come last, after the columns older files have."""
 
 
 def record_row(i: int, r: CycleRecord) -> dict[str, Any]:
-    """One ``cycles.csv`` row."""
+    """One ``cycles.csv`` row.
+
+    A stage the cycle did not run is empty; so are the CPU columns of a planner that records
+    no CPU times. A cycle that timed nothing (the last of a finished episode) has 0 totals.
+    """
     return {
         "cycle": i,
         "t": round(r.t, 6),
@@ -76,6 +133,8 @@ def record_row(i: int, r: CycleRecord) -> dict[str, Any]:
         "n_remaining": len(r.remaining),
         "events": "; ".join(f"{e.type}:{getattr(e, 'node', '')}".rstrip(":") for e in r.events),
         "failures": " ".join(r.failures),
+        "total_cpu_s": r.cpu.get("total", "" if r.times else 0.0),  # as total_s: 0 untimed
+        **{f"{s}_cpu_s": r.cpu.get(s, "") for s in SLOTS},
     }
 
 

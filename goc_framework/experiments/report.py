@@ -1,11 +1,15 @@
 """``goc report DIR``: a sweep's ``metrics.json`` files in the paper's table layout.
 
 Runs are grouped by condition (task, disturbance, planner); per group: Success (k/n), Max
-Time and Avg. Time (mean +- std over runs of each run's max / average cycle time [s]) and
-Total Length (mean +- std of the path length [m]), with the paper's figures beside ours
-where the condition matches one of its tables. Replays of recorded bags (``env: replay``)
-form their own table in the layout of the paper's Table V (per task: Max Time, Avg. Time,
-Success). Written to ``DIR/report.md`` and
+Time and Avg. Time (mean +- std over runs of each run's max / average cycle wall time [s]),
+Max CPU and Avg. CPU (the same of the planner thread's CPU time [s]) and Total Length
+(mean +- std of the path length [m]), with the paper's figures beside ours where the
+condition matches one of its tables. A section "Cycle times" gives, per condition, the
+mean +- std over runs of each run's p50, p95, p99 and max cycle time, wall and CPU. A
+figure a run's ``metrics.json`` lacks (one written before CPU accounting has no CPU
+times and no wall percentiles) is left out of its mean; ``-`` where no run has it.
+Replays of recorded bags (``env: replay``) form their own table in the layout of the
+paper's Table V (per task: Max Time, Avg. Time, Success). Written to ``DIR/report.md`` and
 ``DIR/report.csv`` (one row per condition) and returned for printing, with the figures of
 :mod:`goc_framework.experiments.plots` written beside them as PNG files.
 
@@ -51,7 +55,25 @@ FIELDS = (
     "paper_avg_time",
     "paper_length",
     "errors",
+    "max_cpu_mean",
+    "max_cpu_std",
+    "avg_cpu_mean",
+    "avg_cpu_std",
+    "p50_time_mean",
+    "p50_time_std",
+    "p95_time_mean",
+    "p95_time_std",
+    "p99_time_mean",
+    "p99_time_std",
+    "p50_cpu_mean",
+    "p50_cpu_std",
+    "p95_cpu_mean",
+    "p95_cpu_std",
+    "p99_cpu_mean",
+    "p99_cpu_std",
+    "cpu_runs",
 )
+"""The columns of ``report.csv``; those since CPU accounting come after the older ones."""
 
 
 Run = tuple[Path, dict[str, Any]]
@@ -59,6 +81,13 @@ Run = tuple[Path, dict[str, Any]]
 FIGURES = ("max_cycle_s", "avg_cycle_s", "total_path_length_m")
 """The numbers every run that ran to its end needs (a failed job has none)."""
 LABELS = ("planner", "disturbance", "env")
+OPTIONAL_FIGURES = {
+    "max_cpu": "max_cycle_cpu_s",
+    "avg_cpu": "avg_cycle_cpu_s",
+    **{f"p{p}_time": f"p{p}_cycle_s" for p in (50, 95, 99)},
+    **{f"p{p}_cpu": f"p{p}_cycle_cpu_s" for p in (50, 95, 99)},
+}
+"""Report column stem -> the ``metrics.json`` key of figures older runs may lack [s]."""
 """The keys of a run's ``config`` that the report reads (strings when present)."""
 
 
@@ -233,6 +262,29 @@ def _key(run: dict[str, Any]) -> tuple[str, str, str]:
     return run.get("task", "?"), cfg.get("disturbance", "none"), cfg.get("planner", "goc_mpc")
 
 
+def _figure(run: dict[str, Any], key: str) -> float | None:
+    """``run[key]`` when it is a finite number >= 0, else ``None`` (absent or unusable)."""
+    value = run.get(key)
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        return None
+    return float(value) if math.isfinite(value) and value >= 0 else None
+
+
+def _optional(ran: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """Mean and std over the runs that have it of each :data:`OPTIONAL_FIGURES` figure.
+
+    Returns:
+        ``<stem>_mean`` and ``<stem>_std`` [s] (NaN when no run has the figure) and
+        ``cpu_runs``, the runs with an average CPU time.
+    """
+    out: dict[str, Any] = {}
+    for stem, key in OPTIONAL_FIGURES.items():
+        values = [v for v in (_figure(r, key) for r in ran) if v is not None]
+        out[f"{stem}_mean"], out[f"{stem}_std"] = _pm(values)
+    out["cpu_runs"] = sum(_figure(r, "avg_cycle_cpu_s") is not None for r in ran)
+    return out
+
+
 def _pm(values: Sequence[float]) -> tuple[float, float]:
     x = np.asarray(values, float)
     if not x.size:
@@ -291,19 +343,25 @@ def aggregate(runs: Sequence[dict[str, Any]], replay: bool = False) -> list[dict
                 "paper_avg_time": _fmt(pr.get("avg_time")),
                 "paper_length": _fmt(pr.get("length")),
                 "errors": errors,
+                **_optional(ran),
             }
         )
     return rows
+
+
+def _pair(row: dict[str, Any], stem: str) -> str:
+    """``mean +- std`` of a row's ``<stem>_mean`` and ``<stem>_std`` (``-`` when NaN)."""
+    return _fmt((row[f"{stem}_mean"], row[f"{stem}_std"]))
 
 
 def markdown(rows: Sequence[dict[str, Any]]) -> str:
     """The paper's layout: one line per condition, ours then the paper's figures."""
     head = (
         "| task | disturbance | planner | Success | Max Time (s) | Avg. Time (s) "
-        "| Total Length (m) | paper | paper Success | paper Max Time | paper Avg. Time "
-        "| paper Length |"
+        "| Max CPU (s) | Avg. CPU (s) | Total Length (m) | paper | paper Success "
+        "| paper Max Time | paper Avg. Time | paper Length |"
     )
-    lines = [head, "|" + "---|" * 12]
+    lines = [head, "|" + "---|" * 14]
     for r in rows:
         lines.append(
             "| "
@@ -315,6 +373,8 @@ def markdown(rows: Sequence[dict[str, Any]]) -> str:
                     r["success"],
                     _fmt((r["max_time_mean"], r["max_time_std"])),
                     _fmt((r["avg_time_mean"], r["avg_time_std"])),
+                    _pair(r, "max_cpu"),
+                    _pair(r, "avg_cpu"),
                     _fmt((r["length_mean"], r["length_std"])),
                     r["paper_table"] or "-",
                     r["paper_success"],
@@ -334,9 +394,9 @@ def replay_markdown(rows: Sequence[dict[str, Any]]) -> str:
         "",
         "## Replayed recordings (Table V)",
         "",
-        "| task | runs | Max Time (s) | Avg. Time (s) | Success | paper Max Time "
-        "| paper Avg. Time | paper Success |",
-        "|" + "---|" * 8,
+        "| task | runs | Max Time (s) | Avg. Time (s) | Max CPU (s) | Avg. CPU (s) | Success "
+        "| paper Max Time | paper Avg. Time | paper Success |",
+        "|" + "---|" * 10,
     ]
     for r in rows:
         cells = [
@@ -344,12 +404,51 @@ def replay_markdown(rows: Sequence[dict[str, Any]]) -> str:
             str(r["runs"]),
             _fmt((r["max_time_mean"], r["max_time_std"])),
             _fmt((r["avg_time_mean"], r["avg_time_std"])),
+            _pair(r, "max_cpu"),
+            _pair(r, "avg_cpu"),
             r["success"],
             r["paper_max_time"] or "-",
             r["paper_avg_time"] or "-",
             r["paper_success"] or "-",
         ]
         lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def cycle_markdown(rows: Sequence[dict[str, Any]], replay_rows: Sequence[dict[str, Any]]) -> str:
+    """Per condition, the percentiles and maximum of the cycle times, wall and CPU.
+
+    Each cell is the mean +- std over runs of each run's figure [s]; ``CPU runs`` counts the
+    runs with CPU times (runs written before CPU accounting have none; ``-`` cells).
+    """
+    stats = ("p50", "p95", "p99", "max")
+    lines = [
+        "",
+        "## Cycle times",
+        "",
+        "Mean +- std over runs of each run's cycle-time figure [s]: wall time, then the "
+        "planner thread's CPU time.",
+        "",
+        "| task | disturbance | planner | source | runs | CPU runs "
+        + "".join(f"| {s} (s) " for s in stats)
+        + "".join(f"| CPU {s} (s) " for s in stats)
+        + "|",
+        "|" + "---|" * 14,
+    ]
+    for source, group in (("live", rows), ("replay", replay_rows)):
+        for r in group:
+            ran = r["runs"] - r["errors"]
+            cells = [
+                r["task"],
+                r["disturbance"],
+                r["planner"],
+                source,
+                str(ran),
+                str(r["cpu_runs"]),
+            ]
+            cells += [_pair(r, f"{s}_time") for s in stats]
+            cells += [_pair(r, f"{s}_cpu") for s in stats]
+            lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
 
@@ -399,6 +498,7 @@ def _write(root: Path, scan: Scan) -> str:
     rows, replay_rows = aggregate(live), aggregate(replays, replay=True)
     text = markdown(rows) if live else ""
     text += replay_markdown(replay_rows) if replays else ""
+    text += cycle_markdown(rows, replay_rows)
     text += unreadable_markdown(scan.unreadable, root)
     text += figures(write_plots(root, runs), root)
     rows += replay_rows

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import logging
-from collections.abc import Callable
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -44,9 +44,14 @@ def build(cfg: DictConfig) -> dict[str, Any]:
     perception source reads camera frames (:attr:`Perception.needs_frames`), so
     ``perception=rgbd`` renders without ``env.cameras=true``.
 
+    The disturbances are checked before any plugin is built (:func:`disturbances`), and
+    their kinds and parameters against the world's once it is built, before the episode
+    (:func:`check_world_disturbances`).
+
     Raises:
         ConfigError: A top-level key out of its range (:func:`check_settings`), a bad
-            disturbance, or a plugin parameter a plugin cannot use (naming its key).
+            disturbance (one the world does not know), or a plugin parameter a plugin
+            cannot use (naming its key).
     """
     check_settings(cfg)
     task = load_task(str(cfg.task))
@@ -65,31 +70,71 @@ def build(cfg: DictConfig) -> dict[str, Any]:
     perception = registry.create("perception", perc_name, config_key="perception", **perc_params)
     if "cameras" in env_params and env_params["cameras"] is None:
         env_params["cameras"] = bool(perception.needs_frames)  # null: as the source needs
+    world = registry.create("env", env_name, config_key="env", **env_params)
+    try:
+        check_world_disturbances(world, episode_disturbances, disturbance_keys(dist))
+        planner = registry.create(
+            "planner", plan_name, config_key="planner", **solvers, **plan_params
+        )
+    except BaseException:
+        world.close()
+        raise
     return {
         "task": task,
-        "world": registry.create("env", env_name, config_key="env", **env_params),
+        "world": world,
         "perception": perception,
-        "planner": registry.create(
-            "planner", plan_name, config_key="planner", **solvers, **plan_params
-        ),
+        "planner": planner,
         "disturbances": episode_disturbances,
         "recorder": recorder,
     }
 
 
-def check_settings(cfg: DictConfig) -> None:
+TOP_LEVEL_KEYS = (
+    "task",
+    "seed",
+    "max_time",
+    "record_problems",
+    "video",
+    "skip_finished",
+    "progress",
+    "env",
+    "planner",
+    "solver",
+    "perception",
+    "disturbance",
+)
+"""The top-level keys of ``goc run``'s configuration (``goc_framework/conf/config.yaml``);
+config-group options may add their own (``replay`` with ``env=replay``)."""
+
+
+def check_settings(cfg: DictConfig, hydra: Any | None = None) -> None:
     """Check the top-level keys of a run's config (those it has).
 
     ``seed`` is an integer >= 0 (``1.0`` is 1, ``1.5`` is refused), ``max_time`` a finite
     number > 0, ``task`` a string (a task name or file), ``record_problems`` and ``video``
-    booleans, ``skip_finished`` and ``progress`` null or booleans.
+    booleans, ``skip_finished`` and ``progress`` null or booleans. Given Hydra's config of
+    the job, a top-level key that only the command line added (``+max_tme=3``: a typo that
+    nothing would read) is refused too (:func:`added_top_level_keys`).
 
     Args:
         cfg: The run's configuration.
+        hydra: Hydra's config of the job (``HydraConfig.get()``: its
+            ``overrides.task`` and ``runtime.choices``); ``None``: added keys are not
+            checked (a config built in code).
 
     Raises:
-        ConfigError: Naming the key, what it must be and the value it has.
+        ConfigError: Naming the key, what it must be and the value it has (an added key:
+            the valid top-level keys).
     """
+    if hydra is not None:
+        added = added_top_level_keys(cfg, hydra.overrides.task, hydra.runtime.choices)
+        if added:
+            valid = [k for k in cfg if k not in added]
+            listed = ", ".join(repr(k) for k in added)
+            raise ConfigError(
+                f"unknown top-level key(s) {listed} (added with `+` on the command line; "
+                f"nothing reads them); valid: {choices(str(k) for k in valid)}"
+            )
     if "seed" in cfg:
         integer_param("seed", cfg.seed, low=0)
     if "max_time" in cfg:
@@ -102,6 +147,61 @@ def check_settings(cfg: DictConfig) -> None:
     for key in ("skip_finished", "progress"):
         if cfg.get(key) is not None:
             flag_param(key, cfg[key])
+
+
+def added_top_level_keys(
+    cfg: DictConfig, overrides: Iterable[str], groups: Iterable[str] = ()
+) -> list[str]:
+    """The top-level keys of ``cfg`` that only added overrides (``+key=...``) put there.
+
+    A key is added by the command line when every value under it was set by an override
+    that adds (``+max_tme=3``, ``+foo.bar=1``, ``++foo=1``) and it is neither one of
+    :data:`TOP_LEVEL_KEYS` nor a config group (``+experiment=table1``). A key a config
+    file sets (``replay``) is not, even where an override adds to it
+    (``+replay.perception_params.min_pixels=10``).
+
+    Args:
+        cfg: The job's configuration.
+        overrides: The command line's overrides (Hydra's ``hydra.overrides.task``).
+        groups: The config groups of the composition (Hydra's ``hydra.runtime.choices``).
+
+    Returns:
+        The added keys, sorted.
+    """
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+    from hydra.errors import HydraException
+
+    try:
+        parsed = OverridesParser.create().parse_overrides([str(o) for o in overrides])
+    except HydraException:  # composition refused it already (goc run); nothing to check
+        return []
+    skip = {str(g) for g in groups}
+    added: dict[str, list[str]] = {}
+    for o in parsed:
+        if (o.is_add() or o.is_force_add()) and o.key_or_group not in skip:
+            added.setdefault(o.key_or_group.split(".", 1)[0], []).append(o.key_or_group)
+    candidates = [k for k in added if k not in TOP_LEVEL_KEYS and k in cfg]
+    if not candidates:
+        return []
+    data = OmegaConf.to_container(cfg, resolve=False)
+    assert isinstance(data, dict)
+    return sorted(
+        k
+        for k in candidates
+        if all(
+            any(path == a or path.startswith(f"{a}.") for a in added[k])
+            for path in _leaf_keys(data[k], k)
+        )
+    )
+
+
+def _leaf_keys(node: Any, key: str) -> Iterator[str]:
+    """The dotted keys of the values under ``node`` (``key`` itself for a value or ``{}``)."""
+    if isinstance(node, dict) and node:
+        for name, child in node.items():
+            yield from _leaf_keys(child, f"{key}.{name}")
+    else:
+        yield key
 
 
 def disturbances(dist: dict[str, Any], task: TaskGraph | None = None) -> list[Disturbance]:
@@ -139,6 +239,56 @@ def disturbances(dist: dict[str, Any], task: TaskGraph | None = None) -> list[Di
             raise ConfigError(f"{where} must be one disturbance (a mapping, not a mix)")
         out.append(_disturbance(item, where, task))
     return out
+
+
+def disturbance_keys(dist: dict[str, Any]) -> list[str]:
+    """The config key of each disturbance :func:`disturbances` returns for ``dist``.
+
+    ``["disturbance"]``, or for a mix ``["disturbance.items[0]", "disturbance.items[1]", ...]``.
+    """
+    if dist.get("kind") != "mix":
+        return ["disturbance"]
+    return [f"disturbance.items[{i}]" for i in range(len(dist.get("items") or []))]
+
+
+def check_world_disturbances(
+    world: World, episode: Sequence[Disturbance], keys: Sequence[str]
+) -> None:
+    """Each disturbance is one the world knows, with parameters it takes.
+
+    A world that can tell lists its disturbances in an attribute ``disturbance_kinds``:
+    kind -> the names of its parameters (the table its ``disturb`` checks a request
+    against with :func:`~goc_framework.interfaces.world.check_disturbance`). A world without
+    one is asked nothing here: its ``disturb`` refuses a kind it does not know when the
+    disturbance fires.
+
+    Args:
+        world: The episode's world (built, not yet reset).
+        episode: The episode's disturbances.
+        keys: The config key of each (:func:`disturbance_keys`).
+
+    Raises:
+        ConfigError: An unknown kind (naming ``disturbance.kind`` and the world's kinds) or
+            parameter (naming ``disturbance.params`` and the kind's parameters).
+    """
+    known = getattr(world, "disturbance_kinds", None)
+    if not isinstance(known, Mapping):
+        return
+    env = f"env {world.name!r}" if world.name else "the world"
+    for dist, key in zip(episode, keys, strict=True):
+        if dist.kind == "none":
+            continue
+        if dist.kind not in known:
+            valid = [*known, "none", *(["mix"] if key == "disturbance" else [])]
+            raise ConfigError(
+                f"{key}.kind={dist.kind!r}: {env} has no such disturbance; valid: {choices(valid)}"
+            )
+        unknown = set(dist.params) - set(known[dist.kind])
+        if unknown:
+            raise ConfigError(
+                f"{key}.params: disturbance {dist.kind!r} of {env} has no parameter(s) "
+                f"{choices(unknown)}; valid: {choices(known[dist.kind])}"
+            )
 
 
 def _disturbance(entry: dict[str, Any], where: str, task: TaskGraph | None) -> Disturbance:
@@ -269,7 +419,7 @@ def run_job(cfg: DictConfig) -> str:
     config_sha256 = jobs.fingerprint(cfg)
     status, error = "ok", ""
     try:
-        check_settings(cfg)  # skip_finished and progress are read before the episode is built
+        check_settings(cfg, hydra_cfg)  # skip_finished and progress are read before build
         if _skip(cfg, multirun, out_dir, config_sha256):
             status = "skipped"
         else:

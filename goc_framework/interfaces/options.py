@@ -47,9 +47,9 @@ def _as_integer(value: Any) -> int | None:
 
 
 def _bound_text(low: float | None, high: float | None, strict: bool) -> str:
-    """`` > 0``, `` >= 0``, `` in [0, 12]`` or nothing."""
+    """`` > 0``, `` >= 0``, `` in [0, 12]``, `` in (0, 1]`` or nothing."""
     if low is not None and high is not None:
-        return f" in [{low:g}, {high:g}]"
+        return f" in {'(' if strict else '['}{low:g}, {high:g}]"
     if low is not None:
         return f" {'>' if strict else '>='} {low:g}"
     if high is not None:
@@ -62,6 +62,7 @@ def real_param(
     value: Any,
     *,
     low: float | None = None,
+    high: float | None = None,
     strict: bool = False,
     finite: bool = True,
 ) -> float:
@@ -71,6 +72,7 @@ def real_param(
         name: The parameter's name in messages.
         value: The configured value (a number or a numeric string; not a bool).
         low: Smallest valid value (``None``: unbounded).
+        high: Largest valid value (``None``: unbounded).
         strict: ``value`` must be above ``low``, not equal to it.
         finite: Refuse infinities (NaN is always refused).
 
@@ -78,7 +80,8 @@ def real_param(
         The value as a float.
 
     Raises:
-        ParameterError: ``NAME must be a finite number > 0, got VALUE`` and the like.
+        ParameterError: ``NAME must be a finite number > 0, got VALUE``, ``NAME must be a
+            finite number in [0, 1], got VALUE`` and the like.
     """
     real = _as_real(value)
     bad = (
@@ -86,10 +89,11 @@ def real_param(
         or math.isnan(real)
         or (finite and math.isinf(real))
         or (low is not None and (real < low or (strict and real == low)))
+        or (high is not None and real > high)
     )
     if bad or real is None:
         kind = "a finite number" if finite else "a number"
-        bound = _bound_text(low, None, strict)
+        bound = _bound_text(low, high, strict)
         raise ParameterError(name, f" must be {kind}{bound}, got {value!r}")
     return real
 
@@ -153,11 +157,18 @@ def check_options(
     counts: Iterable[str] = (),
     vectors: Mapping[str, int] | None = None,
     one_of: Mapping[str, Sequence[str]] | None = None,
+    finite: Iterable[str] = (),
+    unit: Iterable[str] = (),
+    nonnegative_or_inf: Iterable[str] = (),
+    at_most: Mapping[str, float] | None = None,
+    ordered: Iterable[tuple[str, str]] = (),
 ) -> None:
     """Raise :class:`~goc_framework.errors.ConfigError` for the first option out of its range.
 
     A dataclass's fields declared ``float``, ``int`` or ``bool`` must first hold a value
-    of that type (a number, an integer, ``true``/``false``), whatever the lists say.
+    of that type (a number, an integer, ``true``/``false``), whatever the lists say; the
+    message of a value of the wrong type gives the option's range too
+    (``planner.cutoff must be a number, got 'abc'; valid: a finite number > 0``).
 
     Args:
         options: The options object (read with ``getattr``).
@@ -167,26 +178,85 @@ def check_options(
         counts: Integer options that must be at least 1.
         vectors: Options that must be sequences of this many positive finite numbers.
         one_of: Options that must be one of the listed strings.
+        finite: Options that must be finite numbers (of any sign).
+        unit: Options that must be finite numbers in ``[0, 1]`` (fractions, shares).
+        nonnegative_or_inf: Options that must be ``>= 0``, where ``inf`` means "no limit".
+        at_most: Option -> its largest valid value (an option of the lists above; a count
+            then reads ``must be an integer in [1, HIGH]``).
+        ordered: Pairs ``(low, high)`` of options where ``low <= high`` must hold (checked
+            after each option's own range).
 
     Raises:
-        ConfigError: Naming the option, the rule and the value (or the valid choices).
+        ConfigError: Naming the option (both, for a pair out of order), the rule and the
+            value (or the valid choices).
     """
-    _check_field_types(options, prefix)
+    positive, nonnegative, counts = list(positive), list(nonnegative), list(counts)
+    finite, unit, unbounded = list(finite), list(unit), list(nonnegative_or_inf)
+    highs = dict(at_most or {})
+    rules = _rules(positive, nonnegative, counts, finite, unit, unbounded, highs)
+    _check_field_types(options, prefix, rules)
     for name, valid in (one_of or {}).items():
         value = getattr(options, name)
         if value not in valid:
             raise ConfigError(f"{prefix}.{name}={value!r}; valid: {choices(valid)}")
     for name in positive:
-        if not _finite(options, name, prefix) > 0:
+        if not _finite(options, name, prefix, rules) > 0:
             raise ConfigError(f"{prefix}.{name} must be positive, got {getattr(options, name)}")
     for name in nonnegative:
-        if _finite(options, name, prefix) < 0:
+        if _finite(options, name, prefix, rules) < 0:
             raise ConfigError(f"{prefix}.{name} must be >= 0, got {getattr(options, name)}")
+    for name in finite:
+        _finite(options, name, prefix, rules)
+    for name in unit:
+        if not 0.0 <= _finite(options, name, prefix, rules) <= 1.0:
+            raise ConfigError(f"{prefix}.{name} must be in [0, 1], got {getattr(options, name)}")
+    for name in unbounded:
+        if not _number(options, name, prefix, rules) >= 0:
+            raise ConfigError(
+                f"{prefix}.{name} must be >= 0 (inf: no limit), got {getattr(options, name)}"
+            )
     for name in counts:
-        if _count(options, name, prefix) < 1:
+        count = _count(options, name, prefix, rules)
+        if name in highs and not 1 <= count <= highs[name]:
+            raise ConfigError(f"{prefix}.{name} must be {rules[name]}, got {count}")
+        if count < 1:
             raise ConfigError(f"{prefix}.{name} must be at least 1, got {getattr(options, name)}")
+    for name, high in highs.items():
+        if _number(options, name, prefix, rules) > high:
+            raise ConfigError(
+                f"{prefix}.{name} must be at most {high:g}, got {getattr(options, name)}"
+            )
     for name, size in (vectors or {}).items():
         _check_vector(options, name, size, prefix)
+    for low, high in ordered:
+        if _number(options, low, prefix, rules) > _number(options, high, prefix, rules):
+            raise ConfigError(
+                f"{prefix}.{low} must be <= {prefix}.{high}, got {low}={getattr(options, low)} "
+                f"and {high}={getattr(options, high)}"
+            )
+
+
+def _rules(
+    positive: list[str],
+    nonnegative: list[str],
+    counts: list[str],
+    finite: list[str],
+    unit: list[str],
+    unbounded: list[str],
+    highs: Mapping[str, float],
+) -> dict[str, str]:
+    """Option -> what it takes, in words (``a finite number > 0``), for the messages."""
+    rules = dict.fromkeys(positive, "a finite number > 0")
+    rules.update(dict.fromkeys(nonnegative, "a finite number >= 0"))
+    rules.update(dict.fromkeys(finite, "a finite number"))
+    rules.update(dict.fromkeys(unit, "a number in [0, 1]"))
+    rules.update(dict.fromkeys(unbounded, "a number >= 0 or inf (no limit)"))
+    for name, high in highs.items():
+        if name in rules:
+            rules[name] += f" and <= {high:g}"
+    for name in counts:
+        rules[name] = f"an integer in [1, {highs[name]:g}]" if name in highs else "an integer >= 1"
+    return rules
 
 
 _FIELD_KINDS = frozenset({"float", "int", "bool"})
@@ -199,16 +269,16 @@ def _field_kind(annotation: Any) -> str | None:
     return name if name in _FIELD_KINDS else None
 
 
-def _check_field_types(options: Any, prefix: str) -> None:
+def _check_field_types(options: Any, prefix: str, rules: Mapping[str, str]) -> None:
     """Each ``float``, ``int`` or ``bool`` field of a dataclass holds such a value."""
     if not dataclasses.is_dataclass(options):
         return
     for f in dataclasses.fields(options):
         kind = _field_kind(f.type)
         if kind == "float":
-            _number(options, f.name, prefix)
+            _number(options, f.name, prefix, rules)
         elif kind == "int":
-            _count(options, f.name, prefix)
+            _count(options, f.name, prefix, rules)
         elif kind == "bool" and not isinstance(getattr(options, f.name), bool):
             value = getattr(options, f.name)
             raise ConfigError(f"{prefix}.{f.name} must be true or false, got {value!r}")
@@ -219,32 +289,42 @@ def _is_number(value: Any) -> bool:
     return isinstance(value, numbers.Real) and not isinstance(value, bool) and value == value
 
 
-def _number(options: Any, name: str, prefix: str) -> float:
+def _valid(name: str, rules: Mapping[str, str]) -> str:
+    """``; valid: RULE`` for an option with a rule (more than finite), else nothing."""
+    rule = rules.get(name, "a finite number")
+    return "" if rule == "a finite number" else f"; valid: {rule}"
+
+
+def _number(options: Any, name: str, prefix: str, rules: Mapping[str, str]) -> float:
     """The option ``name`` as a float; anything but a number is a :class:`ConfigError`."""
     value = getattr(options, name)
     if not _is_number(value):
-        raise ConfigError(f"{prefix}.{name} must be a number, got {value!r}")
+        raise ConfigError(f"{prefix}.{name} must be a number, got {value!r}{_valid(name, rules)}")
     return float(value)
 
 
-def _finite(options: Any, name: str, prefix: str) -> float:
+def _finite(options: Any, name: str, prefix: str, rules: Mapping[str, str]) -> float:
     """The option ``name`` as a finite float: an infinity is a :class:`ConfigError` too.
 
     A positive or non-negative option (a time, a distance, a weight) has no use for
     ``inf``: the planner's problems refuse it later, in the middle of an episode, without
     naming the key (``gap must be finite``).
     """
-    value = _number(options, name, prefix)
+    value = _number(options, name, prefix, rules)
     if not math.isfinite(value):
-        raise ConfigError(f"{prefix}.{name} must be a finite number, got {getattr(options, name)}")
+        raise ConfigError(
+            f"{prefix}.{name} must be a finite number, got {getattr(options, name)}"
+            f"{_valid(name, rules)}"
+        )
     return value
 
 
-def _count(options: Any, name: str, prefix: str) -> int:
+def _count(options: Any, name: str, prefix: str, rules: Mapping[str, str]) -> int:
     """The option ``name`` as an int; anything but an integer is a :class:`ConfigError`."""
     value = getattr(options, name)
     if isinstance(value, bool) or not isinstance(value, numbers.Integral):
-        raise ConfigError(f"{prefix}.{name} must be an integer, got {value!r}")
+        valid = _valid(name, rules).replace("a finite number", "an integer")
+        raise ConfigError(f"{prefix}.{name} must be an integer, got {value!r}{valid}")
     return int(value)
 
 

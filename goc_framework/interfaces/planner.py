@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 from abc import ABC, abstractmethod
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -9,6 +10,18 @@ from dataclasses import dataclass, field
 from goc_framework.interfaces.events import Event
 from goc_framework.interfaces.world import TIGHTENING_MARGINS, Command, Observation
 from goc_framework.model.graph import TaskGraph
+
+Stamp = tuple[float, float]
+"""A moment as ``(wall clock, the calling thread's CPU clock)`` [s] (:func:`stamp`)."""
+
+
+def stamp() -> Stamp:
+    """Now: ``time.perf_counter()`` and ``time.thread_time()`` [s], read in that order.
+
+    :meth:`CycleRecord.stop` reads them in the reverse order, so a span's wall interval
+    encloses its CPU interval.
+    """
+    return time.perf_counter(), time.thread_time()
 
 
 @dataclass
@@ -23,6 +36,10 @@ class CycleRecord:
         events: What happened in the cycle (progress, backtracks, ...).
         failures: The stages whose solver failed.
         solves: Waypoint NLP solves in the cycle.
+        cpu: CPU time of the planner's thread (``time.thread_time``) per stage, over the
+            same spans and with the same keys as ``times`` [s]; empty for a planner that
+            does not measure it. Time the thread waits (sleeps, I/O, other processes on
+            the core) counts in ``times`` only.
     """
 
     t: float
@@ -32,6 +49,19 @@ class CycleRecord:
     events: list[Event] = field(default_factory=list)
     failures: list[str] = field(default_factory=list)
     solves: int = 0
+    cpu: dict[str, float] = field(default_factory=dict)
+
+    def stop(self, stage: str, start: Stamp) -> None:
+        """Record the wall and CPU time of ``stage`` since ``start`` (from :func:`stamp`).
+
+        Args:
+            stage: The key in :attr:`times` and :attr:`cpu` (``waypoint``, ``total``, ...).
+            start: When the stage began.
+        """
+        cpu = time.thread_time()
+        wall = time.perf_counter()
+        self.times[stage] = wall - start[0]
+        self.cpu[stage] = cpu - start[1]
 
 
 @dataclass

@@ -20,13 +20,12 @@ the stages of Algorithm 1 that read and update it; the pure pieces live in
 
 from __future__ import annotations
 
-import time
 from collections.abc import Callable
 
 import numpy as np
 
 from goc_framework.interfaces.events import Infeasible, Progress, Reassign
-from goc_framework.interfaces.planner import CycleOutput, CycleRecord
+from goc_framework.interfaces.planner import CycleOutput, CycleRecord, stamp
 from goc_framework.interfaces.world import Command, Observation
 from goc_framework.model.graph import TaskGraph
 from goc_framework.mpc import progression
@@ -149,8 +148,12 @@ class GocMpc:
 
     # -- Algorithm 1 ----------------------------------------------------------------------
     def step(self, obs: Observation) -> CycleOutput:
-        """Run one cycle on an observation and return the command and its record."""
-        t_start = time.perf_counter()
+        """Run one cycle on an observation and return the command and its record.
+
+        The record holds the wall and CPU time (:meth:`CycleRecord.stop`) of each slot and
+        of the whole cycle.
+        """
+        start = stamp()
         obs = self._predict_held(self.memory.complete(obs))
         progression.settle_offsets(obs, self.offsets, self.settling)
         rec = CycleRecord(t=obs.t, times={}, assign=self.assign, remaining=())
@@ -159,16 +162,16 @@ class GocMpc:
         if not self.remaining:
             self.status, rec.remaining = "done", ()
             return CycleOutput(self._hold_command(obs), rec)
-        t0 = time.perf_counter()
+        t0 = stamp()
         cand = self._solve_waypoints(obs, rec)  # lines 7-10
-        rec.times["waypoint"] = time.perf_counter() - t0
+        rec.stop("waypoint", t0)
         if cand is None:
-            rec.times["total"] = time.perf_counter() - t_start
+            rec.stop("total", start)
             rec.remaining = self.ordered_remaining
             return CycleOutput(self._hold_command(obs), rec)
-        t0 = time.perf_counter()
+        t0 = stamp()
         rows, timing = self._solve_timing(obs, cand, rec)  # lines 11-12
-        rec.times["timing"] = time.perf_counter() - t0
+        rec.stop("timing", t0)
         splines = [  # lines 21-23
             HermiteSpline(row.points, v, tau)
             for row, v, tau in zip(rows, timing.velocities, timing.taus, strict=True)
@@ -182,10 +185,10 @@ class GocMpc:
         for j, (_, point) in self.waiting.items():
             if j not in stopped:  # held where it began to wait (see _hold_waits)
                 splines[j], hold[j] = at_rest(point), np.inf
-        t0 = time.perf_counter()
+        t0 = stamp()
         command = self._solve_horizon(obs, splines, hold, rec)  # lines 24-26
-        rec.times["horizon"] = time.perf_counter() - t0
-        rec.times["total"] = time.perf_counter() - t_start
+        rec.stop("horizon", t0)
+        rec.stop("total", start)
         rec.assign, rec.remaining = self.assign, self.ordered_remaining
         return CycleOutput(command, rec)
 

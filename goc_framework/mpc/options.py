@@ -8,53 +8,72 @@ from goc_framework.interfaces.options import check_options
 
 ASSIGNMENT_STRATEGIES = ("model", "exhaustive")
 """Valid ``assignment`` values (see :mod:`goc_framework.planning.assignment.search`)."""
+COUNTS = ("horizon_steps", "reassign_period", "infeasible_patience", "solve_top")
+"""The integer options (counts)."""
+MAX_COUNT = 10_000
+"""Largest valid ``horizon_steps``, ``reassign_period``, ``infeasible_patience`` and
+``solve_top`` (a larger horizon only costs memory and time; the others never need it)."""
 
 
 @dataclass(frozen=True)
 class CycleOptions:
     """Settings of the cycle.
 
+    Every option is checked on construction (a :class:`~goc_framework.errors.ConfigError`
+    naming ``planner.NAME``, its range and the value): the ``float`` options are finite
+    numbers and the ``int`` options integers; their ranges are given below (``> 0``,
+    ``>= 0``, ``in [0, 1]``, counts in ``[1, MAX_COUNT]``, :data:`MAX_COUNT`), and
+    ``tau_min <= tau_max``.
+
     Attributes:
-        cutoff: ``tau``: a node progresses when its crossing is at most this far [s].
+        cutoff: ``tau``: a node progresses when its crossing is at most this far [s]; > 0.
         turn_speed: After a backtrack or a stop, an agent's spline leaves out its velocity
-            across its new direction until that part is at most this [m/s].
+            across its new direction until that part is at most this [m/s]; >= 0.
         epsilon: ``epsilon`` of progression: a node's constraints must hold to this (on top
-            of their own ``tol``; the default only absorbs rounding on exact bounds).
+            of their own ``tol``; the default only absorbs rounding on exact bounds); >= 0.
         backtrack_epsilon: ``epsilon`` of backtracking: a cut edge's constraint must be
-            violated by at least this to send its source back into ``R``.
-        horizon_steps: ``H``.
-        horizon_dt: ``dt`` of the horizon [s].
+            violated by at least this to send its source back into ``R``; >= 0.
+        horizon_steps: ``H``; in ``[1, MAX_COUNT]``.
+        horizon_dt: ``dt`` of the horizon [s]; > 0.
         horizon_accel_weight: ``w_acc`` of the horizon's acceleration cost [s^4/m^2]; small,
-            so the horizon follows the splines closely (it brakes where they stop).
-        accel_weight: Weight of the acceleration cost in the timing problem.
-        sync_gap: Minimum time between two agents' ordered waypoints (``E<=`` rows) [s].
-        tau_min: Shortest segment [s].
-        tau_max: Longest segment [s].
-        v_max: Velocity limits of the horizon ``(x, y, z, theta)`` [m/s, rad/s].
-        a_max: Acceleration limits of the horizon [m/s^2, rad/s^2].
-        z_min: Lowest gripper height [m].
-        min_distance: Minimum distance between grippers in the horizon [m].
-        plan_tol_scale: Waypoints are planned with tolerances scaled by this.
-        reassign_period: Re-run the assignment search at least every this many cycles.
-        infeasible_patience: Give up after this many cycles without a feasible plan.
+            so the horizon follows the splines closely (it brakes where they stop); >= 0.
+        accel_weight: Weight of the acceleration cost in the timing problem; > 0.
+        sync_gap: Minimum time between two agents' ordered waypoints (``E<=`` rows) [s];
+            >= 0.
+        tau_min: Shortest segment [s]; > 0 and at most ``tau_max``.
+        tau_max: Longest segment [s]; > 0.
+        v_max: Velocity limits of the horizon ``(x, y, z, theta)`` [m/s, rad/s]; 4 positive
+            finite numbers.
+        a_max: Acceleration limits of the horizon [m/s^2, rad/s^2]; 4 positive finite
+            numbers.
+        z_min: Lowest gripper height [m]; finite.
+        min_distance: Minimum distance between grippers in the horizon [m]; >= 0.
+        plan_tol_scale: Waypoints are planned with tolerances scaled by this; > 0.
+        reassign_period: Re-run the assignment search at least every this many cycles; in
+            ``[1, MAX_COUNT]``.
+        infeasible_patience: Give up after this many cycles without a feasible plan; in
+            ``[1, MAX_COUNT]``.
         return_home: Agents return to their start after their last node. Off, an agent
             without remaining nodes stays where it is, or backs off towards its start just
             far enough to keep the clearance from every other agent's remaining waypoint.
+            ``true`` or ``false``.
         clearance: ``c``: wait and park points keep ``max(c, min_distance)`` from the other
-            agents' waypoints [m].
+            agents' waypoints [m]; >= 0.
         max_keypoint_age: A keypoint whose estimate is older than this is unknown: no node
             progresses and no edge backtracks on a constraint that reads it (planning goes
-            on with its last estimate) [s].
+            on with its last estimate) [s]; >= 0, ``inf`` (the default): no limit.
         approach_height: ``h``: grasp and release waypoints are approached and left
-            vertically from ``h`` above them (0: straight lines) [m].
+            vertically from ``h`` above them (0: straight lines) [m]; >= 0.
         grasp_settle: For this long after a grasp, the grasp offset follows the observed
             object while it moves with the gripper (fingers centre it, it slips); ``inf``:
-            as long as it is held [s].
-        theta_scale: Metres per radian of tilt in the waypoint objective [m/rad].
+            as long as it is held [s]; >= 0 or ``inf``.
+        theta_scale: Metres per radian of tilt in the waypoint objective [m/rad]; > 0.
         assignment: Assignment search strategy: ``"model"`` or ``"exhaustive"``.
-        solve_top: NLP solves per assignment search (``model`` strategy).
-        balance: Weight of the longest agent path in the assignment score.
-        hysteresis: Relative improvement needed to change the assignment.
+        solve_top: NLP solves per assignment search (``model`` strategy); in
+            ``[1, MAX_COUNT]``.
+        balance: Weight of the longest agent path in the assignment score; >= 0.
+        hysteresis: Relative improvement needed to change the assignment (a fraction of the
+            incumbent's score); in ``[0, 1]``.
     """
 
     cutoff: float = 0.2
@@ -97,6 +116,7 @@ class CycleOptions:
                 "tau_min",
                 "tau_max",
                 "plan_tol_scale",
+                "theta_scale",
             ),
             nonnegative=(
                 "turn_speed",
@@ -104,7 +124,16 @@ class CycleOptions:
                 "clearance",
                 "horizon_accel_weight",
                 "sync_gap",
+                "epsilon",
+                "backtrack_epsilon",
+                "approach_height",
+                "balance",
             ),
-            counts=("horizon_steps", "reassign_period", "infeasible_patience", "solve_top"),
+            finite=("z_min",),
+            unit=("hysteresis",),
+            nonnegative_or_inf=("max_keypoint_age", "grasp_settle"),
+            counts=COUNTS,
+            at_most=dict.fromkeys(COUNTS, MAX_COUNT),
             vectors={"v_max": 4, "a_max": 4},
+            ordered=(("tau_min", "tau_max"),),
         )

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import dataclasses
 import logging
-from collections.abc import Mapping
+import numbers
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 from goc_framework.errors import ConfigError
@@ -25,6 +26,9 @@ class GocMpcPlanner(Planner):
         timing_solver: Slot 2 backend.
         horizon_solver: Slot 3 backend.
         **options: Fields of :class:`~goc_framework.mpc.cycle.CycleOptions`.
+
+    Raises:
+        ConfigError: An unknown option, or one out of its range (naming ``planner.NAME``).
     """
 
     name = "goc_mpc"
@@ -44,7 +48,7 @@ class GocMpcPlanner(Planner):
             )
         for key in ("v_max", "a_max"):
             if key in options:
-                options[key] = tuple(float(x) for x in options[key])
+                options[key] = _limits(options[key])
         self.options = CycleOptions(**options)
         self.solvers = (waypoint_solver, timing_solver, horizon_solver)
         self.mpc: GocMpc | None = None
@@ -81,3 +85,17 @@ class GocMpcPlanner(Planner):
         out = self.mpc.step(obs)
         self.status, self.reason = self.mpc.status, self.mpc.reason
         return out
+
+
+def _limits(value: Any) -> Any:
+    """A list of numbers (``v_max``, ``a_max``) as a tuple of floats; anything else as it is.
+
+    What is not a list of numbers is left to :class:`CycleOptions`, whose check names the
+    option and what it takes (``planner.v_max must be 4 positive numbers (finite), got
+    'abc'``).
+    """
+    if isinstance(value, Sequence) and not isinstance(value, str):
+        items = tuple(value)
+        real = all(isinstance(x, numbers.Real) and not isinstance(x, bool) for x in items)
+        return tuple(float(x) for x in items) if real else items
+    return value

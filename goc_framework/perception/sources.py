@@ -8,7 +8,8 @@ from typing import Any
 
 import numpy as np
 
-from goc_framework.errors import ConfigError
+from goc_framework.errors import ParameterError, PluginError, choices
+from goc_framework.interfaces.options import integer_param, real_param
 from goc_framework.interfaces.perception import Perception
 from goc_framework.interfaces.world import Observation
 from goc_framework.model.graph import TaskGraph
@@ -38,16 +39,19 @@ class Degraded(Perception):
     older than that; the first frames are delivered as soon as they exist).
 
     Args:
-        noise: Standard deviation of the position noise [m].
-        latency: Delay of every estimate [s] (the newest frame at least this old).
-        dropout: Probability that a keypoint is missing from a frame.
-        frame_dropout: Probability that a whole frame is missing.
-        seed: Seed of the noise and dropout draws (reset per episode).
-        source: The perception source made worse (a registered name).
+        noise: Standard deviation of the position noise [m], a finite number >= 0.
+        latency: Delay of every estimate [s] (the newest frame at least this old), a finite
+            number >= 0.
+        dropout: Probability that a keypoint is missing from a frame, in ``[0, 1]``.
+        frame_dropout: Probability that a whole frame is missing, in ``[0, 1]``.
+        seed: Seed of the noise and dropout draws (reset per episode), an integer >= 0.
+        source: The perception source made worse (a registered name other than
+            ``degraded``).
 
     Raises:
-        ConfigError: A negative value, a probability outside ``[0, 1]``, or an unknown or
-            recursive ``source``.
+        ParameterError: A value of the wrong type or out of its range, or an unknown or
+            recursive ``source``, naming the parameter
+            (:func:`goc_framework.registry.create` names it ``perception.noise``, ...).
     """
 
     name = "degraded"
@@ -61,26 +65,12 @@ class Degraded(Perception):
         seed: int = 0,
         source: str = "ground_truth",
     ) -> None:
-        from goc_framework import registry
-
-        values = (
-            ("noise", noise),
-            ("latency", latency),
-            ("dropout", dropout),
-            ("frame_dropout", frame_dropout),
-        )
-        for key, value in values:
-            if not float(value) >= 0.0:
-                raise ConfigError(f"perception.{key} must be >= 0, got {value}")
-        for key, value in (("dropout", dropout), ("frame_dropout", frame_dropout)):
-            if float(value) > 1.0:
-                raise ConfigError(f"perception.{key} must be in [0, 1], got {value}")
-        if source == self.name:
-            raise ConfigError("perception.source=degraded would wrap itself; name another source")
-        self.noise, self.latency = float(noise), float(latency)
-        self.dropout, self.frame_dropout = float(dropout), float(frame_dropout)
-        self.seed = int(seed)
-        self.inner: Perception = registry.create("perception", source)
+        self.noise = real_param("noise", noise, low=0.0)
+        self.latency = real_param("latency", latency, low=0.0)
+        self.dropout = real_param("dropout", dropout, low=0.0, high=1.0)
+        self.frame_dropout = real_param("frame_dropout", frame_dropout, low=0.0, high=1.0)
+        self.seed = integer_param("seed", seed, low=0)
+        self.inner: Perception = _inner_source(source, self.name)
         self.needs_frames = self.inner.needs_frames
         self.reset(None)
 
@@ -127,3 +117,26 @@ class Degraded(Perception):
     def summary(self) -> dict[str, Any]:
         """The wrapped source's summary, and how many frames were lost (``frames_lost``)."""
         return {**self.inner.summary(), "frames": self.frames, "frames_lost": self.lost}
+
+
+def _inner_source(source: object, wrapper: str) -> Perception:
+    """The perception source ``source`` names, built with its defaults, for ``wrapper``.
+
+    Raises:
+        ParameterError: ``source`` is not the name of a registered source, names
+            ``wrapper`` itself, or fails to load (the message lists the valid sources).
+    """
+    from goc_framework import registry
+
+    valid = sorted(set(registry.available("perception")) - {wrapper})
+    if source == wrapper:
+        raise ParameterError(
+            "source", f"={wrapper} would wrap itself; name another source: {choices(valid)}"
+        )
+    if not isinstance(source, str) or source not in valid:
+        raise ParameterError("source", f"={source!r}; valid: {choices(valid)}")
+    try:
+        inner: Perception = registry.create("perception", source)
+    except PluginError as exc:
+        raise ParameterError("source", f"={source!r} cannot be used: {exc}") from None
+    return inner

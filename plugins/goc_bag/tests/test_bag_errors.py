@@ -198,3 +198,16 @@ def test_a_bag_from_another_source_replays(tmp_path: Path) -> None:
     # finite difference; the node sequence is the live run's
     nodes = [e["node"] for r in rep.records for e in r.events if e["type"] == "progress"]
     assert nodes == [e["node"] for r in live.records for e in r.events if e["type"] == "progress"]
+
+
+def test_a_replay_refuses_every_disturbance_before_the_episode() -> None:
+    from goc_framework.errors import ConfigError
+    from goc_framework.experiments.episode import Disturbance
+    from goc_framework.experiments.run import check_world_disturbances
+
+    world = ReplayWorld(path=str(Path(__file__).parents[3] / "tests/data/block_stacking.mcap"))
+    check_world_disturbances(world, [Disturbance(kind="none")], ["disturbance"])
+    with pytest.raises(ConfigError, match=r"disturbance\.kind='knock_out'.*'replay'"):
+        check_world_disturbances(
+            world, [Disturbance(kind="knock_out", at_time=1.0)], ["disturbance"]
+        )

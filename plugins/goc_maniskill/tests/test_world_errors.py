@@ -99,3 +99,21 @@ def test_bad_tracking_limits_are_a_config_error_naming_the_keys(bad):
 
     with pytest.raises(ConfigError, match=r"env\.tracking_error, env\.tracking_time"):
         ManiSkillWorld(**bad)
+
+
+def test_an_unknown_disturbance_is_refused_before_the_episode():
+    from goc_maniskill.world import ManiSkillWorld
+
+    from goc_framework.experiments.episode import Disturbance
+    from goc_framework.experiments.run import check_world_disturbances
+
+    world = ManiSkillWorld()  # built, not reset: no env yet
+    check_world_disturbances(world, [Disturbance(kind="knock_out", at_time=1.0)], ["disturbance"])
+    with pytest.raises(ConfigError, match=r"disturbance\.kind='nope'.*valid: knock_out"):
+        check_world_disturbances(world, [Disturbance(kind="nope", at_time=1.0)], ["disturbance"])
+    with pytest.raises(ConfigError, match=r"disturbance\.params.*valid: agent, displacement"):
+        check_world_disturbances(
+            world,
+            [Disturbance(kind="knock_out", at_time=1.0, params={"speed": 1})],
+            ["disturbance"],
+        )

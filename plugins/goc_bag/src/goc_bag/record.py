@@ -57,6 +57,11 @@ def record(cfg: DictConfig, out_dir: Path, progress: bool = False) -> dict[str, 
     Returns:
         The bag's statistics (see :meth:`~goc_bag.writer.BagRecorder.close`).
     """
+    from hydra.core.hydra_config import HydraConfig
+
+    from goc_framework.experiments.run import check_settings
+
+    check_settings(cfg, HydraConfig.get() if HydraConfig.initialized() else None)
     bag = recorder(cfg, out_dir)
     try:
         result = run_from_config(cfg, out_dir, progress=progress, on_observation=bag.observe)

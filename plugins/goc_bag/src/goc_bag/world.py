@@ -70,6 +70,8 @@ class ReplayWorld(World):
     """
 
     name = "replay"
+    disturbance_kinds: dict[str, tuple[str, ...]] = {}  # noqa: RUF012 - read only
+    """None: a recording holds what happened (``goc run`` refuses any before the episode)."""
 
     def __init__(
         self,

@@ -2,53 +2,99 @@
 
 from __future__ import annotations
 
-import math
 from collections.abc import Iterable
 from typing import Any
 
 import numpy as np
 
-from goc_framework.errors import ConfigError, GocError
+from goc_framework.errors import GocError, ParameterError
+from goc_framework.interfaces.options import integer_param, real_param
 from goc_framework.interfaces.world import Command
 
+MAX_CAMERA_SIZE = 2048
+"""Largest valid ``camera_size`` [px]."""
+MAX_CLOTH_ITERATIONS = 100
+"""Largest valid ``cloth_substeps`` and ``cloth_sweeps`` (the cloth's cost grows with both)."""
 
-def number(name: str, value: Any, *, minimum: float | None = 0.0, strict: bool = True) -> float:
+
+def number(
+    name: str,
+    value: Any,
+    *,
+    minimum: float | None = 0.0,
+    strict: bool = True,
+    bound: str | None = None,
+) -> float:
     """``value`` as a finite float, checked against ``minimum``.
 
     Args:
         name: Parameter name for the error message.
-        value: The given value.
+        value: The given value (a number or a numeric string; not a bool).
         minimum: Lower bound, or ``None`` for none.
         strict: Whether the bound itself is excluded.
+        bound: What ``minimum`` is, for the message (``table_height``); ``None``: its value.
 
     Returns:
         The value as a float.
 
     Raises:
-        ConfigError: It is not a finite number or violates the bound.
+        ParameterError: It is not a finite number or violates the bound (naming ``name``:
+            :func:`goc_framework.registry.create` names it ``env.NAME``).
     """
-    if isinstance(value, bool):
-        raise ConfigError(f"{name} must be a number, got {value!r}")
-    try:
-        out = float(value)
-    except (TypeError, ValueError) as exc:
-        raise ConfigError(f"{name} must be a number, got {value!r}") from exc
-    if not math.isfinite(out):
-        raise ConfigError(f"{name} must be finite, got {value!r}")
-    if minimum is not None and (out <= minimum if strict else out < minimum):
+    if bound is None or minimum is None:
+        return real_param(name, value, low=minimum, strict=strict)
+    out = real_param(name, value)
+    if out <= minimum if strict else out < minimum:
         relation = ">" if strict else ">="
-        raise ConfigError(f"{name} must be {relation} {minimum}, got {value!r}")
+        raise ParameterError(
+            name, f" must be a finite number {relation} {bound} ({minimum:g}), got {value!r}"
+        )
     return out
 
 
 def positive_vector(name: str, value: Any, length: int = 4) -> np.ndarray:
-    """``value`` as ``length`` positive finite numbers; a ConfigError names ``name``."""
+    """``value`` as ``length`` positive finite numbers.
+
+    Raises:
+        ParameterError: Naming ``name`` (or ``name[i]``, the entry that is not positive).
+    """
     if isinstance(value, str | bytes) or not isinstance(value, Iterable):
-        raise ConfigError(f"{name} must be a list of {length} positive numbers, got {value!r}")
+        raise ParameterError(
+            name, f" must be a list of {length} positive numbers (x, y, z, theta), got {value!r}"
+        )
     items = list(value)
     if len(items) != length:
-        raise ConfigError(f"{name} must have {length} entries (x, y, z, theta), got {value!r}")
+        raise ParameterError(
+            name, f" must be a list of {length} positive numbers (x, y, z, theta), got {value!r}"
+        )
     return np.array([number(f"{name}[{i}]", v) for i, v in enumerate(items)])
+
+
+def cameras(value: Any) -> bool | None:
+    """The ``cameras`` parameter: ``true``, ``false`` or ``null``.
+
+    ``null`` is off here; ``goc run`` replaces it with whether the perception source reads
+    camera frames.
+
+    Raises:
+        ParameterError: Anything else.
+    """
+    if value is not None and not isinstance(value, bool):
+        raise ParameterError("cameras", f" must be true, false or null, got {value!r}")
+    return value
+
+
+def camera_count(value: Any, eyes: Iterable[str]) -> int:
+    """The ``num_cameras`` parameter: 1 or 2 (``eyes`` names them).
+
+    Raises:
+        ParameterError: Anything else.
+    """
+    try:
+        return integer_param("num_cameras", value, low=1, high=2)
+    except ParameterError:
+        detail = f" must be 1 or 2 ({', '.join(eyes)}), got {value!r}"
+        raise ParameterError("num_cameras", detail) from None
 
 
 def _trajectory(name: str, value: Any, m: int) -> np.ndarray:

@@ -32,12 +32,13 @@ Records:
 from __future__ import annotations
 
 import logging
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from goc_framework.errors import ConfigError, GocError, choices
+from goc_framework.interfaces.options import integer_param
 from goc_framework.interfaces.world import (
     Command,
     Evaluation,
@@ -52,7 +53,7 @@ from goc_kinematic.cloth import Cloth, parse_cloth, place_cloth
 from goc_kinematic.disturbances import DISTURBANCES, knock_out, move_object
 from goc_kinematic.state import State
 from goc_kinematic.sync import SyncRecord
-from goc_kinematic.views import SceneView, make_cameras
+from goc_kinematic.views import EYES, SceneView, make_cameras
 
 if TYPE_CHECKING:
     from goc_framework.model.graph import TaskGraph
@@ -78,16 +79,28 @@ class KinematicWorld(World):
         cameras: Put RGB-D + segmentation frames into every observation (for
             ``perception=rgbd`` / ``klt``); ``None`` (the default): off here, and in
             ``goc run`` whether the perception source reads frames.
-        camera_size: Width and height of each camera image [px].
+        camera_size: Width and height of each camera image [px], an integer in
+            ``[16, 2048]`` (:data:`~goc_kinematic.checks.MAX_CAMERA_SIZE`).
         num_cameras: 1 (``front``) or 2 (and ``back``).
-        cloth_substeps: Position-based substeps of a cloth per step.
-        cloth_sweeps: Spring sweeps per cloth substep.
+        cloth_substeps: Position-based substeps of a cloth per step, an integer in
+            ``[1, 100]`` (:data:`~goc_kinematic.checks.MAX_CLOTH_ITERATIONS`).
+        cloth_sweeps: Spring sweeps per cloth substep, an integer in ``[1, 100]``.
+
+    ``control_dt`` and ``grasp_radius`` are finite numbers > 0, ``v_max`` and ``a_max``
+    4 of them, ``table_height`` finite, ``home_height`` above ``table_height`` and
+    ``home_inset`` >= 0; ``cameras`` is ``true``, ``false`` or ``null`` (checked whether or
+    not the cameras are on, like ``camera_size`` and ``num_cameras``).
 
     Raises:
-        ConfigError: A parameter is not a (positive) number or not a 4-vector.
+        ParameterError: A parameter out of its range or of the wrong type, named as the
+            world knows it (``control_dt must be a finite number > 0, got 0``;
+            :func:`goc_framework.registry.create` names it ``env.control_dt``).
     """
 
     name = "kinematic"
+    disturbance_kinds: Mapping[str, tuple[str, ...]] = DISTURBANCES
+    """The disturbances :meth:`disturb` applies, kind -> its parameters (``goc run`` checks
+    a run's disturbances against it before the episode)."""
 
     def __init__(
         self,
@@ -109,16 +122,17 @@ class KinematicWorld(World):
         self.a_max = checks.positive_vector("a_max", a_max)
         self.grasp_radius = checks.number("grasp_radius", grasp_radius)
         self.table_height = checks.number("table_height", table_height, minimum=None)
-        self.home_height = checks.number("home_height", home_height, minimum=self.table_height)
-        self.home_inset = checks.number("home_inset", home_inset, strict=False)
-        self.cameras = bool(cameras)
-        self._cameras = (
-            make_cameras(int(camera_size), int(num_cameras), self.table_height)
-            if self.cameras
-            else []
+        self.home_height = checks.number(
+            "home_height", home_height, minimum=self.table_height, bound="table_height"
         )
-        self.cloth_substeps = int(checks.number("cloth_substeps", cloth_substeps))
-        self.cloth_sweeps = int(checks.number("cloth_sweeps", cloth_sweeps))
+        self.home_inset = checks.number("home_inset", home_inset, strict=False)
+        self.cameras = bool(checks.cameras(cameras))
+        size = integer_param("camera_size", camera_size, low=16, high=checks.MAX_CAMERA_SIZE)
+        count = checks.camera_count(num_cameras, EYES)
+        self._cameras = make_cameras(size, count, self.table_height) if self.cameras else []
+        most = checks.MAX_CLOTH_ITERATIONS
+        self.cloth_substeps = integer_param("cloth_substeps", cloth_substeps, low=1, high=most)
+        self.cloth_sweeps = integer_param("cloth_sweeps", cloth_sweeps, low=1, high=most)
         self._view: SceneView | None = None
         self._corners: dict[str, tuple[str, int]] = {}
         self._sync = SyncRecord(None)

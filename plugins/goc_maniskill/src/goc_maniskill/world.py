@@ -99,6 +99,9 @@ class ManiSkillWorld(World):
     """
 
     name = "maniskill"
+    disturbance_kinds = disturbances.DISTURBANCES
+    """The disturbances :meth:`disturb` applies, kind -> its parameters (``goc run`` checks
+    a run's disturbances against it before the episode)."""
     goal_slack = 0.005  # the scene envs' GOAL_SLACK (goc_maniskill.envs, not imported here)
 
     def __init__(

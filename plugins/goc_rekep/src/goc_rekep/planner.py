@@ -39,7 +39,7 @@ from __future__ import annotations
 
 import dataclasses
 import inspect
-import time
+import numbers
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -48,7 +48,7 @@ import numpy as np
 
 from goc_framework.interfaces.events import Backtrack, Infeasible, Progress
 from goc_framework.interfaces.options import check_options
-from goc_framework.interfaces.planner import CycleOutput, CycleRecord, Planner, safer
+from goc_framework.interfaces.planner import CycleOutput, CycleRecord, Planner, safer, stamp
 from goc_framework.interfaces.world import Command, Observation
 from goc_framework.model.constraints import Hold
 from goc_framework.model.graph import TaskGraph
@@ -73,7 +73,16 @@ up to rounding)."""
 
 @dataclass(frozen=True)
 class RekepOptions:
-    """Settings of the baseline (see :class:`RekepPlanner` for their meaning)."""
+    """Settings of the baseline (see :class:`RekepPlanner` for their meaning).
+
+    Checked on construction: counts are integers >= 1, ``seed`` an integer >= 0,
+    ``finite_differences`` ``true`` or ``false``, ``completion`` one of
+    :data:`COMPLETIONS`, the limits 4 positive finite numbers, and every other option a
+    finite number (> 0 or >= 0, as :meth:`_check` lists).
+
+    Raises:
+        ConfigError: Naming ``planner.NAME``, what it takes and the value.
+    """
 
     replan_every: int
     horizon_steps: int
@@ -104,6 +113,13 @@ class RekepOptions:
     seed: int
 
     def __post_init__(self) -> None:
+        self._check()
+        for f in dataclasses.fields(self):  # checked: an int given for a float is a float
+            if f.type == "float":
+                object.__setattr__(self, f.name, float(getattr(self, f.name)))
+
+    def _check(self) -> None:
+        """Check every option's type and range (:func:`check_options`)."""
         check_options(
             self,
             counts=(
@@ -129,7 +145,8 @@ class RekepOptions:
                 "theta_scale",
             ),
             one_of={"completion": COMPLETIONS},
-            nonnegative=("smooth_weight", "clearance", "approach_height"),
+            nonnegative=("smooth_weight", "clearance", "approach_height", "seed"),
+            finite=("z_min",),
             vectors={"v_max": 4, "a_max": 4},
         )
 
@@ -227,33 +244,33 @@ class RekepPlanner(Planner):
         seed: int = 0,
     ) -> None:
         self.options = RekepOptions(
-            replan_every=int(replan_every),
-            horizon_steps=int(horizon_steps),
-            horizon_dt=float(horizon_dt),
-            v_max=tuple(float(x) for x in v_max),
-            a_max=tuple(float(x) for x in a_max),
-            path_points=int(path_points),
-            smooth_weight=float(smooth_weight),
-            anneal_maxiter=int(anneal_maxiter),
-            anneal_maxfun=int(anneal_maxfun),
-            local_maxiter=int(local_maxiter),
-            penalty=float(penalty),
-            feas_tol=float(feas_tol),
-            subgoal_tol=float(subgoal_tol),
-            settle_speed=float(settle_speed),
-            completion=str(completion),
-            reach_tol=float(reach_tol),
-            reach_tol_theta=float(reach_tol_theta),
-            reach_timeout=float(reach_timeout),
-            backtrack_threshold=float(backtrack_threshold),
-            patience=int(patience),
-            finite_differences=bool(finite_differences),
-            plan_tol_scale=float(plan_tol_scale),
-            theta_scale=float(theta_scale),
-            z_min=float(z_min),
-            clearance=float(clearance),
-            approach_height=float(approach_height),
-            seed=int(seed),
+            replan_every=replan_every,
+            horizon_steps=horizon_steps,
+            horizon_dt=horizon_dt,
+            v_max=_limits(v_max),
+            a_max=_limits(a_max),
+            path_points=path_points,
+            smooth_weight=smooth_weight,
+            anneal_maxiter=anneal_maxiter,
+            anneal_maxfun=anneal_maxfun,
+            local_maxiter=local_maxiter,
+            penalty=penalty,
+            feas_tol=feas_tol,
+            subgoal_tol=subgoal_tol,
+            settle_speed=settle_speed,
+            completion=completion,
+            reach_tol=reach_tol,
+            reach_tol_theta=reach_tol_theta,
+            reach_timeout=reach_timeout,
+            backtrack_threshold=backtrack_threshold,
+            patience=patience,
+            finite_differences=finite_differences,
+            plan_tol_scale=plan_tol_scale,
+            theta_scale=theta_scale,
+            z_min=z_min,
+            clearance=clearance,
+            approach_height=approach_height,
+            seed=seed,
         )
         opts = self.options
         self.solve_options = SolveOptions(
@@ -363,8 +380,12 @@ class RekepPlanner(Planner):
 
     # -- one control step -------------------------------------------------------------------
     def step(self, obs: Observation) -> CycleOutput:
-        """Progress, backtrack and re-plan when due, and follow the current path."""
-        t_start = time.perf_counter()
+        """Progress, backtrack and re-plan when due, and follow the current path.
+
+        The record holds the wall and CPU time (:meth:`CycleRecord.stop`) of each stage and
+        of the whole step.
+        """
+        start = stamp()
         # ReKep's rigid attachment of grasped keypoints (its subgoal and path problems
         # already move them so): without it the progress and backtrack checks read the
         # estimate a camera had before the hand covered the cube, and it looked left behind
@@ -381,12 +402,12 @@ class RekepPlanner(Planner):
             ):
                 self._backtrack(obs, rec)
                 self._plan(obs, rec)
-        t0 = time.perf_counter()
+        t0 = stamp()
         command = self._command(obs)
-        rec.times["horizon"] = time.perf_counter() - t0
+        rec.stop("horizon", t0)
         self.steps_since_plan += 1
         rec.remaining = self.remaining
-        rec.times["total"] = time.perf_counter() - t_start
+        rec.stop("total", start)
         return CycleOutput(command, rec)
 
     # -- stage progression and backtracking --------------------------------------------------
@@ -495,15 +516,15 @@ class RekepPlanner(Planner):
 
     # -- subgoal and path --------------------------------------------------------------------
     def _plan(self, obs: Observation, rec: CycleRecord) -> None:
-        """Solve the subgoal, then the path to it (``times["waypoint"]``, ``["timing"]``)."""
-        t0 = time.perf_counter()
+        """Solve the subgoal, then the path to it (``times``/``cpu`` ``waypoint``, ``timing``)."""
+        t0 = stamp()
         self._solve_subgoal(obs, rec)
-        rec.times["waypoint"] = time.perf_counter() - t0
-        t0 = time.perf_counter()
+        rec.stop("waypoint", t0)
+        t0 = stamp()
         if self.subgoal is not None:
             self._solve_path(obs, rec)
             self._start_retreat(obs)
-        rec.times["timing"] = time.perf_counter() - t0
+        rec.stop("timing", t0)
         rec.solves = 2 if self.subgoal is not None else 1
         self.first_iter = self.need_plan = False
         self.steps_since_plan = 0
@@ -769,3 +790,16 @@ class RekepPlanner(Planner):
             prev = pos[k]
         vel = np.diff(np.concatenate([q[None], pos]), axis=0) / dt
         return Command(dt, pos, vel, self.closed.copy())
+
+
+def _limits(value: Any) -> Any:
+    """A list of numbers (``v_max``, ``a_max``) as a tuple of floats; anything else as it is.
+
+    What is not a list of numbers is left to :class:`RekepOptions`, whose check names the
+    option and what it takes.
+    """
+    if isinstance(value, Sequence) and not isinstance(value, str):
+        items = tuple(value)
+        real = all(isinstance(x, numbers.Real) and not isinstance(x, bool) for x in items)
+        return tuple(float(x) for x in items) if real else items
+    return value
