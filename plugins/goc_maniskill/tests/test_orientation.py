@@ -183,3 +183,17 @@ def test_a_held_box_is_turned_a_quarter_when_its_fingers_would_hit_the_neighbour
     before = policy.angle[0]
     policy.update(np.array([[0.0, 0.056, 0.1]]), closed, neighbour)
     assert policy.angle[0] == pytest.approx(before)
+
+
+def test_a_held_box_is_not_turned_on_its_way_past_a_neighbour():
+    home = np.stack([nominal("down", 0.0)])
+    policy = GraspOrientation(home, np.array([[-0.6, 0.0]]), radius=0.06)
+    box = {"a": (np.array([0.3, 0.0]), 0.0, "cube")}
+    policy.update(np.array([[0.3, 0.0, 0.1]]), np.array([False]), box)
+    neighbour = {"b": (np.array([0.0, 0.0]), 0.0, "cube")}
+    target = np.array([[0.0, 0.056, 0.1]])
+    moving = np.array([[0.0, 0.09, 0.1]])  # 3.4 cm short of the target: still on its way
+    policy.update(target, np.array([True]), neighbour, moving)
+    assert policy.angle[0] == pytest.approx(0.0)
+    policy.update(target, np.array([True]), neighbour, target.copy())  # arrived above it
+    assert abs(abs(policy.angle[0]) - QUARTER) < 1e-9

@@ -23,10 +23,10 @@ target passing between two cubes a few centimetres apart would otherwise swing t
 back and forth between their yaws). A box (a body that is neither a handle nor a cup) is
 gripped across whichever pair of faces keeps the open fingers clear of its neighbours, and a
 held box is turned a quarter turn when its closed fingers would hit a neighbour where it is
-placed. Otherwise a closed gripper keeps the grasp it closed with; an open gripper far from
-every body keeps its last grasp, and so does one whose TCP is still within
-:data:`RELEASE_KEEP` of where it last opened (a wrist turning with the fingers around what it
-just released drags it along).
+placed (decided above that place, once the gripper no longer moves sideways). Otherwise a
+closed gripper keeps the grasp it closed with; an open gripper far from every body keeps its
+last grasp, and so does one whose TCP is still within :data:`RELEASE_KEEP` of where it last
+opened (a wrist turning with the fingers around what it just released drags it along).
 The observed ``theta`` is the rotation about the grasp's tilt axis that best matches the
 TCP's orientation (well defined while the wrist turns between grasps).
 """
@@ -69,6 +69,10 @@ CLEARANCE_GAIN = 0.01
 [m] (see :meth:`GraspOrientation._clear_yaw`)."""
 HELD_SPAN = 0.03
 """Distance from the TCP to a finger's outer face closed on a 4 cm box [m]."""
+HELD_STILL = 0.005
+"""A held box is turned only while its gripper's target is this close to the TCP
+horizontally [m]: above where it is put down, not on its way there (a tower passed on the
+way is not a neighbour, and a wrist turning beside it would knock it)."""
 HELD_REACH = 0.1
 """A held box is turned only for bodies this close to its target [m]."""
 UNDER = 0.02
@@ -208,7 +212,9 @@ class GraspOrientation:
         """
         for j in range(len(self.mode)):
             if closed[j] and self.box[j] and bodies:
-                self._turn_held(j, targets[j, :2], bodies)
+                still = tcps is None or np.linalg.norm(targets[j, :2] - tcps[j, :2]) < HELD_STILL
+                if still:  # above where it goes, not passing by
+                    self._turn_held(j, targets[j, :2], bodies)
             if closed[j] or not bodies:
                 continue
             if self._releasing(j, None if tcps is None else tcps[j]):
