@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import logging
-from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -256,11 +256,11 @@ def check_world_disturbances(
 ) -> None:
     """Each disturbance is one the world knows, with parameters it takes.
 
-    A world that can tell lists its disturbances in an attribute ``disturbance_kinds``:
-    kind -> the names of its parameters (the table its ``disturb`` checks a request
-    against with :func:`~goc_framework.interfaces.world.check_disturbance`). A world without
-    one is asked nothing here: its ``disturb`` refuses a kind it does not know when the
-    disturbance fires.
+    A world that can tell lists its disturbances in :attr:`~goc_framework.interfaces.world.
+    World.disturbance_kinds`: kind -> the names of its parameters (the table its ``disturb``
+    checks a request against with :func:`~goc_framework.interfaces.world.check_disturbance`).
+    A world without one (``None``) is asked nothing here: its ``disturb`` refuses a kind it
+    does not know when the disturbance fires.
 
     Args:
         world: The episode's world (built, not yet reset).
@@ -271,8 +271,8 @@ def check_world_disturbances(
         ConfigError: An unknown kind (naming ``disturbance.kind`` and the world's kinds) or
             parameter (naming ``disturbance.params`` and the kind's parameters).
     """
-    known = getattr(world, "disturbance_kinds", None)
-    if not isinstance(known, Mapping):
+    known = world.disturbance_kinds
+    if known is None:
         return
     env = f"env {world.name!r}" if world.name else "the world"
     for dist, key in zip(episode, keys, strict=True):

@@ -139,6 +139,10 @@ class World(ABC):
     goal_slack: float = 0.0
     """How far [m] its own verdict lets a goal constraint be violated (a recording keeps it,
     so a replay judges the goal as the recorded world did)."""
+    disturbance_kinds: Mapping[str, tuple[str, ...]] | None = None
+    """The disturbances :meth:`disturb` applies, kind -> the names of its parameters, when
+    the world can tell before :meth:`reset` (``goc run`` checks a run's disturbances against
+    it before the episode); ``None``: :meth:`disturb` alone refuses what it does not know."""
 
     @abstractmethod
     def reset(self, task: TaskGraph, seed: int) -> Observation:

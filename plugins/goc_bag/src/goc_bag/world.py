@@ -30,6 +30,7 @@ from __future__ import annotations
 import logging
 import time
 from pathlib import Path
+from types import MappingProxyType
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -70,7 +71,7 @@ class ReplayWorld(World):
     """
 
     name = "replay"
-    disturbance_kinds: dict[str, tuple[str, ...]] = {}  # noqa: RUF012 - read only
+    disturbance_kinds: Mapping[str, tuple[str, ...]] = MappingProxyType({})
     """None: a recording holds what happened (``goc run`` refuses any before the episode)."""
 
     def __init__(

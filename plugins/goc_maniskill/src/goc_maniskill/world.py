@@ -33,6 +33,8 @@ from goc_maniskill.kinematics import ARM_DOF, PandaArm
 from goc_maniskill.orientation import GraspOrientation
 
 if TYPE_CHECKING:
+    from collections.abc import Mapping
+
     from goc_framework.model.graph import TaskGraph
 
 logger = logging.getLogger(__name__)
@@ -99,7 +101,7 @@ class ManiSkillWorld(World):
     """
 
     name = "maniskill"
-    disturbance_kinds = disturbances.DISTURBANCES
+    disturbance_kinds: Mapping[str, tuple[str, ...]] = disturbances.DISTURBANCES
     """The disturbances :meth:`disturb` applies, kind -> its parameters (``goc run`` checks
     a run's disturbances against it before the episode)."""
     goal_slack = 0.005  # the scene envs' GOAL_SLACK (goc_maniskill.envs, not imported here)
