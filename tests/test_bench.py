@@ -49,6 +49,8 @@ def test_scenarios_cover_the_paper_grid_and_beyond() -> None:
         "stacking_11x4",
         "stacking_15x4",
         "stacking_20x6",
+        "stacking_30x8",
+        "stacking_50x10",
     } <= names
     assert {f"stacking_{n}x{m}" for n in (5, 8, 11) for m in (2, 3, 4)} <= names
     with pytest.raises(ConfigError, match="unknown scenario 'nope'"):

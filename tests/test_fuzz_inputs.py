@@ -734,6 +734,7 @@ POOLS = {
     "nonneg": ["abc", "-1", "-1e-6", "nan", "inf", "-inf", "[0.1]", "{a:1}", "false", "null"],
     "optional_nonneg": ["abc", "-1", "-1e-6", "nan", "inf", "-inf", "[0.1]", "{a:1}", "false"],
     "nonneg_or_inf": ["abc", "-1", "-1e-6", "nan", "-inf", "[0.1]", "{a:1}", "false", "null"],
+    "positive_or_null": ["abc", "0", "-1", "nan", "inf", "-inf", "[1,2]", "{a:1}", "true"],
     "unit": ["-0.1", "1.5", "nan", "inf", "-inf", "abc", "true", "null", "[0.5]"],
     "degraded": [
         *("abc", "-1", "-1e-6", "nan", "inf", "-inf", "true", "false", "null", "[0.1]"),
@@ -776,6 +777,7 @@ PLANNER = {
     "z_min": "finite",
     "theta_scale": "positive",
     "hysteresis": "unit",
+    "cycle_budget": "positive_or_null",
     "return_home": "flag",
     "assignment": "choice",
     "v_max": "vector4",

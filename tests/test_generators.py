@@ -15,7 +15,7 @@ import yaml
 from goc_framework.model.generators import multi_arm_stacking
 from goc_framework.model.task_file import builtin_task_dir, parse_task
 
-CELLS = [(n, m) for m in (2, 3, 4) for n in (5, 8, 11)] + [(15, 4), (20, 6)]
+CELLS = [(n, m) for m in (2, 3, 4) for n in (5, 8, 11)] + [(15, 4), (20, 6), (30, 8), (50, 10)]
 
 
 @pytest.mark.parametrize(("n", "m"), CELLS)
@@ -218,9 +218,10 @@ def check_multi_stacking(data: dict[str, Any], n: int, m: int) -> None:
 
 
 def test_every_multi_stacking_cell_of_the_docs_is_shipped() -> None:
-    """docs/tasks.md: every cell of Table IV (N in 5, 8, 11; M in 2, 3, 4), 15x4 and 20x6."""
+    """docs/tasks.md: every cell of Table IV (N in 5, 8, 11; M in 2, 3, 4), 15x4 ... 50x10."""
     cells = {cell_of(p) for p in SHIPPED}
-    assert cells == {(n, m) for n in (5, 8, 11) for m in (2, 3, 4)} | {(15, 4), (20, 6)}
+    beyond = {(15, 4), (20, 6), (30, 8), (50, 10)}
+    assert cells == {(n, m) for n in (5, 8, 11) for m in (2, 3, 4)} | beyond
 
 
 @pytest.mark.parametrize("path", SHIPPED, ids=[p.stem for p in SHIPPED])

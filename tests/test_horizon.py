@@ -115,8 +115,10 @@ def test_dimensions_and_structure(num_agents: int) -> None:
     rng = np.random.default_rng(num_agents)
     q0 = rng.normal(size=(num_agents, D))
     problem = make_problem(q0, rng.normal(size=(h, num_agents, D)))
+    every = tuple(itertools.combinations(range(num_agents), 2))
+    assert problem.structure_key == (h, num_agents, D, every)
     pairs = num_agents * (num_agents - 1) // 2
-    assert problem.structure_key == (h, num_agents, D, pairs)
+    assert problem.num_pairs == pairs
     assert problem.normals.shape == (h, pairs, 3)
     qp = horizon_qp(problem)
     n_x, n_s = h * num_agents * D, h * pairs
@@ -205,7 +207,7 @@ def test_pattern_depends_only_on_structure_key() -> None:
 
 def test_single_agent_has_no_separation() -> None:
     problem = make_problem(np.zeros((1, D)), np.ones((3, 1, D)))
-    assert problem.structure_key == (3, 1, D, 0)
+    assert problem.structure_key == (3, 1, D, ())
     qp = horizon_qp(problem)
     assert qp.C.shape == (3 * 3 * D, 3 * D)
 

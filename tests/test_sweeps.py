@@ -79,7 +79,7 @@ def test_finished_needs_status_ok_and_same_config(tmp_path: Path) -> None:
 
 def test_count_jobs_of_basic_sweeper(hydra_configs) -> None:
     table4 = compose("config", overrides=["+experiment=table4"], return_hydra_config=True)
-    assert count_jobs(table4) == 9 * 5
+    assert count_jobs(table4) == (9 + 4) * 5  # the paper's cells and four larger teams
     cfg = OmegaConf.create(
         {
             "hydra": {

@@ -475,7 +475,9 @@ def test_a_hold_chain_and_a_point_of_the_same_body_are_in_hand() -> None:
 
 def test_a_task_larger_than_the_planner_handles_is_refused() -> None:
     assert parse_task(multi_arm_stacking(MAX_TASK_NODES // 2, MAX_TASK_AGENTS))
-    big = multi_arm_stacking(MAX_TASK_NODES // 2 + 1, 6)
+    # on the paper-sized table (the size guard, not the reach check, must refuse it)
+    small_table = {"base_radius": 0.65, "object_radius": 0.4, "goal_radius": 0.16}
+    big = multi_arm_stacking(MAX_TASK_NODES // 2 + 1, 6, **small_table)
     with pytest.raises(TaskFileError, match=rf"nodes: {MAX_TASK_NODES + 2} nodes: more than"):
         parse_task(big)
     crowd = multi_arm_stacking(4, MAX_TASK_AGENTS + 1)
@@ -547,6 +549,8 @@ BEFORE = {
 }
 """:func:`fingerprint` of every shipped task, taken with the loader before this hardening."""
 ADDED = {
+    "multi_stacking_30x8": "1701ff23dd8d823cc822",
+    "multi_stacking_50x10": "05fefe67f7ba7844a6da",
     "stack_pyramid": "6d7f334ba921cca1284b",
     "two_robot_stack_cube_lift_first": "d51cbc2252b5418eb66f",
 }

@@ -59,9 +59,11 @@ SCENARIOS = {
         ),
         Scenario("stacking_15x4", "multi_stacking_15x4", 180.0),
         Scenario("stacking_20x6", "multi_stacking_20x6", 240.0),
+        Scenario("stacking_30x8", "multi_stacking_30x8", 300.0),
+        Scenario("stacking_50x10", "multi_stacking_50x10", 400.0),
     ]
 }
-"""Every scenario; the scalability cells of the paper's Table IV and two beyond."""
+"""Every scenario; the scalability cells of the paper's Table IV and four beyond."""
 DEFAULT = ("block_stacking_3x2", "pick_and_pour", "stacking_11x4", "stacking_15x4", "stacking_20x6")
 UNIT_SCENARIO = "block_stacking_3x2"
 """The scenario whose median cycle CPU time is the unit ``u`` (``unit_s``)."""

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import gc
 import logging
+import time
 from collections.abc import Callable, Iterator, Mapping
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -18,7 +19,7 @@ from goc_framework.interfaces.events import Disturbance as DisturbanceEvent
 from goc_framework.interfaces.events import Event, Progress
 from goc_framework.interfaces.options import ParameterError, real_param
 from goc_framework.interfaces.perception import Perception
-from goc_framework.interfaces.planner import CycleRecord, Planner
+from goc_framework.interfaces.planner import CycleRecord, Planner, stamp
 from goc_framework.interfaces.world import Observation, World
 from goc_framework.model.graph import TaskGraph
 
@@ -159,7 +160,9 @@ def run_episode(
     perception.reset(task)
     obs = perception.observe(obs)
     planner.adopt_margins(world.margins)
+    set_up = stamp()
     planner.reset(task, obs)
+    reset_wall, reset_cpu = time.perf_counter() - set_up[0], time.thread_time() - set_up[1]
     records: list[CycleRecord] = []
     events: list[Event] = []
     tracking = TrackingMonitor(world.tracking_limits, task.num_agents)
@@ -211,6 +214,7 @@ def run_episode(
         reason = f"{reason}; {faults}" if reason else faults
     metrics = summarize(records, events)
     metrics["max_tracking_error_m"] = float(tracking.max_error.max(initial=0.0))
+    metrics["planner_reset_s"], metrics["planner_reset_cpu_s"] = reset_wall, reset_cpu
     if perceived := perception.summary():
         metrics["perception"] = perceived
     metrics.update(

@@ -5,7 +5,8 @@ See :func:`~goc_framework.model.task_file.parse_task`.
 ``multi_arm_stacking(n_objects, n_agents)``: the scalability study of the paper (Table IV):
 ``M`` agents evenly around a round table, facing its centre; ``N`` cubes on a ring between
 them; towers of at most ``tower_height`` cubes on goals near the centre. Any agent may move
-any cube (one subtask per cube); the cubes of a tower are placed bottom-up.
+any cube (one subtask per cube); the cubes of a tower are placed bottom-up. The rings grow
+with ``N`` (:func:`ring_radii`) so that cubes and towers keep their spacing at any size.
 """
 
 from __future__ import annotations
@@ -18,10 +19,10 @@ def multi_arm_stacking(
     n_objects: int,
     n_agents: int,
     tower_height: int = 3,
-    base_radius: float = 0.65,
+    base_radius: float | None = None,
     reach: float = 0.9,
-    object_radius: float = 0.4,
-    goal_radius: float = 0.16,
+    object_radius: float | None = None,
+    goal_radius: float | None = None,
     size: float = 0.04,
     jitter: float = 0.02,
 ) -> dict[str, Any]:
@@ -31,10 +32,12 @@ def multi_arm_stacking(
         n_objects: ``N`` cubes.
         n_agents: ``M`` agents.
         tower_height: Cubes per tower (the last tower may be lower).
-        base_radius: Distance of the agents' bases from the table centre [m].
+        base_radius: Distance of the agents' bases from the table centre [m]; ``None``:
+            :func:`ring_radii`.
         reach: Each agent's reach [m].
-        object_radius: Ring of the cubes' nominal positions [m].
-        goal_radius: Ring of the tower goals [m] (one goal at the centre for one tower).
+        object_radius: Ring of the cubes' nominal positions [m]; ``None``: :func:`ring_radii`.
+        goal_radius: Ring of the tower goals [m] (one goal at the centre for one tower);
+            ``None``: :func:`ring_radii`.
         size: Cube edge [m].
         jitter: Uniform xy jitter of each cube [m].
 
@@ -44,6 +47,11 @@ def multi_arm_stacking(
     if n_objects < 1 or n_agents < 1 or tower_height < 1:
         raise ValueError("n_objects, n_agents and tower_height must be positive")
     half = size / 2
+    n_towers = math.ceil(n_objects / tower_height)
+    default = ring_radii(n_objects, n_towers, reach)
+    base_radius = default[0] if base_radius is None else base_radius
+    object_radius = default[1] if object_radius is None else object_radius
+    goal_radius = default[2] if goal_radius is None else goal_radius
     agents = [
         {"name": f"arm{j}", "base": _ring(base_radius, j, n_agents, 0.0), "reach": reach}
         for j in range(n_agents)
@@ -58,7 +66,6 @@ def multi_arm_stacking(
         }
         for i in range(n_objects)
     }
-    n_towers = math.ceil(n_objects / tower_height)
     goals = {
         f"goal{t}": {
             "position": [0.0, 0.0, half]
@@ -115,6 +122,34 @@ def multi_arm_stacking(
         "nodes": nodes,
         "edges": edges,
     }
+
+
+CUBE_SPACING = 0.12
+"""Least distance between neighbouring cubes' nominal positions on their ring [m]: with a
+4 cm cube and 2 cm of jitter each, two can never overlap (``(0.04 + 2 * 0.02) * sqrt 2``)."""
+TOWER_SPACING = 0.135
+"""Least distance between neighbouring tower goals on their ring [m]."""
+BASE_CLEARANCE = 0.25
+"""How far the arms' bases stand outside the ring of cubes [m]."""
+GOAL_MARGIN = 0.3
+"""How far inside an arm's reach the goal ring lies, seen from its base [m]."""
+
+
+def ring_radii(n_objects: int, n_towers: int, reach: float = 0.9) -> tuple[float, float, float]:
+    """``(base, object, goal)`` ring radii [m] of a task with these many cubes and towers.
+
+    ``r_o = max(0.4, s_c / (2 sin(pi / N)))`` keeps neighbouring cubes ``s_c``
+    (:data:`CUBE_SPACING`) apart, ``r_b = max(0.65, r_o + BASE_CLEARANCE)`` puts the bases
+    outside the cubes, and ``r_g = max(0.16, s_t / (2 sin(pi / T)), r_b - reach +
+    GOAL_MARGIN)`` keeps the ``T`` goals :data:`TOWER_SPACING` apart and within the
+    ``reach`` [m] of the arms. Up to (20, 6) these are the paper-sized table's 0.65, 0.4
+    and 0.16 m.
+    """
+    obj = max(0.4, CUBE_SPACING / (2 * math.sin(math.pi / n_objects))) if n_objects > 1 else 0.4
+    base = max(0.65, obj + BASE_CLEARANCE)
+    spaced = TOWER_SPACING / (2 * math.sin(math.pi / n_towers)) if n_towers > 1 else 0.0
+    goal = max(0.16, spaced, base - reach + GOAL_MARGIN)
+    return round(base, 4), round(obj, 4), round(goal, 4)
 
 
 def _ring(radius: float, i: int, n: int, phase: float, z: float = 0.0) -> list[float]:

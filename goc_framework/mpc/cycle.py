@@ -20,6 +20,8 @@ the stages of Algorithm 1 that read and update it; the pure pieces live in
 
 from __future__ import annotations
 
+import logging
+import time
 from collections.abc import Callable
 
 import numpy as np
@@ -44,15 +46,18 @@ from goc_framework.planning.agent_rows import (
 )
 from goc_framework.planning.approach import lift_point
 from goc_framework.planning.assignment.search import (
+    STEP_KINDS,
     Candidate,
+    SearchJob,
     SearchOptions,
+    StepCosts,
     WaypointContext,
     candidate,
     search,
     solve_candidate,
 )
 from goc_framework.planning.observed import KeypointMemory
-from goc_framework.planning.problems.horizon import build_horizon_problem
+from goc_framework.planning.problems.horizon import build_horizon_problem, pairs_in_range
 from goc_framework.planning.problems.timing import TimingProblem
 from goc_framework.planning.problems.waypoint import WaypointOptions, tightened
 from goc_framework.planning.slots import HorizonSolver, TimingSolution, TimingSolver, WaypointSolver
@@ -64,6 +69,12 @@ SearchHook = Callable[
     [WaypointContext, tuple[int, ...], dict[tuple[int, str], np.ndarray], Candidate | None], None
 ]
 """``hook(ctx, incumbent, warm, chosen)`` after an assignment search."""
+
+STALL_WARNING_CYCLES = 30
+"""Warn when an assignment search has had no step for this many cycles (the budget leaves
+no room for its steps)."""
+
+log = logging.getLogger(__name__)
 
 
 class GocMpc:
@@ -125,11 +136,39 @@ class GocMpc:
         self.turning: set[int] = set()
         self.previous_horizon: np.ndarray | None = None
         self.need_search = True
+        self.job: SearchJob | None = None
+        self.step_costs = StepCosts()
+        """Measured CPU time of each kind of search step, and of a cycle's ``rest`` (timing
+        and horizon), for the budget."""
+        self._cycle_cpu0 = 0.0
         self.cycles_since_search = 0
         self.infeasible_cycles = 0
         self.searched_once = False
         self.status = "running"
         self.reason = ""
+        self.setup: tuple[float, float] | None = None
+        """Wall and CPU time of the first plan made by :meth:`reset` [s] (``None``: none)."""
+        if self.opts.cycle_budget is not None:
+            self._first_plan(obs)
+
+    def _first_plan(self, obs: Observation) -> None:
+        """The first assignment and its waypoints, searched to the end before the first cycle.
+
+        With a budget, cycles leave the search what their own solves do not use; before
+        the first there is no plan to follow meanwhile, so :meth:`reset` makes it (a robot
+        loop calls ``reset`` before it starts; the time is in :attr:`setup`, not in a
+        cycle). The first cycle then starts from it as from any earlier cycle's plan.
+        """
+        t0 = stamp()
+        obs = self._predict_held(self.memory.complete(obs))
+        ctx = self._context(obs)
+        best, _ = search(ctx, self.waypoint_solver, self.assign, self.warm, self.search_options)
+        if best is not None:
+            self._adopt(best)
+            self.searched_once = True
+            self.need_search = False
+        t1 = stamp()
+        self.setup = (t1[0] - t0[0], t1[1] - t0[1])
 
     @property
     def done(self) -> bool:
@@ -154,6 +193,7 @@ class GocMpc:
         of the whole cycle.
         """
         start = stamp()
+        self._cycle_cpu0 = start[1]
         obs = self._predict_held(self.memory.complete(obs))
         progression.settle_offsets(obs, self.offsets, self.settling)
         rec = CycleRecord(t=obs.t, times={}, assign=self.assign, remaining=())
@@ -189,6 +229,7 @@ class GocMpc:
         command = self._solve_horizon(obs, splines, hold, rec)  # lines 24-26
         rec.stop("horizon", t0)
         rec.stop("total", start)
+        self.step_costs.record("rest", rec.cpu["timing"] + rec.cpu["horizon"])
         rec.assign, rec.remaining = self.assign, self.ordered_remaining
         return CycleOutput(command, rec)
 
@@ -285,38 +326,134 @@ class GocMpc:
     def _solve_waypoints(self, obs: Observation, rec: CycleRecord) -> Candidate | None:
         """Lines 7-10: the assignment and its waypoints; adopts them and their warm start.
 
-        A search runs after an event (``R`` changed) or every ``reassign_period`` cycles; in
-        between, the previous candidate's problem is refreshed in place and re-solved.
+        The incumbent assignment's problem is solved every cycle: built anew after an
+        event (``R`` changed) and at the periodic re-search every ``reassign_period``
+        cycles, refreshed in place and re-solved warm in between. Those cycles start an
+        assignment search (:class:`~goc_framework.planning.assignment.search.SearchJob`),
+        which works within :attr:`CycleOptions.cycle_budget` and goes on in the next cycles
+        until it is done; its choice replaces the incumbent when it is better. While the
+        incumbent has no feasible plan the search works past the budget until it has one
+        (the greedy assignment of its cost model, solved first; without a budget it runs
+        to its end).
         """
         ctx = self._context(obs)
         self.cycles_since_search += 1
-        if self.need_search or self.cycles_since_search >= self.opts.reassign_period:
-            best, rec.solves = search(
-                ctx, self.waypoint_solver, self.assign, self.warm, self.search_options
-            )
+        fresh = self.need_search or (
+            self.job is None and self.cycles_since_search >= self.opts.reassign_period
+        )
+        if fresh:
+            self.job = SearchJob(ctx, self.assign, self.search_options, self.waypoint_solver)
             self.need_search, self.cycles_since_search = False, 0
-            if self.on_search is not None:
-                self.on_search(ctx, self.assign, self.warm, best)
+            main = self._built_incumbent(ctx)
         else:
-            best = self._refreshed_candidate(ctx) or candidate(ctx, self.assign)
-            if best is not None:
-                kept = best.solution  # the previous plan, when best is the kept candidate
-                solve_candidate(best, self.waypoint_solver, self.warm)
-                rec.solves = 1
-                if not np.isfinite(best.cost):
-                    best.solution = kept  # a failed iterate must not replace it
-                    best = None
+            main = self._refreshed_candidate(ctx)
+            main = self._built_incumbent(ctx) if main is None else self._resolved(main)
+        rec.solves = int(main is not None)
+        feasible = main is not None and np.isfinite(main.cost)
+        best = main if feasible else None
+        if self.job is not None and (fresh or feasible):
+            best = self._search_step(ctx, main, rec, need_plan=not feasible) or best
         if best is None:
             return self._waypoint_failure(ctx, obs, rec)
         self.infeasible_cycles = 0
         if best.assign != self.assign and self.searched_once:
             rec.events.append(Reassign(from_=list(self.assign), to=list(best.assign), t=obs.t))
         self.searched_once = True
+        self._adopt(best)
+        return best
+
+    def _adopt(self, best: Candidate) -> None:
+        """Make ``best`` the incumbent: its assignment, its plan and the next warm start."""
         self.assign, self.cand = best.assign, best
         self.warm = {
             key: best.problem.waypoint(best.solution.w, *key).copy() for key in best.problem.index
         }  # type: ignore[union-attr]
-        return best
+
+    def _built_incumbent(self, ctx: WaypointContext) -> Candidate | None:
+        """The incumbent's candidate built from ``ctx`` and solved warm.
+
+        ``None`` when the assignment has no hold order. Its build and solve times teach the
+        budget what a search step costs.
+        """
+        t0 = time.thread_time()
+        main = candidate(ctx, self.assign)
+        t1 = time.thread_time()
+        if main is None:
+            return None
+        solve_candidate(main, self.waypoint_solver, self.warm)
+        self.step_costs.record("build", t1 - t0)
+        self.step_costs.record("solve", time.thread_time() - t1)
+        return main
+
+    def _resolved(self, main: Candidate) -> Candidate:
+        """``main`` re-solved warm; a failed iterate does not replace its previous plan."""
+        kept = main.solution  # the previous plan, when main is the kept candidate
+        solve_candidate(main, self.waypoint_solver, self.warm)
+        if not np.isfinite(main.cost):
+            main.solution = kept
+            main = Candidate(main.assign, main.actors, main.paths, main.problem, main.remaining)
+        return main
+
+    def _search_step(
+        self, ctx: WaypointContext, main: Candidate | None, rec: CycleRecord, need_plan: bool
+    ) -> Candidate | None:
+        """Work on the assignment search.
+
+        Args:
+            ctx: This cycle's problem data.
+            main: The incumbent's candidate solved this cycle.
+            rec: The cycle's record (its ``solves`` count the search's).
+            need_plan: ``main`` has no feasible plan: work until there is one.
+
+        Returns:
+            The search's choice when it finishes in this cycle; else, with ``need_plan``,
+            its best feasible candidate so far (``None`` if none).
+        """
+        job = self.job
+        assert job is not None
+        job.update(ctx, main, self.warm, built_now=self.cycles_since_search == 0)
+        job.wants_plan = job.warm_by_node = self.opts.cycle_budget is not None
+        job.wants_plan &= need_plan
+        job.run(self._allow(job if need_plan else None), self.step_costs)
+        rec.solves += job.solves
+        if not job.done:
+            if need_plan:
+                return job.provisional()
+            if job.cycles_idle == STALL_WARNING_CYCLES:
+                log.warning(
+                    "the assignment search has had no step for %d cycles: planner.cycle_budget"
+                    "=%s s leaves no room for one (steps cost about %s)",
+                    job.cycles_idle,
+                    self.opts.cycle_budget,
+                    {k: round(self.step_costs.estimate(k), 4) for k in STEP_KINDS},
+                )
+            return None
+        self.job = None
+        if self.on_search is not None:
+            self.on_search(ctx, self.assign, self.warm, job.result)
+        return job.result
+
+    def _allow(self, planless: SearchJob | None) -> Callable[[str], bool]:
+        """Whether a search step of a kind fits in what is left of the cycle's budget.
+
+        A step fits when ``c + e_kind + e_rest <= B``: ``c`` the CPU time the cycle has
+        used so far, ``e`` the :class:`~goc_framework.planning.assignment.search.StepCosts`
+        estimates of the step and of the timing and horizon solves still to come, ``B``
+        the budget [s]. Every step fits without a budget, and while ``planless`` (a job
+        whose agents have no feasible plan) has found none.
+        """
+        budget = self.opts.cycle_budget
+        if budget is None:
+            return lambda kind: True
+        costs, cpu0 = self.step_costs, self._cycle_cpu0
+
+        def allow(kind: str) -> bool:
+            if planless is not None and planless.provisional() is None:
+                return True
+            used = time.thread_time() - cpu0
+            return used + costs.estimate(kind) + costs.estimate("rest") <= budget
+
+        return allow
 
     def _refreshed_candidate(self, ctx: WaypointContext) -> Candidate | None:
         """The previous cycle's candidate, refreshed in place, when its structure still holds.
@@ -602,8 +739,10 @@ class GocMpc:
         lower, upper = self._limits()
         v_max = np.asarray(self.opts.v_max, float)
         qd0 = np.clip(np.asarray(obs.qd, float), -v_max, v_max)
+        q0 = np.asarray(obs.q, float)
+        steps, min_distance = self.opts.horizon_steps, self.opts.min_distance
         problem = build_horizon_problem(
-            np.asarray(obs.q, float),
+            q0,
             qd0,
             ref_pos,
             ref_vel,
@@ -612,8 +751,9 @@ class GocMpc:
             np.asarray(self.opts.a_max, float),
             lower,
             upper,
-            self.opts.min_distance,
+            min_distance,
             previous=self.previous_horizon,
+            pairs=pairs_in_range(q0, v_max, dt, steps, min_distance),
             w_acc=self.opts.horizon_accel_weight,
         )
         sol = self.horizon_solver.solve(problem)

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
+from goc_framework.errors import ConfigError
 from goc_framework.interfaces.options import check_options
 
 ASSIGNMENT_STRATEGIES = ("model", "exhaustive")
@@ -13,6 +15,10 @@ COUNTS = ("horizon_steps", "reassign_period", "infeasible_patience", "solve_top"
 MAX_COUNT = 10_000
 """Largest valid ``horizon_steps``, ``reassign_period``, ``infeasible_patience`` and
 ``solve_top`` (a larger horizon only costs memory and time; the others never need it)."""
+
+DEFAULT_CYCLE_BUDGET = 0.025
+"""``cycle_budget`` [s]: within one 30 Hz camera frame (33 ms), with room for what the
+budget does not bound (the incumbent's own solves, a step dearer than its estimate)."""
 
 
 @dataclass(frozen=True)
@@ -74,6 +80,12 @@ class CycleOptions:
         balance: Weight of the longest agent path in the assignment score; >= 0.
         hysteresis: Relative improvement needed to change the assignment (a fraction of the
             incumbent's score); in ``[0, 1]``.
+        cycle_budget: CPU time a cycle may spend [s]: the assignment search works in the
+            time the cycle's own solves leave of it and goes on in the next cycles (the
+            incumbent assignment drives the agents meanwhile; see
+            :mod:`goc_framework.planning.assignment.search`). ``None`` (``null``): every
+            search runs to its end in the cycle that starts it, and the decisions do not
+            depend on the machine's speed. A finite number > 0 or ``None``.
     """
 
     cutoff: float = 0.2
@@ -104,6 +116,7 @@ class CycleOptions:
     solve_top: int = 3
     balance: float = 0.5
     hysteresis: float = 0.02
+    cycle_budget: float | None = DEFAULT_CYCLE_BUDGET
 
     def __post_init__(self) -> None:
         check_options(
@@ -137,3 +150,14 @@ class CycleOptions:
             vectors={"v_max": 4, "a_max": 4},
             ordered=(("tau_min", "tau_max"),),
         )
+        budget = self.cycle_budget
+        if budget is not None and not (
+            isinstance(budget, int | float)
+            and not isinstance(budget, bool)
+            and math.isfinite(budget)
+            and budget > 0
+        ):
+            raise ConfigError(
+                f"planner.cycle_budget={budget!r}; valid: a finite number > 0 [s], "
+                "or null (every search runs to its end in one cycle)"
+            )

@@ -30,6 +30,7 @@ from goc_framework.planning.problems.horizon import (
     HorizonProblemError,
     build_horizon_problem,
     fallback_trajectory,
+    pairs_in_range,
     solution_quality,
 )
 from goc_framework.planning.slots import HorizonSolution, HorizonSolver
@@ -746,3 +747,64 @@ def test_cvxpy_builds_once_and_reuses_the_dpp_problem() -> None:
     assert solver._native is native
     slower = make_problem(second.q0, second.ref_pos, dt=0.1, min_distance=0.3)
     assert solver.solve(slower).info["setup"] is True  # P changed: rebuilt
+
+
+# ------------------------------------------------------------- separation pairs in range
+
+
+def _team_apart() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Four agents: 0 and 1 heading into each other, 2 and 3 far from them and each other.
+
+    Returns:
+        ``q0``, the reference that drives 0 and 1 together, and the velocity limits.
+    """
+    q0 = np.array(
+        [[0.0, 0.0, 0.3, 0.0], [0.25, 0.0, 0.3, 0.0], [3.0, 0.0, 0.3, 0.0], [0.0, 3.0, 0.3, 0.0]]
+    )
+    h = 8
+    ref = np.repeat(q0[None], h, axis=0)
+    ref[:, 0, 0] = np.linspace(0.02, 0.12, h)
+    ref[:, 1, 0] = np.linspace(0.23, 0.13, h)
+    return q0, ref, np.full(D, 0.5)
+
+
+def test_pairs_in_range_keeps_exactly_the_pairs_that_can_meet() -> None:
+    q0, ref, v_max = _team_apart()
+    h = ref.shape[0]
+    kept = pairs_in_range(q0, v_max, DT, h, 0.1)
+    assert kept.tolist() == [[0, 1]]
+    # the oracle: two agents at full speed towards each other for H steps stay apart
+    reach = h * DT * np.linalg.norm(v_max[:3])
+    for i, j in itertools.combinations(range(4), 2):
+        gap = np.linalg.norm(q0[i, :3] - q0[j, :3])
+        assert ([i, j] in kept.tolist()) == (gap - 2 * reach <= 0.1 + 1e-3)
+    everyone = pairs_in_range(q0, np.full(D, 50.0), DT, h, 0.1)
+    assert everyone.tolist() == [list(p) for p in itertools.combinations(range(4), 2)]
+
+
+def test_leaving_out_pairs_out_of_range_does_not_change_the_solution(backend: Backend) -> None:
+    q0, ref, v_max = _team_apart()
+    h = ref.shape[0]
+    common = {"v_max": v_max, "a_max": np.full(D, 8.0), "min_distance": 0.2}
+    full = make_problem(q0, ref, **common)
+    near = make_problem(q0, ref, pairs=pairs_in_range(q0, v_max, DT, h, 0.2), **common)
+    assert near.num_pairs == 1 < full.num_pairs == 6
+    a, b = backend.make().solve(full), backend.make().solve(near)
+    assert a.success and b.success
+    # the same optimum; interior-point backends stop within their tolerance of it, and the
+    # full problem's extra slacks move where they stop (by about 1e-5 m)
+    np.testing.assert_allclose(b.positions, a.positions, atol=max(backend.atol, 1e-4))
+    # separation is active between 0 and 1, and every pair of the full problem holds
+    gap = np.linalg.norm(b.positions[:, 0, :3] - b.positions[:, 1, :3], axis=-1)
+    assert gap.min() == pytest.approx(0.2, abs=1e-3)
+    _, violation = solution_quality(full, b)
+    assert violation <= backend.feas
+
+
+@pytest.mark.parametrize(
+    "pairs", [[[1, 0]], [[0, 4]], [[-1, 2]], [[0, 2], [0, 1]], [[0, 1], [0, 1]]]
+)
+def test_bad_pairs_are_refused(pairs: list[list[int]]) -> None:
+    q0, ref, _ = _team_apart()
+    with pytest.raises(HorizonProblemError, match="pairs"):
+        make_problem(q0, ref, pairs=np.array(pairs))

@@ -12,7 +12,7 @@ the makespan); each unit given to an agent that cannot reach it adds ``UNREACHAB
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Generator, Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -187,6 +187,22 @@ class AssignmentCostModel:
         Returns:
             The local optimum and its cost.
         """
+        steps = self.descend(start, free)
+        while True:
+            try:
+                next(steps)
+            except StopIteration as stop:
+                return stop.value
+
+    def descend(
+        self, start: Sequence[int], free: Sequence[int]
+    ) -> Generator[None, None, tuple[list[int], float]]:
+        """:meth:`local_search` one improving move at a time.
+
+        A generator that yields after every move it makes (each a scan of every single
+        move and swap) and returns the local optimum and its cost, so that a caller can
+        spread the descent over several cycles.
+        """
         m = self.task.num_agents
         assign = list(start)
         per_agent: list[set[int]] = [set() for _ in range(m)]
@@ -204,6 +220,7 @@ class AssignmentCostModel:
                 per_agent[j].add(k)
                 assign[k] = j
             lengths = new_lengths
+            yield
 
     def _best_move(
         self,

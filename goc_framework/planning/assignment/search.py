@@ -2,125 +2,365 @@
 
 Subtasks with progress (some of their nodes complete) stay with their agent; the free
 ones are searched. The default ``model`` strategy ranks assignments with the cheap cost
-model of :mod:`goc_framework.planning.assignment.cost_model` (every assignment while there are few,
-else steepest descent from the incumbent and from a greedy start), then builds and
-solves the waypoint NLP of the best few plus the incumbent. The ``exhaustive`` strategy
-solves the NLP of every feasible assignment (the paper's method; the reference the model
-strategy is measured against). Solved candidates are compared by their score
-``sum_j L_j + balance * max_j L_j`` (per-agent path lengths of the solved waypoints); the
-incumbent is kept unless another beats it by ``hysteresis``.
+model of :mod:`goc_framework.planning.assignment.cost_model` (every assignment while there
+are few, else steepest descent from the incumbent and from a greedy start), then builds
+and solves the waypoint NLP of the best few plus the incumbent. The ``exhaustive``
+strategy solves the NLP of every feasible assignment (the paper's method; the reference
+the model strategy is measured against). Solved candidates are compared by their score
+(:mod:`~goc_framework.planning.assignment.candidates`); the incumbent is kept unless
+another beats it by ``hysteresis``.
+
+The search is anytime: a :class:`SearchJob` does that work as a generator of steps (build
+a candidate, solve one, score with the model, one move of the model's local search), and
+the cycle runs steps while its CPU budget allows and keeps the job for the next cycle,
+while the incumbent assignment drives the agents. :func:`search` runs a job to the end in
+one go.
+
+Candidates solved in different cycles are compared through the incumbent, which the cycle
+solves every cycle: a candidate with score ``s_c`` solved when the incumbent scored
+``i_c`` counts as ``s_c * i_now / i_c`` now. Before a candidate solved in an earlier cycle
+replaces the incumbent it is solved again on the current cycle's data and must beat the
+incumbent's current score by the hysteresis there: a better assignment is adopted in the
+cycle whose data prove it better. A job that runs all its steps in one cycle (no budget)
+makes exactly the choice of :func:`search`.
 """
 
 from __future__ import annotations
 
-import itertools
-from collections.abc import Iterator, Mapping, Sequence
-from dataclasses import dataclass
+import logging
+import time
+from collections import deque
+from collections.abc import Callable, Generator, Mapping, Sequence
+from dataclasses import dataclass, field
 
 import numpy as np
 
-from goc_framework.model.graph import TaskGraph
-from goc_framework.planning.assignment.cost_model import AssignmentCostModel
-from goc_framework.planning.problems.waypoint import (
-    WaypointOptions,
-    WaypointProblem,
-    build_waypoint_problem,
+from goc_framework.planning.assignment.candidates import (
+    Candidate,
+    SearchOptions,
+    WaypointContext,
+    assignments,
+    candidate,
+    free_subtasks,
+    reference_positions,
+    score,
+    select,
+    solve_candidate,
 )
-from goc_framework.planning.slots import WaypointSolution, WaypointSolver
-from goc_framework.planning.traversal import AgentPaths, agent_paths, sequence_holds
+from goc_framework.planning.assignment.cost_model import AssignmentCostModel
+from goc_framework.planning.slots import WaypointSolver
+
+__all__ = [
+    "STEP_KINDS",
+    "Candidate",
+    "SearchJob",
+    "SearchOptions",
+    "StepCosts",
+    "WaypointContext",
+    "candidate",
+    "score",
+    "search",
+    "solve_candidate",
+]
+
+log = logging.getLogger(__name__)
+
+STEP_KINDS = ("build", "solve", "model", "descent")
+"""The kinds of step a job asks leave for: build a candidate's problem, solve one, set up
+the cost model (and score a chunk of assignments with it), or make one move of its local
+search."""
+ENUMERATE_CHUNK = 256
+"""Assignments scored by the cost model per ``model`` step while it enumerates them."""
+
+Allow = Callable[[str], bool]
+"""``allow(kind)``: whether the job may run one more step of that kind in this cycle."""
 
 
 @dataclass
-class Candidate:
-    """One evaluated assignment."""
+class Solved:
+    """A candidate's solve: its score and the incumbent's score in the same cycle."""
 
-    assign: tuple[int, ...]
-    actors: dict[str, tuple[int, ...]]
-    paths: AgentPaths
-    problem: WaypointProblem
-    remaining: tuple[str, ...] = ()
-    solution: WaypointSolution | None = None
-
-    @property
-    def cost(self) -> float:
-        """Solved objective, or ``inf`` when unsolved or infeasible."""
-        s = self.solution
-        return s.objective if s is not None and s.success else float("inf")
+    cand: Candidate
+    score: float
+    cycle: int
+    incumbent_score: float
 
 
-@dataclass(frozen=True)
-class SearchOptions:
-    """Settings of the assignment search.
+@dataclass
+class StepCosts:
+    """Estimates of each step kind's CPU time [s], learnt from the steps measured.
 
-    Attributes:
-        strategy: ``"model"`` (rank with the cheap cost model, solve the best few) or
-            ``"exhaustive"`` (solve the NLP of every feasible candidate: the reference).
-        solve_top: NLP solves per search in the ``model`` strategy.
-        enumerate_below: The ``model`` strategy scores every assignment while there are at
-            most this many (``M ** K_free``); beyond, local search from the incumbent and a
-            greedy start.
-        balance: Weight of the longest agent path in the score (a makespan proxy).
-        hysteresis: A new assignment must beat the incumbent's score by this fraction.
-        max_candidates: The ``exhaustive`` strategy falls back to ``model`` above this.
+    ``estimate(kind)`` is ``d^r`` times the largest of the last ``window`` measurements of
+    that kind, ``r`` the number of times a step of that kind was refused since it last ran
+    (:meth:`refused`) and ``d`` the ``decay``. The largest, because steps of one kind vary
+    (a solve that fails runs all its iterations: three to five times a successful one) and
+    the budget is better kept than filled; the decay keeps one dear measurement from
+    refusing that kind for ever (it would never be measured again).
     """
 
-    strategy: str = "model"
-    solve_top: int = 3
-    enumerate_below: int = 512
-    balance: float = 0.5
-    hysteresis: float = 0.02
-    max_candidates: int = 4096
+    window: int = 9
+    decay: float = 0.8
+    recent: dict[str, deque[float]] = field(default_factory=dict)
+    refusals: dict[str, int] = field(default_factory=dict)
+
+    def record(self, kind: str, seconds: float) -> None:
+        """Add one measured step of ``kind`` [s]."""
+        self.recent.setdefault(kind, deque(maxlen=self.window)).append(seconds)
+        self.refusals[kind] = 0
+
+    def refused(self, kind: str) -> None:
+        """Note that a step of ``kind`` was refused for want of time."""
+        self.refusals[kind] = self.refusals.get(kind, 0) + 1
+
+    def estimate(self, kind: str) -> float:
+        """The expected CPU time of a step of ``kind`` [s] (0 before any was measured)."""
+        seen = self.recent.get(kind)
+        if not seen:
+            return 0.0
+        return max(seen) * self.decay ** self.refusals.get(kind, 0)
 
 
-@dataclass
-class WaypointContext:
-    """Everything a waypoint problem is built from in one cycle."""
+class SearchJob:
+    """One assignment search, worked on in steps by :meth:`run` across cycles.
 
-    task: TaskGraph
-    remaining: tuple[str, ...]
-    q0: np.ndarray
-    keypoints: Mapping[str, np.ndarray]
-    offsets: Mapping[str, np.ndarray]
-    options: WaypointOptions
+    Each cycle the planner first calls :meth:`update` with that cycle's data and the
+    incumbent candidate it solved on them, then :meth:`run`. When :attr:`done`,
+    :attr:`result` is the chosen candidate, solved on the data of the cycle that finished
+    the job (``None`` when no candidate is feasible).
 
+    Args:
+        ctx: The data of the cycle that starts the search.
+        incumbent: The current assignment (locked subtasks keep their agent).
+        options: Search settings.
+        solver: The waypoint slot backend.
+    """
 
-def candidate(ctx: WaypointContext, assign: Sequence[int]) -> Candidate | None:
-    """Build the candidate of one assignment; ``None`` when no hold order exists."""
-    task = ctx.task
-    actors = {v: task.actors_of(task.nodes[v], assign) for v in ctx.remaining}
-    edges = [(e.source, e.target) for e in task.edges_within(ctx.remaining)]
-    extra = sequence_holds(task, ctx.remaining, edges, actors)
-    if extra is None:
-        return None
-    paths = agent_paths(ctx.remaining, [*edges, *extra], actors, task.num_agents)
-    problem = build_waypoint_problem(
-        task, ctx.remaining, assign, paths, actors, ctx.q0, ctx.keypoints, ctx.offsets, ctx.options
-    )
-    return Candidate(tuple(int(a) for a in assign), actors, paths, problem, tuple(ctx.remaining))
+    def __init__(
+        self,
+        ctx: WaypointContext,
+        incumbent: tuple[int, ...],
+        options: SearchOptions,
+        solver: WaypointSolver,
+    ) -> None:
+        self.incumbent = tuple(int(a) for a in incumbent)
+        self.current = self.incumbent
+        """The assignment of the plan the agents follow (:meth:`update`'s ``main``)."""
+        self.wants_plan = False
+        """Set by the cycle while the agents have no feasible plan: the greedy assignment
+        is solved as soon as the cost model exists (:meth:`provisional`)."""
+        self.warm_by_node = False
+        """Start candidates from the warm waypoint of a node whatever its agent
+        (:func:`~goc_framework.planning.assignment.candidates.solve_candidate`)."""
+        self.options = options
+        self.solver = solver
+        self.ctx = ctx
+        self.warm: Mapping[tuple[int, str], np.ndarray] | None = None
+        self.main: Candidate | None = None
+        self.main_score = float("inf")
+        self.cycle = -1
+        self.cycles_idle = 0
+        self.solves = 0
+        self.done = False
+        self.result: Candidate | None = None
+        self._built: dict[tuple[int, ...], Candidate | None] = {}
+        self._built_cycle: dict[tuple[int, ...], int] = {}
+        self._solved: list[Solved] = []
+        self._steps = self._work()
+        self._next: str | None = None
 
+    def update(
+        self,
+        ctx: WaypointContext,
+        main: Candidate | None,
+        warm: Mapping[tuple[int, str], np.ndarray] | None,
+        built_now: bool,
+    ) -> None:
+        """Start a cycle: its data, the incumbent solved on them, the warm start.
 
-def solve_candidate(
-    cand: Candidate, solver: WaypointSolver, warm: Mapping[tuple[int, str], np.ndarray] | None
-) -> Candidate:
-    """Solve a candidate's problem from the warm start (per agent and node) or its guess."""
-    w0 = cand.problem.w_guess.copy()
-    if warm:
-        for (j, v), s in cand.problem.index.items():
-            if (j, v) in warm:
-                w0[s : s + 4] = warm[(j, v)]
-    cand.solution = solver.solve(cand.problem, w0)
-    return cand
+        Args:
+            ctx: This cycle's problem data.
+            main: The incumbent's candidate, solved this cycle (``None``: no hold order).
+            warm: Previous waypoints per ``(agent, node)``.
+            built_now: ``main`` was built from ``ctx`` this cycle (not refreshed).
+        """
+        self.cycle += 1
+        self.ctx, self.main, self.warm = ctx, main, warm
+        if main is not None:
+            self.current = main.assign
+        self.main_score = float("inf") if main is None else score(main, self.options.balance)
+        if built_now:
+            self._built[self.incumbent] = main
+            self._built_cycle[self.incumbent] = self.cycle
+        self.solves = 0
 
+    def run(self, allow: Allow, costs: StepCosts | None = None) -> bool:
+        """Run steps while ``allow(kind)`` permits them; ``True`` when the job is done.
 
-def free_subtasks(task: TaskGraph, remaining: Sequence[str]) -> tuple[list[int], set[int]]:
-    """``(free, locked)`` subtask rows: locked ones have progress, free ones none."""
-    rem = set(remaining)
-    active, done = set(), set()
-    for node in task.nodes.values():
-        for k in task.subtasks_of(node):
-            (active if node.id in rem else done).add(k)
-    locked = active & done
-    return sorted(active - locked), locked
+        Args:
+            allow: Asked before every step with its kind (:data:`STEP_KINDS`).
+            costs: Where each step's measured CPU time is recorded.
+        """
+        ran = False
+        while not self.done:
+            if self._next is None:
+                self._next = self._advance()
+                continue
+            if not allow(self._next):
+                if costs is not None:
+                    costs.refused(self._next)
+                break
+            start = time.thread_time()
+            kind = self._next
+            self._next = self._advance()
+            ran = True
+            if costs is not None:
+                costs.record(kind, time.thread_time() - start)
+        self.cycles_idle = 0 if ran else self.cycles_idle + 1
+        return self.done
+
+    def _advance(self) -> str | None:
+        """Run the generator to its next request; mark the job done when it returns."""
+        try:
+            return next(self._steps)
+        except StopIteration as stop:
+            self.done, self.result = True, stop.value
+            return None
+
+    def provisional(self) -> Candidate | None:
+        """The best feasible candidate solved this cycle (``None`` if there is none)."""
+        now = [s for s in self._solved if s.cycle == self.cycle and np.isfinite(s.score)]
+        return min(now, key=lambda s: s.score).cand if now else None
+
+    # -- the search, step by step ----------------------------------------------------------
+    def _work(self) -> Generator[str, None, Candidate | None]:
+        opts = self.options
+        free, _ = free_subtasks(self.ctx.task, self.ctx.remaining)
+        m = self.ctx.task.num_agents
+        yield "model"  # the first request: the cycle has set main before this runs
+        if opts.strategy == "exhaustive" and m ** len(free) <= opts.max_candidates:
+            chosen = list(assignments(self.incumbent, free, m))
+        else:
+            chosen = yield from self._ranked(free)
+            if chosen is None:
+                return None
+        for a in chosen:
+            if not self._is_main(a) and not self._is_solved(a):
+                yield from self._build_and_solve(a)
+        return (yield from self._choose())
+
+    def _ranked(self, free: list[int]) -> Generator[str, None, list[tuple[int, ...]] | None]:
+        """The cost model's best ``solve_top`` assignments, plus the incumbent."""
+        opts, ctx, inc = self.options, self.ctx, self.incumbent
+        m = ctx.task.num_agents
+        spread = list(inc)
+        for i, k in enumerate(free):
+            spread[k] = i % m
+        positions = reference_positions(self._candidate(tuple(a)) for a in (inc, spread))
+        if positions is None:
+            return None
+        model = AssignmentCostModel(ctx.task, ctx.remaining, ctx.q0, positions, opts.balance)
+        pool: dict[tuple[int, ...], float] = {inc: model.cost(inc)}
+        if m ** len(free) <= opts.enumerate_below:
+            for i, a in enumerate(assignments(inc, free, m)):
+                if i and i % ENUMERATE_CHUNK == 0:
+                    yield "model"
+                pool[a] = model.cost(a)
+        else:
+            for greedy in (True, False):
+                yield "descent"
+                start = model.greedy(inc, free) if greedy else list(inc)
+                if greedy and self.wants_plan and model.feasible(start):
+                    yield from self._build_and_solve(tuple(start))
+                descent = model.descend(start, free)
+                while True:
+                    try:
+                        next(descent)
+                    except StopIteration as stop:
+                        a, c = stop.value
+                        break
+                    yield "descent"
+                pool[tuple(a)] = c
+        ranked = sorted((c, a) for a, c in pool.items() if model.feasible(a))
+        chosen = [a for _, a in ranked[: opts.solve_top]]
+        if inc not in chosen:
+            # solved even when the model calls it unreachable: the model's points come from
+            # heuristic guesses (a keypoint where it is now, not where it will be put), and a
+            # false "unreachable" must not drop the plan the agents are carrying out
+            chosen.append(inc)
+        return chosen
+
+    def _build_and_solve(self, assign: tuple[int, ...]) -> Generator[str, None, None]:
+        """Build and solve the candidate of ``assign`` (two steps)."""
+        yield "build"
+        cand = self._candidate(assign)
+        if cand is not None:
+            yield "solve"
+            self._solve(cand)
+
+    def _is_main(self, assign: tuple[int, ...]) -> bool:
+        """Whether ``assign`` is the plan the cycle solves itself (``main``, when solved)."""
+        if self.main is None:
+            return assign == self.current
+        return assign == self.main.assign and self.main.solution is not None
+
+    def _is_solved(self, assign: tuple[int, ...]) -> bool:
+        return any(s.cand.assign == assign for s in self._solved)
+
+    def _candidate(self, assign: tuple[int, ...]) -> Candidate | None:
+        """Build (once per job) the candidate of ``assign`` from the current data."""
+        if assign not in self._built:
+            self._built[assign] = candidate(self.ctx, assign)
+            self._built_cycle[assign] = self.cycle
+        return self._built[assign]
+
+    def _solve(self, cand: Candidate) -> None:
+        """Solve ``cand`` on this cycle's data; keep its score beside the incumbent's."""
+        if self._built_cycle.get(cand.assign) != self.cycle:
+            cand.problem.refresh(self.ctx.q0, self.ctx.keypoints)
+        solve_candidate(cand, self.solver, self.warm, by_node=self.warm_by_node)
+        self.solves += 1
+        self._solved.append(
+            Solved(cand, score(cand, self.options.balance), self.cycle, self.main_score)
+        )
+
+    def _choose(self) -> Generator[str, None, Candidate | None]:
+        """The best candidate, proven on the current cycle's data (see the module)."""
+        opts = self.options
+        if all(s.cycle == self.cycle for s in self._solved):
+            return self._select_now()
+        best = min(self._solved, key=self._now_score, default=None)
+        if best is None or not np.isfinite(self._now_score(best)):
+            return self._select_now()
+        if best.cycle != self.cycle:
+            yield "solve"
+            cand = best.cand
+            cand.problem.refresh(self.ctx.q0, self.ctx.keypoints)
+            assert cand.solution is not None
+            kept = cand.solution
+            cand.solution = self.solver.solve(cand.problem, kept.w)
+            self.solves += 1
+            best = Solved(cand, score(cand, opts.balance), self.cycle, self.main_score)
+        pair = [c for c in (self.main, best.cand) if c is not None]
+        return select(pair, self.current, opts)
+
+    def _select_now(self) -> Candidate | None:
+        """:func:`~goc_framework.planning.assignment.search.select` over this cycle's solves."""
+        return select(self._ranked_candidates(), self.current, self.options)
+
+    def _ranked_candidates(self) -> list[Candidate]:
+        """The incumbent and every solved candidate, in the order they were chosen."""
+        out = [] if self.main is None else [self.main]
+        out += [s.cand for s in self._solved if s.cand is not self.main]
+        return out
+
+    def _now_score(self, solved: Solved) -> float:
+        """``s_c * i_now / i_c``: a candidate's score carried to the current cycle."""
+        if solved.cycle == self.cycle:
+            return solved.score
+        i_then, i_now = solved.incumbent_score, self.main_score
+        if np.isfinite(i_then) and np.isfinite(i_now) and i_then > 0:
+            return solved.score * i_now / i_then
+        return solved.score
 
 
 def search(
@@ -130,7 +370,7 @@ def search(
     warm: Mapping[tuple[int, str], np.ndarray] | None,
     options: SearchOptions,
 ) -> tuple[Candidate | None, int]:
-    """Find the best feasible assignment.
+    """Find the best feasible assignment in one go (a :class:`SearchJob` run to its end).
 
     Args:
         ctx: The cycle's problem data.
@@ -142,128 +382,11 @@ def search(
     Returns:
         The best candidate (``None`` when none is feasible) and the number of NLP solves.
     """
-    free, _ = free_subtasks(ctx.task, ctx.remaining)
-    m = ctx.task.num_agents
-    if options.strategy == "exhaustive" and m ** len(free) <= options.max_candidates:
-        return _exhaustive(ctx, solver, incumbent, free, warm, options)
-    return _model_search(ctx, solver, incumbent, free, warm, options)
-
-
-def score(cand: Candidate, balance: float) -> float:
-    """``sum_j L_j + balance * max_j L_j`` of a solved candidate (``inf`` if infeasible)."""
-    if not np.isfinite(cand.cost):
-        return float("inf")
-    lengths = cand.problem.agent_lengths(cand.solution.w)  # type: ignore[union-attr]
-    return float(lengths.sum() + balance * lengths.max()) if lengths.size else 0.0
-
-
-def _assignments(incumbent: Sequence[int], free: list[int], m: int) -> Iterator[tuple[int, ...]]:
-    for combo in itertools.product(range(m), repeat=len(free)):
-        a = list(incumbent)
-        for k, j in zip(free, combo, strict=True):
-            a[k] = j
-        yield tuple(a)
-
-
-def _exhaustive(
-    ctx: WaypointContext,
-    solver: WaypointSolver,
-    incumbent: Sequence[int],
-    free: list[int],
-    warm: Mapping[tuple[int, str], np.ndarray] | None,
-    options: SearchOptions,
-) -> tuple[Candidate | None, int]:
-    cands = [
-        c for a in _assignments(incumbent, free, ctx.task.num_agents) if (c := candidate(ctx, a))
-    ]
-    for c in cands:
-        solve_candidate(c, solver, warm)
-    return _select(cands, tuple(incumbent), options), len(cands)
-
-
-def _select(
-    cands: Sequence[Candidate], incumbent: tuple[int, ...], options: SearchOptions
-) -> Candidate | None:
-    """The best-scoring feasible candidate; the incumbent wins within the hysteresis."""
-    scored = [(score(c, options.balance), c) for c in cands]
-    scored = [(s, c) for s, c in scored if np.isfinite(s)]
-    if not scored:
-        return None
-    best_score, best = min(scored, key=lambda sc: sc[0])
-    for s, c in scored:
-        if c.assign == incumbent and s <= best_score * (1 + options.hysteresis) + 1e-9:
-            return c
-    return best
-
-
-def reference_positions(
-    ctx: WaypointContext,
-    tries: Sequence[Sequence[int]],
-    built: dict[tuple[int, ...], Candidate | None] | None = None,
-) -> dict[str, np.ndarray] | None:
-    """Node id -> position of the heuristic initial point of the first buildable candidate.
-
-    Args:
-        ctx: The cycle's problem data.
-        tries: Assignments to try, in order.
-        built: Candidates already built in this search, by assignment; the ones built
-            here are added (so the search does not build them again).
-    """
-    built = {} if built is None else built
-    for assign in tries:
-        c = _built(ctx, assign, built)
-        if c is None:
-            continue
-        pos: dict[str, np.ndarray] = {}
-        for (_, v), s in c.problem.index.items():
-            pos.setdefault(v, c.problem.w_guess[s : s + 3])
-        return pos
-    return None
-
-
-def _built(
-    ctx: WaypointContext, assign: Sequence[int], built: dict[tuple[int, ...], Candidate | None]
-) -> Candidate | None:
-    """The candidate of ``assign``, built once per search (``None``: no hold order)."""
-    key = tuple(int(a) for a in assign)
-    if key not in built:
-        built[key] = candidate(ctx, key)
-    return built[key]
-
-
-def _model_search(
-    ctx: WaypointContext,
-    solver: WaypointSolver,
-    incumbent: Sequence[int],
-    free: list[int],
-    warm: Mapping[tuple[int, str], np.ndarray] | None,
-    options: SearchOptions,
-) -> tuple[Candidate | None, int]:
-    m = ctx.task.num_agents
-    spread = list(incumbent)
-    for i, k in enumerate(free):
-        spread[k] = i % m
-    built: dict[tuple[int, ...], Candidate | None] = {}
-    positions = reference_positions(ctx, [incumbent, spread], built)
-    if positions is None:
-        return None, 0
-    model = AssignmentCostModel(ctx.task, ctx.remaining, ctx.q0, positions, options.balance)
-    pool: dict[tuple[int, ...], float] = {tuple(incumbent): model.cost(incumbent)}
-    if m ** len(free) <= options.enumerate_below:
-        for a in _assignments(incumbent, free, m):
-            pool[a] = model.cost(a)
-    else:
-        for start in (list(incumbent), model.greedy(incumbent, free)):
-            a, c = model.local_search(start, free)
-            pool[tuple(a)] = c
-    ranked = sorted((c, a) for a, c in pool.items() if model.feasible(a))
-    chosen = [a for _, a in ranked[: options.solve_top]]
-    if tuple(incumbent) not in chosen:
-        # solved even when the model calls it unreachable: the model's points come from
-        # heuristic guesses (a keypoint where it is now, not where it will be put), and a
-        # false "unreachable" must not drop the plan the agents are carrying out
-        chosen.append(tuple(incumbent))
-    cands = [c for a in chosen if (c := _built(ctx, a, built))]
-    for c in cands:
-        solve_candidate(c, solver, warm)
-    return _select(cands, tuple(incumbent), options), len(cands)
+    inc = tuple(int(a) for a in incumbent)
+    main = candidate(ctx, inc)
+    if main is not None:
+        solve_candidate(main, solver, warm)
+    job = SearchJob(ctx, inc, options, solver)
+    job.update(ctx, main, warm, built_now=True)
+    job.run(lambda kind: True)
+    return job.result, job.solves + (main is not None)

@@ -23,6 +23,11 @@ where ``n_{k,p}`` is a unit direction between the agents of pair ``p = (i, j)``.
 ``|y| >= n . y`` for a unit ``n``, a satisfied separation row (``s = 0``) implies
 ``|x_k[i][:3] - x_k[j][:3]| >= min_distance``.
 
+The pairs are every ``i < j`` unless the problem is given fewer: :func:`pairs_in_range`
+keeps only those that can come within ``min_distance`` over the horizon at all (the rows of
+the others hold whatever the solution), so the QP grows with the agents that are near each
+other rather than with ``M^2``.
+
 The neutral form handed to backends is :class:`SparseQP`:
 ``min 1/2 w'Pw + q'w + offset  s.t.  l <= Cw <= u``. Its sparsity depends only on
 :attr:`HorizonProblem.structure_key`; :class:`HorizonQPStructure` (built once per key) holds
@@ -53,6 +58,8 @@ DEGENERATE_NORM = 1e-9
 FALLBACK_AXIS = np.array([1.0, 0.0, 0.0])
 """Separation direction when neither the prediction nor ``q0`` gives one."""
 FALLBACK_AXIS.setflags(write=False)
+PAIR_RANGE_MARGIN = 1e-3
+"""Added to the range of :func:`pairs_in_range` [m] (rounding)."""
 
 WEIGHT_NAMES = ("w_pos", "w_vel", "w_acc", "w_slack", "w_slack_quad")
 """Keyword weights accepted by :func:`build_horizon_problem`."""
@@ -86,6 +93,34 @@ class HorizonProblemError(GocError, ValueError):
     """Inputs of the horizon problem have inconsistent shapes or invalid values."""
 
 
+def pairs_in_range(
+    q0: np.ndarray, v_max: np.ndarray, dt: float, horizon: int, min_distance: float
+) -> np.ndarray:
+    """The agent pairs ``(i, j)``, ``i < j``, that can come within ``min_distance``.
+
+    Within ``H`` steps an agent moves at most ``H dt |v_max[:3]|`` (every ``|v_k| <=
+    v_max``), so a pair with ``|q0[i][:3] - q0[j][:3]| > min_distance + 2 H dt
+    |v_max[:3]|`` satisfies its separation rows at every feasible solution: those rows are
+    left out.
+
+    Args:
+        q0: ``(M, d)`` current configurations [m, rad].
+        v_max: ``(d,)`` velocity limits [m/s, rad/s].
+        dt: Step [s].
+        horizon: ``H``.
+        min_distance: Minimum distance between agents [m].
+
+    Returns:
+        ``(P, 2)`` agent indices, in :func:`itertools.combinations` order.
+    """
+    q0 = np.asarray(q0, dtype=float)
+    i, j = agent_pairs(q0.shape[0])
+    reach = 2.0 * horizon * dt * float(np.linalg.norm(np.asarray(v_max, float)[:POSITION_DIM]))
+    gap = np.linalg.norm(q0[i, :POSITION_DIM] - q0[j, :POSITION_DIM], axis=-1)
+    near = gap <= min_distance + reach + PAIR_RANGE_MARGIN
+    return np.stack([i[near], j[near]], axis=1)
+
+
 def agent_pairs(num_agents: int) -> tuple[np.ndarray, np.ndarray]:
     """Agent pairs ``p = (i, j)``, ``i < j``, in :func:`itertools.combinations` order.
 
@@ -98,6 +133,31 @@ def agent_pairs(num_agents: int) -> tuple[np.ndarray, np.ndarray]:
     pairs = np.array(list(itertools.combinations(range(num_agents), 2)), dtype=np.intp)
     pairs = pairs.reshape(-1, 2)
     return pairs[:, 0], pairs[:, 1]
+
+
+def _pairs(pairs: np.ndarray | None, num_agents: int) -> np.ndarray:
+    """``pairs`` as a read-only ``(P, 2)`` integer array (``None``: every pair), checked.
+
+    Raises:
+        HorizonProblemError: A pair that is not ``(i, j)`` with ``0 <= i < j < M``, or pairs
+            out of :func:`itertools.combinations` order or repeated.
+    """
+    if pairs is None:
+        i, j = agent_pairs(num_agents)
+        out = np.stack([i, j], axis=1)
+    else:
+        out = np.array(pairs, dtype=np.intp).reshape(-1, 2)
+        bad = (out[:, 0] < 0) | (out[:, 0] >= out[:, 1]) | (out[:, 1] >= num_agents)
+        if np.any(bad):
+            raise HorizonProblemError(
+                f"pairs must be (i, j) with 0 <= i < j < M = {num_agents}, "
+                f"got {out[bad][0].tolist()}"
+            )
+        code = out[:, 0] * num_agents + out[:, 1]
+        if np.any(np.diff(code) <= 0):
+            raise HorizonProblemError("pairs must be in itertools.combinations order, once each")
+    out.setflags(write=False)
+    return out
 
 
 @dataclass(frozen=True)
@@ -116,6 +176,8 @@ class HorizonProblem:
         upper: ``(d,)`` upper bounds on every ``x_k`` (``+inf`` = none).
         min_distance: Minimum distance between the positions ``q[:3]`` of any two agents [m].
         normals: ``(H, P, 3)`` unit separation directions ``n_{k,p}``.
+        pairs: ``(P, 2)`` the agent pairs ``(i, j)``, ``i < j``, with separation rows, in
+            :func:`itertools.combinations` order; ``None``: every pair.
         w_pos: Weight of the tracking error [1/m^2].
         w_vel: Weight of the velocity tracking error [s^2/m^2].
         w_acc: Weight of the acceleration [s^4/m^2].
@@ -139,11 +201,14 @@ class HorizonProblem:
     w_acc: float = 1e-3
     w_slack: float = 1e4
     w_slack_quad: float = 1e-2
+    pairs: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         for f in fields(self):
             value = getattr(self, f.name)
-            if f.name in _ARRAY_FIELDS:
+            if f.name == "pairs":
+                object.__setattr__(self, "pairs", _pairs(value, np.shape(self.q0)[0]))
+            elif f.name in _ARRAY_FIELDS:
                 array = np.array(value, dtype=float)
                 array.setflags(write=False)
                 object.__setattr__(self, f.name, array)
@@ -164,7 +229,7 @@ class HorizonProblem:
             "a_max": (d,),
             "lower": (d,),
             "upper": (d,),
-            "normals": (h, m * (m - 1) // 2, POSITION_DIM),
+            "normals": (h, len(self.pairs), POSITION_DIM),
         }
         for name, shape in expected.items():
             if getattr(self, name).shape != shape:
@@ -197,16 +262,19 @@ class HorizonProblem:
 
     @property
     def num_pairs(self) -> int:
-        """``P = M (M - 1) / 2``."""
-        return int(self.normals.shape[1])
+        """``P``, the pairs with separation rows (``M (M - 1) / 2`` for all of them)."""
+        return len(self.pairs)  # type: ignore[arg-type]
 
     @property
-    def structure_key(self) -> tuple[int, int, int, int]:
-        """``(H, M, d, P)``: the QP's sparsity depends only on this."""
-        return (self.horizon, self.num_agents, self.dof, self.num_pairs)
+    def structure_key(self) -> tuple[int, int, int, tuple[tuple[int, int], ...]]:
+        """``(H, M, d, pairs)``: the QP's sparsity depends only on this."""
+        pairs = tuple((int(i), int(j)) for i, j in self.pairs)  # type: ignore[union-attr]
+        return (self.horizon, self.num_agents, self.dof, pairs)
 
 
-def separation_normals(q0: np.ndarray, predicted: np.ndarray) -> np.ndarray:
+def separation_normals(
+    q0: np.ndarray, predicted: np.ndarray, pairs: np.ndarray | None = None
+) -> np.ndarray:
     """Unit directions ``n_{k,p}`` of ``predicted_k[i][:3] - predicted_k[j][:3]``.
 
     A direction shorter than :data:`DEGENERATE_NORM` falls back to ``q0[i][:3] - q0[j][:3]``,
@@ -215,11 +283,13 @@ def separation_normals(q0: np.ndarray, predicted: np.ndarray) -> np.ndarray:
     Args:
         q0: ``(M, d)`` current configurations.
         predicted: ``(H, M, d)`` predicted configurations.
+        pairs: ``(P, 2)`` agent pairs; ``None``: every pair.
 
     Returns:
         ``(H, P, 3)`` unit vectors.
     """
-    i, j = agent_pairs(q0.shape[0])
+    pairs = _pairs(pairs, q0.shape[0])
+    i, j = pairs[:, 0], pairs[:, 1]
     diff = predicted[:, i, :POSITION_DIM] - predicted[:, j, :POSITION_DIM]  # (H, P, 3)
     current = q0[i, :POSITION_DIM] - q0[j, :POSITION_DIM]  # (P, 3)
     current_norm = np.linalg.norm(current, axis=-1, keepdims=True)
@@ -246,6 +316,7 @@ def build_horizon_problem(
     upper: np.ndarray,
     min_distance: float,
     previous: np.ndarray | None = None,
+    pairs: np.ndarray | None = None,
     **weights: float,
 ) -> HorizonProblem:
     """Build the horizon QP, linearising the separation around a predicted trajectory.
@@ -266,6 +337,8 @@ def build_horizon_problem(
         min_distance: Minimum distance between agents' positions [m].
         previous: ``(H, M, d)`` positions of the previous cycle's solution (at
             ``t - dt + k dt``), unshifted; ``None`` to linearise around the reference.
+        pairs: ``(P, 2)`` the agent pairs with separation rows (:func:`pairs_in_range`);
+            ``None``: every pair.
         **weights: Any of :data:`WEIGHT_NAMES`.
 
     Returns:
@@ -305,7 +378,8 @@ def build_horizon_problem(
         lower=lower,
         upper=upper,
         min_distance=min_distance,
-        normals=separation_normals(q0, predicted),
+        normals=separation_normals(q0, predicted, pairs),
+        pairs=pairs,
         **weights,
     )
 
@@ -528,22 +602,24 @@ def _difference_operator(num_x: int, block: int) -> sp.csr_matrix:
 
 
 @lru_cache(maxsize=32)
-def horizon_qp_structure(key: tuple[int, int, int, int]) -> HorizonQPStructure:
+def horizon_qp_structure(
+    key: tuple[int, int, int, tuple[tuple[int, int], ...]],
+) -> HorizonQPStructure:
     """Build the constant part of the QP for one structure key (cached).
 
     Args:
-        key: ``(H, M, d, P)`` from :attr:`HorizonProblem.structure_key`.
+        key: ``(H, M, d, pairs)`` from :attr:`HorizonProblem.structure_key`.
 
     Returns:
         The structure.
 
     Raises:
-        HorizonProblemError: If ``P != M (M - 1) / 2``.
+        HorizonProblemError: If a pair is not ``(i, j)`` with ``0 <= i < j < M``, in order.
     """
-    h, m, d, num_pairs = (int(v) for v in key)
-    if num_pairs != m * (m - 1) // 2:
-        raise HorizonProblemError(f"P must be M (M - 1) / 2 = {m * (m - 1) // 2}, got {num_pairs}")
-    pair_i, pair_j = agent_pairs(m)
+    h, m, d = (int(v) for v in key[:3])
+    pairs = _pairs(np.asarray(key[3], dtype=np.intp).reshape(-1, 2), m)
+    pair_i, pair_j = pairs[:, 0], pairs[:, 1]
+    num_pairs = len(pairs)
     block = m * d
     num_x, num_slack = h * block, h * num_pairs
     n = num_x + num_slack
@@ -600,7 +676,7 @@ def horizon_qp_structure(key: tuple[int, int, int, int]) -> HorizonQPStructure:
     ).tocsc()
     tag.sort_indices()
     return HorizonQPStructure(
-        key=(h, m, d, num_pairs),
+        key=key,
         num_x=num_x,
         num_slack=num_slack,
         pair_i=pair_i,
@@ -778,7 +854,7 @@ def implied_slack(problem: HorizonProblem, positions: np.ndarray) -> np.ndarray:
         ``(H P,)`` slacks ``s_{k,p} = max(0, min_distance - n_{k,p} . (x_k[i] - x_k[j])[:3])``,
         stacked ``[k][p]`` like the decision vector's slack block.
     """
-    i, j = agent_pairs(problem.num_agents)
+    i, j = problem.pairs[:, 0], problem.pairs[:, 1]  # type: ignore[index]
     diff = positions[:, i, :POSITION_DIM] - positions[:, j, :POSITION_DIM]  # (H, P, 3)
     separation = np.einsum("kpc,kpc->kp", problem.normals, diff)
     return np.maximum(problem.min_distance - separation, 0.0).ravel()
