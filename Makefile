@@ -11,11 +11,12 @@ export OPENBLAS_NUM_THREADS ?= 1
 setup: $(STAMP)
 
 # Editable installs: re-run when a pyproject changes (entry points live in the metadata).
-$(STAMP): pyproject.toml constraints.txt Makefile $(wildcard plugins/*/pyproject.toml) tools/install-vulkan-driver.sh
+$(STAMP): pyproject.toml constraints.txt Makefile $(wildcard plugins/*/pyproject.toml) tools/install-vulkan-driver.sh tools/install-chromium.sh
 	bash tools/install-vulkan-driver.sh
+	bash tools/install-chromium.sh
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q -c constraints.txt -e '.[dev,experiments,klt]' -e 'plugins/goc_solvers[all]' -e plugins/goc_kinematic -e plugins/goc_rekep -e plugins/goc_maniskill -e plugins/goc_bag
+	$(PY) -m pip install -q -c constraints.txt -e '.[dev,experiments,klt]' -e 'plugins/goc_solvers[all]' -e plugins/goc_kinematic -e plugins/goc_rekep -e plugins/goc_maniskill -e plugins/goc_bag -e plugins/goc_rerun
 	@touch $(STAMP)
 	@echo "set-up done: $(VENV)/bin/goc"
 

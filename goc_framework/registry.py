@@ -2,8 +2,8 @@
 
 Groups: ``goc_framework.waypoint_solvers``, ``goc_framework.timing_solvers``,
 ``goc_framework.horizon_solvers``, ``goc_framework.perception``, ``goc_framework.tasks``,
-``goc_framework.envs``, ``goc_framework.planners``. Discovery reads metadata only; a
-plugin's module is imported when the plugin is first used.
+``goc_framework.envs``, ``goc_framework.planners``, ``goc_framework.viz``. Discovery reads
+metadata only; a plugin's module is imported when the plugin is first used.
 """
 
 from __future__ import annotations
@@ -22,6 +22,7 @@ GROUPS = {
     "tasks": "goc_framework.tasks",
     "env": "goc_framework.envs",
     "planner": "goc_framework.planners",
+    "viz": "goc_framework.viz",
 }
 """Short slot name -> entry-point group."""
 

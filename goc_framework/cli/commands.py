@@ -24,7 +24,7 @@ from goc_framework.errors import PluginError
 GROUP = "goc_framework.commands"
 """The entry-point group of ``goc`` sub-commands."""
 
-PROVIDED_BY = {"record": "goc-bag"}
+PROVIDED_BY = {"record": "goc-bag", "view": "goc-rerun"}
 """Commands of this project's own plugin distributions, named when one is not installed."""
 
 CommandFunction = Callable[[list[str]], Any]

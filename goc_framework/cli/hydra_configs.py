@@ -2,8 +2,8 @@
 
 Every registered plugin becomes a Hydra option of its group: ``solver/waypoint=NAME``,
 ``solver/timing=NAME``, ``solver/horizon=NAME``, ``env=NAME``, ``perception=NAME``,
-``planner=NAME``. Its node is ``{name: NAME, **defaults}`` with the defaults of the plugin
-class's constructor (or its ``default_config()`` classmethod), so every constructor
+``planner=NAME``, ``viz=NAME``. Its node is ``{name: NAME, **defaults}`` with the defaults
+of the plugin class's constructor (or its ``default_config()`` classmethod), so every constructor
 argument is overridable without ``+`` (``solver.horizon.eps_abs=1e-6``). A YAML file of
 the same name in a config directory on Hydra's search path (``conf/`` or a third party's
 package, see :mod:`hydra_plugins.goc_framework.searchpath`) takes precedence.
@@ -29,6 +29,7 @@ CONFIG_GROUPS = {
     "env": "env",
     "perception": "perception",
     "planner": "planner",
+    "viz": "viz",
 }
 """Hydra config group -> registry group."""
 

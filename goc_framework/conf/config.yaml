@@ -10,6 +10,7 @@ defaults:
   - solver/horizon: piqp
   - perception: ground_truth
   - disturbance: none
+  - viz: none             # viz=rerun: <run dir>/run.rrd for the Rerun viewer (docs/viz.md)
 
 task: block_stacking     # a name from tasks/ or a path to a task YAML file
 seed: 0

@@ -20,6 +20,7 @@ from goc_framework.interfaces.events import Event, Progress
 from goc_framework.interfaces.options import ParameterError, real_param
 from goc_framework.interfaces.perception import Perception
 from goc_framework.interfaces.planner import CycleRecord, Planner, stamp
+from goc_framework.interfaces.viz import CycleView, EpisodeStart, Visualizer
 from goc_framework.interfaces.world import Observation, World
 from goc_framework.model.graph import TaskGraph
 
@@ -130,6 +131,8 @@ def run_episode(
     disturbances: list[Disturbance] | None = None,
     on_step: Callable[[float, int], None] | None = None,
     on_observation: Callable[[World, Observation], None] | None = None,
+    viz: Visualizer | None = None,
+    solves: Callable[[], Mapping[str, Any]] | None = None,
 ) -> EpisodeResult:
     """Run one episode until the planner finishes or gives up, or ``max_time`` passes.
 
@@ -149,6 +152,10 @@ def run_episode(
         on_observation: Called with the world and every observation it returns (the
             first, then one per step), before perception sees it (``goc record`` writes
             them).
+        viz: Shown the episode's start, every cycle and the metrics
+            (:mod:`goc_framework.interfaces.viz`); the caller closes it.
+        solves: Called after every cycle for the cycle's solver calls per slot (a
+            :class:`~goc_framework.experiments.viz.SolveTap`'s ``drain``), given to ``viz``.
 
     Returns:
         The episode's metrics, per-cycle records and events.
@@ -158,11 +165,13 @@ def run_episode(
     if on_observation is not None:
         on_observation(world, obs)
     perception.reset(task)
-    obs = perception.observe(obs)
+    truth, obs = obs, perception.observe(obs)
     planner.adopt_margins(world.margins)
     set_up = stamp()
     planner.reset(task, obs)
     reset_wall, reset_cpu = time.perf_counter() - set_up[0], time.thread_time() - set_up[1]
+    if viz is not None:
+        viz.on_reset(EpisodeStart(task, world, planner, truth, obs, int(seed)))
     records: list[CycleRecord] = []
     events: list[Event] = []
     tracking = TrackingMonitor(world.tracking_limits, task.num_agents)
@@ -173,6 +182,7 @@ def run_episode(
         while obs.t < max_time:
             out = planner.step(obs)
             records.append(out.record)
+            first_event = len(events)
             events.extend(out.record.events)
             before, obs = obs, world.step(out.command)
             for fault in tracking.update(before, out.command, obs):
@@ -190,7 +200,15 @@ def run_episode(
                     log.info("disturbance %s at t=%.2f s", trig.dist.kind, obs.t)
             if on_observation is not None:
                 on_observation(world, obs)
-            obs = perception.observe(obs)
+            if viz is not None:
+                cycle_solves = solves() if solves is not None else {}
+                viz.on_cycle(
+                    CycleView(
+                        len(records) - 1, truth, before, out.command, out.record,
+                        events[first_event:], obs, planner, world, cycle_solves,
+                    )
+                )
+            truth, obs = obs, perception.observe(obs)
             length += float(np.linalg.norm(np.asarray(obs.q)[:, :3] - q_prev[:, :3], axis=1).sum())
             q_prev = np.asarray(obs.q, float).copy()
             if on_step is not None:
@@ -227,4 +245,6 @@ def run_episode(
         task=task.name,
         world=verdict.info,
     )
+    if viz is not None:
+        viz.on_end(metrics)
     return EpisodeResult(metrics, records, events)

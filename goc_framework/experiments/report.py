@@ -11,7 +11,9 @@ times and no wall percentiles) is left out of its mean; ``-`` where no run has i
 Replays of recorded bags (``env: replay``) form their own table in the layout of the
 paper's Table V (per task: Max Time, Avg. Time, Success). Written to ``DIR/report.md`` and
 ``DIR/report.csv`` (one row per condition) and returned for printing, with the figures of
-:mod:`goc_framework.experiments.plots` written beside them as PNG files.
+:mod:`goc_framework.experiments.plots` written beside them as PNG files, and
+``DIR/report.html``: the same tables, the figures embedded, and one row per run with links
+to its video and recording (:mod:`goc_framework.experiments.report_html`).
 
 A job that failed (``status: "error"`` in its ``metrics.json``) counts as a run that did
 not succeed, is left out of the time and length statistics, and is counted in ``errors``.
@@ -491,6 +493,7 @@ def build_report(root: Path) -> Report:
 
 def _write(root: Path, scan: Scan) -> str:
     from goc_framework.experiments.plots import write_plots
+    from goc_framework.experiments.report_html import write_html
 
     runs = scan.runs
     live = [m for _, m in runs if not is_replay(m)]
@@ -500,7 +503,9 @@ def _write(root: Path, scan: Scan) -> str:
     text += replay_markdown(replay_rows) if replays else ""
     text += cycle_markdown(rows, replay_rows)
     text += unreadable_markdown(scan.unreadable, root)
-    text += figures(write_plots(root, runs), root)
+    pngs = write_plots(root, runs)
+    text += figures(pngs, root)
+    write_html(root, runs, rows, replay_rows, pngs, scan.unreadable)
     rows += replay_rows
     (root / "report.md").write_text(text)
     with (root / "report.csv").open("w", newline="") as f:

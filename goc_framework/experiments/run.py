@@ -17,7 +17,9 @@ from goc_framework.experiments.graph_figure import graph_record
 from goc_framework.experiments.metrics import write_json, write_outputs
 from goc_framework.experiments.progress import episode_bar
 from goc_framework.experiments.recording import SLOTS, ProblemRecorder
+from goc_framework.experiments.viz import SolveTap, build_visualizer
 from goc_framework.interfaces.options import ParameterError, flag_param, integer_param, real_param
+from goc_framework.interfaces.viz import Visualizer
 from goc_framework.interfaces.world import Observation, World
 from goc_framework.model.graph import TaskGraph
 from goc_framework.model.task_file import load_task
@@ -37,8 +39,11 @@ def _params(node: Any) -> tuple[str, dict[str, Any]]:
     return str(name), data
 
 
-def build(cfg: DictConfig) -> dict[str, Any]:
+def build(cfg: DictConfig, tap: SolveTap | None = None) -> dict[str, Any]:
     """Instantiate the task, world, perception source and planner a config names.
+
+    With a ``tap`` (a visualiser's, :mod:`goc_framework.experiments.viz`) every solver is
+    wrapped so that the tap sees its calls.
 
     A world option ``cameras: null`` (the default of the camera worlds) becomes whether the
     perception source reads camera frames (:attr:`Perception.needs_frames`), so
@@ -60,7 +65,8 @@ def build(cfg: DictConfig) -> dict[str, Any]:
     for slot in SLOTS:
         name, params = _params(cfg.solver[slot])
         solver = registry.create(slot, name, config_key=f"solver.{slot}", **params)
-        solvers[f"{slot}_solver"] = recorder.wrap(slot, solver) if recorder else solver
+        solver = recorder.wrap(slot, solver) if recorder else solver
+        solvers[f"{slot}_solver"] = tap.wrap(slot, solver) if tap else solver
     env_name, env_params = _params(cfg.env)
     perc_name, perc_params = _params(cfg.perception)
     plan_name, plan_params = _params(cfg.planner)
@@ -102,6 +108,7 @@ TOP_LEVEL_KEYS = (
     "solver",
     "perception",
     "disturbance",
+    "viz",
 )
 """The top-level keys of ``goc run``'s configuration (``goc_framework/conf/config.yaml``);
 config-group options may add their own (``replay`` with ``env=replay``)."""
@@ -326,7 +333,8 @@ def run_from_config(
     """Run one episode as configured and write its outputs to ``out_dir``.
 
     Writes ``graph.json``, ``cycles.csv``, ``events.json`` and, last, ``metrics.json``
-    (with ``status: "ok"`` and the configuration's fingerprint ``config_sha256``).
+    (with ``status: "ok"`` and the configuration's fingerprint ``config_sha256``); with
+    ``viz=NAME`` also the visualiser's file (``run.rrd``), closed before ``metrics.json``.
 
     Args:
         cfg: The run's configuration.
@@ -338,17 +346,25 @@ def run_from_config(
     Returns:
         The episode's result.
     """
-    parts = build(cfg)
     if out_dir is None:
         from hydra.core.hydra_config import HydraConfig
 
         out_dir = Path(HydraConfig.get().runtime.output_dir)
+    check_settings(cfg)
+    viz = visualizer(cfg, out_dir)
+    tap = SolveTap() if viz is not None else None
+    try:
+        parts = build(cfg, tap)
+    except BaseException:
+        if viz is not None:
+            viz.close()
+        raise
     world = parts["world"]
-    if cfg.get("video", False):
-        world.enable_video(out_dir)
     max_time = float(cfg.max_time)
     desc = f"{parts['task'].name} seed={cfg.seed}"
     try:
+        if cfg.get("video", False):
+            world.enable_video(out_dir)
         with episode_bar(progress, desc, max_time) as on_step:
             result = run_episode(
                 world,
@@ -360,9 +376,13 @@ def run_from_config(
                 parts["disturbances"],
                 on_step=on_step,
                 on_observation=on_observation,
+                viz=viz,
+                solves=tap.drain if tap is not None else None,
             )
     finally:
         world.close()
+        if viz is not None:
+            viz.close()
     result.metrics["config"] = {
         "planner": str(cfg.planner.name),
         "env": str(cfg.env.name),
@@ -389,6 +409,27 @@ def run_from_config(
         out_dir,
     )
     return result
+
+
+def visualizer(cfg: DictConfig, out_dir: Path) -> Visualizer | None:
+    """The visualiser the ``viz`` node names, writing into ``out_dir`` (``None``: ``viz=none``).
+
+    A config without a ``viz`` node (one built in code) has none.
+
+    Raises:
+        PluginError: An unknown visualiser (listing the valid ones).
+        ConfigError: A parameter it does not take or cannot use (``viz.KEY``).
+    """
+    node = cfg.get("viz")
+    if node is None:
+        return None
+    if isinstance(node, str):  # viz=NAME given where the config has no viz group
+        name, params = node, {}
+    else:
+        name, params = _params(node)
+    if name != "none":
+        out_dir.mkdir(parents=True, exist_ok=True)
+    return build_visualizer(name, params, out_dir)
 
 
 def run_job(cfg: DictConfig) -> str:

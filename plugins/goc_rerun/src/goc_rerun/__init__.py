@@ -1,0 +1,1 @@
+"""Rerun recordings of goc-framework runs (``viz=rerun``) and ``goc view``."""
