@@ -92,6 +92,44 @@ def test_a_search_stepped_over_cycles_chooses_what_a_whole_search_does(
     assert slow.result is not None and slow.result.assign == whole.assign
 
 
+def test_a_search_goes_on_across_an_event_and_keeps_the_new_locks() -> None:
+    """R changes while the job works: its choice is a plan for the new R, locks kept."""
+    start = start_context("block_stacking")
+    later = WaypointContext(
+        start.task,
+        tuple(v for v in start.remaining if v != "grasp_red"),  # red now has progress
+        start.q0,
+        start.keypoints,
+        start.offsets,
+        start.options,
+    )
+    solver = registry.create("waypoint", "sqp")
+    incumbent = (1, 1, 1)
+    job = SearchJob(start, incumbent, SearchOptions(), solver)
+    cycles = 0
+    while not job.done:
+        ctx = start if cycles == 0 else later
+        main = candidate(ctx, job.current)
+        assert main is not None
+        solve_candidate(main, solver, None)
+        job.update(ctx, main, None, built_now=cycles == 0)
+        left = [3 if cycles == 0 else 1]  # a candidate built (and solved) on the old R
+
+        def allow(kind: str, left: list[int] = left) -> bool:
+            left[0] -= 1
+            return left[0] >= 0
+
+        job.run(allow)
+        cycles += 1
+        assert cycles < 500
+    assert cycles > 3 and job.result is not None
+    assert job.result.remaining == later.remaining
+    assert job.result.assign[0] == incumbent[0], "red, with progress, stays with its agent"
+    # what a whole search on the new R chooses, given the same lock
+    whole, _ = search(later, solver, incumbent, None, SearchOptions())
+    assert whole is not None and job.result.assign == whole.assign
+
+
 def test_a_job_with_no_leave_does_no_work() -> None:
     ctx = start_context("block_stacking")
     solver = registry.create("waypoint", "sqp")

@@ -28,7 +28,7 @@ FIELDS = {
     "baseline_ratio",
 }
 """The fields of a scenario before CPU accounting (kept)."""
-CPU_FIELDS = {
+CPU_FIELDS = {  # and the planner reset's times
     "p50_cycle_s",
     "p99_cycle_s",
     "avg_cycle_cpu_s",
@@ -38,6 +38,8 @@ CPU_FIELDS = {
     "max_cycle_cpu_s",
     "subproblems_cpu",
     "baseline_cpu_ratio",
+    "max_reset_s",
+    "max_reset_cpu_s",
 }
 
 

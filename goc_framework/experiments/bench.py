@@ -102,8 +102,10 @@ def run_scenario(
         (fraction), ``successes``, ``seeds``, ``cycles``, the cycle figures of
         :data:`CYCLE_KEYS` and ``median_cycle_s`` (= ``p50_cycle_s``) [s],
         ``subproblems`` and ``subproblems_cpu`` (per slot, the median over the cycles that
-        ran it, wall and CPU [s]), ``baseline_ratio`` and ``baseline_cpu_ratio`` (``None``;
-        :func:`bench` sets them).
+        ran it, wall and CPU [s]), ``max_reset_s`` and ``max_reset_cpu_s`` (the longest
+        planner ``reset`` of the seeds, wall and CPU [s]: GoC-MPC's first plan with a cycle
+        budget), ``baseline_ratio`` and ``baseline_cpu_ratio`` (``None``; :func:`bench`
+        sets them).
     """
     task = load_task(scenario.task)
     planner_name = "goc_mpc"
@@ -112,12 +114,15 @@ def run_scenario(
     subs: dict[str, list[float]] = {s: [] for s in SLOTS}
     cpu_subs: dict[str, list[float]] = {s: [] for s in SLOTS}
     successes = 0
+    resets: list[tuple[float, float]] = []
     for seed in seeds:
         planner = planner_factory()
         planner_name = getattr(planner, "name", planner_name)
         world = registry.create("env", "kinematic")
         result = run_episode(world, GroundTruth(), planner, task, seed, scenario.max_time)
         successes += bool(result.metrics["success"])
+        metrics = result.metrics
+        resets.append((metrics["planner_reset_s"], metrics["planner_reset_cpu_s"]))
         for r in result.records:
             totals.append(r.times.get("total", 0.0))
             cpu_totals.append(r.cpu.get("total", 0.0))
@@ -146,6 +151,8 @@ def run_scenario(
         **cpu,
         "subproblems": _medians(subs),
         "subproblems_cpu": _medians(cpu_subs),
+        "max_reset_s": max(r[0] for r in resets),
+        "max_reset_cpu_s": max(r[1] for r in resets),
         "baseline_ratio": None,
         "baseline_cpu_ratio": None,
     }
@@ -402,7 +409,8 @@ GAP_SCENARIOS = (
 def assignment_gap(names: str | None, seeds: int, tolerance: float = 0.01) -> str:
     """Compare every assignment search of the runs against exhaustive search.
 
-    At each search the cycle makes, the same context is also solved by the ``exhaustive``
+    Runs with ``planner.cycle_budget=null`` (the search measured, not how it is spread over
+    cycles). At each search the cycle makes, the same context is also solved by the ``exhaustive``
     strategy (every feasible assignment's NLP, no hysteresis); the gap is
     ``(score_chosen - score_best) / score_best`` with the score of
     :func:`goc_framework.planning.assignment.search.score`.
@@ -431,7 +439,9 @@ def assignment_gap(names: str | None, seeds: int, tolerance: float = 0.01) -> st
 
 
 def _probe(gaps: list[float]) -> _GapProbe:
-    return _GapProbe(make_planner(), gaps)
+    # no budget: every search (the first included) runs in the cycle that starts it, on
+    # that cycle's data, where exhaustive search can be run on the same context
+    return _GapProbe(make_planner(cycle_budget=None), gaps)
 
 
 class _GapProbe:

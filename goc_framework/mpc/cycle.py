@@ -53,7 +53,6 @@ from goc_framework.planning.assignment.search import (
     StepCosts,
     WaypointContext,
     candidate,
-    search,
     solve_candidate,
 )
 from goc_framework.planning.observed import KeypointMemory
@@ -162,7 +161,13 @@ class GocMpc:
         t0 = stamp()
         obs = self._predict_held(self.memory.complete(obs))
         ctx = self._context(obs)
-        best, _ = search(ctx, self.waypoint_solver, self.assign, self.warm, self.search_options)
+        main = candidate(ctx, self.assign)
+        if main is not None:
+            solve_candidate(main, self.waypoint_solver, self.warm)
+        job = SearchJob(ctx, self.assign, self.search_options, self.waypoint_solver)
+        job.update(ctx, main, self.warm, built_now=True)
+        job.run(lambda kind: True, self.step_costs)  # its steps teach the budget their cost
+        best = job.result
         if best is not None:
             self._adopt(best)
             self.searched_once = True
@@ -331,15 +336,18 @@ class GocMpc:
         cycles, refreshed in place and re-solved warm in between. Those cycles start an
         assignment search (:class:`~goc_framework.planning.assignment.search.SearchJob`),
         which works within :attr:`CycleOptions.cycle_budget` and goes on in the next cycles
-        until it is done; its choice replaces the incumbent when it is better. While the
+        until it is done (an event meanwhile starts the next search once it is); its choice
+        replaces the incumbent when it is better. While the
         incumbent has no feasible plan the search works past the budget until it has one
         (the greedy assignment of its cost model, solved first; without a budget it runs
         to its end).
         """
         ctx = self._context(obs)
         self.cycles_since_search += 1
-        fresh = self.need_search or (
-            self.job is None and self.cycles_since_search >= self.opts.reassign_period
+        # an event while a search works does not throw its work away: the search goes on
+        # (on the new R, see SearchJob._candidate) and the next one starts when it is done
+        fresh = self.job is None and (
+            self.need_search or self.cycles_since_search >= self.opts.reassign_period
         )
         if fresh:
             self.job = SearchJob(ctx, self.assign, self.search_options, self.waypoint_solver)
@@ -351,7 +359,7 @@ class GocMpc:
         rec.solves = int(main is not None)
         feasible = main is not None and np.isfinite(main.cost)
         best = main if feasible else None
-        if self.job is not None and (fresh or feasible):
+        if self.job is not None:
             best = self._search_step(ctx, main, rec, need_plan=not feasible) or best
         if best is None:
             return self._waypoint_failure(ctx, obs, rec)
@@ -372,8 +380,8 @@ class GocMpc:
     def _built_incumbent(self, ctx: WaypointContext) -> Candidate | None:
         """The incumbent's candidate built from ``ctx`` and solved warm.
 
-        ``None`` when the assignment has no hold order. Its build and solve times teach the
-        budget what a search step costs.
+        ``None`` when the assignment has no hold order. Its build time teaches the budget
+        what a search step that builds costs (its warm solve is no guide to a candidate's).
         """
         t0 = time.thread_time()
         main = candidate(ctx, self.assign)
@@ -382,7 +390,6 @@ class GocMpc:
             return None
         solve_candidate(main, self.waypoint_solver, self.warm)
         self.step_costs.record("build", t1 - t0)
-        self.step_costs.record("solve", time.thread_time() - t1)
         return main
 
     def _resolved(self, main: Candidate) -> Candidate:

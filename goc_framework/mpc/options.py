@@ -17,8 +17,10 @@ MAX_COUNT = 10_000
 ``solve_top`` (a larger horizon only costs memory and time; the others never need it)."""
 
 DEFAULT_CYCLE_BUDGET = 0.025
-"""``cycle_budget`` [s]: within one 30 Hz camera frame (33 ms), with room for what the
-budget does not bound (the incumbent's own solves, a step dearer than its estimate)."""
+"""``cycle_budget`` [s]: three quarters of a 30 Hz camera frame (33 ms), which leaves room
+for what the budget does not bound (the incumbent's own solves, a step dearer than its
+estimate). Half a frame (0.015 s) kept searches from finishing between events at (8, 4)
+and (20, 6) on a loaded 2-core machine (makespan 6-19 % longer)."""
 
 
 @dataclass(frozen=True)

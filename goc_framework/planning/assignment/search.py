@@ -154,6 +154,8 @@ class SearchJob:
         self.options = options
         self.solver = solver
         self.ctx = ctx
+        self.started = ctx.remaining
+        """``R`` when the job started."""
         self.warm: Mapping[tuple[int, str], np.ndarray] | None = None
         self.main: Candidate | None = None
         self.main_score = float("inf")
@@ -299,19 +301,35 @@ class SearchJob:
 
     def _is_main(self, assign: tuple[int, ...]) -> bool:
         """Whether ``assign`` is the plan the cycle solves itself (``main``, when solved)."""
+        assign = self._fitted(assign)
         if self.main is None:
             return assign == self.current
         return assign == self.main.assign and self.main.solution is not None
 
     def _is_solved(self, assign: tuple[int, ...]) -> bool:
+        assign = self._fitted(assign)
         return any(s.cand.assign == assign for s in self._solved)
 
     def _candidate(self, assign: tuple[int, ...]) -> Candidate | None:
-        """Build (once per job) the candidate of ``assign`` from the current data."""
-        if assign not in self._built:
+        """The candidate of ``assign`` on the current data, built once per job and ``R``.
+
+        When ``R`` has changed since the job started (an event while it worked), subtasks
+        that have progress now keep their agent of the current plan, and a candidate built
+        for the old ``R`` is built again.
+        """
+        assign = self._fitted(assign)
+        cand = self._built.get(assign)
+        if assign not in self._built or (cand is not None and cand.remaining != self.ctx.remaining):
             self._built[assign] = candidate(self.ctx, assign)
             self._built_cycle[assign] = self.cycle
         return self._built[assign]
+
+    def _fitted(self, assign: tuple[int, ...]) -> tuple[int, ...]:
+        """``assign`` with every subtask locked in the current ``R`` on its current agent."""
+        if self.ctx.remaining == self.started:
+            return assign
+        _, locked = free_subtasks(self.ctx.task, self.ctx.remaining)
+        return tuple(self.current[k] if k in locked else a for k, a in enumerate(assign))
 
     def _solve(self, cand: Candidate) -> None:
         """Solve ``cand`` on this cycle's data; keep its score beside the incumbent's."""
@@ -333,11 +351,15 @@ class SearchJob:
             return self._select_now()
         if best.cycle != self.cycle:
             yield "solve"
-            cand = best.cand
-            cand.problem.refresh(self.ctx.q0, self.ctx.keypoints)
-            assert cand.solution is not None
-            kept = cand.solution
-            cand.solution = self.solver.solve(cand.problem, kept.w)
+            cand = self._candidate(best.cand.assign)
+            if cand is None:
+                return self.main
+            if cand is best.cand:  # same R: refresh it and start from its own solution
+                cand.problem.refresh(self.ctx.q0, self.ctx.keypoints)
+                assert cand.solution is not None
+                cand.solution = self.solver.solve(cand.problem, cand.solution.w)
+            else:  # built again for the current R
+                solve_candidate(cand, self.solver, self.warm, by_node=self.warm_by_node)
             self.solves += 1
             best = Solved(cand, score(cand, opts.balance), self.cycle, self.main_score)
         pair = [c for c in (self.main, best.cand) if c is not None]
