@@ -3,6 +3,7 @@ and the planner keeps its search within ``planner.cycle_budget`` of CPU time."""
 
 from __future__ import annotations
 
+import logging
 import time
 from typing import Any
 
@@ -200,6 +201,18 @@ def test_the_budget_bounds_the_cycles_of_a_slow_solver() -> None:
     assert free_cpu > budget + extra
     # and the budgeted search still finishes its searches (spread over cycles)
     assert len(searches) >= len(free_searches) // 2 > 0
+
+
+def test_a_search_starved_by_its_cycles_still_goes_on(caplog: pytest.LogCaptureFixture) -> None:
+    # every solve alone is over the budget: no search step ever fits it
+    budget = 0.006
+    with caplog.at_level(logging.WARNING, logger="goc_framework.mpc.cycle"):
+        result, searches = slow_episode(budget, extra=0.008)
+    assert result.metrics["success"]
+    assert searches, "searches finish, a step every few cycles"
+    assert sum("no room" in r.getMessage() for r in caplog.records) == 1
+    cpu = [r.cpu["total"] for r in result.records[1:]]
+    assert min(cpu) > budget  # the cycles' own solves are over it, as intended
 
 
 @pytest.mark.parametrize("bad", [0, -0.01, float("inf"), float("nan"), "fast", True])

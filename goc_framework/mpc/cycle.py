@@ -69,9 +69,10 @@ SearchHook = Callable[
 ]
 """``hook(ctx, incumbent, warm, chosen)`` after an assignment search."""
 
-STALL_WARNING_CYCLES = 30
-"""Warn when an assignment search has had no step for this many cycles (the budget leaves
-no room for its steps)."""
+STARVED_CYCLES = 10
+"""After this many cycles without a search step, one step runs whatever the budget says:
+where the cycle's own solves fill the budget (large teams on a slow or loaded machine), the
+search still goes on, one step every this many cycles."""
 
 log = logging.getLogger(__name__)
 
@@ -140,6 +141,7 @@ class GocMpc:
         """Measured CPU time of each kind of search step, and of a cycle's ``rest`` (timing
         and horizon), for the budget."""
         self._cycle_cpu0 = 0.0
+        self._warned_starved = False
         self.cycles_since_search = 0
         self.infeasible_cycles = 0
         self.searched_once = False
@@ -421,41 +423,47 @@ class GocMpc:
         job.update(ctx, main, self.warm, built_now=self.cycles_since_search == 0)
         job.wants_plan = job.warm_by_node = self.opts.cycle_budget is not None
         job.wants_plan &= need_plan
-        job.run(self._allow(job if need_plan else None), self.step_costs)
+        starved = job.cycles_idle >= STARVED_CYCLES
+        if starved and not self._warned_starved:
+            self._warned_starved = True
+            log.warning(
+                "the assignment search had no step for %d cycles: planner.cycle_budget=%s s "
+                "leaves no room for one (steps cost about %s); one step runs every %d cycles",
+                job.cycles_idle,
+                self.opts.cycle_budget,
+                {k: round(self.step_costs.estimate(k), 4) for k in STEP_KINDS},
+                STARVED_CYCLES,
+            )
+        job.run(self._allow(job if need_plan else None, starved), self.step_costs)
         rec.solves += job.solves
         if not job.done:
-            if need_plan:
-                return job.provisional()
-            if job.cycles_idle == STALL_WARNING_CYCLES:
-                log.warning(
-                    "the assignment search has had no step for %d cycles: planner.cycle_budget"
-                    "=%s s leaves no room for one (steps cost about %s)",
-                    job.cycles_idle,
-                    self.opts.cycle_budget,
-                    {k: round(self.step_costs.estimate(k), 4) for k in STEP_KINDS},
-                )
-            return None
+            return job.provisional() if need_plan else None
         self.job = None
         if self.on_search is not None:
             self.on_search(ctx, self.assign, self.warm, job.result)
         return job.result
 
-    def _allow(self, planless: SearchJob | None) -> Callable[[str], bool]:
+    def _allow(self, planless: SearchJob | None, starved: bool = False) -> Callable[[str], bool]:
         """Whether a search step of a kind fits in what is left of the cycle's budget.
 
         A step fits when ``c + e_kind + e_rest <= B``: ``c`` the CPU time the cycle has
         used so far, ``e`` the :class:`~goc_framework.planning.assignment.search.StepCosts`
         estimates of the step and of the timing and horizon solves still to come, ``B``
         the budget [s]. Every step fits without a budget, and while ``planless`` (a job
-        whose agents have no feasible plan) has found none.
+        whose agents have no feasible plan) has found none; a ``starved`` job (no step for
+        :data:`STARVED_CYCLES` cycles) gets its first step regardless.
         """
         budget = self.opts.cycle_budget
         if budget is None:
             return lambda kind: True
         costs, cpu0 = self.step_costs, self._cycle_cpu0
+        free = [starved]
 
         def allow(kind: str) -> bool:
             if planless is not None and planless.provisional() is None:
+                return True
+            if free[0]:
+                free[0] = False
                 return True
             used = time.thread_time() - cpu0
             return used + costs.estimate(kind) + costs.estimate("rest") <= budget
