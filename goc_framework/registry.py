@@ -1,9 +1,10 @@
 """Plugins through Python entry points: every built-in plugin registers like a third party's.
 
 Groups: ``goc_framework.waypoint_solvers``, ``goc_framework.timing_solvers``,
-``goc_framework.horizon_solvers``, ``goc_framework.perception``, ``goc_framework.tasks``,
-``goc_framework.envs``, ``goc_framework.planners``, ``goc_framework.viz``. Discovery reads
-metadata only; a plugin's module is imported when the plugin is first used.
+``goc_framework.horizon_solvers``, ``goc_framework.perception``, ``goc_framework.segmenters``,
+``goc_framework.tasks``, ``goc_framework.envs``, ``goc_framework.planners``,
+``goc_framework.viz``. Discovery reads metadata only; a plugin's module is imported when
+the plugin is first used.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ GROUPS = {
     "timing": "goc_framework.timing_solvers",
     "horizon": "goc_framework.horizon_solvers",
     "perception": "goc_framework.perception",
+    "segmenter": "goc_framework.segmenters",
     "tasks": "goc_framework.tasks",
     "env": "goc_framework.envs",
     "planner": "goc_framework.planners",

@@ -191,8 +191,15 @@ def test_a_waiting_agent_is_held_where_it_began_to_wait() -> None:
     assert abs(end[1] - held[1]) < 0.002  # ... and within the horizon it is back
 
 
-def test_rgbd_refuses_offset_keypoints_with_the_sources_that_take_them() -> None:
+def test_rgbd_estimates_offset_keypoints_from_the_body_pose() -> None:
+    from goc_framework import registry
     from goc_framework.perception.rgbd import RgbdPerception
 
-    with pytest.raises(ConfigError, match=r"\['handle'\].*valid for them: ground_truth"):
-        RgbdPerception().reset(load_task("pick_and_pour"))
+    task = load_task("pick_and_pour")
+    world = registry.create("env", "kinematic", cameras=True, num_cameras=2)
+    obs = world.reset(task, 0)
+    perception = RgbdPerception()
+    perception.reset(task)  # the handle is an offset keypoint: accepted
+    est = perception.observe(obs)
+    assert np.linalg.norm(est.keypoints["handle"] - obs.keypoints["handle"]) < 0.002
+    assert np.linalg.norm(est.keypoints["handle"] - est.keypoints["container"]) > 0.1

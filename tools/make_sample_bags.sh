@@ -15,8 +15,15 @@ record() {  # NAME OVERRIDES...
 }
 
 record block_stacking env=kinematic env.cameras=true perception=rgbd task=block_stacking seed=0
-# rgbd estimates body centres, and the container is taken by its handle (an offset keypoint):
-# ground truth; the camera frames are still recorded
+# recorded with ground truth (as this sample bag always was; rgbd now takes the handle, an
+# offset keypoint, too); the camera frames are still recorded
 record pick_and_pour env=kinematic env.cameras=true perception=ground_truth task=pick_and_pour seed=0
 record cloth_folding env=kinematic env.cameras=true perception=klt task=cloth_folding seed=0
-ls -l "$OUT"/*.mcap
+# a real robot's bag (record.profile=realsense: no segmentation, no true keypoints, no scene
+# metadata, camera artefacts), in a folder of its own: the bags above replay with their
+# recorded decisions, this one with perception=replay replay.task=block_stacking and the
+# color segmenter (plugins/goc_bag/tests/test_bag_realsense.py)
+mkdir -p "$OUT/realsense"
+record realsense/block_stacking env=kinematic env.cameras=true env.camera_size=96 perception=rgbd \
+  perception.segmenter=color record.profile=realsense task=block_stacking seed=0
+ls -l "$OUT"/*.mcap "$OUT"/realsense/*.mcap

@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from goc_framework.errors import ConfigError, choices
+from goc_framework.model.colors import default_color, parse_color
 from goc_framework.model.constraints.base import (
     MAX_MAGNITUDE,
     ArgValueError,
@@ -54,6 +55,9 @@ class ObjectSpec:
             rim (a grasp point off the opening; bind it with a keypoint ``offset``).
         handle_side: The object-frame axis the handle points along: ``+x``, ``-x``, ``+y``
             or ``-y``.
+        color: ``(r, g, b)`` in ``[0, 1]`` (``scene.objects.NAME.color``; by
+            :func:`parse_objects`, the palette's default for its place when not given), or
+            ``None`` from :func:`parse_object` without one.
     """
 
     name: str
@@ -63,6 +67,7 @@ class ObjectSpec:
     jitter: float = 0.0
     handle: np.ndarray | None = None
     handle_side: str = "+y"
+    color: tuple[float, float, float] | None = None
 
     def handle_box(self) -> tuple[np.ndarray, np.ndarray] | None:
         """Centre and half extents [m] of the handle in the object's frame, or ``None``."""
@@ -110,9 +115,11 @@ def parse_object(name: str, entry: Any) -> ObjectSpec:
     Args:
         name: Object name.
         entry: Mapping with ``kind``, ``size`` (scalar or ``[sx, sy, sz]`` [m]),
-            ``position`` (``[x, y]`` or ``[x, y, z]`` [m]), optional ``jitter`` [m] and,
-            for a cup, an optional ``handle: {size: [length, width, height], side}``
-            (``yaw`` is accepted and ignored).
+            ``position`` (``[x, y]`` or ``[x, y, z]`` [m]), optional ``jitter`` [m],
+            ``color`` (a palette name or ``[r, g, b]`` in ``[0, 1]``, see
+            :mod:`goc_framework.model.colors`) and, for a cup, an optional
+            ``handle: {size: [length, width, height], side}`` (``yaw`` is accepted and
+            ignored).
 
     Returns:
         The parsed object.
@@ -147,7 +154,9 @@ def parse_object(name: str, entry: Any) -> ObjectSpec:
             f"got {describe(jitter)}"
         )
     handle, side = _handle(where, kind, entry.get("handle"))
-    return ObjectSpec(name, kind, dims / 2.0, position, float(jitter), handle, side)
+    raw_color = entry.get("color")
+    color = None if raw_color is None else parse_color(raw_color, f"{where}.color")
+    return ObjectSpec(name, kind, dims / 2.0, position, float(jitter), handle, side, color)
 
 
 def _handle(where: str, kind: str, raw: Any) -> tuple[np.ndarray | None, str]:
@@ -183,7 +192,11 @@ def parse_objects(objects: Any) -> list[ObjectSpec]:
             raise ConfigError(
                 f"scene.objects: an object name must be a string, got {describe(name)}"
             )
-    return [parse_object(name, entry) for name, entry in objects.items()]
+    specs = [parse_object(name, entry) for name, entry in objects.items()]
+    for i, spec in enumerate(specs):
+        if spec.color is None:
+            spec.color = default_color(i)
+    return specs
 
 
 class SceneValueError(ConfigError):
@@ -249,6 +262,11 @@ def _check_object(name: Any, obj: Any) -> None:
         raise SceneValueError(
             f"{entry}.jitter", f"must not be negative, got {describe(obj['jitter'])}"
         )
+    if obj.get("color") is not None:
+        try:
+            parse_color(obj["color"], f"{entry}.color")
+        except ConfigError as exc:
+            raise SceneValueError(f"{entry}.color", str(exc).split(": ", 1)[-1]) from None
     handle = obj.get("handle")
     if isinstance(handle, Mapping) and "size" in handle:
         _check_numbers(f"{entry}.handle.size", handle["size"], (3,), positive=True)

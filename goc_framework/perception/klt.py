@@ -24,9 +24,10 @@ it when it was lost (the robot knows where its grippers are).
 Confidence: ``(1 - e_fb / max_fb_error)`` times the share of cloth pixels around the point
 over that of a corner (a quarter), clipped to ``[0, 1]``; estimates below
 ``min_confidence`` are not delivered. Several cameras are fused by the confidence-weighted
-mean. Object keypoints that are not cloth corners come from :class:`~goc_framework.perception.rgbd.
-RgbdPerception` (segmentation + depth); fixed keypoints pass through. When the world also
-reports true keypoints, the error is recorded per call and summarised.
+mean. Object keypoints that are not cloth corners come from
+:class:`~goc_framework.perception.rgbd.RgbdPerception` (its ``segmenter``'s masks + depth);
+fixed keypoints pass through. When the world also reports true keypoints, the error is
+recorded per call and summarised.
 
 It is one module of over 500 lines because it is one perception source: detection, tracking,
 re-detection and the estimates share the tracker's state.
@@ -43,6 +44,7 @@ from typing import Any
 import numpy as np
 
 from goc_framework.errors import GocError
+from goc_framework.experiments.metrics import keypoint_error_stats
 from goc_framework.interfaces.perception import Perception
 from goc_framework.interfaces.world import Observation
 from goc_framework.model.graph import TaskGraph
@@ -167,6 +169,11 @@ class KltPerception(Perception):
         min_pixels: ``min_pixels`` of the segmentation source (other objects).
         min_visible: ``min_visible`` of the segmentation source.
         top_band: ``top_band`` of the segmentation source [m].
+        segmenter: The segmenter of the other objects (``sim``, ``color``; see
+            :class:`~goc_framework.perception.rgbd.RgbdPerception`). The cloth's own
+            silhouette comes from the world's segmentation image.
+        segmenter_params: Its parameters.
+        colors: Object -> colour for it (``perception.colors``).
     """
 
     name = "klt"
@@ -187,6 +194,9 @@ class KltPerception(Perception):
         min_pixels: int = 6,
         min_visible: float = 0.6,
         top_band: float = 0.004,
+        segmenter: str = "sim",
+        segmenter_params: dict[str, Any] | None = None,
+        colors: dict[str, Any] | None = None,
     ) -> None:
         self.window = int(window)
         self.levels = int(levels)
@@ -198,7 +208,9 @@ class KltPerception(Perception):
         self.carry_radius = float(carry_radius)
         self.snap = float(snap)
         self.shadow_radius = float(shadow_radius)
-        self.segmentation = RgbdPerception(min_pixels, min_visible, top_band)
+        self.segmentation = RgbdPerception(
+            min_pixels, min_visible, top_band, segmenter, segmenter_params, colors
+        )
         self.task: TaskGraph | None = None
         self.corners: dict[str, tuple[str, tuple[int, int]]] = {}
         self.cameras: dict[str, CameraState] = {}
@@ -433,19 +445,17 @@ class KltPerception(Perception):
         return point, float(conf)
 
     def summary(self) -> dict[str, Any]:
-        """Keypoint error against the world's truth [m] (per cycle and overall), tracking counts."""
-        per_cycle = [float(np.mean(list(e.values()))) if e else None for e in self.errors]
-        values = [v for e in self.errors for v in e.values()]
+        """Keypoint errors against the world's truth [m], the corners' and the tracking counts.
+
+        The keypoint errors are :func:`~goc_framework.experiments.metrics.keypoint_error_stats`
+        (per cycle, overall, per keypoint).
+        """
         corner = [v for e in self.errors for k, v in e.items() if k in self.corners]
-        keys = sorted({k for e in self.errors for k in e})
-        seen = {k: sum(k in e for e in self.errors) / max(len(self.errors), 1) for k in keys}
         return {
-            "keypoint_error_mean_m": float(np.mean(values)) if values else None,
-            "keypoint_error_max_m": float(np.max(values)) if values else None,
+            "segmenter": self.segmentation.segmenter.name,
+            **keypoint_error_stats(self.errors),
             "corner_error_mean_m": float(np.mean(corner)) if corner else None,
             "corner_error_p95_m": float(np.percentile(corner, 95)) if corner else None,
-            "keypoint_error_per_cycle_m": per_cycle,
-            "observed_fraction": seen,
             "tracking": dict(self.counts),
         }
 

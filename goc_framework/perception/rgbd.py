@@ -15,6 +15,13 @@ of that set nearest the previous one (its midpoint at first), so a partly hidden
 its estimate while it stays consistent with what is seen, and a moved one follows its
 visible edges. (The mean of a partly hidden face is biased towards the visible part, by
 6-7 mm under an approaching gripper.) Without a known size it falls back to the mean.
+
+Which pixels are which object comes from a segmenter (``segmenter``: ``sim``, the world's
+segmentation image, or ``color``; see :mod:`goc_framework.perception.segmenters`). A keypoint
+with an object-frame ``offset`` ``o`` (a handle) is ``c + R_z(psi) o`` from the body's
+centre ``c`` and yaw ``psi`` (:mod:`goc_framework.perception.pose`; a box with a handle
+gets its yaw over the full turn from its silhouette, any other from its face, the
+symmetric yaw nearest the last one).
 """
 
 from __future__ import annotations
@@ -25,15 +32,28 @@ from typing import Any
 
 import numpy as np
 
-from goc_framework.errors import ConfigError, GocError
+from goc_framework.errors import ConfigError, GocError, choices
+from goc_framework.experiments.metrics import keypoint_error_stats
 from goc_framework.interfaces.perception import Perception
 from goc_framework.interfaces.world import Observation
+from goc_framework.model.colors import parse_color
 from goc_framework.model.graph import TaskGraph
+from goc_framework.model.scene import ObjectSpec, parse_objects
+from goc_framework.perception.pose import (
+    body_point,
+    handle_pose,
+    off_handle,
+    rot2,
+    symmetric_yaw,
+)
+from goc_framework.perception.segmenters import Mask, ObjectInfo, create_segmenter
 
 FULL_VIEW = 0.9
 """Visible fraction (of the most pixels seen) from which a face's yaw is re-estimated."""
 SLACK = 1e-3
 """How far [m] an estimate may lie outside the consistent set of centres (pixel size)."""
+OUTSIDE_TOL = 0.006
+"""How far [m] a body's point may lie outside its estimated upright box and count inside."""
 
 
 def backproject(
@@ -46,12 +66,6 @@ def backproject(
     cam = np.stack([(u + 0.5 - cx) * d / fx, (v + 0.5 - cy) * d / fy, d], axis=1)
     rot, trans = extrinsic[:, :3], extrinsic[:, 3]
     return (cam - trans) @ rot
-
-
-def rot2(psi: float) -> np.ndarray:
-    """The 2-D rotation by ``psi`` [rad]."""
-    c, s = np.cos(psi), np.sin(psi)
-    return np.array([[c, -s], [s, c]])
 
 
 def face_yaw(xy: np.ndarray, half: np.ndarray, steps: int = 45) -> float:
@@ -155,34 +169,53 @@ def consistent(
 
 
 class RgbdPerception(Perception):
-    """Object keypoints from segmentation + depth of every camera in ``obs.frames``.
+    """Object keypoints from masks + depth of every camera in ``obs.frames``.
 
-    Needs ``frames = {"cameras": {NAME: {"depth", "segmentation", "intrinsic",
-    "extrinsic"}}, "objects": {OBJECT: {"id", "half"}}}`` (``env=maniskill
-    env.cameras=true``). Points of all cameras are fused. An object with fewer than
+    Needs ``frames = {"cameras": {NAME: {"rgb", "depth", "intrinsic", "extrinsic",
+    ["segmentation"]}}, "objects": {OBJECT: {"id", "half", "color"}}}`` (``env=maniskill``,
+    ``env=kinematic``: cameras render for this source). The segmenter gives each object's
+    pixels per camera; the points of all cameras are fused. An object with fewer than
     ``min_pixels`` visible pixels is not observed this frame (the planner holds its last
     estimate, and its age grows), and so is one whose visible pixels fall below
     ``min_visible`` of the most seen so far (partly hidden, by a gripper say, its top face
-    gives a biased centre). Confidence: the visible pixels over the most seen so far.
-    When the world also reports true keypoints, the error is recorded per call and
-    summarised (:meth:`summary`).
+    gives a biased centre). Confidence: the visible pixels over the most seen so far, times
+    the segmenter's confidence. When the world also reports true keypoints, the error is
+    recorded per call and summarised (:meth:`summary`).
 
     Args:
         min_pixels: Fewest pixels that make an observation.
         min_visible: Smallest fraction of the most pixels seen that makes an observation.
         top_band: Thickness of the top-face band [m].
+        segmenter: The registered segmenter (``goc_framework.segmenters``): ``sim`` (the
+            world's segmentation image) or ``color``.
+        segmenter_params: The segmenter's parameters.
+        colors: Object -> colour (a palette name or ``[r, g, b]`` in 0-1), over what the
+            world and the task file say (ManiSkill's own env ids say nothing).
+        max_outside: A box with more than this share of its points outside its estimated
+            upright box (tipped over, or tilted in a grip) is not observed that frame.
     """
 
     name = "rgbd"
     needs_frames = True
 
     def __init__(
-        self, min_pixels: int = 6, min_visible: float = 0.6, top_band: float = 0.004
+        self,
+        min_pixels: int = 6,
+        min_visible: float = 0.6,
+        top_band: float = 0.004,
+        segmenter: str = "sim",
+        segmenter_params: dict[str, Any] | None = None,
+        colors: dict[str, Any] | None = None,
+        max_outside: float = 0.3,
     ) -> None:
         self.min_pixels = int(min_pixels)
+        self.max_outside = float(max_outside)
         self.min_visible = float(min_visible)
         self.top_band = float(top_band)
+        self.segmenter = create_segmenter(segmenter, segmenter_params)
+        self.colors = {str(k): parse_color(v, f"colors.{k}") for k, v in dict(colors or {}).items()}
         self.task: TaskGraph | None = None
+        self.specs: dict[str, ObjectSpec] = {}
         self.errors: list[dict[str, float]] = []
         self.best: dict[str, int] = {}
         self.last: dict[str, np.ndarray] = {}
@@ -192,94 +225,204 @@ class RgbdPerception(Perception):
         """Start an episode of ``task``.
 
         Raises:
-            ConfigError: A keypoint has an ``offset`` (this source estimates body centres).
+            ConfigError: ``colors`` names an object that no keypoint of the task is on.
         """
-        offset = sorted(k for k, s in task.keypoints.items() if s.offset is not None)
-        if offset:
+        bodies = sorted({s.object for s in task.keypoints.values() if s.object is not None})
+        unknown = sorted(set(self.colors) - set(bodies))
+        if unknown:
             raise ConfigError(
-                f"perception=rgbd estimates body centres only; keypoint(s) {offset} of task "
-                f"{task.name!r} are offsets in a body's frame; valid for them: ground_truth, "
-                "degraded (with source=ground_truth), replay"
+                f"perception.colors: no keypoint of task {task.name!r} is on object(s) "
+                f"{unknown}; valid: {choices(bodies)}"
             )
-        self.task, self.errors, self.best = task, [], {}
+        objects = (task.scene or {}).get("objects")
+        shared = {}
+        if isinstance(objects, dict):
+            boxes = {n: o for n, o in objects.items() if o.get("kind", "cube") != "cloth"}
+            shared = {s.name: s for s in parse_objects(boxes)} if boxes else {}
+        self.task, self.specs, self.errors, self.best = task, shared, [], {}
         self.last, self.yaw = {}, {}
+        self.segmenter.reset(self._infos({}, bodies))
 
-    def _points(self, frames: Mapping[str, Any], object_id: int) -> np.ndarray:
+    def _infos(self, frames: Mapping[str, Any], names: list[str]) -> dict[str, ObjectInfo]:
+        """What the segmenter may know of each object: the frames', the task's, ``colors``."""
+        given = frames.get("objects", {}) if frames else {}
+        out = {}
+        for name in names:
+            info, spec = given.get(name) or {}, self.specs.get(name)
+            half = info.get("half")
+            if half is None and spec is not None:
+                half = spec.half
+            color = self.colors.get(name) or info.get("color")
+            if color is None and spec is not None:
+                color = spec.color
+            rgb = None if color is None else (float(color[0]), float(color[1]), float(color[2]))
+            out[name] = ObjectInfo(
+                name,
+                None if info.get("id") is None else int(info["id"]),
+                None if half is None else np.asarray(half, float),
+                rgb,
+            )
+        return out
+
+    def _points(self, frames: Mapping[str, Any], masks: Mapping[str, Mask]) -> np.ndarray:
         parts = [
-            backproject(c["depth"], c["intrinsic"], c["extrinsic"], c["segmentation"] == object_id)
-            for c in frames["cameras"].values()
+            backproject(c["depth"], c["intrinsic"], c["extrinsic"], masks[n].pixels)
+            for n, c in frames["cameras"].items()
+            if n in masks and masks[n].pixels.any()
         ]
         return np.concatenate(parts) if parts else np.zeros((0, 3))
 
+    def _yaw(
+        self, name: str, pts: np.ndarray, xy: np.ndarray, half: np.ndarray, whole: bool
+    ) -> float:
+        """Body ``name``'s yaw [rad]: kept from a whole view, with a handle over a full turn.
+
+        A body with a handle is fitted on the top view of all its points ``pts`` [m] (the
+        walls of an upright body project into its footprint; the top face of one lifted by
+        its handle, and so slightly tipped, lies only on the handle's side); any other on
+        its top-face points ``xy`` [m].
+        """
+        prior = self.yaw.get(name)
+        if not whole and prior is not None:
+            return prior
+        spec = self.specs.get(name)
+        if spec is not None and spec.handle is not None:
+            return handle_pose(pts[:, :2], spec, prior, prior_centre=self.last.get(name))[0]
+        yaw = face_yaw(xy, half)
+        if prior is None and not self._has_offsets(name):
+            return yaw  # centres only: the face's yaw as it comes (today's estimate)
+        period = np.pi / 2 if abs(half[0] - half[1]) < 1e-6 else np.pi
+        return symmetric_yaw(yaw, prior, period)
+
+    def _has_offsets(self, name: str) -> bool:
+        assert self.task is not None
+        return any(s.object == name and s.offset is not None for s in self.task.keypoints.values())
+
     def _centre(
-        self, k: str, pts: np.ndarray, half: np.ndarray | None, conf: float
+        self, name: str, pts: np.ndarray, half: np.ndarray | None, conf: float
     ) -> np.ndarray | None:
-        """Keypoint ``k``'s box centre, or ``None`` when it cannot be trusted this frame.
+        """Body ``name``'s centre, or ``None`` when it cannot be trusted this frame.
 
         The yaw of a face seen whole is kept for partial views. A box whose visible face no
         longer agrees with the previous estimate has moved; partly hidden (``conf`` below
         :data:`FULL_VIEW`) its face would give a biased centre, so it is not observed until
-        it is seen whole (the planner holds its own estimate meanwhile).
+        it is seen whole (the planner holds its own estimate meanwhile). A body with a
+        handle, once seen, is observed only from a view of at least :data:`FULL_VIEW` (a
+        hand on its handle moves it, a cup above hides its far wall), and gets ``x, y``
+        from the top view of all its points
+        (:func:`~goc_framework.perception.pose.handle_pose`: walls and handle bound the
+        centre far tighter than its thin rim, which a grip by the handle tips) and ``z`` from
+        its top.
         """
-        prior = self.last.get(k)
+        prior = self.last.get(name)
         if half is None:
-            self.last[k] = box_centre(pts, None, self.top_band)
-            return self.last[k]
+            self.last[name] = box_centre(pts, None, self.top_band)
+            return self.last[name]
         xy, top = top_face(pts, self.top_band)
-        if conf >= FULL_VIEW or k not in self.yaw:
-            self.yaw[k] = face_yaw(xy, half)
-        face = TopFace.of(xy, top, half, self.yaw[k])
+        self.yaw[name] = self._yaw(name, pts, xy, half, conf >= FULL_VIEW)
+        spec = self.specs.get(name)
+        if spec is not None and spec.handle is not None:
+            if prior is not None and conf < FULL_VIEW:
+                return None  # partly hidden (a hand on the handle, a cup above): wait
+            _, guess = handle_pose(pts[:, :2], spec, self.yaw[name])
+            centre = np.array([guess[0], guess[1], top - float(half[2])])
+            return self._accept(name, pts, centre, half)
+        face = TopFace.of(xy, top, half, self.yaw[name])
         if prior is not None and conf < FULL_VIEW and not face.contains(prior, SLACK):
             return None  # moved and partly hidden: wait for a whole view
-        self.last[k] = face.centre(half, prior, SLACK)
-        return self.last[k]
+        return self._accept(name, pts, face.centre(half, prior, SLACK), half)
 
-    def observe(self, obs: Observation) -> Observation:
-        """Estimate every object keypoint from the frames (fixed keypoints pass through).
+    def _accept(
+        self, name: str, pts: np.ndarray, centre: np.ndarray, half: np.ndarray
+    ) -> np.ndarray | None:
+        """``centre`` [m] as body ``name``'s estimate, unless its points do not fit there.
+
+        A body not upright (a cup tipped to pour) has no top face to measure: more than
+        ``max_outside`` of its points ``pts`` [m] lie outside its upright box at ``centre``.
+        """
+        if self._outside(name, pts, centre, half) > self.max_outside:
+            return None
+        self.last[name] = centre
+        return centre
+
+    def _outside(self, name: str, pts: np.ndarray, centre: np.ndarray, half: np.ndarray) -> float:
+        """Share of body ``name``'s points ``(N, 3)`` [m] outside its upright box at ``centre``.
+
+        In the body frame a point ``u = R_z(psi)^T (p - c)`` lies inside when
+        ``|u| <= h + OUTSIDE_TOL`` per axis; a handle's points are left out first.
+        """
+        spec = self.specs.get(name)
+        if spec is not None and spec.handle is not None:
+            pts = pts[off_handle(pts[:, :2], centre, self.yaw[name], spec)]
+        if not len(pts):
+            return 0.0
+        rot = rot2(self.yaw.get(name, 0.0))
+        uv = (pts[:, :2] - centre[:2]) @ rot
+        dz = np.abs(pts[:, 2] - centre[2])
+        inside = np.all(np.abs(uv) <= half[:2] + OUTSIDE_TOL, axis=1) & (
+            dz <= half[2] + OUTSIDE_TOL
+        )
+        return 1.0 - float(inside.mean())
+
+    def _check_frames(self, frames: Mapping[str, Any], names: list[str]) -> None:
+        """Cameras present; with a segmenter that reads ids, every object has one.
 
         Raises:
-            GocError: The observation has no camera frames, a camera has no segmentation
-                image, or an object has no id.
+            GocError: No camera frames, or an object without a segmentation id.
         """
-        if self.task is None:
-            raise GocError("perception=rgbd: reset(task) first")
-        frames = obs.frames
         if not frames or "cameras" not in frames or not frames["cameras"]:
             raise GocError(
                 "perception=rgbd needs camera frames and the world gives none; "
                 "use a world with cameras (env=maniskill env.cameras=true)"
             )
-        for name, cam in frames["cameras"].items():
-            if "segmentation" not in cam:
-                raise GocError(
-                    f"perception=rgbd needs segmentation images; camera {name!r} has none "
-                    "(perception=klt does without)"
-                )
+        if not self.segmenter.needs_ids:
+            return
         objects = frames.get("objects", {})
+        assert self.task is not None
+        for name in names:
+            if name not in objects:
+                key = next(k for k, s in self.task.keypoints.items() if s.object == name)
+                raise GocError(
+                    f"perception=rgbd: no segmentation id for object {name!r} "
+                    f"(keypoint {key!r}); objects in the frames: {sorted(objects)} "
+                    "(perception.segmenter=color does without)"
+                )
+
+    def observe(self, obs: Observation) -> Observation:
+        """Estimate every object keypoint from the frames (fixed keypoints pass through).
+
+        Raises:
+            GocError: The observation has no camera frames, or the segmenter cannot use
+                them (``sim``: a camera without segmentation image, an object without id;
+                ``color``: an object without colour, or one the first frame does not show).
+        """
+        if self.task is None:
+            raise GocError("perception=rgbd: reset(task) first")
+        frames = obs.frames
+        names = list(dict.fromkeys(s.object for s in self.task.keypoints.values() if s.object))
+        self._check_frames(frames, names)
+        infos = self._infos(frames, names)
+        masks = self.segmenter.segment(frames, infos, dict(self.last))
+        bodies = {}
+        for name in names:
+            found = self._body(frames, name, infos[name], masks)
+            if found is not None:
+                bodies[name] = found
         out, conf, err = {}, {}, {}
         for k, spec in self.task.keypoints.items():
             if spec.object is None:
                 if k in obs.keypoints:
                     out[k], conf[k] = np.asarray(obs.keypoints[k], float), 1.0
                 continue
-            if spec.object not in objects:
-                raise GocError(
-                    f"perception=rgbd: no segmentation id for object {spec.object!r} "
-                    f"(keypoint {k!r}); objects in the frames: {sorted(objects)}"
-                )
-            info = objects[spec.object]
-            pts = self._points(frames, int(info["id"]))
-            if len(pts) < self.min_pixels:
+            if spec.object not in bodies:
                 continue
-            self.best[k] = max(self.best.get(k, 0), len(pts))
-            if len(pts) < self.min_visible * self.best[k]:
-                continue
-            half = None if info.get("half") is None else np.asarray(info["half"], float)
-            seen = len(pts) / self.best[k]
-            centre = self._centre(k, pts, half, seen)
-            if centre is None:
-                continue
-            out[k], conf[k] = centre, seen
+            centre, seen = bodies[spec.object]
+            out[k] = (
+                centre
+                if spec.offset is None
+                else body_point(centre, self.yaw.get(spec.object, 0.0), spec.offset)
+            )
+            conf[k] = seen
             if k in obs.keypoints:
                 err[k] = float(np.linalg.norm(out[k] - np.asarray(obs.keypoints[k], float)))
         self.errors.append(err)
@@ -287,15 +430,32 @@ class RgbdPerception(Perception):
             obs, keypoints=out, keypoint_age=dict.fromkeys(out, 0.0), keypoint_confidence=conf
         )
 
+    def _body(
+        self,
+        frames: Mapping[str, Any],
+        name: str,
+        info: ObjectInfo,
+        masks: Mapping[str, Mapping[str, Mask]],
+    ) -> tuple[np.ndarray, float] | None:
+        """Body ``name``'s centre [m] and confidence this frame, or ``None`` (not observed)."""
+        own = {cam: m[name] for cam, m in masks.items() if name in m}
+        pts = self._points(frames, own)
+        if len(pts) < self.min_pixels:
+            return None
+        self.best[name] = max(self.best.get(name, 0), len(pts))
+        if len(pts) < self.min_visible * self.best[name]:
+            return None
+        seen = len(pts) / self.best[name]
+        centre = self._centre(name, pts, info.half, seen)
+        if centre is None:
+            return None
+        quality = [m.confidence for m in own.values() if m.pixels.any()]
+        return centre, seen * (min(quality) if quality else 1.0)
+
     def summary(self) -> dict[str, Any]:
-        """Keypoint error against the world's truth [m]: per cycle (mean) and overall."""
-        per_cycle = [float(np.mean(list(e.values()))) if e else None for e in self.errors]
-        values = [v for e in self.errors for v in e.values()]
-        keys = sorted({k for e in self.errors for k in e})
-        seen = {k: sum(k in e for e in self.errors) / max(len(self.errors), 1) for k in keys}
-        return {
-            "keypoint_error_mean_m": float(np.mean(values)) if values else None,
-            "keypoint_error_max_m": float(np.max(values)) if values else None,
-            "keypoint_error_per_cycle_m": per_cycle,
-            "observed_fraction": seen,
-        }
+        """Keypoint error against the world's truth [m]: per cycle, overall and per keypoint.
+
+        See :func:`goc_framework.experiments.metrics.keypoint_error_stats`; ``segmenter``
+        names the segmenter.
+        """
+        return {"segmenter": self.segmenter.name, **keypoint_error_stats(self.errors)}

@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from goc_framework.errors import ParameterError, PluginError, choices
+from goc_framework.errors import ConfigError, ParameterError, PluginError, choices
 from goc_framework.interfaces.options import integer_param, real_param
 from goc_framework.interfaces.perception import Perception
 from goc_framework.interfaces.world import Observation
@@ -47,6 +47,8 @@ class Degraded(Perception):
         seed: Seed of the noise and dropout draws (reset per episode), an integer >= 0.
         source: The perception source made worse (a registered name other than
             ``degraded``).
+        source_params: That source's parameters (``{segmenter: color}`` for ``rgbd``);
+            ``None``: its defaults.
 
     Raises:
         ParameterError: A value of the wrong type or out of its range, or an unknown or
@@ -64,13 +66,14 @@ class Degraded(Perception):
         frame_dropout: float = 0.0,
         seed: int = 0,
         source: str = "ground_truth",
+        source_params: dict[str, Any] | None = None,
     ) -> None:
         self.noise = real_param("noise", noise, low=0.0)
         self.latency = real_param("latency", latency, low=0.0)
         self.dropout = real_param("dropout", dropout, low=0.0, high=1.0)
         self.frame_dropout = real_param("frame_dropout", frame_dropout, low=0.0, high=1.0)
         self.seed = integer_param("seed", seed, low=0)
-        self.inner: Perception = _inner_source(source, self.name)
+        self.inner: Perception = _inner_source(source, self.name, source_params)
         self.needs_frames = self.inner.needs_frames
         self.reset(None)
 
@@ -119,12 +122,13 @@ class Degraded(Perception):
         return {**self.inner.summary(), "frames": self.frames, "frames_lost": self.lost}
 
 
-def _inner_source(source: object, wrapper: str) -> Perception:
-    """The perception source ``source`` names, built with its defaults, for ``wrapper``.
+def _inner_source(source: object, wrapper: str, params: dict[str, Any] | None = None) -> Perception:
+    """The perception source ``source`` names, built with ``params``, for ``wrapper``.
 
     Raises:
         ParameterError: ``source`` is not the name of a registered source, names
-            ``wrapper`` itself, or fails to load (the message lists the valid sources).
+            ``wrapper`` itself, or fails to load (the message lists the valid sources);
+            ``source_params`` that the source refuses (the message names them).
     """
     from goc_framework import registry
 
@@ -135,8 +139,12 @@ def _inner_source(source: object, wrapper: str) -> Perception:
         )
     if not isinstance(source, str) or source not in valid:
         raise ParameterError("source", f"={source!r}; valid: {choices(valid)}")
+    if params is not None and not isinstance(params, dict):
+        raise ParameterError("source_params", f" must be a mapping, got {params!r}")
     try:
-        inner: Perception = registry.create("perception", source)
+        inner: Perception = registry.create("perception", source, **dict(params or {}))
     except PluginError as exc:
         raise ParameterError("source", f"={source!r} cannot be used: {exc}") from None
+    except ConfigError as exc:
+        raise ParameterError("source_params", f" of {source!r}: {exc}") from None
     return inner

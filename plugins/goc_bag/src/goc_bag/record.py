@@ -2,10 +2,12 @@
 
 The configuration is ``goc run``'s plus the ``record`` node (``conf/goc_record.yaml``):
 ``record.path`` (default ``<run dir>/run.mcap``), ``record.depth_encoding``,
-``record.compression`` and ``record.topics``. The run directory gets the usual outputs and
-``record.json``: the bag's path and size, frames, bytes per frame and the time spent writing
-per step [s]. The command itself is :func:`goc_bag.command.record_command`, registered
-under the ``goc_framework.commands`` entry-point group.
+``record.compression``, ``record.topics``, ``record.profile`` (``goc`` or ``realsense``,
+see :mod:`goc_bag.realsense`) and ``record.realsense`` (that profile's artefacts). The
+run directory gets the usual outputs and ``record.json``: the bag's path and size, frames,
+bytes per frame and the time spent writing per step [s]. The command itself is
+:func:`goc_bag.command.record_command`, registered under the ``goc_framework.commands``
+entry-point group.
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ from typing import Any
 
 from omegaconf import DictConfig, OmegaConf
 
+from goc_bag.realsense import RealsenseNoise
 from goc_bag.topics import Topics
 from goc_bag.writer import BagRecorder
 from goc_framework.experiments.metrics import write_json
@@ -41,6 +44,8 @@ def recorder(cfg: DictConfig, out_dir: Path) -> BagRecorder:
     }
     topics = OmegaConf.to_container(rec.topics, resolve=True) if rec.get("topics") else {}
     assert isinstance(topics, dict)
+    noise = OmegaConf.to_container(rec.realsense, resolve=True) if rec.get("realsense") else {}
+    assert isinstance(noise, dict)
     return BagRecorder(
         path,
         [a.name for a in task.agents],
@@ -48,6 +53,9 @@ def recorder(cfg: DictConfig, out_dir: Path) -> BagRecorder:
         Topics.from_config(topics),  # type: ignore[arg-type]
         depth_encoding=str(rec.get("depth_encoding", "auto")),
         compression=str(rec.get("compression", "zstd")),
+        profile=str(rec.get("profile", "goc")),
+        noise=RealsenseNoise.from_config(noise),  # type: ignore[arg-type]
+        seed=int(cfg.seed),
     )
 
 

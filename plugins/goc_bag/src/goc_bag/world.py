@@ -65,6 +65,9 @@ class ReplayWorld(World):
             without metadata needs it).
         objects: Object name -> ``{id, half}`` (segmentation id, half extents [m]) for a bag
             whose scene metadata does not give them.
+        margins: The recorded world's planner margins (``{min_distance: 0.1, ...}`` [m])
+            for a bag whose scene metadata does not give them (a real robot's: the
+            planner must keep the margins it kept live to make the live decisions).
 
     Raises:
         ConfigError: No path.
@@ -82,6 +85,7 @@ class ReplayWorld(World):
         goal_tol: float | None = None,
         task: str | None = None,
         objects: dict[str, Any] | None = None,
+        margins: dict[str, float] | None = None,
     ) -> None:
         if not path:
             raise ConfigError("env=replay needs replay.path=FILE.mcap (a recorded bag)")
@@ -91,6 +95,7 @@ class ReplayWorld(World):
         self.goal_tol = None if goal_tol is None else float(goal_tol)
         self.task = task
         self.objects = dict(objects or {})
+        self.given_margins = {str(k): float(v) for k, v in dict(margins or {}).items()}
         self.bag: Bag | None = None
         self._steps: Iterator[Step] | None = None
         self._next: Step | None = None
@@ -170,9 +175,12 @@ class ReplayWorld(World):
 
     @property
     def margins(self) -> dict[str, float]:
-        """The recorded world's margins (the planner adopts them as it did live)."""
+        """The recorded world's margins (the planner adopts them as it did live).
+
+        The bag's scene metadata's, over ``margins`` (for a bag without metadata).
+        """
         recorded = self.bag.meta.get("margins", {}) if self.bag is not None else {}
-        return {str(k): float(v) for k, v in recorded.items()}
+        return {**self.given_margins, **{str(k): float(v) for k, v in recorded.items()}}
 
     @property
     def episode_over(self) -> bool:

@@ -7,7 +7,11 @@ One call of :meth:`BagRecorder.observe` per world observation, stamped with the 
 tool frames on ``tf``, the true keypoints and the exact world time. The first call also
 writes the latched topics: the camera poses on ``tf_static`` and the scene metadata (JSON).
 :meth:`BagRecorder.close` adds the run's decisions per cycle and moves the MCAP file to
-its path.
+its path. With ``profile="realsense"`` (:mod:`goc_bag.realsense`) only a real robot's
+topics are written, with a RealSense camera's artefacts; the artefacts are put into the
+observation's frames too (:meth:`BagRecorder.observe` runs before perception), so the live
+run perceives what the bag holds and a replay through the same perception makes its
+decisions.
 """
 
 from __future__ import annotations
@@ -34,6 +38,7 @@ from rosbags.rosbag2.enums import CompressionFormat, CompressionMode
 
 from goc_bag import messages as msg
 from goc_bag.decisions import decisions
+from goc_bag.realsense import RealsenseNoise, check_profile
 from goc_bag.topics import Topics, optical_frame
 from goc_framework.errors import ConfigError, GocError
 from goc_framework.interfaces.world import Observation, World
@@ -85,9 +90,14 @@ class BagRecorder:
         topics: Topic names.
         depth_encoding: ``auto``, ``32FC1`` or ``16UC1`` (see :func:`messages.depth_encoding`).
         compression: ``zstd`` (compressed chunks) or ``none``.
+        profile: ``goc`` (everything) or ``realsense`` (a real robot's topics only: no
+            segmentation, true keypoints, scene metadata, world time or decisions; 16UC1
+            depth and colour with :class:`~goc_bag.realsense.RealsenseNoise`'s artefacts).
+        noise: The artefacts of the ``realsense`` profile (default: the class's defaults).
+        seed: Seed of the artefacts' draws.
 
     Raises:
-        ConfigError: ``path`` exists, or a bad encoding or compression.
+        ConfigError: ``path`` exists, or a bad encoding, compression or profile.
     """
 
     def __init__(
@@ -98,7 +108,13 @@ class BagRecorder:
         topics: Topics | None = None,
         depth_encoding: str = "auto",
         compression: str = "zstd",
+        profile: str = "goc",
+        noise: RealsenseNoise | None = None,
+        seed: int = 0,
     ) -> None:
+        self.profile = check_profile(profile)
+        self.noise = noise or RealsenseNoise()
+        self.rng = np.random.default_rng(seed)
         if path.exists():
             raise ConfigError(f"record.path={path} exists; remove it or name another file")
         if depth_encoding not in ("auto", "32FC1", "16UC1"):
@@ -109,7 +125,7 @@ class BagRecorder:
             raise ConfigError(f"record.compression={compression!r}; valid: zstd, none")
         self.path, self.agents, self.meta = path, list(agents), dict(meta)
         self.topics = topics or Topics()
-        self.depth_encoding = depth_encoding
+        self.depth_encoding = "16UC1" if self.real else depth_encoding
         path.parent.mkdir(parents=True, exist_ok=True)
         self.tmp = path.with_name(f".{path.stem}.rosbag2")
         if self.tmp.exists():
@@ -121,6 +137,11 @@ class BagRecorder:
         self.conns: dict[str, Any] = {}
         self.static: dict[str, np.ndarray] = {}
         self.steps, self.frames, self.write_s = 0, 0, 0.0
+
+    @property
+    def real(self) -> bool:
+        """Whether this is a ``realsense`` recording (a real robot's topics only)."""
+        return self.profile == "realsense"
 
     def _write(self, topic: str, message: Any, stamp: int, latched: bool = False) -> None:
         if topic not in self.conns:
@@ -160,7 +181,8 @@ class BagRecorder:
         }
         meta = {"format": FORMAT, **self.meta, "agents": self.agents}
         meta |= {"objects": objects, "cameras": cameras, "keypoints": sorted(obs.keypoints)}
-        self._write(self.topics.scene, msg.string(json.dumps(meta)), stamp, latched=True)
+        if not self.real:
+            self._write(self.topics.scene, msg.string(json.dumps(meta)), stamp, latched=True)
         world = self.topics.world_frame
         tfs = []
         for name, c in cams.items():
@@ -176,15 +198,18 @@ class BagRecorder:
         moved = []
         for name, c in sorted(cams.items()):
             frame = optical_frame(name)
-            depth = np.asarray(c["depth"], float)
+            depth, rgb = np.asarray(c["depth"], float), c["rgb"]
+            if self.real:  # the live run perceives what the camera gave, as a robot does
+                depth, rgb = self.noise.depth(depth, self.rng), self.noise.rgb(rgb, self.rng)
+                c["depth"], c["rgb"] = depth, rgb
             enc = msg.depth_encoding(depth, self.depth_encoding)
             self._write(
-                self.topics.camera("color", name), msg.image(c["rgb"], "rgb8", stamp, frame), stamp
+                self.topics.camera("color", name), msg.image(rgb, "rgb8", stamp, frame), stamp
             )
             self._write(
                 self.topics.camera("depth", name), msg.depth_image(depth, enc, stamp, frame), stamp
             )
-            if c.get("segmentation") is not None:
+            if c.get("segmentation") is not None and not self.real:
                 seg = msg.image(c["segmentation"], "32SC1", stamp, frame)
                 self._write(self.topics.camera("segmentation", name), seg, stamp)
             info = msg.camera_info(c["intrinsic"], depth.shape, stamp, frame)
@@ -211,6 +236,8 @@ class BagRecorder:
             for j, a in enumerate(self.agents)
         ]
         self._write(self.topics.tf, msg.tf_message(tools + moved), stamp)
+        if self.real:
+            return  # a real robot knows neither the true keypoints nor a world time
         if obs.keypoints:
             points = [
                 msg.transform(
@@ -227,7 +254,7 @@ class BagRecorder:
         Returns:
             ``{path, bytes, steps, frames, bytes_per_frame, write_s_per_step}``.
         """
-        for row in decisions(records):
+        for row in [] if self.real else decisions(records):
             self._write(self.topics.decisions, msg.string(json.dumps(row)), round(row["t"] * 1e9))
         self.writer.close()
         mcap = next(self.tmp.glob("*.mcap"))

@@ -51,12 +51,14 @@ class Body:
         half: ``(3,)`` half extents [m].
         centre: ``(3,)`` centre [m].
         tilt: Rotation about the holding gripper's ``x`` axis [rad] (0 when at rest).
+        color: ``(r, g, b)`` in ``[0, 1]`` the cameras render it in (``None``: grey).
     """
 
     kind: str
     half: np.ndarray
     centre: np.ndarray
     tilt: float = 0.0
+    color: tuple[float, float, float] | None = None
 
     @property
     def bottom(self) -> float:
@@ -83,7 +85,10 @@ def place_objects(
         Object name -> body, in file order.
     """
     centres = stacked_centres(specs, jittered_xy(specs, rng), table_height)
-    return {s.name: Body(s.kind, s.half.copy(), c) for s, c in zip(specs, centres, strict=True)}
+    return {
+        s.name: Body(s.kind, s.half.copy(), c, color=s.color)
+        for s, c in zip(specs, centres, strict=True)
+    }
 
 
 def support_height(body: Body, others: Iterable[Body], table_height: float) -> float:

@@ -1,9 +1,12 @@
 """The kinematic world seen by cameras: camera placement and ``Observation.frames``.
 
 ``frames = {"cameras": {NAME: {"rgb", "depth", "segmentation", "intrinsic", "extrinsic"}},
-"objects": {OBJECT: {"id", "half"}}}`` in the format of every camera world (see
-``goc_maniskill.frames``); a cloth's ``half`` is ``None``. Segmentation ids: 0 nothing,
-1 the table, ``2 .. M + 1`` the grippers, then the scene's objects in order (boxes, cloths).
+"objects": {OBJECT: {"id", "half", "color"}}}`` in the format of every camera world (see
+``goc_maniskill.frames``); a cloth's ``half`` is ``None`` (and it has no ``color``: its
+texture is a checker board); a body's ``color`` is ``(r, g, b)`` in ``[0, 1]``, the task
+file's ``scene.objects.NAME.color`` or the palette's default for its place. Segmentation
+ids: 0 nothing, 1 the table, ``2 .. M + 1`` the grippers, then the scene's objects in order
+(boxes, cloths).
 
 Cameras look at the table centre from above its edges: ``front`` from ``-x``, ``back``
 from ``+x`` (the agents of the built-in tasks sit at ``+-y``).
@@ -38,8 +41,14 @@ GRIPPER_HALF = np.array([0.012, 0.02, 0.025])
 GRIPPER_LIFT = 0.006
 """Gap between the grasp point and the bottom of the gripper's box [m]."""
 GRIPPER_RGB = (60, 60, 70)
-OBJECT_RGB = ((200, 40, 40), (40, 170, 60), (40, 70, 200), (220, 180, 30), (150, 60, 170))
-"""Colours of the boxes, in scene order (cycled)."""
+GREY = (0.5, 0.5, 0.5)
+"""Colour of a body without one (``Body.color`` ``None``: built outside a task file)."""
+
+
+def rgb8(color: tuple[float, float, float] | None) -> tuple[int, int, int]:
+    """``(r, g, b)`` in ``[0, 1]`` (``None``: :data:`GREY`) as 8-bit channels."""
+    r, g, b = (round(255 * float(c)) for c in (color or GREY))
+    return (r, g, b)
 
 
 def make_cameras(size: int, count: int, table_height: float) -> list[Camera]:
@@ -85,9 +94,9 @@ class SceneView:
                 b.half,
                 box_rotation(b.tilt),
                 self.ids[n],
-                OBJECT_RGB[i % len(OBJECT_RGB)],
+                rgb8(b.color),
             )
-            for i, (n, b) in enumerate(state.bodies.items())
+            for n, b in state.bodies.items()
         ]
         for j, q in enumerate(state.q):
             centre = q[:3] + np.array([0.0, 0.0, GRIPPER_LIFT + GRIPPER_HALF[2]])
@@ -98,7 +107,8 @@ class SceneView:
             meshes.append(Mesh(c.x, tris, uv, self.textures[n], self.ids[n]))
         cams = {cam.name: render(cam, boxes, meshes, state.table_height) for cam in self.cameras}
         objects: dict[str, dict[str, Any]] = {
-            n: {"id": self.ids[n], "half": b.half.copy()} for n, b in state.bodies.items()
+            n: {"id": self.ids[n], "half": b.half.copy(), "color": b.color or GREY}
+            for n, b in state.bodies.items()
         }
         objects.update({n: {"id": self.ids[n], "half": None} for n in state.cloths})
         return {"cameras": cams, "objects": objects}

@@ -2,9 +2,10 @@
 
 ``GocTaskScene-v1`` builds any task file's ``scene``: a table whose top is ``z = 0``, one Panda
 per agent at its ``base`` facing the table centre, and the ``scene.objects`` as rigid bodies
-(cubes and boxes solid, cups open at the top). The named environments are that scene for one
-task each. All share one success check: the task's goal constraints hold on the bodies' true
-positions, every body is at rest, and every gripper is open.
+(cubes and boxes solid, cups open at the top), each in its ``color`` (the palette's default
+for its place when the task file names none: red, green, blue, ...). The named environments
+are that scene for one task each. All share one success check: the task's goal constraints
+hold on the bodies' true positions, every body is at rest, and every gripper is open.
 
 It is one module of over 500 lines because every registered environment shares the one scene
 builder and the one success check defined here.
@@ -26,6 +27,7 @@ from mani_skill.utils.registration import register_env
 from mani_skill.utils.structs.pose import Pose
 
 from goc_framework.errors import ConfigError, choices
+from goc_framework.model.colors import default_color
 from goc_framework.model.geometry import quat_to_matrix as quat_matrix
 from goc_framework.model.graph import TaskGraph
 from goc_framework.model.scene import ObjectSpec, jittered_xy, parse_objects, stacked_centres
@@ -51,16 +53,6 @@ CUP_DENSITY = 400.0
 """Density of a cup's walls [kg/m^3] (light plastic: a cup held by its handle stays level)."""
 LIQUID_FRACTION = 0.8
 """Default share of the drops that must end in the container (``scene.liquid.fraction``)."""
-COLOURS = (
-    (0.85, 0.15, 0.15),
-    (0.15, 0.7, 0.2),
-    (0.15, 0.3, 0.85),
-    (0.9, 0.75, 0.1),
-    (0.6, 0.2, 0.7),
-    (0.1, 0.7, 0.75),
-    (0.95, 0.5, 0.1),
-    (0.5, 0.5, 0.5),
-)
 
 
 def yaw_quat(yaw: float) -> np.ndarray:
@@ -276,8 +268,8 @@ class TaskSceneEnv(BaseEnv):
         builder.initial_pose = sapien.Pose()
         self.table = builder.build_kinematic(name="table")
         self.ground = build_ground(self.scene, altitude=-TABLE_DEPTH)
-        for i, spec in enumerate(self.specs):
-            colour = COLOURS[i % len(COLOURS)]
+        for spec in self.specs:
+            colour = spec.color or default_color(0)  # parse_objects gives every spec one
             if spec.kind == "cup":
                 self.bodies[spec.name] = _build_cup(self.scene, spec, colour)
             else:

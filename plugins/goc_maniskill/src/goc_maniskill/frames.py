@@ -1,11 +1,12 @@
 """ManiSkill camera observations as the framework's ``Observation.frames``.
 
 ``frames = {"cameras": {NAME: {"rgb", "depth", "segmentation", "intrinsic", "extrinsic"}},
-"objects": {OBJECT: {"id", "half"}}}``: ``rgb`` ``(H, W, 3)`` uint8, ``depth`` ``(H, W)``
+"objects": {OBJECT: {"id", "half", "color"}}}``: ``rgb`` ``(H, W, 3)`` uint8, ``depth`` ``(H, W)``
 [m] (0 = no return), ``segmentation`` ``(H, W)`` int (an object's pixels carry its ``id``),
 ``intrinsic`` ``K`` ``(3, 3)`` and ``extrinsic`` ``[R | t]`` ``(3, 4)`` (world -> camera,
 OpenCV axes: ``x`` right, ``y`` down, ``z`` forward), ``half`` the object's half extents
-[m] when the scene knows them.
+[m] and ``color`` its ``(r, g, b)`` in ``[0, 1]`` when the scene knows them (a scene built
+from the task; ManiSkill's own env ids know neither: ``perception.colors`` gives colours).
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ def _np(value: Any) -> np.ndarray:
 def frames(obs: Any, objects: dict[str, Any], specs: list[Any]) -> dict[str, Any]:
     """Convert a ManiSkill ``rgb+depth+segmentation`` observation (batch of one)."""
     halves = {s.name: np.asarray(s.half, float) for s in specs}
+    colors = {s.name: s.color for s in specs}
     cams = {}
     for name, data in obs["sensor_data"].items():
         param = obs["sensor_param"][name]
@@ -37,5 +39,5 @@ def frames(obs: Any, objects: dict[str, Any], specs: list[Any]) -> dict[str, Any
     ids = {}
     for name, actor in objects.items():
         scene_id = _np(actor.per_scene_id).reshape(-1)
-        ids[name] = {"id": int(scene_id[0]), "half": halves.get(name)}
+        ids[name] = {"id": int(scene_id[0]), "half": halves.get(name), "color": colors.get(name)}
     return {"cameras": cams, "objects": ids}

@@ -9,6 +9,7 @@ env:
   goal_tol: ${replay.goal_tol}
   task: ${replay.task}
   objects: ${replay.objects}
+  margins: ${replay.margins}
 
 task: ${goc_bag.recorded:task,${replay.path},${replay.topics.scene},${replay.task},block_stacking}
 seed: ${goc_bag.recorded:seed,${replay.path},${replay.topics.scene},${replay.seed},0}
@@ -19,6 +20,8 @@ replay:
   task: null          # null: the task named in the bag's scene metadata (needed without one)
   seed: null          # null: the recorded seed (reported only; a replay draws nothing)
   objects: {}        # name -> {id, half}: segmentation ids and half extents [m] where the bag has none
+  margins: {}        # the recorded world's planner margins [m] where the bag has none (a real robot's
+                     #   bag: e.g. ManiSkill's {min_distance: 0.1, clearance: 0.25, approach_height: 0.06})
   goal_tol: null      # [m] a goal constraint holds on the final keypoints when max phi <= this; null: the recorded world's goal_slack
   topics:             # topic names; camera topics are templates in {camera}
     color: /{camera}/color/image_raw
