@@ -53,6 +53,7 @@ from goc_framework.planning.assignment.search import (
     StepCosts,
     WaypointContext,
     candidate,
+    search,
     solve_candidate,
 )
 from goc_framework.planning.observed import KeypointMemory
@@ -147,8 +148,6 @@ class GocMpc:
         self.searched_once = False
         self.status = "running"
         self.reason = ""
-        self.setup: tuple[float, float] | None = None
-        """Wall and CPU time of the first plan made by :meth:`reset` [s] (``None``: none)."""
         if self.opts.cycle_budget is not None:
             self._first_plan(obs)
 
@@ -157,25 +156,23 @@ class GocMpc:
 
         With a budget, cycles leave the search what their own solves do not use; before
         the first there is no plan to follow meanwhile, so :meth:`reset` makes it (a robot
-        loop calls ``reset`` before it starts; the time is in :attr:`setup`, not in a
-        cycle). The first cycle then starts from it as from any earlier cycle's plan.
+        loop calls ``reset`` before it starts; the episode reports its time, not a cycle).
+        The first cycle then starts from it as from any earlier cycle's plan.
         """
-        t0 = stamp()
         obs = self._predict_held(self.memory.complete(obs))
         ctx = self._context(obs)
-        main = candidate(ctx, self.assign)
-        if main is not None:
-            solve_candidate(main, self.waypoint_solver, self.warm)
-        job = SearchJob(ctx, self.assign, self.search_options, self.waypoint_solver)
-        job.update(ctx, main, self.warm, built_now=True)
-        job.run(lambda kind: True, self.step_costs)  # its steps teach the budget their cost
-        best = job.result
+        best, _ = search(
+            ctx,
+            self.waypoint_solver,
+            self.assign,
+            self.warm,
+            self.search_options,
+            self.step_costs,  # its steps teach the budget their cost
+        )
         if best is not None:
             self._adopt(best)
             self.searched_once = True
             self.need_search = False
-        t1 = stamp()
-        self.setup = (t1[0] - t0[0], t1[1] - t0[1])
 
     @property
     def done(self) -> bool:
@@ -352,7 +349,13 @@ class GocMpc:
             self.need_search or self.cycles_since_search >= self.opts.reassign_period
         )
         if fresh:
-            self.job = SearchJob(ctx, self.assign, self.search_options, self.waypoint_solver)
+            self.job = SearchJob(
+                ctx,
+                self.assign,
+                self.search_options,
+                self.waypoint_solver,
+                warm_by_node=self.opts.cycle_budget is not None,
+            )
             self.need_search, self.cycles_since_search = False, 0
             main = self._built_incumbent(ctx)
         else:
@@ -421,8 +424,7 @@ class GocMpc:
         job = self.job
         assert job is not None
         job.update(ctx, main, self.warm, built_now=self.cycles_since_search == 0)
-        job.wants_plan = job.warm_by_node = self.opts.cycle_budget is not None
-        job.wants_plan &= need_plan
+        job.wants_plan = need_plan and self.opts.cycle_budget is not None
         starved = job.cycles_idle >= STARVED_CYCLES
         if starved and not self._warned_starved:
             self._warned_starved = True

@@ -133,6 +133,8 @@ class SearchJob:
         incumbent: The current assignment (locked subtasks keep their agent).
         options: Search settings.
         solver: The waypoint slot backend.
+        warm_by_node: Start a candidate's node that the warm start has only under another
+            agent from that agent's waypoint.
     """
 
     def __init__(
@@ -141,6 +143,7 @@ class SearchJob:
         incumbent: tuple[int, ...],
         options: SearchOptions,
         solver: WaypointSolver,
+        warm_by_node: bool = False,
     ) -> None:
         self.incumbent = tuple(int(a) for a in incumbent)
         self.current = self.incumbent
@@ -148,7 +151,7 @@ class SearchJob:
         self.wants_plan = False
         """Set by the cycle while the agents have no feasible plan: the greedy assignment
         is solved as soon as the cost model exists (:meth:`provisional`)."""
-        self.warm_by_node = False
+        self.warm_by_node = warm_by_node
         """Start candidates from the warm waypoint of a node whatever its agent
         (:func:`~goc_framework.planning.assignment.candidates.solve_candidate`)."""
         self.options = options
@@ -391,6 +394,7 @@ def search(
     incumbent: Sequence[int],
     warm: Mapping[tuple[int, str], np.ndarray] | None,
     options: SearchOptions,
+    costs: StepCosts | None = None,
 ) -> tuple[Candidate | None, int]:
     """Find the best feasible assignment in one go (a :class:`SearchJob` run to its end).
 
@@ -400,6 +404,7 @@ def search(
         incumbent: The current assignment (locked subtasks keep their agent).
         warm: Previous waypoints per ``(agent, node)``.
         options: Search settings.
+        costs: Where each step's measured CPU time is recorded.
 
     Returns:
         The best candidate (``None`` when none is feasible) and the number of NLP solves.
@@ -410,5 +415,5 @@ def search(
         solve_candidate(main, solver, warm)
     job = SearchJob(ctx, inc, options, solver)
     job.update(ctx, main, warm, built_now=True)
-    job.run(lambda kind: True)
+    job.run(lambda kind: True, costs)
     return job.result, job.solves + (main is not None)
