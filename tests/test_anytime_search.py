@@ -203,6 +203,80 @@ def test_the_budget_bounds_the_cycles_of_a_slow_solver() -> None:
     assert len(searches) >= len(free_searches) // 2 > 0
 
 
+class DearCandidates(WaypointSolver):
+    """The default backend, but a candidate's solve (``solve_until``) first needs ``extra``
+    seconds of CPU, done in 1 ms iterations; with ``stops`` it stops at the deadline and the
+    work left is kept for the solve that resumes it (the problem is the same object)."""
+
+    def __init__(self, extra: float, stops: bool) -> None:
+        self.inner = registry.create("waypoint", "sqp")
+        self.extra, self.stops = extra, stops
+        self.left: dict[int, float] = {}
+        self.slices: list[int] = []
+
+    def solve(self, problem: WaypointProblem, w0: np.ndarray) -> WaypointSolution:
+        return self.inner.solve(problem, w0)
+
+    def solve_until(
+        self, problem: WaypointProblem, w0: np.ndarray, deadline: float
+    ) -> WaypointSolution:
+        left = self.left.get(id(problem), self.extra)
+        chunks = 0
+        while left > 0 and (not self.stops or not chunks or time.thread_time() < deadline):
+            end = time.thread_time() + 1e-3
+            while time.thread_time() < end:
+                pass
+            left, chunks = left - 1e-3, chunks + 1
+        self.left[id(problem)] = left
+        if left > 0:
+            self.slices.append(chunks)
+            return WaypointSolution(False, w0.copy(), np.inf, np.inf, chunks, finished=False)
+        self.left.pop(id(problem))
+        return self.inner.solve(problem, w0)
+
+
+def dear_episode(stops: bool) -> tuple[EpisodeResult, list[object], DearCandidates]:
+    solver = DearCandidates(0.06, stops)
+    planner = registry.create(
+        "planner",
+        "goc_mpc",
+        waypoint_solver=solver,
+        timing_solver=registry.create("timing", "varpro"),
+        horizon_solver=registry.create("horizon", "piqp"),
+        cycle_budget=0.028,
+    )
+    searches: list[object] = []
+
+    class Hooked:
+        def __getattr__(self, name: str) -> Any:
+            return getattr(planner, name)
+
+        def reset(self, task: TaskGraph, obs: Observation) -> None:
+            planner.reset(task, obs)
+            planner.mpc.on_search = lambda *args: searches.append(args[-1])
+
+    world = registry.create("env", "kinematic")
+    result = run_episode(world, GroundTruth(), Hooked(), load_task("multi_stacking_5x2"), 0, 60.0)
+    return result, searches, solver
+
+
+def test_a_candidate_solve_longer_than_the_budget_is_cut_and_resumed() -> None:
+    budget = 0.028
+    cut, cut_searches, solver = dear_episode(stops=True)
+    whole, _, _ = dear_episode(stops=False)
+    assert cut.metrics["success"] and whole.metrics["success"]
+    assert cut_searches, "searches finish"
+    assert solver.slices, "some candidate solves were stopped at their deadline"
+    # a 60 ms candidate solve in a 28 ms budget: stopped at the deadline (1 ms iterations)
+    # and resumed in later cycles, so no cycle passes the budget by more than an iteration
+    # and what the timing and horizon solves vary beyond their estimate (a few ms; more on
+    # a loaded machine)
+    cpu = [r.cpu["total"] for r in cut.records[1:]]
+    assert max(cpu) <= budget + 0.008, f"a cycle took {max(cpu):.4f} s"
+    # solved whole, the same candidates take cycles far past the budget
+    assert max(r.cpu["total"] for r in whole.records[1:]) > budget + 0.03
+
+
 def test_a_search_starved_by_its_cycles_still_goes_on(caplog: pytest.LogCaptureFixture) -> None:
     # every solve alone is over the budget: no search step ever fits it
     budget = 0.006

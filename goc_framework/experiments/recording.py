@@ -408,6 +408,10 @@ class _Waypoint(WaypointSolver):
         self.sink.append((copy.deepcopy(problem), np.array(w0, copy=True)))
         return self.inner.solve(problem, w0)
 
+    def solve_until(self, problem: Any, w0: np.ndarray, deadline: float) -> WaypointSolution:
+        self.sink.append((copy.deepcopy(problem), np.array(w0, copy=True)))
+        return self.inner.solve_until(problem, w0, deadline)
+
 
 class _Timing(TimingSolver):
     def __init__(self, inner: TimingSolver, sink: list[Instance]) -> None:

@@ -62,6 +62,11 @@ class _Waypoint(WaypointSolver):
         self.sink.append((problem, sol))
         return sol
 
+    def solve_until(self, problem: Any, w0: np.ndarray, deadline: float) -> WaypointSolution:
+        sol = self.inner.solve_until(problem, w0, deadline)
+        self.sink.append((problem, sol))
+        return sol
+
 
 class _Timing(TimingSolver):
     def __init__(self, inner: TimingSolver, sink: list[Solve]) -> None:

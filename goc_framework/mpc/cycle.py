@@ -436,7 +436,9 @@ class GocMpc:
                 {k: round(self.step_costs.estimate(k), 4) for k in STEP_KINDS},
                 STARVED_CYCLES,
             )
-        job.run(self._allow(job if need_plan else None, starved), self.step_costs)
+        planless = job if need_plan else None
+        allow, deadline = self._leave(planless, starved)
+        job.run(allow, self.step_costs, deadline)
         rec.solves += job.solves
         if not job.done:
             return job.provisional() if need_plan else None
@@ -445,32 +447,45 @@ class GocMpc:
             self.on_search(ctx, self.assign, self.warm, job.result)
         return job.result
 
-    def _allow(self, planless: SearchJob | None, starved: bool = False) -> Callable[[str], bool]:
-        """Whether a search step of a kind fits in what is left of the cycle's budget.
+    def _leave(
+        self, planless: SearchJob | None, starved: bool = False
+    ) -> tuple[Callable[[str], bool], Callable[[], float | None]]:
+        """``(allow, deadline)``: what the search may do in what is left of the budget.
 
-        A step fits when ``c + e_kind + e_rest <= B``: ``c`` the CPU time the cycle has
-        used so far, ``e`` the :class:`~goc_framework.planning.assignment.search.StepCosts`
-        estimates of the step and of the timing and horizon solves still to come, ``B``
-        the budget [s]. Every step fits without a budget, and while ``planless`` (a job
-        whose agents have no feasible plan) has found none; a ``starved`` job (no step for
-        :data:`STARVED_CYCLES` cycles) gets its first step regardless.
+        ``allow(kind)``: a step fits when ``c + e_kind + e_rest <= B``, ``c`` the CPU time
+        the cycle has used so far, ``e`` the
+        :class:`~goc_framework.planning.assignment.search.StepCosts` estimates of the step
+        and of the timing and horizon solves still to come, ``B`` the budget [s].
+        ``deadline()``: a candidate's solve stops at ``cpu0 + B - e_rest`` [s, thread CPU
+        time; ``cpu0`` when the cycle began], so that a solve admitted on its estimate that
+        runs longer (one whose NLP cannot be satisfied runs every iteration) stops at the
+        budget's end and resumes in a later cycle.
+
+        Without a budget every step fits and no solve stops; so while ``planless`` (a job
+        whose agents have no feasible plan) has found none. A ``starved`` job (no step for
+        :data:`STARVED_CYCLES` cycles) gets its first step regardless, solved to its end.
         """
         budget = self.opts.cycle_budget
-        if budget is None:
-            return lambda kind: True
         costs, cpu0 = self.step_costs, self._cycle_cpu0
-        free = [starved]
+        free, unbounded = [starved], [budget is None]
 
         def allow(kind: str) -> bool:
-            if planless is not None and planless.provisional() is None:
+            if budget is None or (planless is not None and planless.provisional() is None):
+                unbounded[0] = True
                 return True
+            unbounded[0] = free[0]
             if free[0]:
                 free[0] = False
                 return True
             used = time.thread_time() - cpu0
             return used + costs.estimate(kind) + costs.estimate("rest") <= budget
 
-        return allow
+        def deadline() -> float | None:
+            if unbounded[0] or budget is None:
+                return None
+            return cpu0 + budget - costs.estimate("rest")
+
+        return allow, deadline
 
     def _refreshed_candidate(self, ctx: WaypointContext) -> Candidate | None:
         """The previous cycle's candidate, refreshed in place, when its structure still holds.

@@ -37,6 +37,25 @@ class WaypointSolver(ABC):
     def solve(self, problem: WaypointProblem, w0: np.ndarray) -> WaypointSolution:
         """Solve from the initial guess ``w0``."""
 
+    def solve_until(
+        self, problem: WaypointProblem, w0: np.ndarray, deadline: float
+    ) -> WaypointSolution:
+        """Solve from ``w0``, stopping early once the thread's CPU time passes ``deadline``.
+
+        The anytime assignment search solves its candidates this way within the cycle
+        budget: a solution stopped early has ``finished=False`` and its ``w`` (the last
+        iterate) is the start the search resumes from in a later cycle. A backend that
+        stops between iterations checks ``time.thread_time() >= deadline`` after each one
+        and always runs at least one. This default cannot stop early and solves to the end.
+
+        Args:
+            problem: The built waypoint problem.
+            w0: Initial guess.
+            deadline: A ``time.thread_time()`` value [s].
+        """
+        del deadline
+        return self.solve(problem, w0)
+
 
 class TimingSolver(ABC):
     """Slot 2: time deltas and waypoint velocities of every agent's spline."""

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import functools
 import importlib.metadata as md
+import time
 import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -366,6 +367,37 @@ def test_warm_start_from_solution(solver: WaypointSolver, make) -> None:
     assert warm.iterations <= cold.iterations
     assert abs(warm.objective - cold.objective) <= OPT_ABS
     np.testing.assert_allclose(warm.w, cold.w, atol=1e-4)
+
+
+@pytest.mark.parametrize("name", SCENES)
+def test_a_solve_stopped_at_deadlines_resumes_to_the_optimum(solver: WaypointSolver, name) -> None:
+    # a deadline already past: a backend that can stop runs one iteration per call; resumed
+    # from its last iterate call after call it must end where one whole solve ends
+    prob = stacking(name, (0, 1, 0))
+    f_ref = reference(name, (0, 1, 0))
+    w, calls, sol = prob.w_guess.copy(), 0, None
+    while calls < 500:
+        calls += 1
+        sol = solver.solve_until(prob, w, time.thread_time() - 1.0)
+        assert sol.w.shape == (prob.n,)
+        if sol.finished:
+            break
+        assert sol.iterations >= 1, "every call makes progress"
+        w = sol.w
+    assert sol is not None and sol.finished, f"still unfinished after {calls} calls"
+    assert sol.success, sol.info
+    assert prob.violation(sol.w) <= FEAS
+    assert abs(prob.objective(sol.w) - f_ref) <= OPT_REL * abs(f_ref)
+
+
+def test_a_deadline_far_ahead_changes_nothing(solver: WaypointSolver) -> None:
+    prob = stacking("jittered", (1, 0, 1))
+    whole = solver.solve(prob, prob.w_guess)
+    until = solver.solve_until(prob, prob.w_guess, time.thread_time() + 3600.0)
+    # (backends may warm-start their second call: the same point, not the same iterations)
+    assert until.finished and whole.finished and until.success
+    assert abs(until.objective - whole.objective) <= OPT_ABS
+    np.testing.assert_allclose(until.w, whole.w, atol=1e-4)
 
 
 def test_builtin_backends_are_registered() -> None:

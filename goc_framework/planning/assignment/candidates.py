@@ -100,6 +100,7 @@ def solve_candidate(
     solver: WaypointSolver,
     warm: Mapping[tuple[int, str], np.ndarray] | None,
     by_node: bool = False,
+    deadline: float | None = None,
 ) -> Candidate:
     """Solve a candidate's problem from the warm start (per agent and node) or its guess.
 
@@ -110,6 +111,8 @@ def solve_candidate(
         by_node: A node that the warm start has only for another agent starts from that
             agent's waypoint (a grasp or a placement is where it is whoever does it)
             instead of the heuristic guess.
+        deadline: Stop the solve at this ``time.thread_time()`` [s]
+            (:meth:`~goc_framework.planning.slots.WaypointSolver.solve_until`).
     """
     w0 = cand.problem.w_guess.copy()
     if warm:
@@ -119,7 +122,11 @@ def solve_candidate(
                 w0[s : s + 4] = warm[(j, v)]
             elif v in nodes:
                 w0[s : s + 4] = nodes[v]
-    cand.solution = solver.solve(cand.problem, w0)
+    cand.solution = (
+        solver.solve(cand.problem, w0)
+        if deadline is None
+        else solver.solve_until(cand.problem, w0, deadline)
+    )
     return cand
 
 

@@ -72,8 +72,15 @@ search."""
 ENUMERATE_CHUNK = 256
 """Assignments scored by the cost model per ``model`` step while it enumerates them."""
 
+SOLVE_SLICES = 4
+"""A candidate's solve stopped at the step's deadline resumes from its last iterate in the
+next ``solve`` steps, at most this many in all; the last one's iterate is its result."""
+
 Allow = Callable[[str], bool]
 """``allow(kind)``: whether the job may run one more step of that kind in this cycle."""
+Deadline = Callable[[], float | None]
+"""``deadline()``: the ``time.thread_time()`` [s] a candidate's solve is to stop at (``None``:
+solve it to the end)."""
 
 
 @dataclass
@@ -172,6 +179,7 @@ class SearchJob:
         self._solved: list[Solved] = []
         self._steps = self._work()
         self._next: str | None = None
+        self._deadline: Deadline | None = None
 
     def update(
         self,
@@ -198,13 +206,19 @@ class SearchJob:
             self._built_cycle[self.incumbent] = self.cycle
         self.solves = 0
 
-    def run(self, allow: Allow, costs: StepCosts | None = None) -> bool:
+    def run(
+        self, allow: Allow, costs: StepCosts | None = None, deadline: Deadline | None = None
+    ) -> bool:
         """Run steps while ``allow(kind)`` permits them; ``True`` when the job is done.
 
         Args:
             allow: Asked before every step with its kind (:data:`STEP_KINDS`).
             costs: Where each step's measured CPU time is recorded.
+            deadline: Asked before every candidate's solve: when it returns a time, the
+                solve stops there (:meth:`WaypointSolver.solve_until`) and goes on in the
+                job's next ``solve`` step, up to :data:`SOLVE_SLICES` steps in all.
         """
+        self._deadline = deadline
         ran = False
         while not self.done:
             if self._next is None:
@@ -295,12 +309,15 @@ class SearchJob:
         return chosen
 
     def _build_and_solve(self, assign: tuple[int, ...]) -> Generator[str, None, None]:
-        """Build and solve the candidate of ``assign`` (two steps)."""
+        """Build and solve the candidate of ``assign`` (a build step, one or more solves)."""
         yield "build"
         cand = self._candidate(assign)
-        if cand is not None:
+        if cand is None:
+            return
+        for k in range(SOLVE_SLICES):
             yield "solve"
-            self._solve(cand)
+            if self._solve(cand, resume=k > 0, last=k == SOLVE_SLICES - 1):
+                return
 
     def _is_main(self, assign: tuple[int, ...]) -> bool:
         """Whether ``assign`` is the plan the cycle solves itself (``main``, when solved)."""
@@ -334,15 +351,39 @@ class SearchJob:
         _, locked = free_subtasks(self.ctx.task, self.ctx.remaining)
         return tuple(self.current[k] if k in locked else a for k, a in enumerate(assign))
 
-    def _solve(self, cand: Candidate) -> None:
-        """Solve ``cand`` on this cycle's data; keep its score beside the incumbent's."""
+    def _solve(self, cand: Candidate, resume: bool = False, last: bool = True) -> bool:
+        """Solve ``cand`` on this cycle's data; keep its score beside the incumbent's.
+
+        Args:
+            cand: The candidate.
+            resume: Go on from the iterate of its solve that a deadline stopped.
+            last: Keep the result even if a deadline stops this solve too.
+
+        Returns:
+            Whether the solve is over (its result kept); ``False``: resume it later.
+        """
         if self._built_cycle.get(cand.assign) != self.cycle:
             cand.problem.refresh(self.ctx.q0, self.ctx.keypoints)
-        solve_candidate(cand, self.solver, self.warm, by_node=self.warm_by_node)
+        deadline = None if self._deadline is None else self._deadline()
+        if resume and cand.solution is not None:
+            w0 = cand.solution.w
+            cand.solution = (
+                self.solver.solve(cand.problem, w0)
+                if deadline is None
+                else self.solver.solve_until(cand.problem, w0, deadline)
+            )
+        else:
+            solve_candidate(
+                cand, self.solver, self.warm, by_node=self.warm_by_node, deadline=deadline
+            )
         self.solves += 1
+        assert cand.solution is not None
+        if not (cand.solution.finished or last):
+            return False
         self._solved.append(
             Solved(cand, score(cand, self.options.balance), self.cycle, self.main_score)
         )
+        return True
 
     def _choose(self) -> Generator[str, None, Candidate | None]:
         """The best candidate, proven on the current cycle's data (see the module)."""

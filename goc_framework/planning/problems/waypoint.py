@@ -57,6 +57,9 @@ class WaypointSolution:
         violation: Max constraint violation at ``w``.
         iterations: Solver iterations.
         info: Backend-specific extras.
+        finished: ``False`` when a deadline stopped the solver before its own stopping
+            rule (:meth:`~goc_framework.planning.slots.WaypointSolver.solve_until`); ``w``
+            is then its last iterate.
     """
 
     success: bool
@@ -65,6 +68,7 @@ class WaypointSolution:
     violation: float
     iterations: int = 0
     info: dict[str, Any] = field(default_factory=dict)
+    finished: bool = True
 
 
 @dataclass

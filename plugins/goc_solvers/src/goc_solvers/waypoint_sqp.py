@@ -60,6 +60,7 @@ iteration serve this solver alone.
 from __future__ import annotations
 
 import logging
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -345,8 +346,9 @@ class SqpWaypointSolver(WaypointSolver):
     """Line-search SQP with an l1 merit function, warm-started from ``w0``.
 
     ``solution.info`` holds ``status`` (``"converged"``, ``"max_iter"``, ``"line_search"``,
-    ``"infeasible"``, ``"qp_failed"`` or ``"error"``), ``qp``, ``hessian``, ``qp_solves``,
-    ``elastic_steps`` and the final ``penalty`` ``nu``.
+    ``"infeasible"``, ``"qp_failed"``, ``"error"`` or, from :meth:`solve_until`,
+    ``"deadline"``), ``qp``, ``hessian``, ``qp_solves``, ``elastic_steps`` and the final
+    ``penalty`` ``nu``.
 
     Args:
         max_iter: SQP iteration limit (each solves one or two QPs, plus at most one
@@ -387,6 +389,21 @@ class SqpWaypointSolver(WaypointSolver):
 
     def solve(self, problem: WaypointProblem, w0: np.ndarray) -> WaypointSolution:
         """Minimise ``f(w)`` s.t. ``g(w) <= 0`` and the bounds, from ``w0``."""
+        return self._solve(problem, w0, None)
+
+    def solve_until(
+        self, problem: WaypointProblem, w0: np.ndarray, deadline: float
+    ) -> WaypointSolution:
+        """:meth:`solve`, stopped at a CPU-time deadline (status ``"deadline"``).
+
+        It stops before any iteration after the first that would start with
+        ``time.thread_time() >= deadline`` [s].
+        """
+        return self._solve(problem, w0, deadline)
+
+    def _solve(
+        self, problem: WaypointProblem, w0: np.ndarray, deadline: float | None
+    ) -> WaypointSolution:
         n = problem.n
         if n == 0:
             return WaypointSolution(True, np.zeros(0), 0.0, problem.violation(np.zeros(0)))
@@ -394,7 +411,7 @@ class SqpWaypointSolver(WaypointSolver):
         info: dict[str, Any] = {"qp": self.qp, "hessian": self.hessian}
         iterations = 0
         try:
-            w, iterations, info = self._run(problem, w, info)
+            w, iterations, info = self._run(problem, w, info, deadline)
         except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
             log.debug("SQP failed: %s", exc)
             info["status"] = "error"
@@ -413,12 +430,21 @@ class SqpWaypointSolver(WaypointSolver):
             violation=viol,
             iterations=iterations,
             info=info,
+            finished=info.get("status") != "deadline",
         )
 
     def _run(
-        self, problem: WaypointProblem, w: np.ndarray, info: dict[str, Any]
+        self,
+        problem: WaypointProblem,
+        w: np.ndarray,
+        info: dict[str, Any],
+        deadline: float | None = None,
     ) -> tuple[np.ndarray, int, dict[str, Any]]:
-        """The SQP loop; returns the last iterate, the iterations and the info dict."""
+        """The SQP loop; returns the last iterate, the iterations and the info dict.
+
+        With a ``deadline`` (a ``time.thread_time()`` value [s]) it stops with status
+        ``"deadline"`` before any iteration after the first that would start past it.
+        """
         model = _Model(problem, w)
         n = problem.n
         lo, hi = problem.lower, problem.upper
@@ -432,6 +458,9 @@ class SqpWaypointSolver(WaypointSolver):
         status = "max_iter"
         iterations = 0
         while iterations < self.max_iter:
+            if iterations and deadline is not None and time.thread_time() >= deadline:
+                status = "deadline"
+                break
             iterations += 1
             b = model.objective_hessian(cur.w) + curv if structured else curv
             dlo = np.maximum(lo - cur.w, -_MAX_STEP)
