@@ -4,6 +4,7 @@ through shared nodes, and agents that hold still (wait points, zero-length segme
 from __future__ import annotations
 
 import copy
+import dataclasses
 
 import numpy as np
 import pytest
@@ -203,3 +204,30 @@ def test_rgbd_estimates_offset_keypoints_from_the_body_pose() -> None:
     est = perception.observe(obs)
     assert np.linalg.norm(est.keypoints["handle"] - obs.keypoints["handle"]) < 0.002
     assert np.linalg.norm(est.keypoints["handle"] - est.keypoints["container"]) > 0.1
+
+
+@pytest.mark.parametrize(
+    ("tilt", "shift", "seen"),
+    [(0.1, 0.0, True), (-1.2, 0.0, False), (2.1, 0.01, False), (2.1, 0.3, True)],
+    ids=["upright-grip", "tilted-grip", "tilted-grip-off-centre", "tilted-elsewhere"],
+)
+def test_rgbd_does_not_measure_a_body_tilted_in_a_closed_gripper(tilt, shift, seen) -> None:
+    # tilted, a cup's silhouette gives a centre 1-1.5 cm off: the planner carries it instead
+    from goc_framework import registry
+    from goc_framework.perception.rgbd import RgbdPerception
+
+    task = load_task("pick_and_pour")
+    world = registry.create("env", "kinematic", cameras=True, num_cameras=2)
+    obs = world.reset(task, 0)
+    q = np.array(obs.q, float)
+    q[0, :3] = obs.keypoints["cup"] + np.array([0.0, shift, 0.0])
+    q[0, 3] = tilt
+    closed = np.array([True, False])
+    perception = RgbdPerception()
+    perception.reset(task)
+    est = perception.observe(dataclasses.replace(obs, q=q, gripper_closed=closed))
+    assert ("cup" in est.keypoints) is seen
+    assert "container" in est.keypoints  # the other body is measured as before
+    # open, the same gripper holds nothing: the cup is measured whatever the tilt
+    est = perception.observe(dataclasses.replace(obs, q=q, gripper_closed=np.zeros(2, bool)))
+    assert "cup" in est.keypoints

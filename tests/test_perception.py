@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 from goc_test_helpers import observe
@@ -119,3 +121,42 @@ def test_degraded_wraps_another_source_and_refuses_itself():
     assert src.summary() == {"frames": 0, "frames_lost": 0}
     with pytest.raises(ConfigError, match="itself"):
         Degraded(source="degraded")
+
+
+def rot_y(a: float) -> np.ndarray:
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+
+
+@pytest.mark.parametrize("tilt", [0.0, 0.7, 2.1])
+def test_an_unseen_held_keypoint_turns_with_its_gripper(tilt):
+    # red held by agent 0, 1 cm below its tool point: seen upright, then tilted out of view
+    memory = KeypointMemory(TASK)
+    q = np.array(Q, float)
+    q[0, :3] = KPS["red"] + np.array([0.0, 0.0, 0.01])
+    seen = dataclasses.replace(observe(q, KPS, t=0.0), tool_rotations=np.stack([np.eye(3)] * 2))
+    memory.carry(memory.complete(seen), {"red": 0}, {"red": np.array([0.0, 0.0, -0.01])})
+    # the gripper moves 5 cm in x and turns about its y axis; red is not seen
+    q2 = q.copy()
+    q2[0, 0] += 0.05
+    rots = np.stack([rot_y(tilt), np.eye(3)])
+    lost = {k: v for k, v in KPS.items() if k != "red"}
+    unseen = dataclasses.replace(observe(q2, lost, t=0.1), tool_rotations=rots)
+    out = memory.carry(memory.complete(unseen), {"red": 0}, {"red": np.array([0.0, 0.0, -0.01])})
+    expected = q2[0, :3] + rot_y(tilt) @ np.array([0.0, 0.0, -0.01])
+    np.testing.assert_allclose(out.keypoints["red"], expected, atol=1e-12)
+    # a world without tool rotations: the grasp offset, whatever the tilt
+    memory = KeypointMemory(TASK)
+    memory.carry(memory.complete(observe(q, KPS, t=0.0)), {"red": 0}, {"red": np.zeros(3)})
+    out = memory.carry(memory.complete(observe(q2, lost, t=0.1)), {"red": 0}, {"red": np.zeros(3)})
+    np.testing.assert_allclose(out.keypoints["red"], q2[0, :3], atol=1e-12)
+
+
+def test_a_released_keypoint_forgets_its_tool_offset():
+    memory = KeypointMemory(TASK)
+    rots = np.stack([np.eye(3)] * 2)
+    seen = dataclasses.replace(observe(Q, KPS, t=0.0), tool_rotations=rots)
+    memory.carry(memory.complete(seen), {"red": 0}, {"red": np.zeros(3)})
+    assert "red" in memory.in_tool
+    memory.carry(memory.complete(seen), {}, {})
+    assert "red" not in memory.in_tool

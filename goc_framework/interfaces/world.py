@@ -40,6 +40,10 @@ class Observation:
         keypoint_confidence: Keypoint name -> confidence of its estimate in ``[0, 1]``
             (a keypoint without an entry counts as 1).
         frames: Raw sensor data (camera images, ...) for perception sources.
+        tool_rotations: ``(M, 3, 3)`` orientation of each gripper's tool frame in the world
+            frame (a robot's forward kinematics), where the world knows it: an object held
+            rigidly turns with it (planners carry an unseen held keypoint so). ``None``:
+            unknown (a held keypoint then moves with its gripper's position only).
     """
 
     t: float
@@ -50,6 +54,7 @@ class Observation:
     keypoint_age: dict[str, float] = field(default_factory=dict)
     keypoint_confidence: dict[str, float] = field(default_factory=dict)
     frames: dict[str, Any] = field(default_factory=dict)
+    tool_rotations: np.ndarray | None = None
 
 
 @dataclass

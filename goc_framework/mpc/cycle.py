@@ -311,7 +311,7 @@ class GocMpc:
         :meth:`~goc_framework.planning.observed.KeypointMemory.carry` with the holders of the
         hold edges out of completed nodes.
         """
-        if self.memory.fresh >= obs.keypoints.keys():
+        if self.memory.fresh >= obs.keypoints.keys() and obs.tool_rotations is None:
             return obs
         held = progression.holders(self.task, self.remaining, self.assign)
         return self.memory.carry(obs, held, self.offsets)

@@ -34,6 +34,7 @@ import numpy as np
 
 from goc_framework.errors import ConfigError, GocError, choices
 from goc_framework.experiments.metrics import keypoint_error_stats
+from goc_framework.interfaces.options import real_param
 from goc_framework.interfaces.perception import Perception
 from goc_framework.interfaces.world import Observation
 from goc_framework.model.colors import parse_color
@@ -54,6 +55,8 @@ SLACK = 1e-3
 """How far [m] an estimate may lie outside the consistent set of centres (pixel size)."""
 OUTSIDE_TOL = 0.006
 """How far [m] a body's point may lie outside its estimated upright box and count inside."""
+GRIP_REACH = 0.02
+"""How far [m] outside the bounding box of a body's points a gripper may be and hold it."""
 
 
 def backproject(
@@ -193,6 +196,10 @@ class RgbdPerception(Perception):
             world and the task file say (ManiSkill's own env ids say nothing).
         max_outside: A box with more than this share of its points outside its estimated
             upright box (tipped over, or tilted in a grip) is not observed that frame.
+        max_grip_tilt: A body within reach of a closed gripper tilted by more than this
+            [rad] (``|theta|``) is not observed: tilted, its silhouette no longer gives its
+            centre (a cup on its side looks like an upright box 1-1.5 cm off), and the
+            planner carries it with the gripper instead.
     """
 
     name = "rgbd"
@@ -207,9 +214,11 @@ class RgbdPerception(Perception):
         segmenter_params: dict[str, Any] | None = None,
         colors: dict[str, Any] | None = None,
         max_outside: float = 0.3,
+        max_grip_tilt: float = 0.35,
     ) -> None:
         self.min_pixels = int(min_pixels)
         self.max_outside = float(max_outside)
+        self.max_grip_tilt = real_param("max_grip_tilt", max_grip_tilt, low=0.0, strict=True)
         self.min_visible = float(min_visible)
         self.top_band = float(top_band)
         self.segmenter = create_segmenter(segmenter, segmenter_params)
@@ -404,8 +413,9 @@ class RgbdPerception(Perception):
         infos = self._infos(frames, names)
         masks = self.segmenter.segment(frames, infos, dict(self.last))
         bodies = {}
+        grips = self._tilted_grips(obs)
         for name in names:
-            found = self._body(frames, name, infos[name], masks)
+            found = self._body(frames, name, infos[name], masks, grips)
             if found is not None:
                 bodies[name] = found
         out, conf, err = {}, {}, {}
@@ -430,17 +440,40 @@ class RgbdPerception(Perception):
             obs, keypoints=out, keypoint_age=dict.fromkeys(out, 0.0), keypoint_confidence=conf
         )
 
+    def _tilted_grips(self, obs: Observation) -> np.ndarray:
+        """``(G, 3)`` positions [m] of the closed grippers with ``|theta| > max_grip_tilt``."""
+        q = np.asarray(obs.q, float).reshape(-1, 4)
+        closed = np.asarray(obs.gripper_closed, bool).reshape(-1)
+        tilted = closed & (np.abs(q[:, 3]) > self.max_grip_tilt)
+        return q[tilted, :3]
+
+    @staticmethod
+    def _in_grip(pts: np.ndarray, grips: np.ndarray) -> bool:
+        """Whether a gripper of ``grips`` ``(G, 3)`` [m] is in the box around ``pts``.
+
+        The box is the points' bounding box grown by :data:`GRIP_REACH` on every side.
+        """
+        if not len(grips):
+            return False
+        lo, hi = pts.min(axis=0) - GRIP_REACH, pts.max(axis=0) + GRIP_REACH
+        return bool(np.any(np.all((grips >= lo) & (grips <= hi), axis=1)))
+
     def _body(
         self,
         frames: Mapping[str, Any],
         name: str,
         info: ObjectInfo,
         masks: Mapping[str, Mapping[str, Mask]],
+        grips: np.ndarray,
     ) -> tuple[np.ndarray, float] | None:
-        """Body ``name``'s centre [m] and confidence this frame, or ``None`` (not observed)."""
+        """Body ``name``'s centre [m] and confidence this frame, or ``None`` (not observed).
+
+        ``grips``: the closed grippers tilted past ``max_grip_tilt`` (:meth:`_tilted_grips`);
+        a body one of them holds (:meth:`_in_grip`) is not observed.
+        """
         own = {cam: m[name] for cam, m in masks.items() if name in m}
         pts = self._points(frames, own)
-        if len(pts) < self.min_pixels:
+        if len(pts) < self.min_pixels or self._in_grip(pts, grips):
             return None
         self.best[name] = max(self.best.get(name, 0), len(pts))
         if len(pts) < self.min_visible * self.best[name]:

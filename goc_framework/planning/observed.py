@@ -31,6 +31,9 @@ class KeypointMemory:
         self.seen: dict[str, float] = {}
         self.fresh: set[str] = set()
         """The keypoints the last completed observation contained."""
+        self.in_tool: dict[str, tuple[int, np.ndarray]] = {}
+        """Held keypoint -> ``(holder h, R_h' (p_k - q_h))``: its offset [m] in the holder's
+        tool frame when it was last seen held (worlds that give ``tool_rotations``)."""
 
     def complete(self, obs: Observation) -> Observation:
         """``obs`` with every keypoint of the task (unseen ones at their last estimate).
@@ -57,25 +60,46 @@ class KeypointMemory:
     ) -> Observation:
         """``obs`` with the held keypoints it did not see moved with their gripper.
 
-        ``p_k = q_h + r_k``: a gripper hides what it holds from a camera above. The
-        prediction also becomes the memory's estimate, so a released object stays where it
-        was put until it is seen again. Its age goes on growing, and a knock-out is only
-        seen once the keypoint is observed again.
+        ``p_k = q_h + r_k``: a gripper hides what it holds from a camera above. Where the
+        world gives ``tool_rotations`` and ``k`` was seen in this grip, ``r_k = R_h u_k``
+        instead: ``u_k = R_h'(p_k - q_h)`` is the offset in the tool frame when it was last
+        seen, so a held object tilted out of the cameras' view (a cup pouring) turns with
+        its gripper. The prediction also becomes the memory's estimate, so a released object
+        stays where it was put until it is seen again. Its age goes on growing, and a
+        knock-out is only seen once the keypoint is observed again.
 
         Args:
             obs: A completed observation (:meth:`complete`).
             held: Keypoint -> index of the agent holding it.
             offsets: Grasp offsets ``r_k`` [m]; a held keypoint without one is left as is.
         """
-        moved = {
-            k: np.asarray(obs.q[h][:3], float) + offsets[k]
-            for k, h in held.items()
-            if k in obs.keypoints and k not in self.fresh and k in offsets
-        }
+        rot = obs.tool_rotations
+        self._track_in_tool(obs, held)
+        moved = {}
+        for k, h in held.items():
+            if k not in obs.keypoints or k in self.fresh:
+                continue
+            q = np.asarray(obs.q[h][:3], float)
+            if rot is not None and k in self.in_tool and self.in_tool[k][0] == h:
+                moved[k] = q + np.asarray(rot[h], float) @ self.in_tool[k][1]
+            elif k in offsets:
+                moved[k] = q + offsets[k]
         if not moved:
             return obs
         self.known.update(moved)
         return dataclasses.replace(obs, keypoints={**obs.keypoints, **moved})
+
+    def _track_in_tool(self, obs: Observation, held: Mapping[str, int]) -> None:
+        """Keep :attr:`in_tool` for the held keypoints seen this cycle; forget released ones."""
+        for k in [k for k, (h, _) in self.in_tool.items() if held.get(k) != h]:
+            del self.in_tool[k]
+        rot = obs.tool_rotations
+        if rot is None:
+            return
+        for k, h in held.items():
+            if k in self.fresh and k in obs.keypoints:
+                r = np.asarray(obs.keypoints[k], float) - np.asarray(obs.q[h][:3], float)
+                self.in_tool[k] = (h, np.asarray(rot[h], float).T @ r)
 
 
 def operand_vector(

@@ -315,6 +315,7 @@ class ManiSkillWorld(World):
             keypoints=kps,
             keypoint_age=dict.fromkeys(kps, 0.0),
             frames=self._frames() if self.cameras else {},
+            tool_rotations=np.stack([np.asarray(s.rot, float) for s in states]),
         )
 
     def _frames(self) -> dict[str, Any]:
