@@ -78,3 +78,35 @@ def test_replay_errors_are_one_line(tmp_path: Path) -> None:
     res = goc("run", "perception=replay", "replay.path=missing.mcap", cwd=tmp_path)
     assert res.returncode == 2 and "replay.path=missing.mcap: no such file" in res.stderr
     assert "Traceback" not in res.stderr
+
+
+@pytest.mark.slow
+def test_a_realsense_recording_replays_with_the_overrides_it_names(tmp_path: Path) -> None:
+    import shlex
+
+    bag = tmp_path / "rs.mcap"
+    res = goc(
+        "record",
+        "env=kinematic",
+        "env.cameras=true",
+        "env.camera_size=96",
+        "perception=rgbd",
+        "perception.segmenter=color",
+        "record.profile=realsense",
+        "task=block_stacking",
+        "seed=0",
+        f"record.path={bag}",
+        f"hydra.run.dir={tmp_path / 'live'}",
+        cwd=tmp_path,
+    )
+    assert res.returncode == 0, res.stderr
+    stats = json.loads((tmp_path / "live" / "record.json").read_text())
+    overrides = [a for o in stats["replay_overrides"] for a in shlex.split(o)]
+    assert f"replay.path={bag}" in overrides and "replay.task=block_stacking" in overrides
+    # the kinematic world raises no margins: an empty dict, given all the same
+    assert "replay.margins={}" in overrides
+    res = goc("run", *overrides, f"hydra.run.dir={tmp_path / 'replay'}", cwd=tmp_path)
+    assert res.returncode == 0, res.stderr
+    metrics = json.loads((tmp_path / "replay" / "metrics.json").read_text())
+    assert metrics["planner_status"] == "done"
+    assert metrics["perception"]["segmenter"] == "color"

@@ -110,9 +110,18 @@ def test_a_bad_profile_or_artefact_names_the_key(tmp_path: Path) -> None:
         RealsenseNoise.from_config({"dropout": 2})
 
 
-def test_a_bag_without_metadata_takes_the_margins_it_is_given() -> None:
+def test_a_bag_without_metadata_takes_the_margins_it_is_given(
+    caplog: pytest.LogCaptureFixture,
+) -> None:
     world = ReplayWorld(str(SAMPLE), task="block_stacking", margins={"min_distance": 0.1})
-    world.reset(TASK, 0)
+    with caplog.at_level("WARNING", logger="goc_bag.world"):
+        world.reset(TASK, 0)
     assert world.margins == {"min_distance": 0.1}  # no metadata: the given ones
-    assert ReplayWorld(str(SAMPLE), task="block_stacking").margins == {}
+    assert not [r for r in caplog.records if "margins are unknown" in r.getMessage()]
     world.close()
+    bare = ReplayWorld(str(SAMPLE), task="block_stacking")
+    with caplog.at_level("WARNING", logger="goc_bag.world"):
+        bare.reset(TASK, 0)
+    assert bare.margins == {}
+    assert [r for r in caplog.records if "give replay.margins" in r.getMessage()]
+    bare.close()

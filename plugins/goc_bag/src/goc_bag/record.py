@@ -77,6 +77,12 @@ def record(cfg: DictConfig, out_dir: Path, progress: bool = False) -> dict[str, 
         bag.abort()
         raise
     stats = bag.close(result.records)
+    if bag.real:
+        stats["replay_overrides"] = replay_overrides(bag.meta, str(stats["path"]))
+        log.info(
+            "a realsense bag carries no scene metadata; replay it with: goc run %s",
+            " ".join(stats["replay_overrides"]),
+        )
     write_json(out_dir / "record.json", stats)
     log.info(
         "bag %s: %.2f MB, %d steps, %d frames, %.1f kB/frame, writing %.1f ms/step",
@@ -88,6 +94,24 @@ def record(cfg: DictConfig, out_dir: Path, progress: bool = False) -> dict[str, 
         1e3 * stats["write_s_per_step"],
     )
     return stats
+
+
+def replay_overrides(meta: dict[str, Any], path: str) -> list[str]:
+    """What ``goc run`` needs to replay a bag without scene metadata as it was recorded.
+
+    The task and the recorded world's planner margins (a real robot's bag needs the same,
+    given by hand), with ``perception=replay`` and the ``color`` segmenter (the bag has no
+    segmentation).
+    """
+    margins = ", ".join(f"{k}: {v:g}" for k, v in sorted(meta.get("margins", {}).items()))
+    return [
+        "perception=replay",
+        f"replay.path={path}",
+        f"replay.task={meta['task']}",
+        "replay.perception=rgbd",
+        "'replay.perception_params={segmenter: color}'",
+        f"'replay.margins={{{margins}}}'",
+    ]
 
 
 def record_job(cfg: DictConfig) -> str:

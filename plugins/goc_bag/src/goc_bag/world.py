@@ -125,6 +125,13 @@ class ReplayWorld(World):
                 f"{self.path} was recorded for task {recorded[0]!r} with agents {recorded[1]}, "
                 f"not {task.name!r} with {names}; run with task={recorded[0]}"
             )
+        if not self.margins:
+            log.warning(
+                "%s: the recorded world's planner margins are unknown (no scene metadata): "
+                "the planner keeps its own; give replay.margins (a ManiSkill recording: "
+                "record.json's replay_overrides has them)",
+                self.path,
+            )
         self._task, self.estimates, self.count, self.late = task, {}, 0, 0
         self._steps = bag.steps()
         first = next(self._steps, None)

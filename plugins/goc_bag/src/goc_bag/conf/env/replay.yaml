@@ -19,8 +19,8 @@ replay:
   realtime: false     # true: pace cycles at the recorded rate (late cycles reported)
   task: null          # null: the task named in the bag's scene metadata (needed without one)
   seed: null          # null: the recorded seed (reported only; a replay draws nothing)
-  objects: {}        # name -> {id, half}: segmentation ids and half extents [m] where the bag has none
-  margins: {}        # the recorded world's planner margins [m] where the bag has none (a real robot's
+  objects: null      # name -> {id, half}: segmentation ids and half extents [m] where the bag has none
+  margins: null      # the recorded world's planner margins [m] where the bag has none (a real robot's
                      #   bag: e.g. ManiSkill's {min_distance: 0.1, clearance: 0.25, approach_height: 0.06})
   goal_tol: null      # [m] a goal constraint holds on the final keypoints when max phi <= this; null: the recorded world's goal_slack
   topics:             # topic names; camera topics are templates in {camera}

@@ -12,4 +12,4 @@ perception:
 replay:
   perception: null        # the source that turns the recorded frames into keypoints
                           #   (null: the one the bag was recorded with, else rgbd)
-  perception_params: {}   # its parameters (e.g. {min_pixels: 10})
+  perception_params: null # its parameters (e.g. {min_pixels: 10})
