@@ -190,7 +190,6 @@ def crash_env(tmp_path_factory) -> dict[str, str]:
     return {"PYTHONPATH": os.pathsep.join([str(site), *sys.path])}
 
 
-
 @pytest.fixture(scope="module")
 def joblib_sweep(
     tmp_path_factory, crash_env: dict[str, str]

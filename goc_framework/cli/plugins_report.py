@@ -45,6 +45,6 @@ def render(table: dict[str, list[dict[str, Any]]]) -> str:
             lines.append("  (none)")
         for r in rows:
             status = "ok" if r["loads"] else f"FAILS: {r['error']}"
-            version = r['version'] or '?'
+            version = r["version"] or "?"
             lines.append(f"  {r['name']:<16} {r['distribution']} {version:<10} {status}")
     return "\n".join(lines) + "\n"

@@ -189,7 +189,9 @@ def run_episode(
                 events.append(fault)
                 log.warning(
                     "agent %s: arm off its command by %.3f m since t=%.2f s",
-                    task.agents[fault.agent].name, fault.error, fault.since,
+                    task.agents[fault.agent].name,
+                    fault.error,
+                    fault.since,
                 )
             for trig in triggers:
                 trig.update(out.record)
@@ -204,8 +206,16 @@ def run_episode(
                 cycle_solves = solves() if solves is not None else {}
                 viz.on_cycle(
                     CycleView(
-                        len(records) - 1, truth, before, out.command, out.record,
-                        events[first_event:], obs, planner, world, cycle_solves,
+                        len(records) - 1,
+                        truth,
+                        before,
+                        out.command,
+                        out.record,
+                        events[first_event:],
+                        obs,
+                        planner,
+                        world,
+                        cycle_solves,
                     )
                 )
             truth, obs = obs, perception.observe(obs)
