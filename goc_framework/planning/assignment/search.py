@@ -316,8 +316,12 @@ class SearchJob:
             return
         for k in range(SOLVE_SLICES):
             yield "solve"
-            if self._solve(cand, resume=k > 0, last=k == SOLVE_SLICES - 1):
+            now = self._candidate(assign)  # built again when an event changed R meanwhile
+            if now is None:
                 return
+            if self._solve(now, resume=k > 0 and now is cand, last=k == SOLVE_SLICES - 1):
+                return
+            cand = now
 
     def _is_main(self, assign: tuple[int, ...]) -> bool:
         """Whether ``assign`` is the plan the cycle solves itself (``main``, when solved)."""
