@@ -160,3 +160,17 @@ def test_a_released_keypoint_forgets_its_tool_offset():
     assert "red" in memory.in_tool
     memory.carry(memory.complete(seen), {}, {})
     assert "red" not in memory.in_tool
+
+
+def test_a_keypoint_first_held_unseen_turns_from_its_grasp_offset():
+    # the hand hides the cube from the first held cycle on: the grasp offset is the start
+    memory = KeypointMemory(TASK)
+    memory.complete(observe(Q, KPS, t=0.0))
+    lost = {k: v for k, v in KPS.items() if k != "red"}
+    r = np.array([0.0, 0.0, -0.01])
+    first = dataclasses.replace(observe(Q, lost, t=0.1), tool_rotations=np.stack([np.eye(3)] * 2))
+    memory.carry(memory.complete(first), {"red": 0}, {"red": r})
+    rots = np.stack([rot_y(1.5), np.eye(3)])
+    later = dataclasses.replace(observe(Q, lost, t=0.2), tool_rotations=rots)
+    out = memory.carry(memory.complete(later), {"red": 0}, {"red": r})
+    np.testing.assert_allclose(out.keypoints["red"], np.array(Q[0][:3]) + rot_y(1.5) @ r)

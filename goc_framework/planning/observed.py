@@ -74,7 +74,7 @@ class KeypointMemory:
             offsets: Grasp offsets ``r_k`` [m]; a held keypoint without one is left as is.
         """
         rot = obs.tool_rotations
-        self._track_in_tool(obs, held)
+        self._track_in_tool(obs, held, offsets)
         moved = {}
         for k, h in held.items():
             if k not in obs.keypoints or k in self.fresh:
@@ -89,8 +89,15 @@ class KeypointMemory:
         self.known.update(moved)
         return dataclasses.replace(obs, keypoints={**obs.keypoints, **moved})
 
-    def _track_in_tool(self, obs: Observation, held: Mapping[str, int]) -> None:
-        """Keep :attr:`in_tool` for the held keypoints seen this cycle; forget released ones."""
+    def _track_in_tool(
+        self, obs: Observation, held: Mapping[str, int], offsets: Mapping[str, np.ndarray]
+    ) -> None:
+        """Keep :attr:`in_tool` for the held keypoints; forget released ones.
+
+        A keypoint seen this cycle takes its observed offset; one first held unseen (the
+        hand hides what it grasps) takes its grasp offset ``r_k``, measured as the grip
+        closed, in the tool frame of this cycle.
+        """
         for k in [k for k, (h, _) in self.in_tool.items() if held.get(k) != h]:
             del self.in_tool[k]
         rot = obs.tool_rotations
@@ -99,7 +106,11 @@ class KeypointMemory:
         for k, h in held.items():
             if k in self.fresh and k in obs.keypoints:
                 r = np.asarray(obs.keypoints[k], float) - np.asarray(obs.q[h][:3], float)
-                self.in_tool[k] = (h, np.asarray(rot[h], float).T @ r)
+            elif k not in self.in_tool and k in offsets:
+                r = np.asarray(offsets[k], float)
+            else:
+                continue
+            self.in_tool[k] = (h, np.asarray(rot[h], float).T @ r)
 
 
 def operand_vector(
