@@ -155,11 +155,14 @@ class SlowSolver(WaypointSolver):
         return self.inner.solve(problem, w0)
 
 
-def slow_episode(budget: float | None, extra: float) -> tuple[EpisodeResult, list[object]]:
+def budget_episode(
+    solver: WaypointSolver, budget: float | None
+) -> tuple[EpisodeResult, list[object]]:
+    """Kinematic ``multi_stacking_5x2`` seed 0 with ``solver``; every finished search."""
     planner = registry.create(
         "planner",
         "goc_mpc",
-        waypoint_solver=SlowSolver(extra),
+        waypoint_solver=solver,
         timing_solver=registry.create("timing", "varpro"),
         horizon_solver=registry.create("horizon", "piqp"),
         cycle_budget=budget,
@@ -178,8 +181,11 @@ def slow_episode(budget: float | None, extra: float) -> tuple[EpisodeResult, lis
 
     task = load_task("multi_stacking_5x2")
     world = registry.create("env", "kinematic")
-    result = run_episode(world, GroundTruth(), Hooked(), task, 0, 60.0)
-    return result, searches
+    return run_episode(world, GroundTruth(), Hooked(), task, 0, 60.0), searches
+
+
+def slow_episode(budget: float | None, extra: float) -> tuple[EpisodeResult, list[object]]:
+    return budget_episode(SlowSolver(extra), budget)
 
 
 def test_the_budget_bounds_the_cycles_of_a_slow_solver() -> None:
@@ -237,27 +243,7 @@ class DearCandidates(WaypointSolver):
 
 def dear_episode(stops: bool) -> tuple[EpisodeResult, list[object], DearCandidates]:
     solver = DearCandidates(0.06, stops)
-    planner = registry.create(
-        "planner",
-        "goc_mpc",
-        waypoint_solver=solver,
-        timing_solver=registry.create("timing", "varpro"),
-        horizon_solver=registry.create("horizon", "piqp"),
-        cycle_budget=0.028,
-    )
-    searches: list[object] = []
-
-    class Hooked:
-        def __getattr__(self, name: str) -> Any:
-            return getattr(planner, name)
-
-        def reset(self, task: TaskGraph, obs: Observation) -> None:
-            planner.reset(task, obs)
-            planner.mpc.on_search = lambda *args: searches.append(args[-1])
-
-    world = registry.create("env", "kinematic")
-    result = run_episode(world, GroundTruth(), Hooked(), load_task("multi_stacking_5x2"), 0, 60.0)
-    return result, searches, solver
+    return (*budget_episode(solver, 0.028), solver)
 
 
 def test_a_candidate_solve_longer_than_the_budget_is_cut_and_resumed() -> None:
