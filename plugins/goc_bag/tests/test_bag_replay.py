@@ -24,6 +24,7 @@ from goc_framework.interfaces.planner import CycleOutput
 from goc_framework.interfaces.world import Observation
 from goc_framework.model.task_file import load_task
 from goc_framework.perception.rgbd import RgbdPerception
+from goc_framework.perception.sources import GroundTruth
 
 TASK = load_task("block_stacking")
 AGENTS = [a.name for a in TASK.agents]
@@ -261,3 +262,48 @@ def test_a_replay_judges_the_goal_with_the_recorded_worlds_slack(tmp_path: Path)
     assert replayed._goal_tol() == 0.02
     assert ReplayWorld(str(path), goal_tol=0.001)._goal_tol() == 0.001  # an explicit choice
     replayed.close()
+
+
+class TurningTools:
+    """The kinematic world, reporting a tool orientation that turns with time and agent."""
+
+    def __init__(self) -> None:
+        self.inner = registry.create("env", "kinematic")
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.inner, name)
+
+    @staticmethod
+    def rotations(obs: Observation) -> np.ndarray:
+        out = []
+        for j in range(len(obs.q)):
+            a = 0.3 * obs.t + j
+            c, s = np.cos(a), np.sin(a)
+            out.append(np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]))
+        return np.stack(out)
+
+    def reset(self, task: Any, seed: int) -> Observation:
+        obs = self.inner.reset(task, seed)
+        return Observation(**{**obs.__dict__, "tool_rotations": self.rotations(obs)})
+
+    def step(self, command: Any) -> Observation:
+        obs = self.inner.step(command)
+        return Observation(**{**obs.__dict__, "tool_rotations": self.rotations(obs)})
+
+
+@pytest.mark.parametrize("profile", ["goc", "realsense"])
+def test_tool_orientations_go_into_tf_and_come_back(tmp_path: Path, profile: str) -> None:
+    path = tmp_path / "turning.mcap"
+    _, seen, _ = record(path, TurningTools(), GroundTruth(), max_time=0.5, profile=profile)
+    # the goc profile's metadata says the tool frames are true; a realsense bag has none,
+    # and is told so (as for a real robot's tf)
+    bag = Bag(path, Topics(), AGENTS, tool_rotations=None if profile == "goc" else True)
+    steps = list(bag.steps())
+    assert len(steps) == len(seen)
+    for step, obs in zip(steps, seen, strict=True):
+        np.testing.assert_allclose(step.rotations, obs.tool_rotations, atol=1e-9)
+        np.testing.assert_allclose(step.q, obs.q, atol=1e-9)  # theta from the joints
+    bag.close()
+    plain = Bag(path, Topics(), AGENTS, tool_rotations=False)
+    assert next(iter(plain.steps())).rotations is None
+    plain.close()

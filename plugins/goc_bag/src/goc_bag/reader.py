@@ -57,6 +57,8 @@ class Step:
         closed: ``(M,)`` gripper states.
         frames: Camera frames (empty without cameras).
         keypoints: True keypoints [m] (empty without them).
+        rotations: ``(M, 3, 3)`` the tool frames' orientations on ``tf`` (``None``: not read,
+            see :attr:`Bag.tool_rotations`).
     """
 
     stamp: int
@@ -66,6 +68,7 @@ class Step:
     closed: np.ndarray
     frames: dict[str, Any] = field(default_factory=dict)
     keypoints: dict[str, np.ndarray] = field(default_factory=dict)
+    rotations: np.ndarray | None = None
 
 
 def _open(path: Path) -> Reader:
@@ -90,6 +93,9 @@ class Bag:
         topics: Topic names.
         agents: Agent names, in the planner's order.
         objects: Object name -> ``{id, half}`` where the scene metadata has none.
+        tool_rotations: Whether the tool frames on ``tf`` carry the tools' true orientations
+            (each step's ``rotations``). ``None``: what the scene metadata says (no: a bag
+            without it; a real robot's ``tf`` does carry them: say so).
 
     Raises:
         GocError: Missing or unreadable file, a required topic missing (the message lists
@@ -102,9 +108,11 @@ class Bag:
         topics: Topics,
         agents: Sequence[str],
         objects: Mapping[str, Any] | None = None,
+        tool_rotations: bool | None = None,
     ) -> None:
         self.path, self.topics = Path(path), topics
         self.agents = list(agents)
+        self.given_rotations = tool_rotations
         self.reader = _open(self.path)
         try:
             self._load(objects)
@@ -120,6 +128,10 @@ class Bag:
             self.check_type(topic, msgtype)
         self.meta = self._meta()
         self.objects = self._known_objects(objects)
+        given = self.given_rotations
+        self.tool_rotations = bool(
+            self.meta.get("tool_rotations", False) if given is None else given
+        )
         if topics.joint_states not in self.conns:
             self.require(topics.tf, f"{topics.joint_states} or tf (agent tool frames)")
         self.cameras = self._cameras()
@@ -490,7 +502,14 @@ class _State:
         t = self.time[1] if self.time is not None and self.time[0] == stamp else stamp * 1e-9
         q, qd, closed = self._configurations(t)
         frames = self._frames() if self.bag.cameras else {}
-        return Step(stamp, t, q, qd, closed, frames, dict(self.keypoints))
+        return Step(stamp, t, q, qd, closed, frames, dict(self.keypoints), self._rotations())
+
+    def _rotations(self) -> np.ndarray | None:
+        """The tools' orientations, when the bag's tool frames carry them (every agent's)."""
+        frames = [self.topics.tool(a) for a in self.bag.agents]
+        if not self.bag.tool_rotations or not all(f in self.tools for f in frames):
+            return None
+        return np.stack([self.tools[f][:, :3] for f in frames])
 
     def _configurations(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         agents = self.bag.agents

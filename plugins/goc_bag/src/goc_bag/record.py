@@ -99,9 +99,9 @@ def record(cfg: DictConfig, out_dir: Path, progress: bool = False) -> dict[str, 
 def replay_overrides(meta: dict[str, Any], path: str) -> list[str]:
     """What ``goc run`` needs to replay a bag without scene metadata as it was recorded.
 
-    The task and the recorded world's planner margins (a real robot's bag needs the same,
-    given by hand), with ``perception=replay`` and the ``color`` segmenter (the bag has no
-    segmentation).
+    The task, the recorded world's planner margins (a real robot's bag needs the same,
+    given by hand) and whether its tool frames carry the tools' orientations, with
+    ``perception=replay`` and the ``color`` segmenter (the bag has no segmentation).
     """
     margins = ", ".join(f"{k}: {v:g}" for k, v in sorted(meta.get("margins", {}).items()))
     return [
@@ -111,6 +111,7 @@ def replay_overrides(meta: dict[str, Any], path: str) -> list[str]:
         "replay.perception=rgbd",
         "'replay.perception_params={segmenter: color}'",
         f"'replay.margins={{{margins}}}'",
+        f"replay.tool_rotations={str(bool(meta.get('tool_rotations'))).lower()}",
     ]
 
 

@@ -68,6 +68,9 @@ class ReplayWorld(World):
         margins: The recorded world's planner margins (``{min_distance: 0.1, ...}`` [m])
             for a bag whose scene metadata does not give them (a real robot's: the
             planner must keep the margins it kept live to make the live decisions).
+        tool_rotations: Whether the tool frames on ``tf`` carry the tools' orientations
+            (observations then give them, as the recorded world did); ``None``: the scene
+            metadata says, and a bag without it does not (a real robot's does: say so).
 
     Raises:
         ConfigError: No path.
@@ -86,6 +89,7 @@ class ReplayWorld(World):
         task: str | None = None,
         objects: dict[str, Any] | None = None,
         margins: dict[str, float] | None = None,
+        tool_rotations: bool | None = None,
     ) -> None:
         if not path:
             raise ConfigError("env=replay needs replay.path=FILE.mcap (a recorded bag)")
@@ -96,6 +100,7 @@ class ReplayWorld(World):
         self.task = task
         self.objects = dict(objects or {})
         self.given_margins = {str(k): float(v) for k, v in dict(margins or {}).items()}
+        self.tool_rotations = None if tool_rotations is None else bool(tool_rotations)
         self.bag: Bag | None = None
         self._steps: Iterator[Step] | None = None
         self._next: Step | None = None
@@ -113,7 +118,7 @@ class ReplayWorld(World):
         """
         self.close()
         names = [a.name for a in task.agents]
-        self.bag = bag = Bag(self.path, self.topics, names, self.objects)
+        self.bag = bag = Bag(self.path, self.topics, names, self.objects, self.tool_rotations)
         recorded = (bag.meta.get("task") or self.task, bag.meta.get("agents", names))
         if recorded[0] is None:
             raise GocError(
@@ -178,6 +183,7 @@ class ReplayWorld(World):
             keypoints=kps,
             keypoint_age=dict.fromkeys(kps, 0.0),
             frames={**step.frames, SINK: self.note_estimates},
+            tool_rotations=step.rotations,
         )
 
     @property

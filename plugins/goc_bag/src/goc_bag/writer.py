@@ -69,7 +69,11 @@ def joint_names(agents: Sequence[str]) -> list[str]:
 
 
 def tool_pose(q: np.ndarray) -> np.ndarray:
-    """``[R | t]`` of a tool at ``q = (x, y, z, theta)``: ``R`` = rotation by theta about x."""
+    """``[R | t]`` of a tool at ``q = (x, y, z, theta)``: ``R`` = rotation by theta about x.
+
+    The convention for worlds that give no tool orientation (``Observation.tool_rotations``);
+    the tool frames of those that do carry theirs.
+    """
     c, s = np.cos(q[3]), np.sin(q[3])
     return np.array([[1, 0, 0, q[0]], [0, c, -s, q[1]], [0, s, c, q[2]]], float)
 
@@ -160,6 +164,7 @@ class BagRecorder:
             self.meta |= {"world": world.name, "control_dt": float(world.control_dt)}
             self.meta["margins"] = {k: float(v) for k, v in world.margins.items()}
             self.meta["goal_slack"] = float(getattr(world, "goal_slack", 0.0))
+            self.meta["tool_rotations"] = obs.tool_rotations is not None
             self._write_latched(obs, cams, stamp)
         moved = self._write_cameras(cams, stamp)
         self._write_state(obs, stamp, moved)
@@ -231,8 +236,14 @@ class BagRecorder:
         names = joint_names(self.agents)
         self._write(self.topics.joint_states, msg.joint_state(names, pos, vel, stamp), stamp)
         world = self.topics.world_frame
+        rot = obs.tool_rotations
         tools = [
-            msg.transform(world, self.topics.tool(a), tool_pose(q[j]), stamp)
+            msg.transform(
+                world,
+                self.topics.tool(a),
+                tool_pose(q[j]) if rot is None else np.hstack([rot[j], q[j, :3, None]]),
+                stamp,
+            )
             for j, a in enumerate(self.agents)
         ]
         self._write(self.topics.tf, msg.tf_message(tools + moved), stamp)

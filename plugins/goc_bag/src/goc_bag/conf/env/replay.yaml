@@ -10,6 +10,7 @@ env:
   task: ${replay.task}
   objects: ${replay.objects}
   margins: ${replay.margins}
+  tool_rotations: ${replay.tool_rotations}
 
 task: ${goc_bag.recorded:task,${replay.path},${replay.topics.scene},${replay.task},block_stacking}
 seed: ${goc_bag.recorded:seed,${replay.path},${replay.topics.scene},${replay.seed},0}
@@ -22,6 +23,8 @@ replay:
   objects: null      # name -> {id, half}: segmentation ids and half extents [m] where the bag has none
   margins: null      # the recorded world's planner margins [m] where the bag has none (a real robot's
                      #   bag: e.g. ManiSkill's {min_distance: 0.1, clearance: 0.25, approach_height: 0.06})
+  tool_rotations: null  # whether tf's tool frames carry the tools' orientations (null: the bag's metadata
+                        #   says, else false; true for a real robot's tf and a ManiSkill recording)
   goal_tol: null      # [m] a goal constraint holds on the final keypoints when max phi <= this; null: the recorded world's goal_slack
   topics:             # topic names; camera topics are templates in {camera}
     color: /{camera}/color/image_raw
