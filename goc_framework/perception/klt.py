@@ -48,6 +48,7 @@ from goc_framework.experiments.metrics import keypoint_error_stats
 from goc_framework.interfaces.perception import Perception
 from goc_framework.interfaces.world import Observation
 from goc_framework.model.graph import TaskGraph
+from goc_framework.perception.opencv import opencv
 from goc_framework.perception.rgbd import RgbdPerception, backproject
 
 log = logging.getLogger(__name__)
@@ -58,16 +59,6 @@ OCCLUDER_GAP = 0.01
 """A non-cloth pixel this much nearer than the cloth around a point occludes it [m]."""
 CORNER_SHARE = 0.25
 """Share of cloth pixels in the window around a cloth's (right-angled) corner."""
-
-
-def _cv2() -> Any:
-    try:
-        import cv2
-    except ImportError as exc:  # pragma: no cover - opencv ships with the default set-up
-        raise GocError(
-            "perception=klt needs OpenCV: pip install 'goc-framework[klt]' (opencv-python)"
-        ) from exc
-    return cv2
 
 
 def check_frames(frames: Mapping[str, Any]) -> None:
@@ -326,7 +317,7 @@ class KltPerception(Perception):
         shadowed: set[str],
     ) -> dict[str, tuple[np.ndarray, float]]:
         """This camera's estimates: track, check, lift, re-detect the lost (not the shadowed)."""
-        cv2 = _cv2()
+        cv2 = opencv("perception=klt")
         grey = cv2.cvtColor(np.ascontiguousarray(cam["rgb"], dtype=np.uint8), cv2.COLOR_RGB2GRAY)
         masks = {c: self._mask(cam, objects, c) for c, _ in self.corners.values()}
         found = {c: _silhouette_corners(m) for c, m in masks.items()}
@@ -359,7 +350,7 @@ class KltPerception(Perception):
 
     def _track(self, state: CameraState, grey: np.ndarray) -> None:
         """Move every live track by LK from the previous frame, forward-backward checked."""
-        cv2 = _cv2()
+        cv2 = opencv("perception=klt")
         keys = [k for k, t in state.tracks.items() if t.point is not None]
         if not keys or state.grey is None:
             return
@@ -482,7 +473,7 @@ def _silhouette_corners(mask: np.ndarray) -> np.ndarray:
     """Corners ``(N, 2)`` (OpenCV pixel coordinates) of the silhouette ``mask``."""
     if not mask.any():
         return np.zeros((0, 2))
-    cv2 = _cv2()
+    cv2 = opencv("perception=klt")
     found = cv2.goodFeaturesToTrack(
         mask.astype(np.uint8) * 255, maxCorners=24, qualityLevel=0.05, minDistance=3
     )

@@ -217,7 +217,7 @@ class RgbdPerception(Perception):
         max_grip_tilt: float = 0.35,
     ) -> None:
         self.min_pixels = int(min_pixels)
-        self.max_outside = float(max_outside)
+        self.max_outside = real_param("max_outside", max_outside, low=0.0, high=1.0)
         self.max_grip_tilt = real_param("max_grip_tilt", max_grip_tilt, low=0.0, strict=True)
         self.min_visible = float(min_visible)
         self.top_band = float(top_band)

@@ -36,20 +36,12 @@ from typing import Any
 
 import numpy as np
 
-from goc_framework.errors import ConfigError, GocError, ParameterError
+from goc_framework.errors import ConfigError
+from goc_framework.interfaces.options import integer_param, real_param
 from goc_framework.model.colors import PALETTE, describe_color
+from goc_framework.perception.opencv import opencv
 from goc_framework.perception.segmenters.base import Mask, ObjectInfo, Priors, Segmenter
 from goc_framework.perception.segmenters.plane import Plane, fit_plane
-
-
-def _cv2() -> Any:
-    try:
-        import cv2
-    except ImportError as exc:  # pragma: no cover - opencv ships with the default set-up
-        raise GocError(
-            "perception.segmenter=color needs OpenCV: pip install 'goc-framework[klt]'"
-        ) from exc
-    return cv2
 
 
 def hsv_of(color: tuple[float, float, float]) -> np.ndarray:
@@ -123,22 +115,15 @@ class ColorSegmenter(Segmenter):
         kernel: int = 3,
         min_area: int = 4,
     ) -> None:
-        for key, value in (("hue_tol", hue_tol), ("min_height", min_height)):
-            if not np.isfinite(value) or value < 0:
-                raise ParameterError(key, f" must be a number >= 0, got {value!r}")
-        if not plane_tol > 0:
-            raise ParameterError("plane_tol", f" must be > 0 [m], got {plane_tol!r}")
-        if int(kernel) < 1 or int(min_area) < 1:
-            raise ParameterError("kernel", f" and min_area must be >= 1, got {kernel}, {min_area}")
-        self.hue_tol = float(hue_tol)
-        self.min_saturation = float(min_saturation)
-        self.min_value = float(min_value)
-        self.min_chroma = float(min_chroma)
-        self.value_tol = float(value_tol)
-        self.min_height = float(min_height)
-        self.plane_tol = float(plane_tol)
-        self.kernel = int(kernel)
-        self.min_area = int(min_area)
+        self.hue_tol = real_param("hue_tol", hue_tol, low=0.0, high=90.0)
+        self.min_saturation = real_param("min_saturation", min_saturation, low=0.0, high=255.0)
+        self.min_value = real_param("min_value", min_value, low=0.0, high=255.0)
+        self.min_chroma = real_param("min_chroma", min_chroma, low=0.0, high=255.0)
+        self.value_tol = real_param("value_tol", value_tol, low=0.0, high=255.0)
+        self.min_height = real_param("min_height", min_height, low=0.0)
+        self.plane_tol = real_param("plane_tol", plane_tol, low=0.0, strict=True)
+        self.kernel = integer_param("kernel", kernel)
+        self.min_area = integer_param("min_area", min_area)
         self.cameras: dict[str, CameraState] = {}
         self.first = True
 
@@ -178,7 +163,7 @@ class ColorSegmenter(Segmenter):
         """Opening of ``mask`` with a ``kernel`` ellipse."""
         if self.kernel <= 1:
             return mask
-        cv2 = _cv2()
+        cv2 = opencv("perception.segmenter=color")
         element = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (self.kernel, self.kernel))
         img = mask.astype(np.uint8)
         return cv2.morphologyEx(img, cv2.MORPH_OPEN, element).astype(bool)
@@ -193,7 +178,7 @@ class ColorSegmenter(Segmenter):
         prior: np.ndarray | None,
     ) -> Mask:
         """The object's blob(s) of ``mask`` (module docstring, step 4; ``points`` [m])."""
-        cv2 = _cv2()
+        cv2 = opencv("perception.segmenter=color")
         _, labels, stats, centroids = cv2.connectedComponentsWithStats(
             mask.astype(np.uint8), connectivity=8
         )
@@ -229,7 +214,7 @@ class ColorSegmenter(Segmenter):
             ConfigError: An object without a colour, or (first frame) one whose colour
                 no camera shows.
         """
-        cv2 = _cv2()
+        cv2 = opencv("perception.segmenter=color")
         missing = sorted(n for n, o in objects.items() if o.color is None)
         if missing:
             raise ConfigError(

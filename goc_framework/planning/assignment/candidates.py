@@ -122,12 +122,17 @@ def solve_candidate(
                 w0[s : s + 4] = warm[(j, v)]
             elif v in nodes:
                 w0[s : s + 4] = nodes[v]
-    cand.solution = (
-        solver.solve(cand.problem, w0)
-        if deadline is None
-        else solver.solve_until(cand.problem, w0, deadline)
-    )
+    cand.solution = solve_from(solver, cand.problem, w0, deadline)
     return cand
+
+
+def solve_from(
+    solver: WaypointSolver, problem: WaypointProblem, w0: np.ndarray, deadline: float | None
+) -> WaypointSolution:
+    """``solver.solve`` from ``w0``, or ``solve_until`` the CPU-time ``deadline`` [s]."""
+    if deadline is None:
+        return solver.solve(problem, w0)
+    return solver.solve_until(problem, w0, deadline)
 
 
 def free_subtasks(task: TaskGraph, remaining: Sequence[str]) -> tuple[list[int], set[int]]:

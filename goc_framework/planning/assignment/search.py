@@ -46,6 +46,7 @@ from goc_framework.planning.assignment.candidates import (
     score,
     select,
     solve_candidate,
+    solve_from,
 )
 from goc_framework.planning.assignment.cost_model import AssignmentCostModel
 from goc_framework.planning.slots import WaypointSolver
@@ -370,12 +371,7 @@ class SearchJob:
             cand.problem.refresh(self.ctx.q0, self.ctx.keypoints)
         deadline = None if self._deadline is None else self._deadline()
         if resume and cand.solution is not None:
-            w0 = cand.solution.w
-            cand.solution = (
-                self.solver.solve(cand.problem, w0)
-                if deadline is None
-                else self.solver.solve_until(cand.problem, w0, deadline)
-            )
+            cand.solution = solve_from(self.solver, cand.problem, cand.solution.w, deadline)
         else:
             solve_candidate(
                 cand, self.solver, self.warm, by_node=self.warm_by_node, deadline=deadline

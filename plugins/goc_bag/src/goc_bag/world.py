@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import logging
 import time
+from collections.abc import Mapping
 from pathlib import Path
 from types import MappingProxyType
 from typing import TYPE_CHECKING, Any
@@ -37,11 +38,12 @@ import numpy as np
 
 from goc_bag.reader import Bag, Step
 from goc_bag.topics import Topics
-from goc_framework.errors import ConfigError, GocError
+from goc_framework.errors import ConfigError, GocError, ParameterError
+from goc_framework.interfaces.options import flag_param, real_param
 from goc_framework.interfaces.world import Command, Evaluation, Observation, World
 
 if TYPE_CHECKING:
-    from collections.abc import Iterator, Mapping
+    from collections.abc import Iterator
 
     from goc_framework.model.graph import TaskGraph
 
@@ -50,6 +52,19 @@ log = logging.getLogger(__name__)
 SINK = "replay_sink"
 """Key of :meth:`ReplayWorld.note_estimates` in every observation's ``frames``: where
 ``perception=replay`` hands back the estimates the verdict is judged on."""
+
+
+def _margins(margins: Mapping[str, Any] | None) -> dict[str, float]:
+    """``replay.margins`` as names -> numbers [m] (``inf`` allowed: ``grasp_settle``).
+
+    Raises:
+        ParameterError: Not a mapping, or a value that is not a number (naming its key).
+    """
+    if margins is None:
+        return {}
+    if not isinstance(margins, Mapping):
+        raise ParameterError("margins", f" must map margin names to numbers [m], got {margins!r}")
+    return {str(k): real_param(f"margins.{k}", v, finite=False) for k, v in margins.items()}
 
 
 class ReplayWorld(World):
@@ -99,8 +114,10 @@ class ReplayWorld(World):
         self.goal_tol = None if goal_tol is None else float(goal_tol)
         self.task = task
         self.objects = dict(objects or {})
-        self.given_margins = {str(k): float(v) for k, v in dict(margins or {}).items()}
-        self.tool_rotations = None if tool_rotations is None else bool(tool_rotations)
+        self.given_margins = _margins(margins)
+        self.tool_rotations = (
+            None if tool_rotations is None else flag_param("tool_rotations", tool_rotations)
+        )
         self.bag: Bag | None = None
         self._steps: Iterator[Step] | None = None
         self._next: Step | None = None
