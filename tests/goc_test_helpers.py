@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from goc_framework.interfaces.planner import Clocks
 from goc_framework.interfaces.world import Observation
 from goc_framework.model.graph import Agent, KeypointSpec, TaskGraph
 
@@ -161,3 +162,43 @@ def least_path_length(task: TaskGraph, first: Observation, events: Sequence[Any]
         for (a, ra), (b, rb) in itertools.pairwise(points):
             total += max(float(np.linalg.norm(b - a)) - ra - rb, 0.0)
     return total
+
+
+TICK_S = 2.0**-10
+"""The unit of every virtual charge [s] (about 1 ms): a binary fraction, so that sums and
+differences of charges are exact in floating point and the tests compare with ``==``."""
+
+
+class VirtualClock:
+    """Wall and CPU clocks that advance only when a test's fake work says so.
+
+    Attributes:
+        wall_s: The wall clock's reading [s].
+        cpu_s: The CPU clock's reading [s].
+    """
+
+    def __init__(self) -> None:
+        self.wall_s = 0.0
+        self.cpu_s = 0.0
+
+    def wall(self) -> float:
+        """The wall clock [s]."""
+        return self.wall_s
+
+    def cpu(self) -> float:
+        """The CPU clock [s]."""
+        return self.cpu_s
+
+    def work(self, seconds: float) -> None:
+        """Busy work of ``seconds`` [s]: both clocks advance."""
+        self.cpu_s += seconds
+        self.wall_s += seconds
+
+    def wait(self, seconds: float) -> None:
+        """A wait of ``seconds`` [s] (a sleep, I/O): only the wall clock advances."""
+        self.wall_s += seconds
+
+    @property
+    def clocks(self) -> Clocks:
+        """These clocks, for a planner's ``clocks`` argument."""
+        return Clocks(wall=self.wall, cpu=self.cpu)

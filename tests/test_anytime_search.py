@@ -1,25 +1,34 @@
 """The anytime assignment search: stepped over cycles it chooses what a whole search does,
-and the planner keeps its search within ``planner.cycle_budget`` of CPU time."""
+and the planner keeps its search within ``planner.cycle_budget`` of CPU time.
+
+The budget tests give the planner a virtual clock
+(:class:`~test_cpu_time.VirtualClock`) that only their fake backends advance, by known
+amounts, so every bound they check is exact and holds on any machine, loaded or not.
+"""
 
 from __future__ import annotations
 
 import logging
-import time
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 import pytest
+from goc_test_helpers import TICK_S, VirtualClock
 
 from goc_framework import registry
 from goc_framework.errors import ConfigError
 from goc_framework.experiments.bench import make_planner
 from goc_framework.experiments.episode import EpisodeResult, run_episode
+from goc_framework.interfaces.planner import CycleOutput, CycleRecord
 from goc_framework.interfaces.world import Observation
 from goc_framework.model.graph import TaskGraph
 from goc_framework.model.task_file import load_task
+from goc_framework.mpc.cycle import STARVED_CYCLES
 from goc_framework.mpc.options import CycleOptions
 from goc_framework.perception.sources import GroundTruth
 from goc_framework.planning.assignment.search import (
+    Candidate,
     SearchJob,
     SearchOptions,
     WaypointContext,
@@ -27,8 +36,17 @@ from goc_framework.planning.assignment.search import (
     search,
     solve_candidate,
 )
+from goc_framework.planning.problems.horizon import HorizonProblem
+from goc_framework.planning.problems.timing import TimingProblem
 from goc_framework.planning.problems.waypoint import WaypointOptions, WaypointProblem, tightened
-from goc_framework.planning.slots import WaypointSolution, WaypointSolver
+from goc_framework.planning.slots import (
+    HorizonSolution,
+    HorizonSolver,
+    TimingSolution,
+    TimingSolver,
+    WaypointSolution,
+    WaypointSolver,
+)
 
 
 def start_context(task_name: str, seed: int = 0) -> WaypointContext:
@@ -141,36 +159,93 @@ def test_a_job_with_no_leave_does_no_work() -> None:
     assert not job.done and job.solves == 0 and job.cycles_idle == 5
 
 
-class SlowSolver(WaypointSolver):
-    """The default backend plus ``extra`` seconds of CPU per solve (busy, on this thread)."""
+EXTRA_S = 10 * TICK_S
+"""Virtual CPU time of one solve of :class:`SlowSolver` [s] (about 10 ms)."""
+TIMING_S = 2 * TICK_S
+"""Virtual CPU time of one timing solve in a budget episode [s]."""
+HORIZON_S = 1 * TICK_S
+"""Virtual CPU time of one horizon solve in a budget episode [s]."""
+REST_S = TIMING_S + HORIZON_S
+"""A cycle's ``rest``: what its timing and horizon solves cost [s]."""
+BUDGET_S = 28 * TICK_S
+"""``planner.cycle_budget`` of the budget episodes [s] (about 27 ms)."""
+CHUNK_S = TICK_S
+"""One iteration of :class:`DearCandidates` [s] (about 1 ms)."""
+DEAR_CHUNKS = 60
+"""Iterations of a candidate's solve in :class:`DearCandidates` (about 60 ms)."""
 
-    def __init__(self, extra: float) -> None:
+
+class SlowSolver(WaypointSolver):
+    """The default backend; every solve also does ``extra`` of virtual CPU work [s]."""
+
+    def __init__(self, clock: VirtualClock, extra: float = EXTRA_S) -> None:
         self.inner = registry.create("waypoint", "sqp")
-        self.extra = extra
+        self.clock, self.extra = clock, extra
 
     def solve(self, problem: WaypointProblem, w0: np.ndarray) -> WaypointSolution:
-        end = time.thread_time() + self.extra
-        while time.thread_time() < end:
-            pass
+        self.clock.work(self.extra)
         return self.inner.solve(problem, w0)
 
 
-def budget_episode(
-    solver: WaypointSolver, budget: float | None
-) -> tuple[EpisodeResult, list[object]]:
-    """Kinematic ``multi_stacking_5x2`` seed 0 with ``solver``; every finished search."""
+class BusyTiming(TimingSolver):
+    """The default timing backend plus :data:`TIMING_S` of virtual CPU work per solve."""
+
+    def __init__(self, clock: VirtualClock) -> None:
+        self.inner = registry.create("timing", "varpro")
+        self.clock = clock
+
+    def solve(self, problem: TimingProblem) -> TimingSolution:
+        self.clock.work(TIMING_S)
+        return self.inner.solve(problem)
+
+
+class BusyHorizon(HorizonSolver):
+    """The default horizon backend plus :data:`HORIZON_S` of virtual CPU work per solve."""
+
+    def __init__(self, clock: VirtualClock) -> None:
+        self.inner = registry.create("horizon", "piqp")
+        self.clock = clock
+
+    def solve(self, problem: HorizonProblem) -> HorizonSolution:
+        self.clock.work(HORIZON_S)
+        return self.inner.solve(problem)
+
+
+@dataclass
+class BudgetRun:
+    """A budget episode: its result, every finished search, and the search per cycle.
+
+    Attributes:
+        result: The episode.
+        searches: Every finished search's choice, in order.
+        worked: Per cycle, the search job the planner worked on (``None``: none) and
+            whether the job ran a step in that cycle.
+    """
+
+    result: EpisodeResult
+    searches: list[Candidate | None]
+    worked: list[tuple[SearchJob | None, bool]]
+
+
+def budget_episode(solver: WaypointSolver, budget: float | None, clock: VirtualClock) -> BudgetRun:
+    """Kinematic ``multi_stacking_5x2`` seed 0 with ``solver``, on the virtual ``clock``.
+
+    The timing and horizon solves cost :data:`REST_S` of it per cycle.
+    """
     planner = registry.create(
         "planner",
         "goc_mpc",
         waypoint_solver=solver,
-        timing_solver=registry.create("timing", "varpro"),
-        horizon_solver=registry.create("horizon", "piqp"),
+        timing_solver=BusyTiming(clock),
+        horizon_solver=BusyHorizon(clock),
         cycle_budget=budget,
+        clocks=clock.clocks,
     )
-    searches: list[object] = []
+    searches: list[Candidate | None] = []
+    worked: list[tuple[SearchJob | None, bool]] = []
 
     class Hooked:
-        """The planner with every finished search counted."""
+        """The planner with every finished search and every cycle's search work noted."""
 
         def __getattr__(self, name: str) -> Any:
             return getattr(planner, name)
@@ -179,45 +254,72 @@ def budget_episode(
             planner.reset(task, obs)
             planner.mpc.on_search = lambda *args: searches.append(args[-1])
 
+        def step(self, obs: Observation) -> CycleOutput:
+            job = planner.mpc.job
+            cycle = -1 if job is None else job.cycle
+            out = planner.step(obs)
+            job = job or planner.mpc.job  # the job it found, or the one it started
+            updated = job is not None and job.cycle != cycle
+            ran = updated and (job.done or job.cycles_idle == 0)
+            worked.append((job, ran))
+            return out
+
     task = load_task("multi_stacking_5x2")
     world = registry.create("env", "kinematic")
-    return run_episode(world, GroundTruth(), Hooked(), task, 0, 60.0), searches
+    result = run_episode(world, GroundTruth(), Hooked(), task, 0, 60.0)
+    return BudgetRun(result, searches, worked)
 
 
-def slow_episode(budget: float | None, extra: float) -> tuple[EpisodeResult, list[object]]:
-    return budget_episode(SlowSolver(extra), budget)
+def slow_episode(budget: float | None, extra: float = EXTRA_S) -> BudgetRun:
+    """:func:`budget_episode` with a :class:`SlowSolver` whose solves cost ``extra`` [s]."""
+    clock = VirtualClock()
+    return budget_episode(SlowSolver(clock, extra), budget, clock)
+
+
+def assert_charged(records: list[CycleRecord], extra: float) -> None:
+    """Every cycle's CPU time is what its solves charged: the planner reads only the clock.
+
+    ``extra`` per waypoint solve (the incumbent's and the search's) and :data:`REST_S`.
+    """
+    for i, rec in enumerate(records):
+        assert rec.cpu["total"] == rec.solves * extra + REST_S, i
 
 
 def test_the_budget_bounds_the_cycles_of_a_slow_solver() -> None:
-    extra, budget = 0.008, 0.028
-    free, free_searches = slow_episode(None, extra)
-    budgeted, searches = slow_episode(budget, extra)
-    assert free.metrics["success"] and budgeted.metrics["success"]
-    cpu = np.array([r.cpu["total"] for r in budgeted.records])
-    many = [r for r in budgeted.records[1:] if r.solves > 1]
-    assert many, "some cycles ran search solves beside the incumbent's"
-    # a search step starts only when its estimate fits; a solve costs extra + the SQP's own
-    # time, so a cycle may pass the budget by what one solve varies (well under `extra`).
-    # The first cycle has no estimates yet (nothing measured), so it is left out.
-    pairs = list(zip(cpu, budgeted.records, strict=True))[1:]
-    over = [float(c) for c, r in pairs if r.solves > 1]
-    assert max(over) <= budget + extra, f"search cycles took up to {max(over):.4f} s"
-    # the same episode without a budget runs whole searches in one cycle, far beyond it
-    free_cpu = max(r.cpu["total"] for r in free.records[1:] if r.solves > 1)
-    assert free_cpu > budget + extra
+    free, budgeted = slow_episode(None), slow_episode(BUDGET_S)
+    assert free.result.metrics["success"] and budgeted.result.metrics["success"]
+    assert_charged(free.result.records, EXTRA_S)
+    assert_charged(budgeted.result.records, EXTRA_S)
+    # A search step starts when c + e_kind + e_rest <= B (GocMpc._leave); a solve costs
+    # EXTRA_S and nothing else does, so a cycle's solves (the incumbent's first) stop at
+    # the most n with n * EXTRA_S + REST_S <= B: every cycle within the budget, exactly.
+    # (The first cycle has no rest estimate yet: n * EXTRA_S <= B, the same n here.)
+    most = int((BUDGET_S - REST_S) // EXTRA_S)
+    assert most == int(BUDGET_S // EXTRA_S) == 2
+    solves = [r.solves for r in budgeted.result.records]
+    cpu = [r.cpu["total"] for r in budgeted.result.records]
+    assert max(cpu) <= BUDGET_S, f"a cycle took {max(cpu):.4f} s of {BUDGET_S:.4f} s"
+    assert max(solves) == most, "the search fills the budget as far as the rule lets it"
+    assert max(cpu) == most * EXTRA_S + REST_S
+    # the same episode without a budget runs whole searches in one cycle, beyond it
+    whole = max(r.solves for r in free.result.records)
+    assert whole > most
+    assert max(r.cpu["total"] for r in free.result.records) == whole * EXTRA_S + REST_S
+    assert whole * EXTRA_S + REST_S > BUDGET_S
     # and the budgeted search still finishes its searches (spread over cycles)
-    assert len(searches) >= len(free_searches) // 2 > 0
+    assert len(budgeted.searches) >= len(free.searches) // 2 > 0
 
 
 class DearCandidates(WaypointSolver):
-    """The default backend, but a candidate's solve (``solve_until``) first needs ``extra``
-    seconds of CPU, done in 1 ms iterations; with ``stops`` it stops at the deadline and the
-    work left is kept for the solve that resumes it (the problem is the same object)."""
+    """The default backend, but a candidate's solve (``solve_until``) first needs
+    :data:`DEAR_CHUNKS` iterations of :data:`CHUNK_S` virtual CPU time each; with ``stops``
+    it stops at the deadline (after one iteration at least) and the iterations left are
+    kept for the solve that resumes it (the problem is the same object)."""
 
-    def __init__(self, extra: float, stops: bool) -> None:
+    def __init__(self, clock: VirtualClock, stops: bool) -> None:
         self.inner = registry.create("waypoint", "sqp")
-        self.extra, self.stops = extra, stops
-        self.left: dict[int, float] = {}
+        self.clock, self.stops = clock, stops
+        self.left: dict[int, int] = {}
         self.slices: list[int] = []
 
     def solve(self, problem: WaypointProblem, w0: np.ndarray) -> WaypointSolution:
@@ -226,13 +328,11 @@ class DearCandidates(WaypointSolver):
     def solve_until(
         self, problem: WaypointProblem, w0: np.ndarray, deadline: float
     ) -> WaypointSolution:
-        left = self.left.get(id(problem), self.extra)
+        left = self.left.get(id(problem), DEAR_CHUNKS)
         chunks = 0
-        while left > 0 and (not self.stops or not chunks or time.thread_time() < deadline):
-            end = time.thread_time() + 1e-3
-            while time.thread_time() < end:
-                pass
-            left, chunks = left - 1e-3, chunks + 1
+        while left > 0 and (not self.stops or not chunks or self.clock.cpu() < deadline):
+            self.clock.work(CHUNK_S)
+            left, chunks = left - 1, chunks + 1
         self.left[id(problem)] = left
         if left > 0:
             self.slices.append(chunks)
@@ -241,38 +341,58 @@ class DearCandidates(WaypointSolver):
         return self.inner.solve(problem, w0)
 
 
-def dear_episode(stops: bool) -> tuple[EpisodeResult, list[object], DearCandidates]:
-    solver = DearCandidates(0.06, stops)
-    return (*budget_episode(solver, 0.028), solver)
+def dear_episode(stops: bool) -> tuple[BudgetRun, DearCandidates]:
+    clock = VirtualClock()
+    solver = DearCandidates(clock, stops)
+    return budget_episode(solver, BUDGET_S, clock), solver
 
 
 def test_a_candidate_solve_longer_than_the_budget_is_cut_and_resumed() -> None:
-    budget = 0.028
-    cut, cut_searches, solver = dear_episode(stops=True)
-    whole, _, _ = dear_episode(stops=False)
-    assert cut.metrics["success"] and whole.metrics["success"]
-    assert cut_searches, "searches finish"
+    cut, solver = dear_episode(stops=True)
+    whole, _ = dear_episode(stops=False)
+    assert cut.result.metrics["success"] and whole.result.metrics["success"]
+    assert cut.searches, "searches finish"
+    # A 60-iteration solve in a 28-iteration budget stops at the deadline, cpu0 + B - e_rest
+    # (GocMpc._leave), and resumes in later cycles. A solve starts only where
+    # c + e_solve + e_rest <= B, so at or before the deadline, and runs one iteration at
+    # least: no cycle passes the budget by more than one iteration. (The first cycle has
+    # no rest estimate yet, its deadline is cpu0 + B: it may pass it by REST_S more.)
+    cpu = [r.cpu["total"] for r in cut.result.records]
+    assert cpu[0] <= BUDGET_S + CHUNK_S + REST_S
+    assert max(cpu[1:]) <= BUDGET_S + CHUNK_S, f"a cycle took {max(cpu[1:]):.4f} s"
+    # here the incumbent's solve costs nothing and a cut solve starts with its cycle, so
+    # every cut solve stops exactly at its deadline: B - e_rest after the cycle began
     assert solver.slices, "some candidate solves were stopped at their deadline"
-    # a 60 ms candidate solve in a 28 ms budget: stopped at the deadline (1 ms iterations)
-    # and resumed in later cycles, so no cycle passes the budget by more than an iteration
-    # and what the timing and horizon solves vary beyond their estimate (a few ms; more on
-    # a loaded machine)
-    cpu = [r.cpu["total"] for r in cut.records[1:]]
-    assert max(cpu) <= budget + 0.008, f"a cycle took {max(cpu):.4f} s"
-    # solved whole, the same candidates take cycles far past the budget
-    assert max(r.cpu["total"] for r in whole.records[1:]) > budget + 0.03
+    assert set(solver.slices) == {round((BUDGET_S - REST_S) / CHUNK_S)}
+    # solved whole, a candidate's solve takes a cycle past twice the budget
+    assert max(r.cpu["total"] for r in whole.result.records) == DEAR_CHUNKS * CHUNK_S + REST_S
+    assert DEAR_CHUNKS * CHUNK_S > 2 * BUDGET_S
 
 
 def test_a_search_starved_by_its_cycles_still_goes_on(caplog: pytest.LogCaptureFixture) -> None:
     # every solve alone is over the budget: no search step ever fits it
-    budget = 0.006
+    budget = 6 * TICK_S
+    assert budget < EXTRA_S
     with caplog.at_level(logging.WARNING, logger="goc_framework.mpc.cycle"):
-        result, searches = slow_episode(budget, extra=0.008)
-    assert result.metrics["success"]
-    assert searches, "searches finish, a step every few cycles"
+        run = slow_episode(budget)
+    assert run.result.metrics["success"]
+    assert run.searches, "searches finish, a step every few cycles"
     assert sum("no room" in r.getMessage() for r in caplog.records) == 1
-    cpu = [r.cpu["total"] for r in result.records[1:]]
-    assert min(cpu) > budget  # the cycles' own solves are over it, as intended
+    records = run.result.records
+    assert_charged(records, EXTRA_S)
+    assert min(r.cpu["total"] for r in records) > budget  # the cycles' own solves are over it
+    # A job gets a step after STARVED_CYCLES cycles without one (the cycle that starts it
+    # is its first), and only then: one step every STARVED_CYCLES + 1 cycles.
+    first: dict[int, int] = {}
+    steps: dict[int, list[int]] = {}
+    for i, (job, ran) in enumerate(run.worked):
+        if job is not None:
+            first.setdefault(id(job), i)
+            steps.setdefault(id(job), []).extend([i] if ran else [])
+    assert any(len(cycles) > 1 for cycles in steps.values()), "a job steps over many cycles"
+    for key, cycles in steps.items():
+        period = STARVED_CYCLES + 1
+        assert cycles == [first[key] + STARVED_CYCLES + k * period for k in range(len(cycles))]
 
 
 @pytest.mark.parametrize("bad", [0, -0.01, float("inf"), float("nan"), "fast", True])

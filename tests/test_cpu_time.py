@@ -1,8 +1,11 @@
 """CPU-time accounting: each cycle's wall and thread CPU time, per stage, and their statistics.
 
-The oracles are what the clocks must show, not how fast anything runs: a stage that burns a
-known amount of the thread's CPU time records at least that much of it; a stage that sleeps
-records the sleep as wall time and not as CPU time; wall time is never below CPU time.
+The oracles are what the clocks must show, not how fast anything runs: the planners measure
+with clocks they are given (:class:`~goc_framework.interfaces.planner.Clocks`), and these
+tests give them a :class:`VirtualClock` that only the tests' fake backends advance, by known
+amounts. A stage that does a known amount of busy work records exactly that much CPU and
+wall time; a stage that waits records the wait as wall time and not as CPU time; nothing
+depends on how fast the machine is or how busy it is.
 """
 
 from __future__ import annotations
@@ -15,22 +18,29 @@ from typing import Any
 
 import numpy as np
 import pytest
+from goc_test_helpers import TICK_S, VirtualClock
 
 from goc_framework import load_task, registry
 from goc_framework.experiments.bench import make_planner
 from goc_framework.experiments.episode import run_episode
 from goc_framework.experiments.metrics import CSV_FIELDS, summarize, write_outputs
 from goc_framework.experiments.plots import cycle_times
-from goc_framework.interfaces.planner import CycleRecord, stamp
+from goc_framework.interfaces.planner import SYSTEM_CLOCKS, CycleRecord, stamp
 from goc_framework.perception.sources import GroundTruth
-from goc_framework.planning.slots import HorizonSolver, TimingSolver
+from goc_framework.planning.problems.waypoint import WaypointProblem
+from goc_framework.planning.slots import (
+    HorizonSolver,
+    TimingSolver,
+    WaypointSolution,
+    WaypointSolver,
+)
 
-BURN_S = 0.02
-"""CPU time the busy stage burns per call [s]."""
-SLEEP_S = 0.03
-"""Wall time the sleeping stage sleeps per call [s]."""
-CLOCK_SLACK_S = 1e-6
-"""What two readings of different clocks may disagree by [s]."""
+BURN_S = 20 * TICK_S
+"""CPU time the busy stage does per call [s]."""
+SLEEP_S = 30 * TICK_S
+"""Wall time the waiting stage waits per call [s]."""
+SOLVE_S = 4 * TICK_S
+"""CPU time of one waypoint solve [s]."""
 STAGES = {"waypoint", "timing", "horizon", "total"}
 OLD_CSV_FIELDS = (
     "cycle",
@@ -50,32 +60,43 @@ OLD_CSV_FIELDS = (
 
 
 def burn(cpu_s: float) -> None:
-    """Busy-loop until this thread's CPU time has advanced by ``cpu_s`` [s]."""
-    end = time.thread_time() + cpu_s
-    n = 0
-    while time.thread_time() < end:
-        n += 1
+    """Busy-loop until this thread's CPU time has advanced by ``cpu_s`` [s] (real clock)."""
+    start = time.thread_time()
+    while time.thread_time() - start < cpu_s:
+        pass
+
+
+class ChargedWaypoint(WaypointSolver):
+    """The default waypoint backend; every solve does :data:`SOLVE_S` of virtual work."""
+
+    def __init__(self, clock: VirtualClock) -> None:
+        self.inner = registry.create("waypoint", "sqp")
+        self.clock = clock
+
+    def solve(self, problem: WaypointProblem, w0: np.ndarray) -> WaypointSolution:
+        self.clock.work(SOLVE_S)
+        return self.inner.solve(problem, w0)
 
 
 class BurningTiming(TimingSolver):
-    """A timing backend that burns :data:`BURN_S` of CPU before solving."""
+    """A timing backend that does :data:`BURN_S` of virtual work before solving."""
 
-    def __init__(self, inner: TimingSolver) -> None:
-        self.inner = inner
+    def __init__(self, inner: TimingSolver, clock: VirtualClock) -> None:
+        self.inner, self.clock = inner, clock
 
     def solve(self, problem: Any) -> Any:
-        burn(BURN_S)
+        self.clock.work(BURN_S)
         return self.inner.solve(problem)
 
 
 class SleepingHorizon(HorizonSolver):
-    """A horizon backend that sleeps :data:`SLEEP_S` before solving."""
+    """A horizon backend that waits :data:`SLEEP_S` (virtual) before solving."""
 
-    def __init__(self, inner: HorizonSolver) -> None:
-        self.inner = inner
+    def __init__(self, inner: HorizonSolver, clock: VirtualClock) -> None:
+        self.inner, self.clock = inner, clock
 
     def solve(self, problem: Any) -> Any:
-        time.sleep(SLEEP_S)
+        self.clock.wait(SLEEP_S)
         return self.inner.solve(problem)
 
 
@@ -90,30 +111,35 @@ def assert_clocks(rec: CycleRecord) -> None:
     """CPU times have the wall times' keys; no span's CPU time exceeds its wall time."""
     assert set(rec.cpu) == set(rec.times)
     for key, cpu in rec.cpu.items():
-        assert 0.0 <= cpu <= rec.times[key] + CLOCK_SLACK_S, key
+        assert 0.0 <= cpu <= rec.times[key], key
     stages = [rec.cpu[k] for k in ("waypoint", "timing", "horizon") if k in rec.cpu]
-    assert sum(stages) <= rec.cpu["total"] + CLOCK_SLACK_S  # disjoint spans inside the total
+    assert sum(stages) <= rec.cpu["total"]  # disjoint spans inside the total
 
 
 def test_goc_mpc_records_cpu_beside_wall_per_slot() -> None:
+    clock = VirtualClock()
     planner = registry.create(
         "planner",
         "goc_mpc",
-        waypoint_solver=registry.create("waypoint", "sqp"),
-        timing_solver=BurningTiming(registry.create("timing", "varpro")),
-        horizon_solver=SleepingHorizon(registry.create("horizon", "piqp")),
+        waypoint_solver=ChargedWaypoint(clock),
+        timing_solver=BurningTiming(registry.create("timing", "varpro"), clock),
+        horizon_solver=SleepingHorizon(registry.create("horizon", "piqp"), clock),
+        clocks=clock.clocks,
     )
     records = short_episode(planner)
     assert len(records) >= 2
     for rec in records:
         assert set(rec.times) == STAGES
         assert_clocks(rec)
-        assert rec.cpu["timing"] >= BURN_S  # the busy slot: all of the burn is CPU time
-        # the sleeping slot: the sleep is wall time only
-        assert rec.times["horizon"] - rec.cpu["horizon"] >= SLEEP_S - CLOCK_SLACK_S
-        assert rec.cpu["horizon"] < rec.cpu["timing"]
-        assert rec.cpu["total"] >= rec.cpu["timing"] + rec.cpu["horizon"]
-        assert rec.times["total"] - rec.cpu["total"] >= SLEEP_S - CLOCK_SLACK_S
+        # every waypoint solve of the cycle (the incumbent's, the search's) is in its slot
+        assert rec.solves >= 1
+        assert rec.cpu["waypoint"] == rec.times["waypoint"] == rec.solves * SOLVE_S
+        # the busy slot: all of its work is CPU time, and wall time too
+        assert rec.cpu["timing"] == rec.times["timing"] == BURN_S
+        # the waiting slot: the wait is wall time only
+        assert rec.cpu["horizon"] == 0.0 and rec.times["horizon"] == SLEEP_S
+        assert rec.cpu["total"] == rec.cpu["waypoint"] + BURN_S
+        assert rec.times["total"] == rec.cpu["total"] + SLEEP_S
 
 
 def _wrap(before: Callable[[], None], method: Callable[..., Any]) -> Callable[..., Any]:
@@ -127,9 +153,10 @@ def _wrap(before: Callable[[], None], method: Callable[..., Any]) -> Callable[..
 def test_rekep_records_cpu_beside_wall_per_stage() -> None:
     if "rekep" not in registry.available("planner"):
         pytest.skip("the rekep baseline is not installed")
-    planner = make_planner("rekep")
-    planner._solve_subgoal = _wrap(lambda: burn(BURN_S), planner._solve_subgoal)
-    planner._command = _wrap(lambda: time.sleep(SLEEP_S), planner._command)
+    clock = VirtualClock()
+    planner = make_planner("rekep", clocks=clock.clocks)
+    planner._solve_subgoal = _wrap(lambda: clock.work(BURN_S), planner._solve_subgoal)
+    planner._command = _wrap(lambda: clock.wait(SLEEP_S), planner._command)
     records = short_episode(planner)
     assert len(records) >= 2
     planned = [r for r in records if "waypoint" in r.times]
@@ -137,25 +164,42 @@ def test_rekep_records_cpu_beside_wall_per_stage() -> None:
     for rec in records:
         assert {"horizon", "total"} <= set(rec.times) <= STAGES
         assert_clocks(rec)
-        assert rec.times["horizon"] - rec.cpu["horizon"] >= SLEEP_S - CLOCK_SLACK_S
+        assert rec.cpu["horizon"] == 0.0 and rec.times["horizon"] == SLEEP_S
+        burnt = BURN_S if rec in planned else 0.0
+        assert rec.cpu["total"] == burnt and rec.times["total"] == burnt + SLEEP_S
     for rec in planned:
-        assert rec.cpu["waypoint"] >= BURN_S
-        assert rec.cpu["horizon"] < rec.cpu["waypoint"]
+        assert rec.cpu["waypoint"] == rec.times["waypoint"] == BURN_S
+        assert rec.cpu["timing"] == rec.times["timing"] == 0.0
 
 
 def test_stop_records_both_clocks_of_a_span() -> None:
+    clock = VirtualClock()
+    clock.work(7 * TICK_S)  # the clocks need not start at 0
+    clock.wait(3 * TICK_S)
     rec = CycleRecord(t=0.0, times={}, assign=(), remaining=())
-    start = stamp()
-    burn(BURN_S)
-    rec.stop("timing", start)
-    start = stamp()
-    time.sleep(SLEEP_S)
-    rec.stop("horizon", start)
-    assert rec.cpu["timing"] >= BURN_S and rec.times["timing"] >= rec.cpu["timing"]
-    assert rec.times["horizon"] >= SLEEP_S
-    assert rec.times["horizon"] - rec.cpu["horizon"] >= SLEEP_S - CLOCK_SLACK_S
+    start = stamp(clock.clocks)
+    clock.work(BURN_S)
+    rec.stop("timing", start, clock.clocks)
+    start = stamp(clock.clocks)
+    clock.wait(SLEEP_S)
+    rec.stop("horizon", start, clock.clocks)
+    assert rec.cpu["timing"] == rec.times["timing"] == BURN_S
+    assert rec.cpu["horizon"] == 0.0 and rec.times["horizon"] == SLEEP_S
     # a record built without CPU times (a third-party planner) has none
     assert CycleRecord(t=0.0, times={"total": 1.0}, assign=(), remaining=()).cpu == {}
+
+
+def test_the_default_clocks_are_the_systems() -> None:
+    """``stamp()`` and ``stop(stage, start)`` as a third-party planner calls them."""
+    assert SYSTEM_CLOCKS.wall is time.perf_counter and SYSTEM_CLOCKS.cpu is time.thread_time
+    rec = CycleRecord(t=0.0, times={}, assign=(), remaining=())
+    start = stamp()
+    burn(1e-3)
+    rec.stop("timing", start)
+    # cannot fail on any machine: the span's CPU readings enclose burn's own, which
+    # differ by at least 1 ms (one clock, monotonic; rounded subtraction is monotonic too)
+    assert rec.cpu["timing"] >= 1e-3
+    assert set(rec.times) == set(rec.cpu) == {"timing"}
 
 
 def synthetic_records(seed: int = 3, n: int = 57) -> list[CycleRecord]:

@@ -58,7 +58,6 @@ import random
 import re
 import signal
 import threading
-import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -1102,16 +1101,16 @@ def test_every_malformed_task_file_is_refused_naming_the_entry(tmp_path: Path) -
         path = tmp_path / f"case_{case.index}.yaml"
         assert case.task is not None
         path.write_bytes(case.task)
-        t0 = time.perf_counter()
         try:
-            load_task(path)
+            with _limited(CASE_LIMIT_S):  # a hang fails the case; its speed is no oracle
+                load_task(path)
+        except CaseTimeout:
+            failures.append(f"{case.label('task_cases')}: still running after {CASE_LIMIT_S:g} s")
         except TaskFileError as exc:
             message = str(exc)
             found = problems_of(message, case, str(path))
             if len(message) > 2000:
                 found.append(f"is {len(message)} characters long")
-            if time.perf_counter() - t0 > 1.0:
-                found.append("took over 1 s")
             if found:
                 failures.append(f"{case.label('task_cases')}: {'; '.join(found)}: {message[:300]}")
         except Exception as exc:  # the bug this test looks for

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import time
 from abc import ABC, abstractmethod
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 
 from goc_framework.interfaces.events import Event
@@ -15,13 +15,39 @@ Stamp = tuple[float, float]
 """A moment as ``(wall clock, the calling thread's CPU clock)`` [s] (:func:`stamp`)."""
 
 
-def stamp() -> Stamp:
-    """Now: ``time.perf_counter()`` and ``time.thread_time()`` [s], read in that order.
+@dataclass(frozen=True)
+class Clocks:
+    """The clocks a planner measures its cycles with.
+
+    A planner takes them as a constructor argument (not a configuration key) so that a
+    test can hand it virtual clocks that its fake solvers advance by known amounts; every
+    planner reading is then exact and machine-independent. A waypoint solve's
+    ``deadline`` (:meth:`~goc_framework.planning.slots.WaypointSolver.solve_until`) is a
+    reading of :attr:`cpu`.
+
+    Attributes:
+        wall: Wall time [s] (default ``time.perf_counter``).
+        cpu: The planner thread's CPU time [s] (default ``time.thread_time``).
+    """
+
+    wall: Callable[[], float] = time.perf_counter
+    cpu: Callable[[], float] = time.thread_time
+
+
+SYSTEM_CLOCKS = Clocks()
+"""``time.perf_counter`` and ``time.thread_time``: what planners measure with by default."""
+
+
+def stamp(clocks: Clocks = SYSTEM_CLOCKS) -> Stamp:
+    """Now: the wall clock and the CPU clock of ``clocks`` [s], read in that order.
 
     :meth:`CycleRecord.stop` reads them in the reverse order, so a span's wall interval
     encloses its CPU interval.
+
+    Args:
+        clocks: What to read (default: ``time.perf_counter()`` and ``time.thread_time()``).
     """
-    return time.perf_counter(), time.thread_time()
+    return clocks.wall(), clocks.cpu()
 
 
 @dataclass
@@ -36,10 +62,10 @@ class CycleRecord:
         events: What happened in the cycle (progress, backtracks, ...).
         failures: The stages whose solver failed.
         solves: Waypoint NLP solves in the cycle.
-        cpu: CPU time of the planner's thread (``time.thread_time``) per stage, over the
-            same spans and with the same keys as ``times`` [s]; empty for a planner that
-            does not measure it. Time the thread waits (sleeps, I/O, other processes on
-            the core) counts in ``times`` only.
+        cpu: CPU time of the planner's thread (``time.thread_time``, or the planner's
+            :attr:`Clocks.cpu`) per stage, over the same spans and with the same keys as
+            ``times`` [s]; empty for a planner that does not measure it. Time the thread
+            waits (sleeps, I/O, other processes on the core) counts in ``times`` only.
     """
 
     t: float
@@ -51,15 +77,17 @@ class CycleRecord:
     solves: int = 0
     cpu: dict[str, float] = field(default_factory=dict)
 
-    def stop(self, stage: str, start: Stamp) -> None:
+    def stop(self, stage: str, start: Stamp, clocks: Clocks = SYSTEM_CLOCKS) -> None:
         """Record the wall and CPU time of ``stage`` since ``start`` (from :func:`stamp`).
 
         Args:
             stage: The key in :attr:`times` and :attr:`cpu` (``waypoint``, ``total``, ...).
-            start: When the stage began.
+            start: When the stage began, read from the same ``clocks``.
+            clocks: What to read (default: ``time.thread_time()``, then
+                ``time.perf_counter()``).
         """
-        cpu = time.thread_time()
-        wall = time.perf_counter()
+        cpu = clocks.cpu()
+        wall = clocks.wall()
         self.times[stage] = wall - start[0]
         self.cpu[stage] = cpu - start[1]
 

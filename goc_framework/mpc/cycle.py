@@ -21,13 +21,12 @@ the stages of Algorithm 1 that read and update it; the pure pieces live in
 from __future__ import annotations
 
 import logging
-import time
 from collections.abc import Callable
 
 import numpy as np
 
 from goc_framework.interfaces.events import Infeasible, Progress, Reassign
-from goc_framework.interfaces.planner import CycleOutput, CycleRecord, stamp
+from goc_framework.interfaces.planner import SYSTEM_CLOCKS, Clocks, CycleOutput, CycleRecord, stamp
 from goc_framework.interfaces.world import Command, Observation
 from goc_framework.model.graph import TaskGraph
 from goc_framework.mpc import progression
@@ -87,6 +86,9 @@ class GocMpc:
         timing_solver: Slot 2 backend.
         horizon_solver: Slot 3 backend.
         options: Cycle settings.
+        clocks: What the cycle measures its stages, its budget's use and its solves'
+            deadlines with (default: :data:`~goc_framework.interfaces.planner.SYSTEM_CLOCKS`);
+            tests hand virtual clocks.
     """
 
     def __init__(
@@ -96,9 +98,12 @@ class GocMpc:
         timing_solver: TimingSolver,
         horizon_solver: HorizonSolver,
         options: CycleOptions | None = None,
+        clocks: Clocks | None = None,
     ) -> None:
         self.task = task
         self.opts = options or CycleOptions()
+        self.clocks = SYSTEM_CLOCKS if clocks is None else clocks
+        """The wall and CPU clocks of every measurement (stages, budget, deadlines)."""
         self.plan_task = tightened(task, self.opts.plan_tol_scale)
         self.waypoint_solver = waypoint_solver
         self.timing_solver = timing_solver
@@ -168,6 +173,7 @@ class GocMpc:
             self.warm,
             self.search_options,
             self.step_costs,  # its steps teach the budget their cost
+            self.clocks.cpu,
         )
         if best is not None:
             self._adopt(best)
@@ -196,7 +202,8 @@ class GocMpc:
         The record holds the wall and CPU time (:meth:`CycleRecord.stop`) of each slot and
         of the whole cycle.
         """
-        start = stamp()
+        clocks = self.clocks
+        start = stamp(clocks)
         self._cycle_cpu0 = start[1]
         obs = self._predict_held(self.memory.complete(obs))
         progression.settle_offsets(obs, self.offsets, self.settling)
@@ -206,16 +213,16 @@ class GocMpc:
         if not self.remaining:
             self.status, rec.remaining = "done", ()
             return CycleOutput(self._hold_command(obs), rec)
-        t0 = stamp()
+        t0 = stamp(clocks)
         cand = self._solve_waypoints(obs, rec)  # lines 7-10
-        rec.stop("waypoint", t0)
+        rec.stop("waypoint", t0, clocks)
         if cand is None:
-            rec.stop("total", start)
+            rec.stop("total", start, clocks)
             rec.remaining = self.ordered_remaining
             return CycleOutput(self._hold_command(obs), rec)
-        t0 = stamp()
+        t0 = stamp(clocks)
         rows, timing = self._solve_timing(obs, cand, rec)  # lines 11-12
-        rec.stop("timing", t0)
+        rec.stop("timing", t0, clocks)
         splines = [  # lines 21-23
             HermiteSpline(row.points, v, tau)
             for row, v, tau in zip(rows, timing.velocities, timing.taus, strict=True)
@@ -229,10 +236,10 @@ class GocMpc:
         for j, (_, point) in self.waiting.items():
             if j not in stopped:  # held where it began to wait (see _hold_waits)
                 splines[j], hold[j] = at_rest(point), np.inf
-        t0 = stamp()
+        t0 = stamp(clocks)
         command = self._solve_horizon(obs, splines, hold, rec)  # lines 24-26
-        rec.stop("horizon", t0)
-        rec.stop("total", start)
+        rec.stop("horizon", t0, clocks)
+        rec.stop("total", start, clocks)
         self.step_costs.record("rest", rec.cpu["timing"] + rec.cpu["horizon"])
         rec.assign, rec.remaining = self.assign, self.ordered_remaining
         return CycleOutput(command, rec)
@@ -388,9 +395,9 @@ class GocMpc:
         ``None`` when the assignment has no hold order. Its build time teaches the budget
         what a search step that builds costs (its warm solve is no guide to a candidate's).
         """
-        t0 = time.thread_time()
+        t0 = self.clocks.cpu()
         main = candidate(ctx, self.assign)
-        t1 = time.thread_time()
+        t1 = self.clocks.cpu()
         if main is None:
             return None
         solve_candidate(main, self.waypoint_solver, self.warm)
@@ -438,7 +445,7 @@ class GocMpc:
             )
         planless = job if need_plan else None
         allow, deadline = self._leave(planless, starved)
-        job.run(allow, self.step_costs, deadline)
+        job.run(allow, self.step_costs, deadline, self.clocks.cpu)
         rec.solves += job.solves
         if not job.done:
             return job.provisional() if need_plan else None
@@ -456,17 +463,18 @@ class GocMpc:
         the cycle has used so far, ``e`` the
         :class:`~goc_framework.planning.assignment.search.StepCosts` estimates of the step
         and of the timing and horizon solves still to come, ``B`` the budget [s].
-        ``deadline()``: a candidate's solve stops at ``cpu0 + B - e_rest`` [s, thread CPU
-        time; ``cpu0`` when the cycle began], so that a solve admitted on its estimate that
-        runs longer (one whose NLP cannot be satisfied runs every iteration) stops at the
-        budget's end and resumes in a later cycle.
+        ``deadline()``: a candidate's solve stops at ``cpu0 + B - e_rest`` [s, a reading of
+        :attr:`clocks`' CPU clock; ``cpu0`` when the cycle began], so that a solve admitted
+        on its estimate that runs longer (one whose NLP cannot be satisfied runs every
+        iteration) stops at the budget's end and resumes in a later cycle. CPU times are
+        read from :attr:`clocks` (``time.thread_time`` by default).
 
         Without a budget every step fits and no solve stops; so while ``planless`` (a job
         whose agents have no feasible plan) has found none. A ``starved`` job (no step for
         :data:`STARVED_CYCLES` cycles) gets its first step regardless, solved to its end.
         """
         budget = self.opts.cycle_budget
-        costs, cpu0 = self.step_costs, self._cycle_cpu0
+        costs, cpu0, cpu = self.step_costs, self._cycle_cpu0, self.clocks.cpu
         free, unbounded = [starved], [budget is None]
 
         def allow(kind: str) -> bool:
@@ -477,7 +485,7 @@ class GocMpc:
             if free[0]:
                 free[0] = False
                 return True
-            used = time.thread_time() - cpu0
+            used = cpu() - cpu0
             return used + costs.estimate(kind) + costs.estimate("rest") <= budget
 
         def deadline() -> float | None:

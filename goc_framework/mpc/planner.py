@@ -9,7 +9,7 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 from goc_framework.errors import ConfigError
-from goc_framework.interfaces.planner import CycleOutput, Planner, safer
+from goc_framework.interfaces.planner import Clocks, CycleOutput, Planner, safer
 from goc_framework.interfaces.world import Observation
 from goc_framework.model.graph import TaskGraph
 from goc_framework.mpc.cycle import CycleOptions, GocMpc
@@ -25,6 +25,9 @@ class GocMpcPlanner(Planner):
         waypoint_solver: Slot 1 backend.
         timing_solver: Slot 2 backend.
         horizon_solver: Slot 3 backend.
+        clocks: The clocks the controller measures with (a Python argument, not a
+            configuration key; default: the system clocks,
+            :data:`~goc_framework.interfaces.planner.SYSTEM_CLOCKS`).
         **options: Fields of :class:`~goc_framework.mpc.cycle.CycleOptions`.
 
     Raises:
@@ -38,6 +41,7 @@ class GocMpcPlanner(Planner):
         waypoint_solver: WaypointSolver,
         timing_solver: TimingSolver,
         horizon_solver: HorizonSolver,
+        clocks: Clocks | None = None,
         **options: Any,
     ) -> None:
         valid = set(CycleOptions.__dataclass_fields__)
@@ -51,6 +55,7 @@ class GocMpcPlanner(Planner):
                 options[key] = _limits(options[key])
         self.options = CycleOptions(**options)
         self.solvers = (waypoint_solver, timing_solver, horizon_solver)
+        self.clocks = clocks
         self.mpc: GocMpc | None = None
 
     @classmethod
@@ -75,7 +80,7 @@ class GocMpcPlanner(Planner):
 
     def reset(self, task: TaskGraph, obs: Observation) -> None:
         """Build the controller for ``task`` and reset its state."""
-        self.mpc = GocMpc(task, *self.solvers, options=self.options)
+        self.mpc = GocMpc(task, *self.solvers, options=self.options, clocks=self.clocks)
         self.mpc.reset(obs)
         self.status, self.reason = "running", ""
 

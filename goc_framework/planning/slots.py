@@ -48,10 +48,15 @@ class WaypointSolver(ABC):
         stops between iterations checks ``time.thread_time() >= deadline`` after each one
         and always runs at least one. This default cannot stop early and solves to the end.
 
+        ``deadline`` is a reading of the planner's CPU clock
+        (:class:`~goc_framework.interfaces.planner.Clocks`), ``time.thread_time()`` unless
+        the planner was given other clocks (a test's virtual ones, whose fake backends
+        compare with the same clock).
+
         Args:
             problem: The built waypoint problem.
             w0: Initial guess.
-            deadline: A ``time.thread_time()`` value [s].
+            deadline: A reading of the planner's CPU clock [s].
         """
         del deadline
         return self.solve(problem, w0)

@@ -111,8 +111,9 @@ def solve_candidate(
         by_node: A node that the warm start has only for another agent starts from that
             agent's waypoint (a grasp or a placement is where it is whoever does it)
             instead of the heuristic guess.
-        deadline: Stop the solve at this ``time.thread_time()`` [s]
-            (:meth:`~goc_framework.planning.slots.WaypointSolver.solve_until`).
+        deadline: Stop the solve at this reading of the planner's CPU clock [s]
+            (``time.thread_time()`` by default;
+            :meth:`~goc_framework.planning.slots.WaypointSolver.solve_until`).
     """
     w0 = cand.problem.w_guess.copy()
     if warm:
@@ -129,7 +130,7 @@ def solve_candidate(
 def solve_from(
     solver: WaypointSolver, problem: WaypointProblem, w0: np.ndarray, deadline: float | None
 ) -> WaypointSolution:
-    """``solver.solve`` from ``w0``, or ``solve_until`` the CPU-time ``deadline`` [s]."""
+    """``solver.solve`` from ``w0``, or ``solve_until`` the CPU clock's ``deadline`` [s]."""
     if deadline is None:
         return solver.solve(problem, w0)
     return solver.solve_until(problem, w0, deadline)

@@ -80,8 +80,11 @@ next ``solve`` steps, at most this many in all; the last one's iterate is its re
 Allow = Callable[[str], bool]
 """``allow(kind)``: whether the job may run one more step of that kind in this cycle."""
 Deadline = Callable[[], float | None]
-"""``deadline()``: the ``time.thread_time()`` [s] a candidate's solve is to stop at (``None``:
-solve it to the end)."""
+"""``deadline()``: the reading of the job's CPU clock (:meth:`SearchJob.run`'s ``clock``,
+``time.thread_time`` by default) [s] a candidate's solve is to stop at (``None``: solve it to
+the end)."""
+Clock = Callable[[], float]
+"""A CPU clock: ``clock()`` is the planner thread's CPU time [s]."""
 
 
 @dataclass
@@ -208,16 +211,22 @@ class SearchJob:
         self.solves = 0
 
     def run(
-        self, allow: Allow, costs: StepCosts | None = None, deadline: Deadline | None = None
+        self,
+        allow: Allow,
+        costs: StepCosts | None = None,
+        deadline: Deadline | None = None,
+        clock: Clock = time.thread_time,
     ) -> bool:
         """Run steps while ``allow(kind)`` permits them; ``True`` when the job is done.
 
         Args:
             allow: Asked before every step with its kind (:data:`STEP_KINDS`).
             costs: Where each step's measured CPU time is recorded.
-            deadline: Asked before every candidate's solve: when it returns a time, the
-                solve stops there (:meth:`WaypointSolver.solve_until`) and goes on in the
-                job's next ``solve`` step, up to :data:`SOLVE_SLICES` steps in all.
+            deadline: Asked before every candidate's solve: when it returns a time (a
+                reading of ``clock``), the solve stops there
+                (:meth:`WaypointSolver.solve_until`) and goes on in the job's next
+                ``solve`` step, up to :data:`SOLVE_SLICES` steps in all.
+            clock: The CPU clock each step is timed with [s].
         """
         self._deadline = deadline
         ran = False
@@ -229,12 +238,12 @@ class SearchJob:
                 if costs is not None:
                     costs.refused(self._next)
                 break
-            start = time.thread_time()
+            start = clock()
             kind = self._next
             self._next = self._advance()
             ran = True
             if costs is not None:
-                costs.record(kind, time.thread_time() - start)
+                costs.record(kind, clock() - start)
         self.cycles_idle = 0 if ran else self.cycles_idle + 1
         return self.done
 
@@ -436,6 +445,7 @@ def search(
     warm: Mapping[tuple[int, str], np.ndarray] | None,
     options: SearchOptions,
     costs: StepCosts | None = None,
+    clock: Clock = time.thread_time,
 ) -> tuple[Candidate | None, int]:
     """Find the best feasible assignment in one go (a :class:`SearchJob` run to its end).
 
@@ -446,6 +456,7 @@ def search(
         warm: Previous waypoints per ``(agent, node)``.
         options: Search settings.
         costs: Where each step's measured CPU time is recorded.
+        clock: The CPU clock each step is timed with [s].
 
     Returns:
         The best candidate (``None`` when none is feasible) and the number of NLP solves.
@@ -456,5 +467,5 @@ def search(
         solve_candidate(main, solver, warm)
     job = SearchJob(ctx, inc, options, solver)
     job.update(ctx, main, warm, built_now=True)
-    job.run(lambda kind: True, costs)
+    job.run(lambda kind: True, costs, clock=clock)
     return job.result, job.solves + (main is not None)

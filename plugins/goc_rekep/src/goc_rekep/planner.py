@@ -48,7 +48,15 @@ import numpy as np
 
 from goc_framework.interfaces.events import Backtrack, Infeasible, Progress
 from goc_framework.interfaces.options import check_options
-from goc_framework.interfaces.planner import CycleOutput, CycleRecord, Planner, safer, stamp
+from goc_framework.interfaces.planner import (
+    SYSTEM_CLOCKS,
+    Clocks,
+    CycleOutput,
+    CycleRecord,
+    Planner,
+    safer,
+    stamp,
+)
 from goc_framework.interfaces.world import Command, Observation
 from goc_framework.model.constraints import Hold
 from goc_framework.model.graph import TaskGraph
@@ -63,6 +71,8 @@ from goc_rekep.optimize import SolveOptions, solve
 from goc_rekep.stages import Stage, linearise, static_assignment
 
 SOLVER_SLOTS = ("waypoint_solver", "timing_solver", "horizon_solver")
+CODE_ONLY = (*SOLVER_SLOTS, "clocks")
+"""Constructor arguments that are not configuration keys (:meth:`RekepPlanner.default_config`)."""
 COMPLETIONS = ("reached", "observed")
 """Values of ``planner.completion``: ReKep's stage completion, or GoC-MPC's node check."""
 NUMERICAL_SLACK = 1e-9
@@ -203,6 +213,9 @@ class RekepPlanner(Planner):
             grasped or released goes straight up by ``h`` before it moves on or retreats;
             0: never (a world with physical arms raises it, :meth:`adopt_margins`).
         seed: Seed of the global search.
+        clocks: The clocks the steps are measured with (a Python argument, not a
+            configuration key; default: the system clocks,
+            :data:`~goc_framework.interfaces.planner.SYSTEM_CLOCKS`).
 
     Raises:
         ConfigError: An option is out of range.
@@ -242,6 +255,7 @@ class RekepPlanner(Planner):
         clearance: float = 0.08,
         approach_height: float = 0.0,
         seed: int = 0,
+        clocks: Clocks | None = None,
     ) -> None:
         self.options = RekepOptions(
             replan_every=replan_every,
@@ -272,6 +286,7 @@ class RekepPlanner(Planner):
             approach_height=approach_height,
             seed=seed,
         )
+        self.clocks = SYSTEM_CLOCKS if clocks is None else clocks
         opts = self.options
         self.solve_options = SolveOptions(
             anneal_maxiter=opts.anneal_maxiter,
@@ -311,10 +326,10 @@ class RekepPlanner(Planner):
 
     @classmethod
     def default_config(cls) -> dict[str, Any]:
-        """The Hydra node defaults: every keyword of the constructor but the solver slots."""
+        """The Hydra node defaults: every keyword of the constructor but :data:`CODE_ONLY`."""
         out: dict[str, Any] = {}
         for p in inspect.signature(cls.__init__).parameters.values():
-            if p.name in SOLVER_SLOTS or p.default is p.empty:
+            if p.name in CODE_ONLY or p.default is p.empty:
                 continue
             out[p.name] = list(p.default) if isinstance(p.default, tuple) else p.default
         return out
@@ -385,7 +400,8 @@ class RekepPlanner(Planner):
         The record holds the wall and CPU time (:meth:`CycleRecord.stop`) of each stage and
         of the whole step.
         """
-        start = stamp()
+        clocks = self.clocks
+        start = stamp(clocks)
         # ReKep's rigid attachment of grasped keypoints (its subgoal and path problems
         # already move them so): without it the progress and backtrack checks read the
         # estimate a camera had before the hand covered the cube, and it looked left behind
@@ -402,12 +418,12 @@ class RekepPlanner(Planner):
             ):
                 self._backtrack(obs, rec)
                 self._plan(obs, rec)
-        t0 = stamp()
+        t0 = stamp(clocks)
         command = self._command(obs)
-        rec.stop("horizon", t0)
+        rec.stop("horizon", t0, clocks)
         self.steps_since_plan += 1
         rec.remaining = self.remaining
-        rec.stop("total", start)
+        rec.stop("total", start, clocks)
         return CycleOutput(command, rec)
 
     # -- stage progression and backtracking --------------------------------------------------
@@ -517,14 +533,15 @@ class RekepPlanner(Planner):
     # -- subgoal and path --------------------------------------------------------------------
     def _plan(self, obs: Observation, rec: CycleRecord) -> None:
         """Solve the subgoal, then the path to it (``times``/``cpu`` ``waypoint``, ``timing``)."""
-        t0 = stamp()
+        clocks = self.clocks
+        t0 = stamp(clocks)
         self._solve_subgoal(obs, rec)
-        rec.stop("waypoint", t0)
-        t0 = stamp()
+        rec.stop("waypoint", t0, clocks)
+        t0 = stamp(clocks)
         if self.subgoal is not None:
             self._solve_path(obs, rec)
             self._start_retreat(obs)
-        rec.stop("timing", t0)
+        rec.stop("timing", t0, clocks)
         rec.solves = 2 if self.subgoal is not None else 1
         self.first_iter = self.need_plan = False
         self.steps_since_plan = 0
