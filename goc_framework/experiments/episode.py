@@ -253,7 +253,7 @@ def run_episode(
         makespan_s=makespan if makespan is not None else obs.t,
         seed=int(seed),
         task=task.name,
-        world=verdict.info,
+        world={**verdict.info, **world.review(events)},
     )
     if viz is not None:
         viz.on_end(metrics)

@@ -6,6 +6,7 @@ Configurations are ``q = (x, y, z, theta)`` per agent: gripper position [m] and 
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
@@ -188,6 +189,15 @@ class World(ABC):
         Called once when the planner is done, before :meth:`evaluate`; the agents hold
         still. A no-op by default (the kinematic world acts at once).
         """
+
+    def review(self, events: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+        """What the world says of the episode's events, for ``metrics.json``'s ``world``.
+
+        Called once after :meth:`evaluate` with every event of the episode (``progress``,
+        ``backtrack``, ...). A recording compares them with the recorded run's; empty by
+        default.
+        """
+        return {}
 
     @property
     def episode_over(self) -> bool:

@@ -27,7 +27,10 @@ def test_record_config_topics_match_the_defaults() -> None:
     pkg = Path(__import__("goc_bag.conf", fromlist=["x"]).__file__).parent
     record = yaml.safe_load((pkg / "goc_record.yaml").read_text())["record"]["topics"]
     replay = yaml.safe_load((pkg / "env" / "replay.yaml").read_text())["replay"]["topics"]
-    assert record == replay == Topics().__dict__
+    assert record == Topics().__dict__
+    # the replay's keys are every topic, null: the profile's (replay.profile) unless given
+    assert replay == dict.fromkeys(Topics().__dict__)
+    assert Topics.from_config(replay) == Topics()
     assert (pkg / "experiment" / "table5.yaml").exists()
 
 

@@ -192,8 +192,8 @@ def test_a_bag_from_another_source_replays(tmp_path: Path) -> None:
     world = ReplayWorld(str(foreign), topics=FOREIGN, task=TASK.name, objects=ids)
     rep = run_episode(world, ReplayPerception("rgbd"), planner(), TASK, 0, 60.0)
     assert rep.metrics["planner_status"] == "done"
-    # without true keypoints the verdict is the estimates', and stacked cubes hide each other
-    assert rep.metrics["world"]["judged_on"] == "estimates"
+    # without true keypoints the verdict is the graph completed on the estimates
+    assert rep.metrics["world"]["judged_on"] == "graph"
     # tool frames instead of joints: q is exact up to the quaternion's round-off, qd is a
     # finite difference; the node sequence is the live run's
     nodes = [e["node"] for r in rep.records for e in r.events if e["type"] == "progress"]

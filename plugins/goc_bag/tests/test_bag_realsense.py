@@ -65,7 +65,8 @@ def test_the_sample_bag_replays_with_the_color_segmenter_and_completes_the_graph
     assert m["planner_status"] == "done" and m["backtracks"] == 0
     nodes = {e["node"] for r in result.records for e in r.events if e["type"] == "progress"}
     assert nodes == set(TASK.nodes)
-    assert m["world"]["judged_on"] == "estimates"  # no truth in a real robot's bag
+    assert m["world"]["judged_on"] == "graph"  # no truth in a real robot's bag
+    assert m["success"], m["reason"]  # the graph completed on the estimates
     assert m["perception"]["segmenter"] == "color"
 
 

@@ -13,6 +13,8 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 DISCRETE = ("type", "node", "edge", "agents", "from", "to")
+PLANNER_EVENTS = ("progress", "backtrack", "reassign", "infeasible")
+"""The events a planner's cycle records (a world's own, faults and disturbances, are not)."""
 """The fields of an event that make a decision (``t``, ``violation`` are left out)."""
 
 
@@ -49,4 +51,24 @@ def same_decisions(a: Sequence[dict[str, Any]], b: Sequence[dict[str, Any]]) -> 
         longer = a if len(a) > len(b) else b
         extra = longer[min(len(a), len(b))]
         return f"{len(a)} != {len(b)} rows; first extra: cycle {extra['cycle']} {extra['events']}"
+    return ""
+
+
+def same_events(recorded: Sequence[dict[str, Any]], events: Sequence[Mapping[str, Any]]) -> str:
+    """Where a run's events first differ from the recorded decisions ("" when the same).
+
+    Compares the sequence of reduced events (type, node, edge, agents, assignments), not
+    the cycles they fell in or their times.
+
+    Args:
+        recorded: Rows of :func:`decisions` (the recorded run).
+        events: The other run's events, in order.
+    """
+    a = [e for row in recorded for e in row["events"]]
+    b = [_discrete(e) for e in events if e.get("type") in PLANNER_EVENTS]
+    for i, (ea, eb) in enumerate(zip(a, b, strict=False)):
+        if ea != eb:
+            return f"event {i}: recorded {ea} != {eb}"
+    if len(a) != len(b):
+        return f"{len(a)} recorded events, {len(b)} in this run"
     return ""

@@ -79,7 +79,7 @@ def scene(path: str | Path, topic: str = "/goc/scene") -> dict[str, Any]:
     return _read(str(p), topic, mtime)
 
 
-def recorded(key: str, path: str | None, topic: str, given: Any, fallback: Any) -> Any:
+def recorded(key: str, path: str | None, topic: str | None, given: Any, fallback: Any) -> Any:
     """``given`` when set, else the bag's recorded ``key`` (``task``, ``seed``), else ``fallback``.
 
     Never raises (an exception inside an interpolation reaches the user as a traceback):
@@ -90,7 +90,7 @@ def recorded(key: str, path: str | None, topic: str, given: Any, fallback: Any) 
     if given is not None:
         return given
     try:
-        meta = scene(path, topic) if path else {}
+        meta = scene(path, topic or "/goc/scene") if path else {}
     except Exception:  # documented never to raise: the replay world names the problem
         meta = {}
     value = meta.get(key, fallback)

@@ -1,26 +1,34 @@
-"""Reading a ROS 2 bag (an ``.mcap`` file or a rosbag2 directory) as a sequence of steps.
+"""Reading a ROS 2 bag (a rosbag2 directory or an ``.mcap`` file) as a sequence of steps.
 
-One step per message of the reference topic: the first camera's colour image, or
-``joint_states`` in a bag without cameras. A step holds the latest message of every other
-topic stamped at or before it (messages are read in stamp order, one at a time): the
-agents' configurations ``q`` (from ``{agent}/x, /y, /z, /theta`` joints, else from the
-tool frames on ``tf``: ``theta = atan2(R_21, R_11)``), velocities ``qd`` (the joints'
-velocities, else finite differences), grippers (joint ``{agent}/gripper`` > 0.5), the
-camera frames in the frames format of :mod:`goc_framework.perception.rgbd` and the true keypoints.
+Only the topics a replay uses are decoded: per camera its colour image (``Image``, or
+``CompressedImage`` on ``<colour topic>/compressed``), depth image (``Image``, or
+``compressedDepth`` on ``<depth topic>/compressedDepth``), optional segmentation and
+``CameraInfo``; ``joint_states``, ``tf``, ``tf_static`` and the project's own topics (true
+keypoints, scene metadata, world time, decisions). Every other topic is skipped and listed
+once in the log (a driver's vendor types need no definition); a topic the replay uses that
+holds another message type is a :class:`~goc_framework.errors.GocError` naming it.
 
-Required: ``joint_states`` or ``tf``; for every camera its colour, depth and
-``CameraInfo`` topics with a non-zero ``K``, and its pose (the scene metadata's exact
-extrinsic, else ``tf_static`` from ``world_frame`` to the ``CameraInfo`` frame id).
-Optional, with a logged warning when missing: segmentation, true keypoints, the scene
-metadata, the exact world time (else ``stamp * 1e-9``).
+Time comes from header stamps, never from the order of the log. The bag is read twice: a
+first pass reads the small topics whole (transforms into a :class:`~goc_bag.tfbuffer.
+TfBuffer`, joint states into a :class:`~goc_bag.series.JointSeries`) and only the header
+stamps of the images; each camera's colour and depth frames are then paired by stamp
+(:func:`~goc_bag.sync.pair_by_stamp`, within ``slop``). One step per pair of the first
+camera (in a bag without cameras, per ``joint_states`` or else ``tf`` message), at the
+colour frame's stamp ``s``: the other cameras' latest pairs at or before ``s + slop``, each
+agent's state at ``s`` (:mod:`goc_bag.arm_state`), every camera's pose in the world frame at
+``s`` on tf (or the scene metadata's exact extrinsic) and the true keypoints at or before
+``s``. A step whose state is not known at ``s`` (before the first joint state, a gap in tf)
+is dropped and counted. The second pass streams the images and yields the steps.
+
+Episode time is ``t = (s - s_0) 1e-9`` [s] from the first step's stamp ``s_0``, whatever
+the epoch of the stamps (a driver's are wall-clock), or the exact world time where the bag
+has it. What was dropped or skipped is in :attr:`Bag.report` and the log.
 
 A bag that cannot be used is a :class:`~goc_framework.errors.GocError` naming the bag and
-what is wrong, whenever it shows: when it is opened (not MCAP, truncated, a topic of
-another message type than :meth:`Bag.types` says, malformed scene metadata) or while its
-messages are read (a corrupt chunk, a message that does not decode).
-
-It is one module of over 500 lines because opening a bag, checking it and reading its
-messages share one file handle and one notion of a corrupt bag.
+what is wrong, whenever it shows: when it is opened (not a bag, truncated, a used topic of
+another message type, malformed scene metadata, a camera without intrinsics or pose, no
+step at all) or while its messages are read (a corrupt chunk, a message that does not
+decode, an image that does not fit its header).
 """
 
 from __future__ import annotations
@@ -28,6 +36,7 @@ from __future__ import annotations
 import contextlib
 import json
 import logging
+from collections import Counter
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -36,13 +45,22 @@ from typing import Any
 import numpy as np
 from rosbags.rosbag2 import Reader
 
+from goc_bag import images
 from goc_bag import messages as msg
+from goc_bag.arm_state import ArmReader
+from goc_bag.arms import ArmSpec
+from goc_bag.series import JointSeries
+from goc_bag.sync import latest_at, nearest_within, pair_by_stamp
+from goc_bag.tfbuffer import TfBuffer
 from goc_bag.topics import Topics
-from goc_framework.errors import GocError, choices
+from goc_framework.errors import GocError
 
 log = logging.getLogger(__name__)
 
-AXES = ("x", "y", "z", "theta")
+COLOR_TYPES = (msg.IMAGE, msg.COMPRESSED_IMAGE)
+"""Message types a colour or depth topic may hold."""
+COMPRESSED = {"color": "/compressed", "depth": "/compressedDepth"}
+"""The image_transport suffixes of compressed colour and depth topics."""
 
 
 @dataclass
@@ -50,15 +68,15 @@ class Step:
     """One recorded observation.
 
     Attributes:
-        stamp: Stamp [ns].
-        t: World time [s].
+        stamp: Header stamp [ns].
+        t: Episode time [s] (see the module docstring).
         q: ``(M, 4)`` configurations.
         qd: ``(M, 4)`` velocities.
         closed: ``(M,)`` gripper states.
         frames: Camera frames (empty without cameras).
         keypoints: True keypoints [m] (empty without them).
-        rotations: ``(M, 3, 3)`` the tool frames' orientations on ``tf`` (``None``: not read,
-            see :attr:`Bag.tool_rotations`).
+        rotations: ``(M, 3, 3)`` the tools' orientations (``None``: not known, see
+            :attr:`Bag.tool_rotations`).
     """
 
     stamp: int
@@ -71,11 +89,26 @@ class Step:
     rotations: np.ndarray | None = None
 
 
+@dataclass(frozen=True)
+class Plan:
+    """What one step reads: its stamp and, per camera, the log indices of its images."""
+
+    stamp: int
+    images: Mapping[str, Mapping[str, int]]
+
+
 def _open(path: Path) -> Reader:
-    """An open rosbags reader, or a GocError naming what is wrong with the file."""
+    """An open rosbags reader, or a GocError naming what is wrong with the path."""
     if not path.exists():
         raise GocError(f"replay.path={path}: no such file or directory")
-    if path.is_file() and path.suffix != ".mcap":
+    if path.is_dir():
+        if not (path / "metadata.yaml").is_file():
+            raise GocError(
+                f"replay.path={path}: a directory without metadata.yaml, not a rosbag2 bag"
+            )
+    elif not path.is_file():
+        raise GocError(f"replay.path={path}: not a regular file or a rosbag2 directory")
+    elif path.suffix != ".mcap":
         raise GocError(f"replay.path={path}: not an .mcap file or a rosbag2 directory")
     try:
         reader = Reader(path)
@@ -85,21 +118,43 @@ def _open(path: Path) -> Reader:
     return reader
 
 
+def header_stamp(raw: bytes) -> int:
+    """The header stamp [ns] of a CDR-serialised message that begins with a ``Header``.
+
+    Reads the 8 bytes after the 4-byte encapsulation header (``int32 sec``, ``uint32
+    nanosec``) without decoding the rest (an image's pixels).
+
+    Raises:
+        ValueError: Fewer than 12 bytes.
+    """
+    if len(raw) < 12:
+        raise ValueError(f"{len(raw)} bytes, too few for a header")
+    order = "<" if raw[1] == 1 else ">"
+    sec = int(np.frombuffer(raw, dtype=f"{order}i4", count=1, offset=4)[0])
+    nsec = int(np.frombuffer(raw, dtype=f"{order}u4", count=1, offset=8)[0])
+    return sec * 1_000_000_000 + nsec
+
+
 class Bag:
     """A recorded bag opened for replay (see the module docstring).
 
     Args:
-        path: ``.mcap`` file or rosbag2 directory.
+        path: rosbag2 directory or ``.mcap`` file.
         topics: Topic names.
         agents: Agent names, in the planner's order.
         objects: Object name -> ``{id, half}`` where the scene metadata has none.
-        tool_rotations: Whether the tool frames on ``tf`` carry the tools' true orientations
-            (each step's ``rotations``). ``None``: what the scene metadata says (no: a bag
-            without it; a real robot's ``tf`` does carry them: say so).
+        tool_rotations: Whether the observations give the tools' orientations (``None``:
+            what the scene metadata says, else whether ``arms`` read the agents as real
+            arms, whose tf and URDF carry them).
+        arms: Agent -> how its state is read (:class:`~goc_bag.arms.ArmSpec`); an agent
+            without one is read the project's way (``{agent}/x..`` joints, else the
+            ``{agent}/tool`` frame).
+        slop: Largest header-stamp difference of a colour and a depth frame that pair [s].
+        tolerance: How far past its samples a transform or joint is read [s].
 
     Raises:
         GocError: Missing or unreadable file, a required topic missing (the message lists
-            the bag's topics), a camera without intrinsics or pose.
+            the bag's topics), a camera without intrinsics or pose, no usable step.
     """
 
     def __init__(
@@ -109,10 +164,16 @@ class Bag:
         agents: Sequence[str],
         objects: Mapping[str, Any] | None = None,
         tool_rotations: bool | None = None,
+        arms: Mapping[str, ArmSpec] | None = None,
+        slop: float = 0.015,
+        tolerance: float = 0.05,
     ) -> None:
         self.path, self.topics = Path(path), topics
         self.agents = list(agents)
         self.given_rotations = tool_rotations
+        self.arm_specs = dict(arms or {})
+        self.slop_ns, self.tolerance = round(slop * 1e9), float(tolerance)
+        self.report: dict[str, Any] = {}
         self.reader = _open(self.path)
         try:
             self._load(objects)
@@ -120,8 +181,9 @@ class Bag:
             self.close()
             raise
 
+    # -- opening --------------------------------------------------------------------------
     def _load(self, objects: Mapping[str, Any] | None) -> None:
-        """Read the bag's connections, metadata and cameras (see the class docstring)."""
+        """Read the bag's connections, metadata, small topics and image stamps."""
         topics = self.topics
         self.conns = {c.topic: c for c in self.reader.connections}
         for topic, msgtype in self.types().items():
@@ -129,30 +191,34 @@ class Bag:
         self.meta = self._meta()
         self.objects = self._known_objects(objects)
         given = self.given_rotations
-        self.tool_rotations = bool(
-            self.meta.get("tool_rotations", False) if given is None else given
-        )
+        recorded = self.meta.get("tool_rotations", bool(self.arm_specs))
+        self.tool_rotations = bool(recorded if given is None else given)
         if topics.joint_states not in self.conns:
             self.require(topics.tf, f"{topics.joint_states} or tf (agent tool frames)")
         self.cameras = self._cameras()
+        self._skip_unused()
+        self._index()
+        self.plans = self._plans()
+        self.arms = ArmReader(self, self.arm_specs)
         self.intrinsics = {c: self._intrinsic(c) for c in self.cameras}
-        self.extrinsics = self._extrinsics()
+        self._usable()
         self._warn_optional()
 
     def types(self) -> dict[str, str]:
-        """The message type of every topic this reader knows apart from the cameras'."""
+        """The message type of every fixed topic this reader uses (cameras' apart)."""
         t = self.topics
         fixed = {t.joint_states: msg.JOINT_STATE, t.tf: msg.TF, t.tf_static: msg.TF}
         fixed |= {t.keypoints: msg.TF, t.scene: msg.STRING, t.decisions: msg.STRING}
         return fixed | {t.world_time: msg.FLOAT64}
 
-    def check_type(self, topic: str, msgtype: str) -> None:
+    def check_type(self, topic: str, msgtype: str | Sequence[str]) -> None:
         """Raise a GocError when the bag has ``topic`` with another message type."""
+        wanted = (msgtype,) if isinstance(msgtype, str) else tuple(msgtype)
         conn = self.conns.get(topic)
-        if conn is not None and conn.msgtype != msgtype:
+        if conn is not None and conn.msgtype not in wanted:
             raise GocError(
-                f"{self.path}: topic {topic} holds {conn.msgtype} messages, not {msgtype}; "
-                f"the bag has: {self.listing()}"
+                f"{self.path}: topic {topic} holds {conn.msgtype} messages, not "
+                f"{' or '.join(wanted)}; the bag has: {self.listing()}"
             )
 
     def listing(self) -> str:
@@ -166,6 +232,52 @@ class Bag:
                 f"{self.path}: {what} topic {topic} missing; the bag has: {self.listing()}"
             )
 
+    def camera_topic(self, key: str, camera: str) -> str:
+        """The topic of ``key`` of ``camera`` in this bag (raw, else its compressed form)."""
+        raw = self.topics.camera(key, camera)
+        compressed = raw + COMPRESSED.get(key, "")
+        return compressed if raw not in self.conns and compressed in self.conns else raw
+
+    def _cameras(self) -> list[str]:
+        listed = sorted(self.meta.get("cameras", {}))
+        found = self.topics.cameras_in([t.removesuffix(COMPRESSED["color"]) for t in self.conns])
+        for name in listed or found:
+            self.require(self.camera_topic("color", name), f"camera {name!r} colour image")
+            self.require(self.camera_topic("depth", name), f"camera {name!r} depth image")
+            info = self.topics.camera("camera_info", name)
+            if info not in self.conns:
+                raise GocError(
+                    f"{self.path}: camera {name!r} has no intrinsics: CameraInfo topic {info} "
+                    f"missing; the bag has: {self.listing()}"
+                )
+            for key in ("color", "depth"):
+                self.check_type(self.camera_topic(key, name), COLOR_TYPES)
+            self.check_type(self.topics.camera("segmentation", name), msg.IMAGE)
+            self.check_type(info, msg.CAMERA_INFO)
+        return listed or found
+
+    def used_topics(self) -> list[str]:
+        """Every topic of the bag that a replay decodes."""
+        used = set(self.types())
+        for name in self.cameras:
+            used |= {self.camera_topic(k, name) for k in ("color", "depth")}
+            used |= {self.topics.camera(k, name) for k in ("segmentation", "camera_info")}
+        return sorted(used & set(self.conns))
+
+    def _skip_unused(self) -> None:
+        used = set(self.used_topics())
+        skipped = [c for t, c in sorted(self.conns.items()) if t not in used]
+        self.report["skipped_topics"] = [
+            {"topic": c.topic, "type": c.msgtype, "messages": int(c.msgcount or 0)} for c in skipped
+        ]
+        if skipped:
+            log.info(
+                "%s: not read (not used by a replay): %s",
+                self.path,
+                ", ".join(f"{c.topic} [{c.msgtype}] x{int(c.msgcount or 0)}" for c in skipped),
+            )
+
+    # -- reading messages -----------------------------------------------------------------
     def first(self, topic: str) -> Any:
         """The first message on ``topic``, deserialised (``None`` when the topic is empty).
 
@@ -216,7 +328,7 @@ class Bag:
         first = self.first(self.topics.scene)
         try:
             meta = json.loads(first.data) if first is not None else {}
-        except (json.JSONDecodeError, RecursionError) as exc:
+        except (json.JSONDecodeError, RecursionError, ValueError) as exc:
             raise GocError(
                 f"{self.path}: scene metadata on {self.topics.scene} is not JSON ({exc})"
             ) from None
@@ -238,62 +350,221 @@ class Bag:
                 f"name to {{id: int, half: [x, y, z] or null}} ({type(exc).__name__}: {exc})"
             ) from None
 
-    def _cameras(self) -> list[str]:
-        listed = sorted(self.meta.get("cameras", {}))
-        found = self.topics.cameras_in(list(self.conns))
-        for name in listed or found:
-            self.require(self.topics.camera("color", name), f"camera {name!r} colour image")
-            self.require(self.topics.camera("depth", name), f"camera {name!r} depth image")
-            info = self.topics.camera("camera_info", name)
-            if info not in self.conns:
-                raise GocError(
-                    f"{self.path}: camera {name!r} has no intrinsics: CameraInfo topic {info} "
-                    f"missing; the bag has: {self.listing()}"
-                )
-            for key in ("color", "depth", "segmentation"):
-                self.check_type(self.topics.camera(key, name), msg.IMAGE)
-            self.check_type(info, msg.CAMERA_INFO)
-        return listed or found
+    def _index(self) -> None:
+        """The first pass (module docstring): small topics whole, image header stamps."""
+        t = self.topics
+        self.tf = TfBuffer(tolerance=self.tolerance)
+        self.joints = JointSeries(tolerance=self.tolerance)
+        self.keypoints: list[tuple[int, dict[str, np.ndarray]]] = []
+        self.world_time: dict[int, float] = {}
+        self.infos: dict[str, list[tuple[int, images.CameraModel]]] = {c: [] for c in self.cameras}
+        self.stamps: dict[str, list[int]] = {}
+        image_topics = {
+            self.camera_topic(k, c): (k, c)
+            for c in self.cameras
+            for k in ("color", "depth", "segmentation")
+        }
+        image_topics = {k: v for k, v in image_topics.items() if k in self.conns}
+        infos = {t.camera("camera_info", c): c for c in self.cameras}
+        small = {t.joint_states, t.tf, t.tf_static, t.keypoints, t.world_time, *infos}
+        conns = [c for top, c in self.conns.items() if top in small or top in image_topics]
+        counts: Counter[str] = Counter()
+        for conn, stamp, raw in self._messages(conns):
+            counts[conn.topic] += 1
+            if conn.topic in image_topics:
+                self.stamps.setdefault(conn.topic, []).append(self._image_stamp(conn, raw))
+                continue
+            self._take(conn, stamp, self.decode(conn, raw), infos)
+        for conn in conns:
+            self.check_count(conn, counts[conn.topic])
+        self.keypoints.sort(key=lambda r: r[0])
+
+    def _image_stamp(self, conn: Any, raw: bytes) -> int:
+        try:
+            return header_stamp(raw)
+        except ValueError as exc:
+            raise GocError(f"{self.path}: a message on {conn.topic} is corrupt ({exc})") from None
+
+    def _take(self, conn: Any, stamp: int, m: Any, infos: Mapping[str, str]) -> None:
+        """File one decoded small-topic message; one it cannot take is a GocError."""
+        t = self.topics
+        try:
+            if conn.topic in (t.tf, t.tf_static):
+                for tf in m.transforms:
+                    self.tf.add(tf, static=conn.topic == t.tf_static)
+            elif conn.topic == t.joint_states:
+                self._take_joints(stamp, m)
+            elif conn.topic == t.keypoints:
+                self.keypoints.append((_stamp_or(m.transforms, stamp), _points(m)))
+            elif conn.topic == t.world_time:
+                self.world_time[stamp] = float(m.data)
+            else:
+                self._take_info(infos[conn.topic], conn.topic, stamp, m)
+        except GocError as exc:
+            raise GocError(f"{self.path}: {conn.topic} at stamp {stamp}: {exc}") from None
+        except (AttributeError, IndexError, KeyError, TypeError, ValueError) as exc:
+            raise GocError(
+                f"{self.path}: the message on {conn.topic} [{conn.msgtype}] at stamp {stamp} "
+                f"is malformed ({type(exc).__name__}: {exc})"
+            ) from None
+
+    def _take_info(self, camera: str, topic: str, stamp: int, m: Any) -> None:
+        k = np.asarray(m.k, float).reshape(-1)
+        if k.size != 9 or not np.isfinite(k).all() or k[0] <= 0.0 or k[4] <= 0.0:
+            raise GocError(
+                f"{self.path}: camera {camera!r} has no intrinsics: K on {topic} is {k.tolist()}"
+            )
+        self.infos[camera].append((msg.stamp_ns(m) or stamp, images.camera_model(m)))
+
+    def _take_joints(self, stamp: int, m: Any) -> None:
+        names = list(m.name)
+        if len(m.position) != len(names):
+            raise ValueError(f"{len(names)} names but {len(m.position)} positions")
+        vel = list(m.velocity) if len(m.velocity) == len(names) else [np.nan] * len(names)
+        self.joints.add(msg.stamp_ns(m) or stamp, names, m.position, vel)
+
+    # -- planning the steps ---------------------------------------------------------------
+    def _plans(self) -> list[Plan]:
+        """What each step reads (module docstring), before dropping steps without a state."""
+        if not self.cameras:
+            return [Plan(s, {}) for s in self._state_stamps()]
+        sets = {c: self._camera_sets(c) for c in self.cameras}
+        first = self.cameras[0]
+        plans = []
+        for stamp, parts in sets[first]:
+            chosen = {first: parts}
+            for other in self.cameras[1:]:
+                k = latest_at([s for s, _ in sets[other]], stamp + self.slop_ns)
+                if k is not None:
+                    chosen[other] = sets[other][k][1]
+            plans.append(Plan(stamp, chosen))
+        return plans
+
+    def _camera_sets(self, camera: str) -> list[tuple[int, dict[str, int]]]:
+        """``(stamp, {key: log index})`` of the camera's paired frames, by stamp."""
+        color = self.stamps.get(self.camera_topic("color", camera), [])
+        depth = self.stamps.get(self.camera_topic("depth", camera), [])
+        seg = self.stamps.get(self.topics.camera("segmentation", camera), [])
+        pairing = pair_by_stamp(color, depth, self.slop_ns)
+        self.report.setdefault("cameras", {})[camera] = {
+            "color_frames": len(color),
+            "depth_frames": len(depth),
+            "pairs": len(pairing.pairs),
+            "color_without_depth": len(pairing.lone_first),
+            "depth_without_color": len(pairing.lone_second),
+        }
+        if pairing.lone_first or pairing.lone_second:
+            log.warning(
+                "%s: camera %r: %d colour frame(s) without a depth frame and %d depth frame(s) "
+                "without a colour frame within %g s (by header stamp): dropped",
+                self.path,
+                camera,
+                len(pairing.lone_first),
+                len(pairing.lone_second),
+                self.slop_ns * 1e-9,
+            )
+        sets = []
+        for i, j in pairing.pairs:
+            parts = {"color": i, "depth": j}
+            k = nearest_within(seg, color[i], self.slop_ns)
+            if k is not None:
+                parts["segmentation"] = k
+            sets.append((color[i], parts))
+        return sorted(sets, key=lambda s: s[0])
+
+    def _state_stamps(self) -> list[int]:
+        """Step stamps of a bag without cameras: its joint states', else its tool frames'."""
+        stamps = sorted({s for rows in self.joints.rows.values() for s, _, _ in rows})
+        if not stamps:
+            stamps = sorted({s for rows in self.tf.samples.values() for s, _ in rows})
+        return stamps
+
+    def _usable(self) -> None:
+        """Drop the steps without a state; refuse a bag with none (naming why)."""
+        kept, why = [], Counter()
+        for plan in self.plans:
+            problem = self.arms.problem(plan.stamp) or self._pose_problem(plan)
+            if problem is None:
+                kept.append(plan)
+            else:
+                why[problem] += 1
+        self.report["steps"] = len(kept)
+        self.report["dropped_steps"] = sum(why.values())
+        if why:
+            log.warning(
+                "%s: %d of %d step(s) dropped: %s",
+                self.path,
+                sum(why.values()),
+                len(self.plans),
+                "; ".join(f"{n} x {p}" for p, n in why.most_common(3)),
+            )
+        if not kept:
+            raise GocError(f"{self.path}: no usable step: {self._no_steps(why)}")
+        self.plans = kept
+        self.t0 = kept[0].stamp
+        self.extrinsics = self._extrinsics(kept[0])
+
+    def _no_steps(self, why: Counter[str]) -> str:
+        if why:
+            return f"every step lacks something: {why.most_common(1)[0][0]}"
+        if self.cameras:
+            cams = self.report.get("cameras", {})
+            return "no camera frame pairs a colour and a depth image by header stamp: " + "; ".join(
+                f"{c}: {r['color_frames']} colour, {r['depth_frames']} depth, 0 pairs within "
+                f"{self.slop_ns * 1e-9:g} s (replay.slop)"
+                for c, r in cams.items()
+            )
+        return f"no message on {self.topics.joint_states} or {self.topics.tf}"
+
+    def _pose_problem(self, plan: Plan) -> str | None:
+        for name in plan.images:
+            try:
+                self._extrinsic(name, plan.stamp)
+            except GocError as exc:
+                if "has no pose" in str(exc) and not self.tf.parents:
+                    raise GocError(f"{self.path}: {exc}") from None
+                return str(exc)
+        return None
 
     def _intrinsic(self, camera: str) -> tuple[np.ndarray, str]:
-        info = self.first(self.topics.camera("camera_info", camera))
-        k = np.zeros((3, 3)) if info is None else np.asarray(info.k, float).reshape(3, 3)
-        if not np.any(k) or k[0, 0] == 0.0 or k[1, 1] == 0.0:
+        rows = self.infos.get(camera, [])
+        topic = self.topics.camera("camera_info", camera)
+        if not rows:
             raise GocError(
-                f"{self.path}: camera {camera!r} has no intrinsics: K on "
-                f"{self.topics.camera('camera_info', camera)} is {k.reshape(-1).tolist()}"
+                f"{self.path}: camera {camera!r} has no intrinsics: no message on {topic}"
             )
-        return k, "" if info is None else str(info.header.frame_id)
+        model = rows[0][1]
+        if not np.isfinite(model.k).all() or model.k[0, 0] <= 0.0 or model.k[1, 1] <= 0.0:
+            raise GocError(
+                f"{self.path}: camera {camera!r} has no intrinsics: K on {topic} is "
+                f"{model.k.reshape(-1).tolist()}"
+            )
+        return model.k, model.frame_id
 
-    def _extrinsics(self) -> dict[str, np.ndarray]:
-        out, static = {}, None
-        for name in self.cameras:
-            exact = self.meta.get("cameras", {}).get(name, {}).get("extrinsic")
-            if exact is not None:
-                out[name] = np.asarray(exact, float)
-                continue
-            static = self._static_tree() if static is None else static
-            try:
-                out[name] = _world_to_camera(
-                    static, self.topics.world_frame, self.intrinsics[name][1], name
-                )
-            except GocError as exc:
-                raise GocError(f"{self.path}: {exc}") from None
-        return out
+    def model(self, camera: str, stamp: int) -> images.CameraModel:
+        """The camera model of ``camera`` in force at ``stamp`` [ns] (else its first)."""
+        rows = self.infos[camera]
+        k = latest_at([s for s, _ in rows], stamp)
+        return rows[0 if k is None else k][1]
 
-    def _static_tree(self) -> dict[str, tuple[str, np.ndarray]]:
-        """Child frame -> (parent frame, pose of the child in the parent) of ``tf_static``."""
-        tree: dict[str, tuple[str, np.ndarray]] = {}
-        if self.topics.tf_static not in self.conns:
-            return tree
-        conn = self.conns[self.topics.tf_static]
-        read = 0
-        for _, _, raw in self._messages([conn]):
-            read += 1
-            for tf in self.decode(conn, raw).transforms:
-                tree[str(tf.child_frame_id)] = (str(tf.header.frame_id), msg.pose(tf))
-        self.check_count(conn, read)
-        return tree
+    def _extrinsic(self, camera: str, stamp: int) -> np.ndarray:
+        """World -> camera ``[R | t]`` at ``stamp``: the metadata's, else from tf."""
+        exact = self.meta.get("cameras", {}).get(camera, {}).get("extrinsic")
+        if exact is not None:
+            return np.asarray(exact, float)
+        frame = self.model(camera, stamp).frame_id
+        try:
+            pose = self.tf.lookup(self.topics.world_frame, frame, stamp)
+        except GocError as exc:
+            raise GocError(
+                f"camera {camera!r} has no pose: no chain of tf_static transforms from "
+                f"{self.topics.world_frame!r} to its frame {frame!r} ({exc})"
+            ) from None
+        r, t = pose[:, :3], pose[:, 3]
+        return np.hstack([r.T, (-r.T @ t)[:, None]])
+
+    def _extrinsics(self, plan: Plan) -> dict[str, np.ndarray]:
+        return {c: self._extrinsic(c, plan.stamp) for c in self.cameras if c in plan.images}
 
     def _warn_optional(self) -> None:
         for name in self.cameras:
@@ -308,58 +579,117 @@ class Bag:
             log.warning("%s: no scene metadata (%s)", self.path, self.topics.scene)
         if not self.objects:
             log.warning("%s: objects' segmentation ids unknown (give replay.objects)", self.path)
-        if self.topics.joint_states not in self.conns:
-            log.warning(
-                "%s: no %s: configurations from tool frames", self.path, self.topics.joint_states
-            )
 
+    # -- the steps ------------------------------------------------------------------------
     def steps(self) -> Iterator[Step]:
         """The recorded observations, in stamp order (see the module docstring)."""
-        ref = (
-            self.topics.camera("color", self.cameras[0])
-            if self.cameras
-            else self.topics.joint_states
+        self._prev: tuple[float, np.ndarray] | None = None
+        if not self.cameras:
+            for plan in self.plans:
+                yield self._step(plan, {})
+            self.arms.warn_if_still()
+            return
+        wanted: dict[tuple[str, int], int] = Counter()
+        for plan in self.plans:
+            for cam, parts in plan.images.items():
+                for key, k in parts.items():
+                    wanted[(self._topic_of(key, cam), k)] += 1
+        topics = {t for t, _ in wanted}
+        held: dict[tuple[str, int], Any] = {}
+        seen: Counter[str] = Counter()
+        pending = iter(self.plans)
+        plan = next(pending, None)
+        conns = [self.conns[t] for t in sorted(topics)]
+        for conn, _, raw in self._messages(conns):
+            key = (conn.topic, seen[conn.topic])
+            seen[conn.topic] += 1
+            if key in wanted:
+                held[key] = (conn, raw)
+            while plan is not None and self._ready(plan, held):
+                yield self._step(plan, held)
+                self._release(plan, held, wanted)
+                plan = next(pending, None)
+        for conn in conns:
+            self.check_count(conn, seen[conn.topic])
+        self.arms.warn_if_still()
+
+    def _topic_of(self, key: str, camera: str) -> str:
+        return (
+            self.camera_topic(key, camera)
+            if key != "segmentation"
+            else self.topics.camera(key, camera)
         )
-        if ref not in self.conns:
-            ref = self.topics.tf
-        state = _State(self)
-        pending: int | None = None
-        for conn, stamp, raw in self._messages(list(self.conns.values())):
-            if pending is not None and stamp > pending:
-                step = self._step(state, pending)
-                yield step
-                pending = None
-            self._apply(state, conn, stamp, raw)
-            if conn.topic == ref:
-                pending = stamp
-        if pending is not None:
-            step = self._step(state, pending)
-            yield step
 
-    def _apply(self, state: _State, conn: Any, stamp: int, raw: bytes) -> None:
-        """Hand one message to ``state``; a message it cannot take is a GocError."""
-        m = self.decode(conn, raw)
-        try:
-            state.apply(conn.topic, stamp, m)
-        except (AttributeError, IndexError, KeyError, TypeError, ValueError) as exc:
-            raise GocError(
-                f"{self.path}: the message on {conn.topic} [{conn.msgtype}] at stamp {stamp} "
-                f"is malformed ({type(exc).__name__}: {exc})"
-            ) from None
+    def _ready(self, plan: Plan, held: Mapping[tuple[str, int], Any]) -> bool:
+        return all(
+            (self._topic_of(key, cam), k) in held
+            for cam, parts in plan.images.items()
+            for key, k in parts.items()
+        )
 
-    def _step(self, state: _State, stamp: int) -> Step:
-        """The observation at ``stamp``; what keeps it from being built names the bag."""
+    def _release(self, plan: Plan, held: dict[tuple[str, int], Any], wanted: Counter[Any]) -> None:
+        for cam, parts in plan.images.items():
+            for key, k in parts.items():
+                ref = (self._topic_of(key, cam), k)
+                wanted[ref] -= 1
+                if wanted[ref] <= 0:
+                    held.pop(ref, None)
+
+    def _step(self, plan: Plan, held: Mapping[tuple[str, int], Any]) -> Step:
+        """The observation of ``plan``; what keeps it from being built names the bag."""
         try:
-            return state.step(stamp)
+            q, qd, closed, rot = self.arms.state(plan.stamp)
+            frames = self._frames(plan, held) if self.cameras else {}
         except GocError as exc:
             if str(self.path) in str(exc):
                 raise
-            raise GocError(f"{self.path}: at stamp {stamp}: {exc}") from None
+            raise GocError(f"{self.path}: at stamp {plan.stamp}: {exc}") from None
         except (IndexError, KeyError, TypeError, ValueError) as exc:
             raise GocError(
-                f"{self.path}: the observation at stamp {stamp} cannot be built from the "
+                f"{self.path}: the observation at stamp {plan.stamp} cannot be built from the "
                 f"recorded messages ({type(exc).__name__}: {exc})"
             ) from None
+        exact = self.world_time.get(plan.stamp)
+        t = exact if exact is not None else (plan.stamp - self.t0) * 1e-9
+        qd = self._velocities(t, q, qd)
+        k = latest_at([s for s, _ in self.keypoints], plan.stamp)
+        kps = dict(self.keypoints[k][1]) if k is not None else {}
+        return Step(plan.stamp, t, q, qd, closed, frames, kps, rot if self.tool_rotations else None)
+
+    def _velocities(self, t: float, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
+        """``qd`` with what was not recorded (NaN) differenced from the previous step."""
+        prev, self._prev = self._prev, (t, q)
+        if not np.isnan(qd).any():
+            return qd
+        dq = (q - prev[1]) / (t - prev[0]) if prev is not None and t > prev[0] else 0 * q
+        return np.where(np.isnan(qd), dq, qd)
+
+    def _frames(self, plan: Plan, held: Mapping[tuple[str, int], Any]) -> dict[str, Any]:
+        cams = {}
+        for name, parts in plan.images.items():
+            decoded = {
+                key: self.decode(*held[(self._topic_of(key, name), k)]) for key, k in parts.items()
+            }
+            model = self.model(name, plan.stamp)
+            rgb, depth = images.undistort(
+                model, images.color(decoded["color"]), images.depth(decoded["depth"])
+            )
+            if rgb.shape[:2] != depth.shape:
+                raise GocError(
+                    f"camera {name!r}: colour {rgb.shape[1]}x{rgb.shape[0]} and depth "
+                    f"{depth.shape[1]}x{depth.shape[0]} differ in size (depth must be aligned "
+                    "to colour)"
+                )
+            cam = {
+                "rgb": rgb,
+                "depth": depth,
+                "intrinsic": model.k,
+                "extrinsic": self._extrinsic(name, plan.stamp),
+            }
+            if "segmentation" in decoded:
+                cam["segmentation"] = msg.image_array(decoded["segmentation"]).astype(int)
+            cams[name] = cam
+        return {"cameras": cams, "objects": self.objects}
 
     def decisions(self) -> list[dict[str, Any]]:
         """The recorded run's decisions (rows of :func:`goc_bag.decisions.decisions`).
@@ -374,7 +704,7 @@ class Bag:
         for _, _, raw in self._messages([conn]):
             try:
                 rows.append(json.loads(self.decode(conn, raw).data))
-            except (json.JSONDecodeError, RecursionError) as exc:
+            except (json.JSONDecodeError, RecursionError, ValueError) as exc:
                 raise GocError(
                     f"{self.path}: a decision on {conn.topic} is not JSON ({exc})"
                 ) from None
@@ -386,24 +716,19 @@ class Bag:
             self.reader.close()
 
 
-def _world_to_camera(
-    tree: dict[str, tuple[str, np.ndarray]], world: str, frame: str, camera: str
-) -> np.ndarray:
-    """The extrinsic ``[R | t]`` (world -> camera) from the chain of static transforms."""
-    pose, node = np.hstack([np.eye(3), np.zeros((3, 1))]), frame
-    for _ in range(len(tree) + 1):
-        if node == world:
-            r, t = pose[:, :3], pose[:, 3]
-            return np.hstack([r.T, (-r.T @ t)[:, None]])
-        if node not in tree:
-            break
-        parent, rel = tree[node]
-        pose = np.hstack([rel[:, :3] @ pose[:, :3], (rel[:, :3] @ pose[:, 3] + rel[:, 3])[:, None]])
-        node = parent
-    raise GocError(
-        f"camera {camera!r} has no pose: no chain of tf_static transforms from {world!r} to "
-        f"its frame {frame!r}; frames there: {choices(tree) if tree else 'none'}"
-    )
+def _stamp_or(transforms: Sequence[Any], stamp: int) -> int:
+    """The first transform's header stamp, else the log stamp ``stamp`` [ns]."""
+    return (msg.stamp_ns(transforms[0]) or stamp) if len(transforms) else stamp
+
+
+def _points(m: Any) -> dict[str, np.ndarray]:
+    """Keypoint name -> position [m] of a ``TFMessage`` of true keypoints."""
+    return {
+        str(tf.child_frame_id): np.array(
+            [tf.transform.translation.x, tf.transform.translation.y, tf.transform.translation.z]
+        )
+        for tf in m.transforms
+    }
 
 
 def _meta_problem(meta: dict[str, Any]) -> str | None:
@@ -449,111 +774,3 @@ def _objects(data: Mapping[str, Any]) -> dict[str, dict[str, Any]]:
         }
         for n, o in data.items()
     }
-
-
-class _State:
-    """The latest message of every topic, turned into a :class:`Step` on demand."""
-
-    def __init__(self, bag: Bag) -> None:
-        self.bag, self.topics = bag, bag.topics
-        self.joints: dict[str, tuple[float, float]] = {}
-        self.tools: dict[str, np.ndarray] = {}
-        self.images: dict[str, Any] = {}
-        self.keypoints: dict[str, np.ndarray] = {}
-        self.time: tuple[int, float] | None = None
-        self.prev: tuple[float, np.ndarray] | None = None
-        self.kinds = self._kinds()
-
-    def _kinds(self) -> dict[str, tuple[str, str]]:
-        """Topic -> (kind, camera) for every topic a step reads."""
-        kinds = {self.topics.joint_states: ("joints", ""), self.topics.tf: ("tf", "")}
-        kinds |= {self.topics.keypoints: ("keypoints", ""), self.topics.world_time: ("time", "")}
-        for name in self.bag.cameras:
-            for key in ("color", "depth", "segmentation"):
-                kinds[self.topics.camera(key, name)] = (key, name)
-        return kinds
-
-    def apply(self, topic: str, stamp: int, m: Any) -> None:
-        """Take one message."""
-        kind, camera = self.kinds.get(topic, ("", ""))
-        if kind == "joints":
-            vel = list(m.velocity) if len(m.velocity) == len(m.name) else [np.nan] * len(m.name)
-            self.joints.update(zip(m.name, zip(m.position, vel, strict=True), strict=True))
-        elif kind == "tf":
-            self.tools.update({str(tf.child_frame_id): msg.pose(tf) for tf in m.transforms})
-        elif kind == "keypoints":
-            self.keypoints = {
-                str(tf.child_frame_id): np.array(
-                    [
-                        tf.transform.translation.x,
-                        tf.transform.translation.y,
-                        tf.transform.translation.z,
-                    ]
-                )
-                for tf in m.transforms
-            }
-        elif kind == "time":
-            self.time = (stamp, float(m.data))
-        elif kind:
-            self.images[f"{camera}/{kind}"] = m
-
-    def step(self, stamp: int) -> Step:
-        """The observation at ``stamp`` [ns]."""
-        t = self.time[1] if self.time is not None and self.time[0] == stamp else stamp * 1e-9
-        q, qd, closed = self._configurations(t)
-        frames = self._frames() if self.bag.cameras else {}
-        return Step(stamp, t, q, qd, closed, frames, dict(self.keypoints), self._rotations())
-
-    def _rotations(self) -> np.ndarray | None:
-        """The tools' orientations, when the bag's tool frames carry them (every agent's)."""
-        frames = [self.topics.tool(a) for a in self.bag.agents]
-        if not self.bag.tool_rotations or not all(f in self.tools for f in frames):
-            return None
-        return np.stack([self.tools[f][:, :3] for f in frames])
-
-    def _configurations(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        agents = self.bag.agents
-        names = [f"{a}/{axis}" for a in agents for axis in AXES]
-        if all(n in self.joints for n in names):
-            pv = np.array([self.joints[n] for n in names], float)
-            q, qd = pv[:, 0].reshape(-1, 4), pv[:, 1].reshape(-1, 4)
-        else:
-            q = np.array([self._tool(a) for a in agents])
-            qd = np.full_like(q, np.nan)
-        if np.isnan(qd).any():
-            dq = (
-                (q - self.prev[1]) / (t - self.prev[0]) if self.prev and t > self.prev[0] else 0 * q
-            )
-            qd = np.where(np.isnan(qd), dq, qd)
-        self.prev = (t, q)
-        closed = np.array([self.joints.get(f"{a}/gripper", (0.0, 0.0))[0] > 0.5 for a in agents])
-        return q, qd, closed
-
-    def _tool(self, agent: str) -> np.ndarray:
-        frame = self.topics.tool(agent)
-        if frame not in self.tools:
-            raise GocError(
-                f"{self.bag.path}: agent {agent!r} has neither joints {agent}/x.. on "
-                f"{self.topics.joint_states} nor a tool frame {frame!r} on {self.topics.tf}; "
-                f"joints: {choices(self.joints) if self.joints else 'none'}"
-            )
-        pose = self.tools[frame]
-        return np.array([*pose[:, 3], np.arctan2(pose[2, 1], pose[1, 1])])
-
-    def _frames(self) -> dict[str, Any]:
-        cams = {}
-        for name in self.bag.cameras:
-            color, depth = self.images.get(f"{name}/color"), self.images.get(f"{name}/depth")
-            if color is None or depth is None:
-                continue
-            cam = {
-                "rgb": msg.rgb(color),
-                "depth": msg.depth(depth),
-                "intrinsic": self.bag.intrinsics[name][0],
-                "extrinsic": self.bag.extrinsics[name],
-            }
-            seg = self.images.get(f"{name}/segmentation")
-            if seg is not None:
-                cam["segmentation"] = msg.image_array(seg).astype(int)
-            cams[name] = cam
-        return {"cameras": cams, "objects": self.bag.objects}

@@ -1,17 +1,23 @@
 """``goc record [overrides]``: run an episode like ``goc run`` and write it as a ROS 2 bag.
 
 The configuration is ``goc run``'s plus the ``record`` node (``conf/goc_record.yaml``):
-``record.path`` (default ``<run dir>/run.mcap``), ``record.depth_encoding``,
-``record.compression``, ``record.topics``, ``record.profile`` (``goc`` or ``realsense``,
-see :mod:`goc_bag.realsense`) and ``record.realsense`` (that profile's artefacts). The
-run directory gets the usual outputs and ``record.json``: the bag's path and size, frames,
-bytes per frame and the time spent writing per step [s]. The command itself is
+``record.path`` (default ``<run dir>/run``: a rosbag2 directory, ``metadata.yaml`` and
+``run.mcap``; a path ending in ``.mcap`` is a bare MCAP file), ``record.depth_encoding``,
+``record.compression``, ``record.color_format`` (``raw`` or ``jpeg``), ``record.topics``,
+``record.profile`` (``goc`` or ``realsense``, see :mod:`goc_bag.realsense`) and
+``record.realsense`` (that profile's artefacts). The recording appears at ``record.path``
+only once it is whole (:class:`~goc_bag.writer.Staging`). The run directory gets the usual
+outputs and ``record.json``: the recording's path, layout (``rosbag2`` or ``mcap``) and
+total size [B], steps, frames, bytes per frame and the time spent writing per step [s]; a
+``realsense`` recording also the ``goc run`` overrides that replay it
+(:func:`replay_overrides`). The command itself is
 :func:`goc_bag.command.record_command`, registered under the ``goc_framework.commands``
 entry-point group.
 """
 
 from __future__ import annotations
 
+import json
 import logging
 from pathlib import Path
 from typing import Any
@@ -27,7 +33,8 @@ from goc_framework.model.task_file import load_task
 
 log = logging.getLogger("goc.record")
 
-DEFAULT_NAME = "run.mcap"
+DEFAULT_NAME = "run"
+"""``record.path`` under the run directory when none is given (a rosbag2 directory)."""
 
 
 def recorder(cfg: DictConfig, out_dir: Path) -> BagRecorder:
@@ -56,6 +63,7 @@ def recorder(cfg: DictConfig, out_dir: Path) -> BagRecorder:
         profile=str(rec.get("profile", "goc")),
         noise=RealsenseNoise.from_config(noise),  # type: ignore[arg-type]
         seed=int(cfg.seed),
+        color_format=str(rec.get("color_format", "raw")),
     )
 
 
@@ -85,8 +93,9 @@ def record(cfg: DictConfig, out_dir: Path, progress: bool = False) -> dict[str, 
         )
     write_json(out_dir / "record.json", stats)
     log.info(
-        "bag %s: %.2f MB, %d steps, %d frames, %.1f kB/frame, writing %.1f ms/step",
+        "recording %s (%s): %.2f MB, %d steps, %d frames, %.1f kB/frame, writing %.1f ms/step",
         stats["path"],
+        "rosbag2 directory" if stats["layout"] == "rosbag2" else "MCAP file",
         stats["bytes"] / 1e6,
         stats["steps"],
         stats["frames"],
@@ -99,12 +108,22 @@ def record(cfg: DictConfig, out_dir: Path, progress: bool = False) -> dict[str, 
 def replay_overrides(meta: dict[str, Any], path: str) -> list[str]:
     """What ``goc run`` needs to replay a bag without scene metadata as it was recorded.
 
-    The task, the recorded world's planner margins (a real robot's bag needs the same,
-    given by hand) and whether its tool frames carry the tools' orientations, with
-    ``perception=replay`` and the ``color`` segmenter (the bag has no segmentation).
+    The one place that builds ``record.json``'s ``replay_overrides`` (and the command the
+    log shows): the task, the recorded world's planner margins (a real robot's bag needs
+    the same, given by hand) and whether its tool frames carry the tools' orientations,
+    with ``perception=replay`` and the ``color`` segmenter (the bag has no segmentation);
+    then, for arms recorded as joint states (``meta["arms"]``, from
+    :meth:`~goc_bag.writer.RobotArms.describe`), how to read them back (marked below).
+
+    Args:
+        meta: The recorder's metadata (:attr:`~goc_bag.writer.BagRecorder.meta`).
+        path: The recording (a rosbag2 directory or an ``.mcap`` file).
+
+    Returns:
+        Overrides, each one shell word (quoted where it holds spaces or braces).
     """
     margins = ", ".join(f"{k}: {v:g}" for k, v in sorted(meta.get("margins", {}).items()))
-    return [
+    out = [
         "perception=replay",
         f"replay.path={path}",
         f"replay.task={meta['task']}",
@@ -113,6 +132,31 @@ def replay_overrides(meta: dict[str, Any], path: str) -> list[str]:
         f"'replay.margins={{{margins}}}'",
         f"replay.tool_rotations={str(bool(meta.get('tool_rotations'))).lower()}",
     ]
+    # --- arms recorded as joint states (RobotArms): the replay keys are the lead's to define
+    # (replay.profile=..., the arm mapping). Proposed here: one ArmSpec.from_config mapping
+    # per agent under replay.arms ({urdf, prefix, tool_link}; urdf: panda for ManiSkill's).
+    arms = meta.get("arms") or {}
+    if arms:
+        specs = ", ".join(f"{agent}: {{{arm_keys(arm)}}}" for agent, arm in sorted(arms.items()))
+        out.append(f"'replay.arms={{{specs}}}'")
+    return out
+
+
+def arm_keys(arm: dict[str, str]) -> str:
+    """``urdf: ..., prefix: ..., tool_link: ...`` of one arm (Hydra's dict syntax).
+
+    The Panda URDF ManiSkill ships is ``panda`` (:func:`goc_bag.arms.panda_urdf`), any other
+    its quoted path.
+    """
+    from goc_bag.arms import PANDA, panda_urdf
+    from goc_framework.errors import ConfigError
+
+    urdf = arm["urdf"]
+    try:
+        word = PANDA if Path(urdf).resolve() == panda_urdf().resolve() else json.dumps(urdf)
+    except ConfigError:  # no ManiSkill here: the path it was recorded from
+        word = json.dumps(urdf)
+    return f"urdf: {word}, prefix: {arm['prefix']}, tool_link: {arm['tool_link']}"
 
 
 def record_job(cfg: DictConfig) -> str:

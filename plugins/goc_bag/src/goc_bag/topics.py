@@ -18,6 +18,21 @@ from goc_framework.errors import ConfigError, choices
 CAMERA_KEYS = ("color", "depth", "segmentation", "camera_info")
 """Per-camera topic templates."""
 
+PROFILES: dict[str, dict[str, str]] = {
+    "goc": {},
+    "realsense": {
+        "color": "/camera/{camera}/color/image_raw",
+        "depth": "/camera/{camera}/aligned_depth_to_color/image_raw",
+        "camera_info": "/camera/{camera}/color/camera_info",
+        "segmentation": "/camera/{camera}/segmentation/image_raw",
+    },
+}
+"""Topic layouts by name (``replay.profile``): the project's own (``goc``, the defaults of
+:class:`Topics`) and the RealSense ROS 2 driver's (``realsense``: ``realsense2_camera``
+with ``camera_namespace:=camera`` and ``camera_name:=<camera>``; optical frames
+``<camera>_color_optical_frame``). Compressed images are found on the same topics' image
+transport suffixes ``/compressed`` and ``/compressedDepth``."""
+
 
 @dataclass(frozen=True)
 class Topics:
@@ -56,13 +71,20 @@ class Topics:
     tool_frame: str = "{agent}/tool"
 
     @classmethod
-    def from_config(cls, data: Mapping[str, Any] | None) -> Topics:
-        """Topics from a config mapping (missing keys keep their defaults).
+    def from_config(cls, data: Mapping[str, Any] | None, profile: str = "goc") -> Topics:
+        """Topics from a config mapping over a profile's (missing keys keep its defaults).
+
+        Args:
+            data: Topic key -> name (``None`` values keep the profile's).
+            profile: One of :data:`PROFILES`.
 
         Raises:
-            ConfigError: An unknown key, or a camera template without ``{camera}``.
+            ConfigError: An unknown key or profile, or a camera template without ``{camera}``.
         """
-        data = dict(data or {})
+        if profile not in PROFILES:
+            raise ConfigError(f"replay.profile={profile!r}; valid: {choices(PROFILES)}")
+        given = {k: v for k, v in dict(data or {}).items() if v is not None}
+        data = {**PROFILES[profile], **given}
         valid = [f.name for f in dataclasses.fields(cls)]
         unknown = set(data) - set(valid)
         if unknown:

@@ -14,33 +14,47 @@ Randomizations:
     None: the seed is ignored (the bag was recorded with its own).
 
 Success Conditions:
-    The episode succeeds when the planner completes the graph on the recorded observations
-    (every node's constraints held on the perceived keypoints when it progressed) and every
-    goal constraint ``c`` holds on the final keypoints: ``max phi_c(z) <= goal_tol`` (by
-    default the recorded world's ``goal_slack``, so a replay judges as that world did) with
-    ``z`` the recorded true keypoints of the last observation, or, for a bag without them
-    (a real robot's), the latest estimate of each keypoint the perception source delivered
-    (handed back by ``perception=replay`` through ``frames["replay_sink"]``; an object
-    hidden at the end keeps an older estimate). ``info`` has both verdicts where both exist
-    (``goal_on_truth``, ``goal_on_estimates``) and ``judged_on``.
+    What a replay judges depends on what the bag holds:
+
+    - with true keypoints (the project's recordings): the planner completes the graph and
+      every goal constraint ``c`` holds on the last observation's true keypoints,
+      ``max phi_c(z) <= goal_tol`` (by default the recorded world's ``goal_slack``, so a
+      replay judges as that world did); ``judged_on: truth``;
+    - without (a real robot's): the planner completes the graph on the estimates, every
+      node's constraints holding on the perceived keypoints when it progressed;
+      ``judged_on: graph``. The goal on the last estimates (``goal_on_estimates``) is
+      reported beside it, not judged: an object hidden at the end (a cube under another)
+      keeps an older estimate.
+
+    :meth:`ReplayWorld.review` adds, where the bag carries the recorded run's decisions,
+    each node's time in the replay against the recorded one (``node_times``) and whether
+    the two runs made the same decisions (``recorded_decisions``); and always what the
+    reader dropped or skipped (``bag_report``).
 """
 
 from __future__ import annotations
 
 import logging
 import time
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from types import MappingProxyType
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from goc_bag.arms import ArmSpec
 from goc_bag.reader import Bag, Step
 from goc_bag.topics import Topics
 from goc_framework.errors import ConfigError, GocError, ParameterError
 from goc_framework.interfaces.options import flag_param, real_param
-from goc_framework.interfaces.world import Command, Evaluation, Observation, World
+from goc_framework.interfaces.world import (
+    Command,
+    Evaluation,
+    Observation,
+    TrackingLimits,
+    World,
+)
 
 if TYPE_CHECKING:
     from collections.abc import Iterator
@@ -54,14 +68,29 @@ SINK = "replay_sink"
 ``perception=replay`` hands back the estimates the verdict is judged on."""
 
 
-def _margins(margins: Mapping[str, Any] | None) -> dict[str, float]:
+def _mapping(key: str, value: Any) -> dict[str, Any]:
+    """``replay.<key>`` as a dict (``None``: empty).
+
+    Raises:
+        ParameterError: Not a mapping.
+    """
+    if value is None:
+        return {}
+    if not isinstance(value, Mapping):
+        raise ParameterError(key, f" must be a mapping, got {value!r}")
+    return {str(k): v for k, v in value.items()}
+
+
+def _margins(margins: Mapping[str, Any] | None) -> dict[str, float] | None:
     """``replay.margins`` as names -> numbers [m] (``inf`` allowed: ``grasp_settle``).
+
+    ``None`` when not given; ``{}``: given, and empty (the planner's own margins).
 
     Raises:
         ParameterError: Not a mapping, or a value that is not a number (naming its key).
     """
     if margins is None:
-        return {}
+        return None
     if not isinstance(margins, Mapping):
         raise ParameterError("margins", f" must map margin names to numbers [m], got {margins!r}")
     return {str(k): real_param(f"margins.{k}", v, finite=False) for k, v in margins.items()}
@@ -86,9 +115,15 @@ class ReplayWorld(World):
         tool_rotations: Whether the tool frames on ``tf`` carry the tools' orientations
             (observations then give them, as the recorded world did); ``None``: the scene
             metadata says, and a bag without it does not (a real robot's does: say so).
+        profile: Topic layout (:data:`goc_bag.topics.PROFILES`) under ``topics``.
+        arm: How every agent's arm is read (:meth:`goc_bag.arms.ArmSpec.from_config`; a
+            template in ``{agent}``); ``None``: the project's own joints or tool frames.
+        arms: Agent -> its arm's keys over ``arm``.
+        slop: Largest header-stamp difference of a colour and a depth frame that pair [s].
+        tolerance: How far past its samples a transform or joint state is read [s].
 
     Raises:
-        ConfigError: No path.
+        ConfigError: No path, a bad profile, arm mapping, slop or tolerance.
     """
 
     name = "replay"
@@ -105,12 +140,20 @@ class ReplayWorld(World):
         objects: dict[str, Any] | None = None,
         margins: dict[str, float] | None = None,
         tool_rotations: bool | None = None,
+        profile: str = "goc",
+        arm: dict[str, Any] | None = None,
+        arms: dict[str, Any] | None = None,
+        slop: float = 0.015,
+        tolerance: float = 0.05,
     ) -> None:
         if not path:
             raise ConfigError("env=replay needs replay.path=FILE.mcap (a recorded bag)")
         self.path = Path(path)
         self.realtime = bool(realtime)
-        self.topics = Topics.from_config(topics)
+        self.topics = Topics.from_config(topics, str(profile))
+        self.arm, self.arms = _mapping("arm", arm), _mapping("arms", arms)
+        self.slop = real_param("slop", slop, low=0.0, high=1.0)
+        self.tolerance = real_param("tolerance", tolerance, low=0.0, high=10.0)
         self.goal_tol = None if goal_tol is None else float(goal_tol)
         self.task = task
         self.objects = dict(objects or {})
@@ -135,7 +178,16 @@ class ReplayWorld(World):
         """
         self.close()
         names = [a.name for a in task.agents]
-        self.bag = bag = Bag(self.path, self.topics, names, self.objects, self.tool_rotations)
+        self.bag = bag = Bag(
+            self.path,
+            self.topics,
+            names,
+            self.objects,
+            self.tool_rotations,
+            arms=self._specs(names),
+            slop=self.slop,
+            tolerance=self.tolerance,
+        )
         recorded = (bag.meta.get("task") or self.task, bag.meta.get("agents", names))
         if recorded[0] is None:
             raise GocError(
@@ -147,7 +199,7 @@ class ReplayWorld(World):
                 f"{self.path} was recorded for task {recorded[0]!r} with agents {recorded[1]}, "
                 f"not {task.name!r} with {names}; run with task={recorded[0]}"
             )
-        if not self.margins:
+        if "margins" not in bag.meta and self.given_margins is None:
             log.warning(
                 "%s: the recorded world's planner margins are unknown (no scene metadata): "
                 "the planner keeps its own; give replay.margins (a ManiSkill recording: "
@@ -158,12 +210,29 @@ class ReplayWorld(World):
         self._steps = bag.steps()
         first = next(self._steps, None)
         if first is None:
-            raise GocError(
-                f"{self.path}: no recorded observation (topic {bag.topics.joint_states})"
-            )
+            raise GocError(f"{self.path}: no recorded observation")
         self._next = next(self._steps, None)
         self.wall0, self.t0 = time.perf_counter(), first.t
         return self._observe(first)
+
+    def _specs(self, agents: list[str]) -> dict[str, ArmSpec]:
+        """Each agent's :class:`~goc_bag.arms.ArmSpec` (none without ``arm`` or ``arms``).
+
+        Raises:
+            ConfigError: ``arms`` names an agent the task does not have, or a bad key.
+        """
+        unknown = sorted(set(self.arms) - set(agents))
+        if unknown:
+            raise ConfigError(
+                f"replay.arms: agent(s) {unknown} not in the task; valid: {', '.join(agents)}"
+            )
+        if not self.arm and not self.arms:
+            return {}
+        return {
+            a: ArmSpec.from_config(a, self.arms.get(a), self.arm)
+            for a in agents
+            if self.arm or a in self.arms
+        }
 
     def step(self, command: Command) -> Observation:
         """The next recorded observation (``command`` is not applied).
@@ -210,7 +279,12 @@ class ReplayWorld(World):
         The bag's scene metadata's, over ``margins`` (for a bag without metadata).
         """
         recorded = self.bag.meta.get("margins", {}) if self.bag is not None else {}
-        return {**self.given_margins, **{str(k): float(v) for k, v in recorded.items()}}
+        return {**(self.given_margins or {}), **{str(k): float(v) for k, v in recorded.items()}}
+
+    @property
+    def tracking_limits(self) -> TrackingLimits:
+        """Never a fault: a replay applies no command (the recorded arms did what they did)."""
+        return TrackingLimits(max_error=1e9, min_travel=1e9)
 
     @property
     def episode_over(self) -> bool:
@@ -222,7 +296,7 @@ class ReplayWorld(World):
         self.estimates.update({k: np.asarray(p, float) for k, p in keypoints.items()})
 
     def evaluate(self) -> Evaluation:
-        """The goal on the final keypoints (see the module docstring)."""
+        """The verdict on the recording (see the module docstring)."""
         task = self._task
         if task is None or self._last is None:
             raise GocError("env=replay: reset(task, seed) first")
@@ -236,11 +310,39 @@ class ReplayWorld(World):
                     f"goal_on_{label}": verdicts[label][0],
                     f"violations_on_{label}": verdicts[label][2],
                 }
-        if not verdicts:
-            return Evaluation(False, "no keypoints to judge the goal on", info)
-        info["judged_on"] = "truth" if "truth" in verdicts else "estimates"
-        ok, why, _ = verdicts[info["judged_on"]]
-        return Evaluation(ok, why, info)
+        if "truth" in verdicts:
+            info["judged_on"] = "truth"
+            ok, why, _ = verdicts["truth"]
+            return Evaluation(ok, why, info)
+        info["judged_on"] = "graph"  # the planner's completion decides (run_episode)
+        return Evaluation(True, "", info)
+
+    def review(self, events: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+        """The replay's node times against the recorded run's, and the reader's report.
+
+        ``node_times``: node -> ``{replay_s, recorded_s, delta_s}`` (``None`` where one of
+        the runs did not complete it), from the ``progress`` events; ``recorded_decisions``:
+        ``same`` or where the two runs first differ (``None``: the bag has none).
+        """
+        from goc_bag.decisions import same_events
+
+        out: dict[str, Any] = {"bag_report": dict(self.bag.report) if self.bag else {}}
+        recorded = self.bag.decisions() if self.bag is not None else []
+        if not recorded:
+            out["recorded_decisions"] = None
+            return out
+        mine = _progress_times(events)
+        theirs = _progress_times(e | {"t": r["t"]} for r in recorded for e in r["events"])
+        out["node_times"] = {
+            node: {
+                "replay_s": mine.get(node),
+                "recorded_s": theirs.get(node),
+                "delta_s": mine[node] - theirs[node] if node in mine and node in theirs else None,
+            }
+            for node in sorted(set(mine) | set(theirs))
+        }
+        out["recorded_decisions"] = same_events(recorded, events) or "same"
+        return out
 
     def _goal_tol(self) -> float:
         """``goal_tol``, or the recorded world's ``goal_slack`` (at least 1e-9 [m])."""
@@ -265,6 +367,11 @@ class ReplayWorld(World):
         if self.bag is not None:
             self.bag.close()
         self.bag, self._steps = None, None
+
+
+def _progress_times(events: Any) -> dict[str, float]:
+    """Node -> the world time [s] of its last ``progress`` event."""
+    return {str(e["node"]): float(e["t"]) for e in events if e.get("type") == "progress"}
 
 
 def _goal(

@@ -7,6 +7,10 @@ every agent becomes joint targets through the joint-space step of
 (aligned to the body the gripper approaches, kept while holding) and tilted by ``theta`` about
 its own ``x`` axis. A gripper transition holds the arm still for ``grip_steps`` periods while
 the fingers move. Success comes from the env's own ``evaluate()``.
+
+Every observation's ``frames`` carry the arms' joint states under ``"robots"`` (agent name
+-> :func:`robot_frame`), as a real robot's ``/joint_states`` would give them; with
+``cameras`` also the env's camera images (:func:`goc_maniskill.frames.frames`).
 """
 
 from __future__ import annotations
@@ -58,6 +62,8 @@ LOAD_BIAS_MAX = 0.1
 """Largest joint bias the load compensation adds to a setpoint [rad]."""
 DEFAULT_BODY_RADIUS = 0.035
 """Sphere radius of a body whose size the world does not know (not one of our scenes) [m]."""
+TOOL_LINK = "panda_hand_tcp"
+"""The Panda's TCP link (ManiSkill's ``ee_link_name``), where ``Observation.q`` is taken."""
 TOUCH_RADIUS = 0.02
 """An arm whose target is this close (horizontally) to bodies is reaching down to them (a
 cube to grasp, a stack to place on) and may touch them; every other body is an obstacle
@@ -243,6 +249,7 @@ class ManiSkillWorld(World):
         self.arms = [PandaArm(a.robot) for a in agents]
         self.grippers = self._grippers(len(agents))
         self.uids = list(env.agent.agents_dict) if hasattr(env.agent, "agents_dict") else None
+        self._robot_specs = [robot_spec(a) for a in agents]
         qpos = self._qpos()
         self._check_start(qpos)
         self.rest = qpos.copy()
@@ -290,14 +297,32 @@ class ManiSkillWorld(World):
 
     # -- the loop ---------------------------------------------------------------------------
     def _qpos(self) -> np.ndarray:
-        return np.stack(
-            [np.asarray(a.robot.get_qpos()[0, :7], float) for a in arm_agents(self.env)]
-        )
+        """The arms' joint positions ``(m, 7)`` [rad].
+
+        Keeps every active joint's (fingers included [m]) for :meth:`_robots`.
+        """
+        self._qpos_all = [np.asarray(a.robot.get_qpos()[0], float) for a in arm_agents(self.env)]
+        return np.stack([q[:ARM_DOF] for q in self._qpos_all])
 
     def _qvel(self) -> np.ndarray:
-        return np.stack(
-            [np.asarray(a.robot.get_qvel()[0, :7], float) for a in arm_agents(self.env)]
-        )
+        """The arms' joint velocities ``(m, 7)`` [rad/s]; keeps every active joint's."""
+        self._qvel_all = [np.asarray(a.robot.get_qvel()[0], float) for a in arm_agents(self.env)]
+        return np.stack([qd[:ARM_DOF] for qd in self._qvel_all])
+
+    def _robots(self) -> dict[str, dict[str, Any]]:
+        """``frames["robots"]``: per agent, :func:`robot_frame` of the last fetched joints."""
+        task = self._require_task()
+        return {
+            agent.name: robot_frame(spec, a.robot.pose, q, qd)
+            for agent, spec, a, q, qd in zip(
+                task.agents,
+                self._robot_specs,
+                arm_agents(self.env),
+                self._qpos_all,
+                self._qvel_all,
+                strict=True,
+            )
+        }
 
     def _observe(self, states: list[Any]) -> Observation:
         qvel = self._qvel()
@@ -314,7 +339,7 @@ class ManiSkillWorld(World):
             gripper_closed=self.closed.copy(),
             keypoints=kps,
             keypoint_age=dict.fromkeys(kps, 0.0),
-            frames=self._frames() if self.cameras else {},
+            frames={**(self._frames() if self.cameras else {}), "robots": self._robots()},
             tool_rotations=np.stack([np.asarray(s.rot, float) for s in states]),
         )
 
@@ -492,6 +517,48 @@ class ManiSkillWorld(World):
             if self.video and self.video_dir:
                 _name_video(Path(self.video_dir))
         self._env, self._key = None, None
+
+
+def robot_spec(agent: Any) -> dict[str, Any]:
+    """What stays the same of a ManiSkill agent's arm: its URDF, joint names and TCP link.
+
+    Args:
+        agent: A ManiSkill agent (``mani_skill.agents.robots.panda.Panda`` or a variant).
+
+    Returns:
+        ``{"urdf": path, "names": active joint names (qpos order), "tool_link": link}``.
+    """
+    return {
+        "urdf": str(Path(agent.urdf_path).resolve()),
+        "names": [j.name for j in agent.robot.get_active_joints()],
+        "tool_link": str(getattr(agent, "ee_link_name", TOOL_LINK)),
+    }
+
+
+def robot_frame(
+    spec: dict[str, Any], base: Any, qpos: np.ndarray, qvel: np.ndarray
+) -> dict[str, Any]:
+    """One agent's entry of ``frames["robots"]``.
+
+    Args:
+        spec: :func:`robot_spec` of the agent.
+        base: The robot's root pose (a ManiSkill ``Pose``, batch of one).
+        qpos: Every active joint's position (revolute [rad], prismatic [m]).
+        qvel: Their velocities [rad/s, m/s].
+
+    Returns:
+        ``{"urdf": path, "base": (3, 4) [R | t] of the base link in the world [m],
+        "joints": {name: position}, "velocities": {name: velocity}, "tool_link": link}``.
+    """
+    pose = np.asarray(base.to_transformation_matrix()[0].cpu(), float)[:3]
+    names = spec["names"]
+    return {
+        "urdf": spec["urdf"],
+        "base": pose,
+        "joints": dict(zip(names, qpos.tolist(), strict=True)),
+        "velocities": dict(zip(names, qvel.tolist(), strict=True)),
+        "tool_link": spec["tool_link"],
+    }
 
 
 def _name_video(directory: Path) -> None:

@@ -1,12 +1,16 @@
-# goc record [overrides]: `goc run` that also writes the episode as a ROS 2 bag (MCAP).
+# goc record [overrides]: `goc run` that also writes the episode as a ROS 2 bag (rosbag2
+# directory: metadata.yaml + MCAP file), moved to record.path once it is whole.
 defaults:
   - config
   - _self_
 
 record:
-  path: null              # null: <run dir>/run.mcap
+  path: null              # null: <run dir>/run, a rosbag2 directory (metadata.yaml, run.mcap);
+                          #   a path ending in .mcap: a bare MCAP file; must not exist
   depth_encoding: auto    # auto (16UC1 [mm] when the depths are whole mm, else 32FC1 [m]), 32FC1, 16UC1
   compression: zstd       # zstd-compressed MCAP chunks, or none
+  color_format: raw       # raw: sensor_msgs/Image rgb8; jpeg: sensor_msgs/CompressedImage on
+                          #   <color topic>/compressed (quality 95), perceived decoded live too
   profile: goc            # goc: every topic; realsense: a real robot's only (no segmentation,
                           #   true keypoints, scene metadata), 16UC1 depth, camera artefacts
   realsense:              # artefacts of profile=realsense (goc_bag/realsense.py)
