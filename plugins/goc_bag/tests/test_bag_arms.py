@@ -124,6 +124,9 @@ def test_fk_matches_pytransform3d(panda: ArmModel, oracle: UrdfTransformManager)
             oracle.set_joint(name.removeprefix("left_"), value)
         expected = oracle.get_transform("panda_hand_tcp", "panda_link0")[:3]
         np.testing.assert_allclose(panda.tool_in_base(positions), expected, atol=1e-9, rtol=0)
+        # the chain the IK and the tf chain compose gives the same pose as yourdfpy's FK
+        chain = panda.forward(panda.values(positions))[:3]
+        np.testing.assert_allclose(chain, expected, atol=1e-9, rtol=0)
 
 
 def test_small_urdf_with_prismatic_and_continuous_joints(tmp_path: Path) -> None:

@@ -113,3 +113,7 @@ def test_a_realsense_recording_replays_with_the_overrides_it_names(tmp_path: Pat
     metrics = json.loads((tmp_path / "replay" / "metrics.json").read_text())
     assert metrics["planner_status"] == "done"
     assert metrics["perception"]["segmenter"] == "color"
+    # the round trip says it worked: the graph completed on the estimates is the verdict,
+    # and the margins it was given are known margins
+    assert metrics["success"] and metrics["world"]["judged_on"] == "graph"
+    assert "margins are unknown" not in res.stderr

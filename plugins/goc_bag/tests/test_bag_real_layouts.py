@@ -10,6 +10,7 @@ bag is what was written (the misreads of each trait: colour paired with the wron
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 from pathlib import Path
 from typing import Any
@@ -249,3 +250,44 @@ def test_a_gripper_that_never_closes_is_named(tmp_path: Path, source: Source, ca
         read(path, never)
     said = [r.getMessage() for r in caplog.records]
     assert any("'left': the gripper never closed" in m and "left_finger" in m for m in said)
+
+
+def test_bag_info_says_what_a_replay_reads_and_lacks(bags: dict[str, Path]) -> None:
+    from goc_bag.info import describe
+
+    text = describe(bags["joint_states_and_urdf"], "realsense")
+    assert "/camera/camera/color/metadata [realsense2_camera_msgs/msg/Metadata] x105" in text
+    assert "(not read)" in text and "20.0 Hz" in text
+    assert "camera: colour /camera/camera/color/image_raw" in text
+    assert "world <- camera_link <- camera_color_frame <- camera_color_optical_frame" in text
+    assert "agents: left, right" in text  # from the prefixes of the joint names
+    assert "MISSING: " in text and "--arm '{urdf: panda" in text  # URDF joints need the URDF
+    ready = describe(bags["joint_states_and_urdf"], "realsense", arm=PANDA)
+    assert ready.endswith(
+        f"ready, {len(with_tail(read_source(SAMPLE), 10).stamps)} steps (0 dropped)"
+    )
+    clock = describe(bags["wall_clock_stamps"], "realsense")
+    assert "stamps are wall-clock" in clock
+    # the project's topic names see the driver's namespace as part of the camera's name
+    plain = describe(bags["vendor_types"], "goc")
+    assert "camera/camera: colour /camera/camera/color/image_raw" in plain
+
+
+def test_goc_bag_info_exits_2_naming_a_missing_bag(tmp_path: Path) -> None:
+    from test_cli import goc
+
+    res = goc("bag-info", str(tmp_path / "nothing"), cwd=tmp_path)
+    assert res.returncode == 2 and "nothing: no such file or directory" in res.stderr
+    assert "Traceback" not in res.stderr
+
+
+def test_depth_without_a_return_is_named(tmp_path: Path, source: Source, caplog: Any) -> None:
+    blind = dataclasses.replace(source, depth_mm=[np.zeros_like(d) for d in source.depth_mm])
+    path = write_real_bag(blind, tmp_path / "blind", Layout())
+    with (
+        caplog.at_level(logging.WARNING, logger="goc_bag.reader"),
+        pytest.raises(GocError, match=r"0 depth points|never shown keypoint"),
+    ):
+        replay(path, profile="realsense")
+    said = [r.getMessage() for r in caplog.records]
+    assert any("camera 'camera': the depth frame at stamp 0 has no valid pixel" in m for m in said)

@@ -245,6 +245,15 @@ class Urdf:
     path: Path
     joints: Mapping[str, Joint]
     links: frozenset[str]
+    model: Any = None
+
+    def forward(self, values: Mapping[str, float], tool_link: str, base_link: str) -> np.ndarray:
+        """``(4, 4)`` ``tool_link`` in ``base_link`` at the URDF joints' ``values``.
+
+        yourdfpy's forward kinematics (its scene graph, mimic joints included).
+        """
+        self.model.update_cfg(dict(values))
+        return np.asarray(self.model.get_transform(tool_link, base_link), float)
 
     def chain(self, tool_link: str) -> tuple[str, tuple[Joint, ...]]:
         """The root link and the joints from it to ``tool_link``, root first.
@@ -326,7 +335,7 @@ def _parse(path: Path, data: bytes) -> Urdf:
         model = yourdfpy.URDF.load(
             io.BytesIO(data),
             load_meshes=False,
-            build_scene_graph=False,
+            build_scene_graph=True,
             build_collision_scene_graph=False,
             load_collision_meshes=False,
         )
@@ -335,7 +344,7 @@ def _parse(path: Path, data: bytes) -> Urdf:
     except Exception as exc:  # yourdfpy raises several types for malformed elements
         raise ConfigError(f"URDF {path} cannot be parsed ({type(exc).__name__}: {exc})") from None
     links |= {j.parent for j in joints.values()} | {j.child for j in joints.values()}
-    return Urdf(path, joints, frozenset(links))
+    return Urdf(path, joints, frozenset(links), model)
 
 
 def _joint(j: Any) -> Joint:
@@ -631,12 +640,14 @@ class ArmModel:
         self.spec = spec
         self.base_link: str | None = None
         self.chain: tuple[Joint, ...] = ()
+        self.urdf: Urdf | None = None
         actuated: list[Joint] = []
         if spec.urdf is not None:
-            urdf = load_urdf(spec.urdf)
+            self.urdf = urdf = load_urdf(spec.urdf)
             self.base_link, self.chain = urdf.chain(spec.tool_link)
             actuated = _actuated(urdf, self.chain)
         self._index = {j.name: i for i, j in enumerate(actuated)}
+        self.urdf_joints = tuple(j.name for j in actuated)
         self.bag_joints = tuple(spec.bag_joint(j.name) for j in actuated)
         self.lower = np.array([j.lower for j in actuated], float)
         self.upper = np.array([j.upper for j in actuated], float)
@@ -682,7 +693,11 @@ class ArmModel:
         return out
 
     def forward(self, values: np.ndarray) -> np.ndarray:
-        """``(4, 4)`` the tool link in the base link frame at ``values`` (:meth:`values`)."""
+        """``(4, 4)`` the tool link in the base link frame at ``values`` (:meth:`values`).
+
+        Composed along :attr:`chain` (what :func:`chain_transforms` and :meth:`jacobian`
+        use); :meth:`tool_in_base`, which the replay reads arms with, is yourdfpy's.
+        """
         pose = np.eye(4)
         for local in self.local_transforms(values):
             pose = pose @ local
@@ -725,7 +740,9 @@ class ArmModel:
         Raises:
             GocError: See :meth:`values`.
         """
-        return self.forward(self.values(positions))[:3]
+        values = dict(zip(self.urdf_joints, self.values(positions), strict=True))
+        assert self.urdf is not None and self.base_link is not None  # values() checked
+        return self.urdf.forward(values, self.spec.tool_link, self.base_link)[:3]
 
     def gripper_closed(self, positions: Mapping[str, float]) -> bool | None:
         """Whether the fingers' mean position is below ``closed_below``.

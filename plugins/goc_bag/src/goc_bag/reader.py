@@ -680,6 +680,8 @@ class Bag:
                     f"{depth.shape[1]}x{depth.shape[0]} differ in size (depth must be aligned "
                     "to colour)"
                 )
+            if not (depth > 0.0).any():
+                self._no_depth(name, plan.stamp)
             cam = {
                 "rgb": rgb,
                 "depth": depth,
@@ -690,6 +692,20 @@ class Bag:
                 cam["segmentation"] = msg.image_array(decoded["segmentation"]).astype(int)
             cams[name] = cam
         return {"cameras": cams, "objects": self.objects}
+
+    def _no_depth(self, camera: str, stamp: int) -> None:
+        """Count a depth frame without one valid pixel; warn at the camera's first."""
+        counts = self.report.setdefault("depth_frames_without_a_return", {})
+        counts[camera] = counts.get(camera, 0) + 1
+        if counts[camera] == 1:
+            log.warning(
+                "%s: camera %r: the depth frame at stamp %d has no valid pixel (every one NaN, "
+                "inf, 0 or negative): nothing in it can be seen (more are counted in the "
+                "metrics' bag_report)",
+                self.path,
+                camera,
+                stamp,
+            )
 
     def decisions(self) -> list[dict[str, Any]]:
         """The recorded run's decisions (rows of :func:`goc_bag.decisions.decisions`).
