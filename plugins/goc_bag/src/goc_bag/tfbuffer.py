@@ -131,7 +131,7 @@ class TfBuffer:
             return exact
         tm = self._manager()
         t = (stamp - self.t0) * 1e-9
-        for child in edges:
+        for child in [c for c in up[:-1] + down[:-1] if c in edges]:  # nearest first
             lo, hi = self._ranges.get(child, (-np.inf, np.inf))
             if not lo - self.tolerance <= t <= hi + self.tolerance:
                 raise GocError(
