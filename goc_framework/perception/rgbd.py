@@ -16,6 +16,13 @@ its estimate while it stays consistent with what is seen, and a moved one follow
 visible edges. (The mean of a partly hidden face is biased towards the visible part, by
 6-7 mm under an approaching gripper.) Without a known size it falls back to the mean.
 
+Stray points: a pixel that took a body's colour across an occluding edge (a JPEG's chroma
+bleeds by a pixel or two) carries the depth of what lies in front of the body, and seen
+down a camera's ray from above, that is above it: one such point would make the top face
+alone. An upright body spans ``2 h_z`` in ``z``, so the fits take only the points in the
+``z`` window of ``2 (h_z + OUTSIDE_TOL)`` that holds the most of them
+(:func:`upright_points`); whether the body is upright, all of them say (``max_outside``).
+
 Which pixels are which object comes from a segmenter (``segmenter``: ``sim``, the world's
 segmentation image, or ``color``; see :mod:`goc_framework.perception.segmenters`). A keypoint
 with an object-frame ``offset`` ``o`` (a handle) is ``c + R_z(psi) o`` from the body's
@@ -69,6 +76,39 @@ def backproject(
     cam = np.stack([(u + 0.5 - cx) * d / fx, (v + 0.5 - cy) * d / fy, d], axis=1)
     rot, trans = extrinsic[:, :3], extrinsic[:, 3]
     return (cam - trans) @ rot
+
+
+def densest_window(values: np.ndarray, span: float) -> np.ndarray:
+    """``(N,)`` bool: which ``values`` ``(N,)`` lie in a window ``[a, a + span]`` holding the most.
+
+    Where several windows hold that many values, the values of any of them. (A window with
+    the most values can slide up to its lowest value without losing one, so the windows
+    starting at a value are the only ones to count.)
+    """
+    values = np.asarray(values, float)
+    order = np.argsort(values)
+    v = values[order]
+    end = np.searchsorted(v, v + span, side="right")  # [v_i, v_i + span] holds v_i .. v_end-1
+    count = end - np.arange(len(v))
+    starts = np.flatnonzero(count == count.max()) if len(v) else np.zeros(0, int)
+    marks = np.zeros(len(v) + 1, int)
+    np.add.at(marks, starts, 1)
+    np.add.at(marks, end[starts], -1)
+    keep = np.empty(len(v), bool)
+    keep[order] = np.cumsum(marks[:-1]) > 0
+    return keep
+
+
+def upright_points(points: np.ndarray, half: np.ndarray) -> np.ndarray:
+    """The points ``(N, 3)`` [m] an upright body of half extents ``h`` can hold.
+
+    Upright (a handle lies within its height), a body spans ``2 h_z`` in ``z``: of the
+    points, those in the ``z`` window of ``2 (h_z + OUTSIDE_TOL)`` that holds the most of
+    them (:func:`densest_window`; ``OUTSIDE_TOL`` as in :meth:`RgbdPerception._outside`).
+    A point above it (what lies in front of the body, seen down a camera's ray) would
+    otherwise make the top face alone.
+    """
+    return points[densest_window(points[:, 2], 2 * (float(half[2]) + OUTSIDE_TOL))]
 
 
 def face_yaw(xy: np.ndarray, half: np.ndarray, steps: int = 45) -> float:
@@ -321,19 +361,21 @@ class RgbdPerception(Perception):
         from the top view of all its points
         (:func:`~goc_framework.perception.pose.handle_pose`: walls and handle bound the
         centre far tighter than its thin rim, which a grip by the handle tips) and ``z`` from
-        its top.
+        its top. The fits take the points an upright body can hold
+        (:func:`upright_points`); :meth:`_accept` judges the estimate on all of ``pts``.
         """
         prior = self.last.get(name)
         if half is None:
             self.last[name] = box_centre(pts, None, self.top_band)
             return self.last[name]
-        xy, top = top_face(pts, self.top_band)
-        self.yaw[name] = self._yaw(name, pts, xy, half, conf >= FULL_VIEW)
+        fit = upright_points(pts, half)
+        xy, top = top_face(fit, self.top_band)
+        self.yaw[name] = self._yaw(name, fit, xy, half, conf >= FULL_VIEW)
         spec = self.specs.get(name)
         if spec is not None and spec.handle is not None:
             if prior is not None and conf < FULL_VIEW:
                 return None  # partly hidden (a hand on the handle, a cup above): wait
-            _, guess = handle_pose(pts[:, :2], spec, self.yaw[name])
+            _, guess = handle_pose(fit[:, :2], spec, self.yaw[name])
             centre = np.array([guess[0], guess[1], top - float(half[2])])
             return self._accept(name, pts, centre, half)
         face = TopFace.of(xy, top, half, self.yaw[name])
