@@ -16,7 +16,7 @@ $(STAMP): pyproject.toml constraints.txt Makefile $(wildcard plugins/*/pyproject
 	bash tools/install-chromium.sh
 	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q -c constraints.txt -e '.[dev,experiments,klt]' -e 'plugins/goc_solvers[all]' -e plugins/goc_kinematic -e plugins/goc_rekep -e plugins/goc_maniskill -e plugins/goc_bag -e plugins/goc_rerun
+	$(PY) -m pip install -q -c constraints.txt -e '.[dev,experiments,klt]' -e 'plugins/goc_solvers[all]' -e plugins/goc_kinematic -e plugins/goc_rekep -e plugins/goc_maniskill -e plugins/goc_bag -e plugins/goc_ros2 -e plugins/goc_rerun
 	@touch $(STAMP)
 	@echo "set-up done: $(VENV)/bin/goc"
 

@@ -26,7 +26,14 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 FRAMEWORK_DIST = "goc-framework"
-PLUGIN_PACKAGES = ("goc_solvers", "goc_kinematic", "goc_rekep", "goc_maniskill", "goc_bag")
+PLUGIN_PACKAGES = (
+    "goc_solvers",
+    "goc_kinematic",
+    "goc_rekep",
+    "goc_maniskill",
+    "goc_bag",
+    "goc_ros2",
+)
 
 
 # ------------------------------------------------------------------------------ the checker
@@ -319,6 +326,37 @@ def test_plugins_import_only_the_distributions_they_declare(repo: Repo) -> None:
                 f"but {dst} is not a dependency in {pyproject}"
             )
     fail_with("undeclared imports between plugin distributions", violations)
+
+
+def external_imports(path: Path, top: str) -> list[int]:
+    """Lines of ``path`` that import the third-party package ``top`` (or a module of it)."""
+    lines = []
+    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        if isinstance(node, ast.Import):
+            names = [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom) and not node.level and node.module:
+            names = [node.module]
+        else:
+            continue
+        if any(within(n, (top,)) for n in names):
+            lines.append(node.lineno)
+    return lines
+
+
+def test_only_the_ros2_plugin_imports_cyclonedds() -> None:
+    # the DDS library is a dependency of goc-ros2 alone: the core and the other plugins
+    # (a replay, a simulation) work without it
+    code = [*ROOT.glob("goc_framework/**/*.py"), *ROOT.glob("plugins/*/src/**/*.py")]
+    found = {p: external_imports(p, "cyclonedds") for p in code}
+    ros2 = ROOT / "plugins" / "goc_ros2" / "src"
+    offenders = [
+        f"{p.relative_to(ROOT)}:{line}"
+        for p, lines in found.items()
+        for line in lines
+        if ros2 not in p.parents
+    ]
+    fail_with("cyclonedds imported outside goc_ros2", offenders)
+    assert any(found[p] for p in found if ros2 in p.parents), "goc_ros2 uses cyclonedds"
 
 
 def test_no_cycle_between_distributions(repo: Repo) -> None:

@@ -182,6 +182,7 @@ def run_episode(
         while obs.t < max_time:
             out = planner.step(obs)
             records.append(out.record)
+            world.note_cycle(out.record)
             first_event = len(events)
             events.extend(out.record.events)
             before, obs = obs, world.step(out.command)
@@ -235,8 +236,8 @@ def run_episode(
     if planner.status == "infeasible":
         reason = planner.reason
     elif planner.status == "running":
-        limit = "the world's step limit" if world.episode_over else f"time limit of {max_time} s"
-        reason = f"{limit} reached" + (f"; {verdict.reason}" if verdict.reason else "")
+        limit = world.end_reason if world.episode_over else f"time limit of {max_time} s reached"
+        reason = limit + (f"; {verdict.reason}" if verdict.reason else "")
     success = verdict.success and planner.status == "done"
     if not success and (faults := tracking.describe([a.name for a in task.agents])):
         reason = f"{reason}; {faults}" if reason else faults

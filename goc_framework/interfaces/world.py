@@ -15,9 +15,9 @@ import numpy as np
 from goc_framework.errors import ConfigError, choices
 
 if TYPE_CHECKING:
-    from collections.abc import Mapping
     from pathlib import Path
 
+    from goc_framework.interfaces.planner import CycleRecord
     from goc_framework.model.graph import TaskGraph
 
 
@@ -190,6 +190,13 @@ class World(ABC):
         still. A no-op by default (the kinematic world acts at once).
         """
 
+    def note_cycle(self, record: CycleRecord) -> None:  # noqa: B027 - optional hook
+        """The planner's record of the cycle whose command :meth:`step` gets next.
+
+        Its remaining nodes ``R``, assignment and events; a live cell publishes them for its
+        users' tools. A no-op by default.
+        """
+
     def review(self, events: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
         """What the world says of the episode's events, for ``metrics.json``'s ``world``.
 
@@ -203,6 +210,11 @@ class World(ABC):
     def episode_over(self) -> bool:
         """Whether the world ended the episode itself (e.g. a simulator's step limit)."""
         return False
+
+    @property
+    def end_reason(self) -> str:
+        """Why the world ended the episode, once :attr:`episode_over` (for ``metrics.json``)."""
+        return "the world's step limit reached"
 
     def enable_video(self, directory: Path) -> None:
         """Record an mp4 of the following episodes into ``directory``.

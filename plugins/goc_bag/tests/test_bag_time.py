@@ -100,7 +100,9 @@ def test_between_samples_a_transform_is_interpolated() -> None:
 
 def test_lookups_past_the_samples_or_across_trees_are_named() -> None:
     tf = buffer_with_chain()
-    with pytest.raises(GocError, match=r"no transform of 'tool' in 'arm' within 0.01 s of t = 0.300 s"):
+    with pytest.raises(
+        GocError, match=r"no transform of 'tool' in 'arm' within 0.01 s of t = 0.300 s"
+    ):
         tf.lookup("world", "tool", 300 * MS)
     np.testing.assert_array_almost_equal(  # within the tolerance: the last sample
         tf.lookup("arm", "tool", 205 * MS), tf.lookup("arm", "tool", 200 * MS), 12

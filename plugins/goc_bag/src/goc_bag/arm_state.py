@@ -14,13 +14,18 @@ Three ways, per agent:
 With a spec, the gripper reads closed when its finger joints' mean position is below the
 spec's ``closed_below``. Velocities: the project's joints carry theirs; otherwise ``NaN``
 (the reader differentiates).
+
+The source is anything with a bag's ``agents``, ``joints``, ``tf``, ``topics`` and ``path``
+(:class:`ArmSource`): a :class:`~goc_bag.reader.Bag`, or a live cell's messages as they
+arrive (``goc_ros2``), which calls :meth:`ArmReader.forget` when what is known changes.
 """
 
 from __future__ import annotations
 
 import logging
-from collections.abc import Mapping
-from typing import TYPE_CHECKING, Any
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
@@ -28,7 +33,9 @@ from goc_bag.arms import ArmModel, ArmSpec, tool_state
 from goc_framework.errors import ConfigError, GocError, choices
 
 if TYPE_CHECKING:
-    from goc_bag.reader import Bag
+    from goc_bag.series import JointSeries
+    from goc_bag.tfbuffer import TfBuffer
+    from goc_bag.topics import Topics
 
 log = logging.getLogger(__name__)
 
@@ -37,11 +44,30 @@ State = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]
 """``(q (M, 4), qd (M, 4) with NaN where not recorded, closed (M,), R_WT (M, 3, 3) or None)``."""
 
 
+class ArmSource(Protocol):
+    """What an :class:`ArmReader` reads: a bag's, or a live cell's, messages so far.
+
+    Attributes:
+        agents: Agent names, in the planner's order.
+        joints: The joint states.
+        tf: The transforms.
+        topics: Topic names and frame ids.
+        path: What the messages come from, for messages (a bag's path, a cell's name).
+    """
+
+    agents: Sequence[str]
+    joints: JointSeries
+    tf: TfBuffer
+    topics: Topics
+    path: Path | str
+
+
 class ArmReader:
     """The agents' states of one bag (see the module docstring).
 
     Args:
-        bag: The bag, its first pass read (its ``tf`` and ``joints``).
+        bag: The bag, its first pass read (its ``tf`` and ``joints``), or any
+            :class:`ArmSource`.
         specs: Agent -> spec; agents without one are read the project's way.
 
     Raises:
@@ -49,7 +75,7 @@ class ArmReader:
         GocError: An agent of which the bag holds nothing to read its state from.
     """
 
-    def __init__(self, bag: Bag, specs: Mapping[str, ArmSpec]) -> None:
+    def __init__(self, bag: ArmSource, specs: Mapping[str, ArmSpec]) -> None:
         unknown = sorted(set(specs) - set(bag.agents))
         if unknown:
             raise ConfigError(
@@ -91,6 +117,10 @@ class ArmReader:
                 f"{bag.path}: agent {agent!r}: tool frame {spec.tool_frame!r} not on "
                 f"{bag.topics.tf}; frames: {choices(bag.tf.frames()) or 'none'}"
             )
+
+    def forget(self) -> None:
+        """Drop the states computed so far (a live source's messages change what is known)."""
+        self._cache.clear()
 
     def problem(self, stamp: int) -> str | None:
         """Why the state at ``stamp`` [ns] is not known (``None``: it is)."""

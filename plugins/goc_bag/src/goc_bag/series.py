@@ -37,6 +37,18 @@ class JointSeries:
             self.rows[str(name)].append((int(stamp), float(p), float(v)))
         self._arrays.clear()
 
+    def drop_before(self, stamp: int) -> None:
+        """Forget every joint's samples stamped before ``stamp`` [ns], keeping its newest.
+
+        A live source's series grows with every message; what lies before anything it will
+        still read is dropped.
+        """
+        for name, rows in self.rows.items():
+            kept = [r for r in rows if r[0] >= stamp]
+            if len(kept) < len(rows):
+                self.rows[name] = kept or [max(rows, key=lambda r: r[0])]
+        self._arrays.clear()
+
     def names(self) -> list[str]:
         """Every joint seen, sorted."""
         return sorted(self.rows)

@@ -70,6 +70,18 @@ class TfBuffer:
         self._tm = None
         self._by_stamp.pop(child, None)
 
+    def drop_before(self, stamp: int) -> None:
+        """Forget the samples of every moving edge stamped before ``stamp`` [ns].
+
+        Each edge keeps its newest sample (a live source's buffer grows with every message).
+        """
+        for child, rows in self.samples.items():
+            kept = [r for r in rows if r[0] >= stamp]
+            if len(kept) < len(rows):
+                self.samples[child] = kept or [max(rows, key=lambda r: r[0])]
+                self._by_stamp.pop(child, None)
+                self._tm = None
+
     def frames(self) -> list[str]:
         """Every frame the buffer knows, sorted."""
         return sorted(set(self.parents) | set(self.parents.values()))

@@ -305,7 +305,7 @@ class ReplayWorld(World):
         truth, verdicts = self._last.keypoints, {}
         for label, kps in (("estimates", self.estimates), ("truth", truth)):
             if kps:
-                verdicts[label] = _goal(task, kps, self._goal_tol())
+                verdicts[label] = goal_verdict(task, kps, self._goal_tol())
                 info |= {
                     f"goal_on_{label}": verdicts[label][0],
                     f"violations_on_{label}": verdicts[label][2],
@@ -374,7 +374,7 @@ def _progress_times(events: Any) -> dict[str, float]:
     return {str(e["node"]): float(e["t"]) for e in events if e.get("type") == "progress"}
 
 
-def _goal(
+def goal_verdict(
     task: TaskGraph, keypoints: Mapping[str, np.ndarray], tol: float
 ) -> tuple[bool, str, dict[str, float]]:
     """Whether every goal constraint holds on ``keypoints``; the first failure; violations."""
