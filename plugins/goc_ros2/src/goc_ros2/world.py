@@ -176,6 +176,8 @@ class Ros2World(World):
         command: ``twist``, ``pose`` or ``both``.
         control_dt: The cell's frame period [s].
         frame_timeout: The watchdog [s] (see the module docstring).
+        settle_time: How long the arms are held still for the cell to finish once the
+            planner is done [s of the cell's time] (:meth:`settle`).
         startup_timeout: The longest wait for the first observation [s].
         slop: Largest header-stamp difference of a colour and a depth frame that pair, and
             how far past their samples joint states and transforms are read [s].
@@ -208,6 +210,7 @@ class Ros2World(World):
         command: str = "twist",
         control_dt: float = 0.05,
         frame_timeout: float = 1.0,
+        settle_time: float = 1.0,
         startup_timeout: float = 30.0,
         slop: float = 0.015,
         sim_time: Any = "auto",
@@ -225,6 +228,7 @@ class Ros2World(World):
         self.command = choice_param("command", command, COMMANDS)
         self.control_dt = real_param("control_dt", control_dt, low=0.0, strict=True)
         self.frame_timeout = real_param("frame_timeout", frame_timeout, low=0.0, strict=True)
+        self.settle_time = real_param("settle_time", settle_time, low=0.0, high=60.0)
         self.startup_timeout = real_param("startup_timeout", startup_timeout, low=0.0, strict=True)
         self.slop = real_param("slop", slop, low=0.0, high=1.0)
         self.sim_time = _sim_time(sim_time)
@@ -549,9 +553,30 @@ class Ros2World(World):
         log.error("env=ros2: %s; every arm stopped, the episode ends", self.over_reason)
 
     def settle(self) -> None:
-        """The planner is done: stop every arm (grippers as last commanded)."""
-        if not self.stopped and not self.over_reason:
+        """The planner is done: hold every arm still while the cell finishes what it began.
+
+        Every fresh observation for up to ``settle_time`` [s] of the cell's time is answered
+        with a stop (zero twist, the present pose, grippers as last commanded), so a cell on
+        sim time goes on stepping and a gripper finishes opening, as a world's own
+        :meth:`~goc_framework.interfaces.world.World.settle` does in one process; it ends
+        early once the cell's verdict says success, or when the cell stops answering.
+        """
+        if self.stopped or self.over_reason or self.snap is None:
+            return
+        self._stop()
+        start = self.snap.stamp
+        while (self.snap.stamp - start) * 1e-9 < self.settle_time and not self._cell_done():
+            found = self._await_fresh()
+            if found is None:
+                return
+            self._use(found)
             self._stop()
+
+    def _cell_done(self) -> bool:
+        """Whether the cell's newest verdict says success."""
+        link = self._link()
+        link.drain()
+        return link.verdict is not None and bool(link.verdict.data.get("success"))
 
     @property
     def episode_over(self) -> bool:

@@ -23,13 +23,15 @@ env:
                           #   the gripper (std_msgs/Bool) always
   control_dt: 0.05        # [s] the cell's frame period
   frame_timeout: 1.0      # [s] the watchdog: no fresh observation this long -> stop every arm, end
+  settle_time: 1.0        # [s of the cell's time] the planner done: arms held still this long (or
+                          #   until the cell's verdict says success) while the cell finishes
   startup_timeout: 30.0   # [s] the longest wait for the first complete observation
   slop: 0.015             # [s] largest header-stamp difference of a colour and a depth frame that
                           #   pair; also how far past their samples joint states and tf are read
   sim_time: auto          # auto: follow /clock when the cell publishes it; true; false
   objects: null           # name -> {id, half}: segmentation ids and half extents [m]
   margins: null           # the cell's planner margins [m], e.g. ManiSkill's {min_distance: 0.1,
-                          #   clearance: 0.25, approach_height: 0.06, grasp_settle: .inf,
+                          #   clearance: 0.25, approach_height: 0.06, grasp_settle: inf,
                           #   plan_tol_scale: 0.2}; null: the planner's own
   record: null            # a rosbag2 directory to record the session into (replayable with
                           #   perception=replay replay.path=<dir>)
