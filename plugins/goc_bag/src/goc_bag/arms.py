@@ -556,6 +556,34 @@ class ArmSpec:
             raise ConfigError(f"arm {agent}: {exc}") from None
 
 
+def arm_specs(
+    agents: Sequence[str],
+    arm: Mapping[str, Any] | None,
+    arms: Mapping[str, Mapping[str, Any] | None] | None,
+    key: str = "replay",
+) -> dict[str, ArmSpec]:
+    """Each agent's spec from a template (``arm``) and per-agent keys over it (``arms``).
+
+    Agents neither names are left out (read the project's way); none at all without both.
+
+    Args:
+        agents: The task's agent names.
+        arm: Keys for every agent (``{agent}`` stands for its name), or ``None``.
+        arms: Agent -> its keys over ``arm``, or ``None``.
+        key: The configuration node the keys come from, for messages (``replay``, ``env``).
+
+    Raises:
+        ConfigError: ``arms`` names an agent the task does not have, or a bad key.
+    """
+    arms = dict(arms or {})
+    unknown = sorted(set(arms) - set(agents))
+    if unknown:
+        raise ConfigError(
+            f"{key}.arms: agent(s) {unknown} not in the task; valid: {choices(agents)}"
+        )
+    return {a: ArmSpec.from_config(a, arms.get(a), arm) for a in agents if arm or a in arms}
+
+
 def _build(f: _Fields) -> ArmSpec:
     """The spec of checked fields (see :meth:`ArmSpec.from_config`)."""
     word = f.text("urdf")

@@ -43,7 +43,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from goc_bag.arms import ArmSpec
+from goc_bag.arms import ArmSpec, arm_specs
 from goc_bag.reader import Bag, Step
 from goc_bag.topics import Topics
 from goc_framework.errors import ConfigError, GocError, ParameterError
@@ -216,23 +216,8 @@ class ReplayWorld(World):
         return self._observe(first)
 
     def _specs(self, agents: list[str]) -> dict[str, ArmSpec]:
-        """Each agent's :class:`~goc_bag.arms.ArmSpec` (none without ``arm`` or ``arms``).
-
-        Raises:
-            ConfigError: ``arms`` names an agent the task does not have, or a bad key.
-        """
-        unknown = sorted(set(self.arms) - set(agents))
-        if unknown:
-            raise ConfigError(
-                f"replay.arms: agent(s) {unknown} not in the task; valid: {', '.join(agents)}"
-            )
-        if not self.arm and not self.arms:
-            return {}
-        return {
-            a: ArmSpec.from_config(a, self.arms.get(a), self.arm)
-            for a in agents
-            if self.arm or a in self.arms
-        }
+        """Each agent's :class:`~goc_bag.arms.ArmSpec` (:func:`goc_bag.arms.arm_specs`)."""
+        return arm_specs(agents, self.arm, self.arms, "replay")
 
     def step(self, command: Command) -> Observation:
         """The next recorded observation (``command`` is not applied).

@@ -295,7 +295,7 @@ class BagRecorder:
         q = np.asarray(obs.q, float)
         if len(q) != len(self.agents):
             raise GocError(f"observation has {len(q)} agents, the recording {len(self.agents)}")
-        names, pos, vel = self._joint_state(obs, robots)
+        names, pos, vel = joint_state(self.agents, self.arms, obs, robots)
         self._write(self.topics.joint_states, msg.joint_state(names, pos, vel, stamp), stamp)
         world = self.topics.world_frame
         rot = obs.tool_rotations
@@ -326,29 +326,6 @@ class BagRecorder:
             ]
             self._write(self.topics.keypoints, msg.tf_message(points), stamp)
         self._write(self.topics.world_time, msg.float64(obs.t), stamp)
-
-    def _joint_state(
-        self, obs: Observation, robots: Mapping[str, Any]
-    ) -> tuple[list[str], np.ndarray, np.ndarray]:
-        """``/joint_states``' names, positions and velocities (empty when any is unknown).
-
-        An arm of :attr:`arms` gives its URDF joints (:meth:`RobotArms.joints`); any other
-        agent ``{agent}/x, /y, /z`` [m], ``/theta`` [rad] and ``/gripper`` (1 = closed).
-        """
-        q, qd = np.asarray(obs.q, float), np.asarray(obs.qd, float)
-        closed = np.asarray(obs.gripper_closed, bool)
-        names: list[str] = []
-        pos: list[float] = []
-        vel: list[float] | None = []
-        for j, agent in enumerate(self.agents):
-            if agent in self.arms.models:
-                n, p, v = self.arms.joints(agent, robots)
-            else:
-                n, p, v = joint_names([agent]), [*q[j], float(closed[j])], [*qd[j], 0.0]
-            names += n
-            pos += p
-            vel = None if vel is None or v is None else vel + v
-        return names, np.asarray(pos, float), np.asarray(vel or [], float)
 
     def close(self, records: Sequence[Any] = ()) -> dict[str, Any]:
         """Write the decisions of ``records`` (per cycle), finish the bag, move it to ``path``.
@@ -579,3 +556,27 @@ class Staging:
         if self.path.is_file():
             return self.path.stat().st_size
         return sum(p.stat().st_size for p in self.path.rglob("*") if p.is_file())
+
+
+def joint_state(
+    agents: Sequence[str], arms: RobotArms, obs: Observation, robots: Mapping[str, Any]
+) -> tuple[list[str], np.ndarray, np.ndarray]:
+    """``/joint_states``' names, positions and velocities (empty when any is unknown).
+
+    An arm of ``arms`` gives its URDF joints (:meth:`RobotArms.joints`); any other agent
+    ``{agent}/x, /y, /z`` [m], ``/theta`` [rad] and ``/gripper`` (1 = closed).
+    """
+    q, qd = np.asarray(obs.q, float), np.asarray(obs.qd, float)
+    closed = np.asarray(obs.gripper_closed, bool)
+    names: list[str] = []
+    pos: list[float] = []
+    vel: list[float] | None = []
+    for j, agent in enumerate(agents):
+        if agent in arms.models:
+            n, p, v = arms.joints(agent, robots)
+        else:
+            n, p, v = joint_names([agent]), [*q[j], float(closed[j])], [*qd[j], 0.0]
+        names += n
+        pos += p
+        vel = None if vel is None or v is None else vel + v
+    return names, np.asarray(pos, float), np.asarray(vel or [], float)

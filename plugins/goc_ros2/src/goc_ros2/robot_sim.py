@@ -60,7 +60,7 @@ import numpy as np
 from goc_bag import messages as msg
 from goc_bag.arms import CONVENTIONS, rotation_of, theta_of
 from goc_bag.topics import optical_frame
-from goc_bag.writer import ROBOTS, RobotArms, camera_pose, joint_names, tool_pose
+from goc_bag.writer import ROBOTS, RobotArms, camera_pose, joint_state, tool_pose
 from omegaconf import DictConfig, OmegaConf
 
 from goc_framework import registry
@@ -308,7 +308,7 @@ class CellPublisher:
     ) -> None:
         """``joint_states`` and ``tf`` (tool frames, the arms' moving links, moved cameras)."""
         sensors = self.topics.sensors
-        names, pos, vel = self._joints(obs, robots)
+        names, pos, vel = joint_state(self.agents, self.arms, obs, robots)
         self._put(sensors.joint_states, msg.joint_state(names, pos, vel, stamp))
         q, rot = np.asarray(obs.q, float), obs.tool_rotations
         tools = [
@@ -323,25 +323,6 @@ class CellPublisher:
         ]
         tools += self.arms.moving(robots, stamp)
         self._put(sensors.tf, msg.tf_message(tools + moved))
-
-    def _joints(
-        self, obs: Observation, robots: Mapping[str, Any]
-    ) -> tuple[list[str], np.ndarray, np.ndarray]:
-        """``/joint_states``' names, positions and velocities (none where any arm gives none)."""
-        q, qd = np.asarray(obs.q, float), np.asarray(obs.qd, float)
-        closed = np.asarray(obs.gripper_closed, bool)
-        names: list[str] = []
-        pos: list[float] = []
-        vel: list[float] | None = []
-        for j, agent in enumerate(self.agents):
-            if agent in self.arms.models:
-                n, p, v = self.arms.joints(agent, robots)
-            else:
-                n, p, v = joint_names([agent]), [*q[j], float(closed[j])], [*qd[j], 0.0]
-            names += n
-            pos += p
-            vel = None if vel is None or v is None else vel + v
-        return names, np.asarray(pos, float), np.asarray(vel or [], float)
 
     def _put_truth(self, obs: Observation, stamp: int) -> None:
         """``profile=goc``: the true keypoints and the exact world time [s]."""

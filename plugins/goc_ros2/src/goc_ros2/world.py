@@ -64,10 +64,10 @@ from types import MappingProxyType
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from goc_bag.arms import ArmSpec
+from goc_bag.arms import ArmSpec, arm_specs
 from goc_bag.world import goal_verdict
 
-from goc_framework.errors import ConfigError, GocError, ParameterError, choices
+from goc_framework.errors import ConfigError, GocError, ParameterError
 from goc_framework.experiments.graph_figure import graph_record
 from goc_framework.interfaces.options import choice_param, flag_param, real_param
 from goc_framework.interfaces.planner import CycleRecord
@@ -301,23 +301,8 @@ class Ros2World(World):
         return first
 
     def _specs(self, agents: list[str]) -> dict[str, ArmSpec]:
-        """Each agent's :class:`~goc_bag.arms.ArmSpec` (none without ``arm`` or ``arms``).
-
-        Raises:
-            ConfigError: ``arms`` names an agent the task does not have, or a bad key.
-        """
-        unknown = sorted(set(self.arms) - set(agents))
-        if unknown:
-            raise ConfigError(
-                f"env.arms: agent(s) {unknown} not in the task; valid: {choices(agents)}"
-            )
-        if not self.arm and not self.arms:
-            return {}
-        return {
-            a: ArmSpec.from_config(a, self.arms.get(a), self.arm)
-            for a in agents
-            if self.arm or a in self.arms
-        }
+        """Each agent's :class:`~goc_bag.arms.ArmSpec` (:func:`goc_bag.arms.arm_specs`)."""
+        return arm_specs(agents, self.arm, self.arms, "env")
 
     def _make_publishers(self, agents: list[str]) -> None:
         """Create every publisher now, so that the cell has matched them by the first command."""
