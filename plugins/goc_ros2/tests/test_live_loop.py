@@ -167,6 +167,10 @@ def test_block_stacking_across_processes_decides_as_in_one(tmp_path: Path) -> No
     assert res.returncode == 0, res.stderr[-3000:]
     replayed = json.loads((tmp_path / "replay" / "metrics.json").read_text())
     assert replayed["success"] and replayed["planner_status"] == "done", replayed["reason"]
+    # the bag carries the live planner's decisions: the replay compares its own with them
+    times = replayed["world"]["node_times"]
+    assert set(times) == {e[1] for e in got if e[0] == "progress"}
+    assert all(abs(v["delta_s"]) <= DT + 1e-6 for v in times.values()), times
 
 
 def twists_of(bus: Bus, agent: str) -> Any:
@@ -210,6 +214,23 @@ def test_killing_the_cell_ends_the_run_by_the_watchdog_with_a_stop(tmp_path: Pat
     nodes = {n["id"] for n in states[0]["nodes"]}
     assert states and all(set(g["remaining"]) <= nodes for g in states)
     assert len(states[0]["remaining"]) == len(nodes) and len(states[-1]["assignment"]) == 3
+
+
+@pytest.mark.slow
+def test_ctrl_c_stops_the_arms_before_the_planner_exits(tmp_path: Path) -> None:
+    dom = domain()
+    sim = robot_sim(tmp_path, dom)
+    live = planner(tmp_path, dom)
+    with Bus(dom, loopback=True) as bus, running(sim, live):
+        sub, seen = twists_of(bus, "right"), []
+        wait_for(bus, sub, 20, seen)
+        live.send_signal(signal.SIGINT)
+        finish(live)
+        time.sleep(0.5)  # what was on the wire arrives (nothing is asserted about time)
+        seen.extend(m for m, _ in sub.take())
+        sim.send_signal(signal.SIGTERM)
+        finish(sim)
+    assert speed(seen[-1]) == 0.0  # the last command: a stop, sent before the planner exited
 
 
 @pytest.mark.slow

@@ -55,6 +55,7 @@ Success Conditions:
 from __future__ import annotations
 
 import copy
+import json
 import logging
 import time
 from collections.abc import Mapping, Sequence
@@ -64,7 +65,9 @@ from types import MappingProxyType
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from goc_bag import messages as msg
 from goc_bag.arms import ArmSpec, arm_specs
+from goc_bag.decisions import decisions
 from goc_bag.world import goal_verdict
 
 from goc_framework.errors import ConfigError, GocError, ParameterError
@@ -259,6 +262,7 @@ class Ros2World(World):
         self.specs: dict[str, ArmSpec] = {}
         self.structure: dict[str, Any] = {}
         self.cycle: CycleRecord | None = None
+        self.cycles = 0
         self.recorder: SessionBag | None = None
 
     # -- start-up ---------------------------------------------------------------------------
@@ -293,7 +297,7 @@ class Ros2World(World):
             self.link = CellLink(bus, self.topics, observer, self.recorder)
             self._make_publishers(names)
             self.structure = {k: v for k, v in graph_record(task, []).items() if k != "final"}
-            self.cycle = None
+            self.cycle, self.cycles = None, 0
             first = self._startup()
         except BaseException:
             self.close()
@@ -402,8 +406,19 @@ class Ros2World(World):
 
     # -- commands ---------------------------------------------------------------------------
     def note_cycle(self, record: CycleRecord) -> None:
-        """Keep the planner's record of the cycle for ``/goc/graph`` (its ``R``, assignment)."""
+        """Keep the planner's record of the cycle for ``/goc/graph`` (its ``R``, assignment).
+
+        With ``record``, a cycle with events also goes into the session's bag as a decision
+        (``/goc/decisions``, :func:`goc_bag.decisions.decisions`' rows), so a replay of it
+        compares its own with the live run's.
+        """
         self.cycle = record
+        self.cycles += 1
+        if self.recorder is not None and record.events:
+            (row,) = decisions([record])
+            row["cycle"] = self.cycles - 1
+            topic = self.topics.sensors.decisions
+            self.recorder.write(topic, msg.string(json.dumps(row)), time.monotonic_ns())
 
     def step(self, command: Command) -> Observation:
         """Publish ``command`` (answering the last observation) and return the next fresh one.
