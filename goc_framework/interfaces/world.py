@@ -17,7 +17,6 @@ from goc_framework.errors import ConfigError, choices
 if TYPE_CHECKING:
     from pathlib import Path
 
-    from goc_framework.interfaces.planner import CycleRecord
     from goc_framework.model.graph import TaskGraph
 
 
@@ -190,8 +189,11 @@ class World(ABC):
         still. A no-op by default (the kinematic world acts at once).
         """
 
-    def note_cycle(self, record: CycleRecord) -> None:  # noqa: B027 - optional hook
+    def note_cycle(self, record: Any) -> None:  # noqa: B027 - optional hook
         """The planner's record of the cycle whose command :meth:`step` gets next.
+
+        ``record`` is a :class:`~goc_framework.interfaces.planner.CycleRecord` (typed
+        ``Any`` here: the planner's interface imports this one).
 
         Its remaining nodes ``R``, assignment and events; a live cell publishes them for its
         users' tools. A no-op by default.

@@ -23,8 +23,9 @@ import numpy as np
 import pytest
 from goc_bag import messages as msg
 from goc_bag.arms import rotation_of
+from goc_ros2.command_inbox import CommandInbox, pose_target, twist_velocity
 from goc_ros2.dds import Bus, Subscription
-from goc_ros2.robot_sim import CommandInbox, Settings, pose_target, twist_velocity
+from goc_ros2.sim_settings import Settings
 from goc_ros2.topics import BOOL, CLOCK, TWIST
 
 DT = 0.05

@@ -58,7 +58,7 @@ import copy
 import json
 import logging
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import MappingProxyType
@@ -70,7 +70,7 @@ from goc_bag.arms import ArmSpec, arm_specs
 from goc_bag.decisions import decisions
 from goc_bag.world import goal_verdict
 
-from goc_framework.errors import ConfigError, GocError, ParameterError
+from goc_framework.errors import ConfigError, GocError
 from goc_framework.experiments.graph_figure import graph_record
 from goc_framework.interfaces.options import choice_param, flag_param, real_param
 from goc_framework.interfaces.planner import CycleRecord
@@ -81,54 +81,15 @@ from goc_ros2.link import CellLink
 from goc_ros2.observer import COMPRESSED, FrameSet, Observer, Snapshot
 from goc_ros2.session_bag import SessionBag
 from goc_ros2.topics import BOOL, MARKERS, POSE, STRING, TWIST, CellTopics
+from goc_ros2.world_options import COMMANDS, cameras_param, mapping_param, sim_time_param
 
 if TYPE_CHECKING:
     from goc_framework.model.graph import TaskGraph
 
 log = logging.getLogger(__name__)
 
-COMMANDS = ("twist", "pose", "both")
-"""``env.command``: what moves the arms (the gripper command always goes)."""
-SIM_TIME = ("auto", "true", "false")
-"""``env.sim_time``: follow ``/clock`` when it is published, always, or never."""
 DISCOVERY_POLL = 0.1
 """How often start-up looks for cameras on the discovery data [s] (``env.cameras: null``)."""
-
-
-def _mapping(key: str, value: Any) -> dict[str, Any]:
-    """``env.<key>`` as a dict (``None``: empty).
-
-    Raises:
-        ParameterError: Not a mapping.
-    """
-    if value is None:
-        return {}
-    if not isinstance(value, Mapping):
-        raise ParameterError(key, f" must be a mapping, got {value!r}")
-    return {str(k): v for k, v in value.items()}
-
-
-def _cameras(value: Any) -> list[str] | None:
-    """``env.cameras``: ``None`` (find them), or the names (``false``: none).
-
-    Raises:
-        ParameterError: Not null, a bool or a list of names.
-    """
-    if value is None or value is True:
-        return None
-    if value is False:
-        return []
-    if isinstance(value, str):
-        return [value]
-    if isinstance(value, Sequence) and all(isinstance(v, str) and v for v in value):
-        return list(dict.fromkeys(value))
-    raise ParameterError("cameras", f" must be null, true, false or a list of names, got {value!r}")
-
-
-def _sim_time(value: Any) -> str:
-    """``env.sim_time`` as one of :data:`SIM_TIME`."""
-    text = str(value).lower() if isinstance(value, bool) else value
-    return choice_param("sim_time", text, SIM_TIME)
 
 
 @dataclass
@@ -225,20 +186,20 @@ class Ros2World(World):
     ) -> None:
         self.domain_id = check_domain_id(domain_id)
         self.loopback = flag_param("loopback", loopback)
-        self.topics = CellTopics.from_config(_mapping("topics", topics), str(profile))
-        self.cameras = _cameras(cameras)
-        self.arm, self.arms = _mapping("arm", arm), _mapping("arms", arms)
+        self.topics = CellTopics.from_config(mapping_param("topics", topics), str(profile))
+        self.cameras = cameras_param(cameras)
+        self.arm, self.arms = mapping_param("arm", arm), mapping_param("arms", arms)
         self.command = choice_param("command", command, COMMANDS)
         self.control_dt = real_param("control_dt", control_dt, low=0.0, strict=True)
         self.frame_timeout = real_param("frame_timeout", frame_timeout, low=0.0, strict=True)
         self.settle_time = real_param("settle_time", settle_time, low=0.0, high=60.0)
         self.startup_timeout = real_param("startup_timeout", startup_timeout, low=0.0, strict=True)
         self.slop = real_param("slop", slop, low=0.0, high=1.0)
-        self.sim_time = _sim_time(sim_time)
-        self.objects = _mapping("objects", objects)
+        self.sim_time = sim_time_param(sim_time)
+        self.objects = mapping_param("objects", objects)
         self.given_margins = {
             str(k): real_param(f"margins.{k}", v, finite=False)
-            for k, v in _mapping("margins", margins).items()
+            for k, v in mapping_param("margins", margins).items()
         }
         self.record = None if record in (None, "") else Path(str(record))
         self.goal_tol = None if goal_tol is None else real_param("goal_tol", goal_tol, low=0.0)
