@@ -8,11 +8,13 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from goc_framework.errors import ConfigError
 from goc_framework.experiments import bench
 from goc_framework.experiments.bench import CYCLE_KEYS, SCENARIOS, UNIT_SCENARIO, select
+from goc_framework.experiments.metrics import cycle_stats
 
 FIELDS = {
     "name",
@@ -92,7 +94,7 @@ def test_bench_json(tmp_path: Path) -> None:
     assert row["baseline"]["planner"] == "rekep"
     ratio = row["baseline"]["avg_cycle_s"] / row["avg_cycle_s"]
     assert row["baseline_ratio"] == pytest.approx(ratio, rel=1e-12)
-    assert row["median_cycle_s"] <= row["p95_cycle_s"] <= row["max_cycle_s"]
+    assert row["cycles"] > 0
     assert row["avg_cycle_s"] <= row["max_cycle_s"]
     assert row["baseline"]["avg_cycle_s"] <= row["baseline"]["max_cycle_s"]
     assert data["machine"]["threads"]["OMP_NUM_THREADS"] == "1"
@@ -194,3 +196,19 @@ def test_table_in_units_of_a_missing_unit_says_n_a() -> None:
     text = bench.table([fake_row("x", 1e-3)], 0.0)
     cells = text.splitlines()[2].split(" | ")
     assert cells[4:-2] == ["n/a"] * (len(cells) - 6)
+
+
+def test_cycle_stats_are_the_hand_computed_figures() -> None:
+    """21 cycle times 0, 1, ..., 20 s (shuffled): rank ``p / 100 * 20`` is the ``p``-th
+    percentile (linear interpolation), so p50 = 10, p95 = 19, p99 = 19.8."""
+    xs = np.random.default_rng(0).permutation(np.arange(21.0))
+    assert cycle_stats(xs, "s") == pytest.approx(
+        {
+            "avg_cycle_s": 10.0,
+            "p50_cycle_s": 10.0,
+            "p95_cycle_s": 19.0,
+            "p99_cycle_s": 19.8,
+            "max_cycle_s": 20.0,
+        },
+        rel=1e-12,
+    )

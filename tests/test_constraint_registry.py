@@ -287,3 +287,18 @@ def test_a_registered_type_is_a_task_file_type() -> None:
         assert "| `low` | `keypoint`, `max` | keypoint z <= max |" in constraint_table()
     finally:
         del CONSTRAINT_TYPES["low"]
+
+
+@pytest.mark.parametrize("name", ["distance", "tilt"])
+def test_bounds_with_min_above_max_or_neither_are_refused(name: str) -> None:
+    """``min > max`` is an empty range: refused, naming both; ``min == max`` is a range."""
+    cls = CONSTRAINT_TYPES[name]
+    entry, n_actors = minimal_entry(cls)
+    entry.pop("min", None)
+    entry.pop("max", None)
+    with pytest.raises(TaskFileError, match=rf"\({name}\).*needs `min`, `max` or both"):
+        load_task(task_with(entry, "node", n_actors))
+    with pytest.raises(TaskFileError, match=rf"\({name}\).*min 0\.3 > max 0\.2"):
+        load_task(task_with({**entry, "min": 0.3, "max": 0.2}, "node", n_actors))
+    c = load_task(task_with({**entry, "min": 0.2, "max": 0.2}, "node", n_actors)).nodes["n0"]
+    assert (c.constraints[0].min, c.constraints[0].max) == (0.2, 0.2)

@@ -323,3 +323,48 @@ def test_without_grasp_settle_the_recorded_offset_stays(solvers) -> None:
     slipped = obs.keypoints["box"] + np.array([0.008, 0.0, 0.0])
     mpc.step(observe([obs.q[0], FAR_B], {"box": slipped}, t=0.1))
     np.testing.assert_allclose(mpc.offsets["box"], recorded)
+
+
+def meeting(shared: bool) -> dict:
+    """Agent a reaches far to ``pa``, agent b a step to ``pb``: at one node of both (``E=``)
+    or, ``shared=False``, at a node of each."""
+    grasps = [
+        {"type": "grasp", "keypoint": "pa", "actor": "a"},
+        {"type": "grasp", "keypoint": "pb", "actor": "b"},
+    ]
+    nodes = (
+        [{"id": "meet", "agents": ["a", "b"], "constraints": grasps}]
+        if shared
+        else [
+            {"id": "meet_a", "agent": "a", "constraints": [{**grasps[0], "actor": "a"}]},
+            {"id": "meet_b", "agent": "b", "constraints": [{**grasps[1], "actor": "b"}]},
+        ]
+    )
+    return {
+        "name": "meeting",
+        "agents": [{"name": "a"}, {"name": "b"}],
+        "keypoints": {"pa": {"position": [0.4, -0.3, 0.1]}, "pb": {"position": [0.0, 0.3, 0.1]}},
+        "nodes": nodes,
+        "edges": [],
+    }
+
+
+def test_agents_arrive_together_at_a_node_of_both(solvers) -> None:
+    """docs/task-files.md: several agents at a node "meet there at the same instant".
+
+    The planned arrival times t_j = sum of agent j's taus up to the node are equal; apart,
+    the far reach of agent a takes far longer than agent b's step (so the rows matter).
+    """
+    start = [[0.0, -0.3, 0.1, 0.0], [0.0, 0.25, 0.1, 0.0]]
+    obs = observe(start, {})
+    apart = GocMpc(load_task(meeting(False)), *solvers)
+    apart.reset(obs)
+    apart.step(obs)
+    alone_a, alone_b = apart.arrivals[(0, "meet_a")], apart.arrivals[(1, "meet_b")]
+    assert alone_a - alone_b > 0.5, (alone_a, alone_b)  # measured 1.54 s and 0.52 s
+    together = GocMpc(load_task(meeting(True)), *solvers)
+    together.reset(obs)
+    together.step(obs)
+    t_a, t_b = together.arrivals[(0, "meet")], together.arrivals[(1, "meet")]
+    assert t_a == pytest.approx(t_b, abs=1e-6)
+    assert t_b - alone_b > 0.5  # b waits for a (measured 1.30 s, both)

@@ -118,10 +118,53 @@ def test_a_broken_plugin_is_reported_and_the_others_still_load(
     with pytest.raises(PluginError, match=rf"perception plugin 'broken' .* {BROKEN_MESSAGE}"):
         registry.load("perception", "broken")
     assert registry.create("perception", "ground_truth").name == "ground_truth"
-    assert registry.create("waypoint", "sqp") is not None
+    assert type(registry.create("waypoint", "sqp")) is registry.load("waypoint", "sqp")
     # Hydra's config groups: the broken ones are skipped and named, the others stored
     broken_configs = register_plugin_configs([CONF_DIR])
     assert sorted(broken_configs) == ["perception/broken", "waypoint/broken_wp"]
+
+
+ATTR_MODULE = "goc_attr_broken_plugin"
+ATTR_MESSAGE = "module 'libfoo' has no attribute 'Bar'"
+
+
+@pytest.fixture(scope="module")
+def attr_site(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Like ``broken_site``, but the plugin module raises AttributeError, not ImportError.
+
+    (An API a plugin needs that its dependency dropped: ``libfoo.Bar`` no longer exists.)
+    """
+    site = tmp_path_factory.mktemp("attr_site")
+    info = site / "goc_attr_broken-0.2.dist-info"
+    info.mkdir()
+    (info / "METADATA").write_text("Metadata-Version: 2.1\nName: goc-attr-broken\nVersion: 0.2\n")
+    (info / "entry_points.txt").write_text(
+        f"[goc_framework.horizon_solvers]\nattr_broken = {ATTR_MODULE}:Solver\n"
+    )
+    (site / f"{ATTR_MODULE}.py").write_text(f'raise AttributeError("{ATTR_MESSAGE}")\n')
+    return site
+
+
+def test_a_plugin_raising_attribute_error_on_import_is_reported_not_fatal(
+    attr_site: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Any exception of a plugin's import is a failing row, with its type and message."""
+    before = rows_by_name(plugin_table())
+    monkeypatch.syspath_prepend(str(attr_site))
+    after = rows_by_name(plugin_table())
+    row = after.pop(("goc_framework.horizon_solvers", "attr_broken"))
+    assert row == {
+        "name": "attr_broken",
+        "distribution": "goc-attr-broken",
+        "version": "0.2",
+        "loads": False,
+        "error": f"AttributeError: {ATTR_MESSAGE}",
+    }
+    assert after == before
+    line = (
+        rf"^ +attr_broken +goc-attr-broken 0\.2 +FAILS: AttributeError: {re.escape(ATTR_MESSAGE)}$"
+    )
+    assert re.search(line, render(plugin_table()), re.MULTILINE)
 
 
 def test_goc_plugins_and_goc_run_survive_a_broken_plugin(broken_site: Path, tmp_path: Path) -> None:

@@ -322,7 +322,8 @@ def test_far_jump_respects_limits_and_bounds(make_solver) -> None:
     assert np.all(np.abs(a) <= a_max + 1e-6)
     assert np.all(solution.positions >= lower - 1e-6)
     assert np.all(solution.positions <= upper + 1e-6)
-    assert np.max(np.abs(a)) > 0.5 * a_max.min()  # the limits are active, not trivially met
+    # the limits are active, not trivially met: every axis reaches its a_max (measured)
+    np.testing.assert_allclose(np.abs(a).max(axis=(0, 1)), a_max, rtol=1e-6)
 
 
 def test_crossing_agents_keep_their_distance(make_solver) -> None:

@@ -17,7 +17,6 @@ import pathlib
 import pickle
 import subprocess
 import sys
-from dataclasses import asdict
 from pathlib import Path
 from typing import Any, NamedTuple
 
@@ -30,7 +29,6 @@ from goc_framework import registry
 from goc_framework.cli import CONF_DIR, main
 from goc_framework.cli.hydra_configs import register_plugin_configs
 from goc_framework.errors import GocError
-from goc_framework.experiments.compare import compare_slot
 from goc_framework.experiments.problem_codec import ProblemCodecError, decode, encode
 from goc_framework.experiments.recording import (
     MANIFEST,
@@ -174,12 +172,60 @@ def test_compare_gives_the_table_of_the_original_problems(recorded: Recorded, tm
         from_file = [
             {k: v for k, v in r.items() if k not in TIMING_COLUMNS} for r in csv.DictReader(f)
         ]
-    expected = []
-    for slot in SLOTS:
-        for row in compare_slot(slot, names[slot], recorded.instances[slot]):
-            cells = {k: str(v) for k, v in asdict(row).items() if k not in TIMING_COLUMNS}
-            expected.append(cells)
-    assert from_file == expected
+    expected = [row for slot in SLOTS for row in expected_rows(slot, names[slot], recorded)]
+    assert [(r["slot"], r["backend"]) for r in from_file] == [
+        (r["slot"], r["backend"]) for r in expected
+    ]
+    for got, want in zip(from_file, expected, strict=True):
+        assert int(got["instances"]) == want["instances"], got
+        assert int(got["failures"]) == want["failures"], got
+        for key in ("max_violation", "median_gap", "max_gap"):
+            assert float(got[key]) == pytest.approx(want[key], rel=1e-9, abs=1e-12, nan_ok=True), (
+                got,
+                key,
+            )
+
+
+def expected_rows(slot: str, names: list[str], recorded: Recorded) -> list[dict[str, Any]]:
+    """The table's non-timing cells, computed here from the in-memory problems.
+
+    Each backend solves every problem (one instance per backend, in order, as a run would);
+    a failure is ``success`` false; the gap of a solved problem is
+    ``(J - J_best) / max(1, |J_best|)`` with ``J_best`` the least objective of the backends
+    that solved it; objectives and violations are each problem's ``solution_quality``.
+    """
+    from importlib import import_module
+
+    quality = import_module(f"goc_framework.planning.problems.{slot}").solution_quality
+    solved: dict[str, list[tuple[bool, float, float]]] = {}
+    for name in names:
+        solver = registry.create(slot, name)
+        solved[name] = []
+        for problem, start in recorded.instances[slot]:
+            sol = solve(slot, solver, problem, None if start is None else start.copy())
+            obj, viol = quality(problem, sol)
+            solved[name].append((bool(sol.success), float(obj), float(viol)))
+    n = len(recorded.instances[slot])
+    best = [min((r[i][1] for r in solved.values() if r[i][0]), default=np.inf) for i in range(n)]
+    rows = []
+    for name, results in solved.items():
+        gaps = [
+            (obj - best[i]) / max(1.0, abs(best[i]))
+            for i, (ok, obj, _) in enumerate(results)
+            if ok and np.isfinite(best[i])
+        ]
+        rows.append(
+            {
+                "slot": slot,
+                "backend": name,
+                "instances": n,
+                "failures": sum(not ok for ok, _, _ in results),
+                "max_violation": max(v for _, _, v in results),
+                "median_gap": float(np.median(gaps)) if gaps else float("nan"),
+                "max_gap": max(gaps) if gaps else float("nan"),
+            }
+        )
+    return rows
 
 
 # ----------------------------------------------------------------------------- no code runs

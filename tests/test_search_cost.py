@@ -73,8 +73,18 @@ def test_model_search_builds_each_candidate_once(monkeypatch: pytest.MonkeyPatch
         return real(ctx, assign)
 
     monkeypatch.setattr(assignment, "candidate", counting)
-    best, solves = search(context(), SqpWaypointSolver(), (0, 0, 0), None, SearchOptions())
-    assert best is not None and solves >= 1
+    solver = SqpWaypointSolver()
+    calls: list[int] = []
+    real_solve = solver.solve
+
+    def counted(*args: object, **kwargs: object) -> object:
+        calls.append(1)
+        return real_solve(*args, **kwargs)
+
+    monkeypatch.setattr(solver, "solve", counted)
+    best, solves = search(context(), solver, (0, 0, 0), None, SearchOptions())
+    assert best is not None
+    assert solves == len(calls) == 3  # the count is the NLP solves made (3 measured)
     assert len(built) == len(set(built))
 
 

@@ -84,7 +84,8 @@ def test_every_segmenter_finds_every_visible_object(name: str, scene: str) -> No
                 continue  # a sliver: no segmenter is asked to find it
             mask = masks[obj]
             assert mask.pixels.shape == want.shape and mask.pixels.dtype == bool
-            assert 0.0 <= mask.confidence <= 1.0
+            # a whole view of the object: no doubt (1.0 measured for sim and color)
+            assert mask.confidence == pytest.approx(1.0, abs=1e-9), (name, cam, obj)
             assert iou(mask.pixels, want) >= MIN_IOU, (cam, obj, iou(mask.pixels, want))
             checked += 1
     assert checked >= 2 * len(objects) - 1  # nearly every object in both cameras

@@ -190,3 +190,31 @@ def test_an_arm_that_follows_has_no_fault() -> None:
     # than a lookahead, less than the fraction of a window
     assert m["tracking_faults"] == 0
     assert not [e for e in result.events if e["type"] == "tracking_fault"]
+
+
+def test_an_arm_that_swings_off_its_path_is_a_fault_though_it_makes_good_its_travel() -> None:
+    """Agent 1 jumps 6 cm sideways and back every 8 steps while moving along x as commanded.
+
+    Each command starts where the arm is and keeps its y, so the command sent a lookahead
+    (8 steps) before says the arm is where it was then: 6 cm off at every check once
+    there is one. Its travel along x is all made good, so only the off-path sign sees it.
+    """
+    limits = TrackingLimits()
+    swing = 0.06
+    lag = round(limits.lookahead / DT)
+    assert lag == 8  # a half period of the swing: y now and y a lookahead ago always differ
+    mon = TrackingMonitor(limits, 2)
+    obs = obs_at(0.0, [0.0, 0.0])
+    for i in range(60):
+        cmd = command_from(obs)
+        nxt = obs_at((i + 1) * DT, [obs.q[0, 0] + SPEED * DT, obs.q[1, 0] + SPEED * DT])
+        nxt.q[1, 1] += swing * (((i + 1) // lag) % 2)
+        mon.update(obs, cmd, nxt)
+        obs = nxt
+    assert [f.agent for f in mon.faults] == [1]
+    fault = mon.faults[0]
+    assert fault.error == pytest.approx(swing, rel=1e-9)
+    assert fault.progress == pytest.approx(1.0, rel=1e-9)  # not stalled: every x step made good
+    assert fault.since == pytest.approx(limits.lookahead)  # the first check that has a command
+    assert fault.t == pytest.approx(DT + limits.max_time)
+    assert mon.max_error == pytest.approx([0.0, swing], abs=1e-9)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -97,3 +99,44 @@ def test_rgbd_waits_for_a_whole_view_of_a_moved_partly_hidden_box():
     assert src._centre("red", partial, half, conf=0.6) is None  # biased: not observed
     seen = src._centre("red", pts, half, conf=1.0)
     assert np.allclose(seen, new, atol=2e-3)
+
+
+def _hide_half(frames: dict, body_id: int) -> tuple[dict, float]:
+    """``frames`` with every other pixel of body ``body_id`` (a checkerboard) relabelled as
+    background in each camera's segmentation; returns them and the share of its pixels left."""
+    cams, kept, total = {}, 0, 0
+    for name, cam in frames["cameras"].items():
+        seg = np.array(cam["segmentation"])
+        mine = seg == body_id
+        rows, cols = np.indices(seg.shape)
+        hidden = mine & ((rows + cols) % 2 == 0)
+        total, kept = total + int(mine.sum()), kept + int((mine & ~hidden).sum())
+        seg[hidden] = -1
+        cams[name] = {**cam, "segmentation": seg}
+    return {**frames, "cameras": cams}, kept / total
+
+
+@pytest.mark.parametrize(("min_visible", "seen"), [(0.6, False), (0.4, True)])
+def test_rgbd_drops_a_body_seen_less_than_min_visible_of_its_best(
+    min_visible: float, seen: bool
+) -> None:
+    """Half of a cube's pixels hidden: below ``min_visible = 0.6`` of the most seen it is not
+    observed; above ``0.4`` it is, with that share as its confidence (the rest unchanged)."""
+    from goc_framework import registry
+
+    task = load_task("block_stacking")
+    world = registry.create("env", "kinematic", cameras=True, num_cameras=2)
+    first = world.reset(task, 0)
+    src = RgbdPerception(min_visible=min_visible)
+    src.reset(task)
+    whole = src.observe(first)
+    assert whole.keypoint_confidence["red"] == 1.0
+    frames, share = _hide_half(first.frames, int(first.frames["objects"]["red"]["id"]))
+    assert 0.45 < share < 0.55, share
+    est = src.observe(dataclasses.replace(first, t=0.05, frames=frames))
+    assert ("red" in est.keypoints) is seen
+    if seen:
+        assert est.keypoint_confidence["red"] == pytest.approx(share, abs=0.02)
+        assert np.linalg.norm(est.keypoints["red"] - whole.keypoints["red"]) < 2e-3
+    for other in ("green", "blue"):
+        assert est.keypoint_confidence[other] == 1.0
