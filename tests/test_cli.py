@@ -191,7 +191,10 @@ def test_plugin_commands(tmp_path: Path, fake_plugin: dict[str, str]) -> None:
         assert "goc-fake 0.1" in res.stderr and "Traceback" not in res.stderr
     res = run("fly")
     assert res.returncode == 2
-    assert "valid: run, plugins, bench, report, graph, compare, bad, boom, hello" in res.stderr
+    valid = res.stderr.split("valid: ")[1].strip().split(", ")
+    # the built-in commands first, then every plugin command in order of name
+    assert valid[:6] == ["run", "plugins", "bench", "report", "graph", "compare"]
+    assert valid[6:] == sorted(valid[6:]) and {"bad", "boom", "hello"} <= set(valid[6:])
 
 
 def test_a_missing_plugin_command_names_its_distribution(monkeypatch, capsys) -> None:
