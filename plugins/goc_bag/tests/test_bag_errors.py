@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -211,3 +212,16 @@ def test_a_replay_refuses_every_disturbance_before_the_episode() -> None:
         check_world_disturbances(
             world, [Disturbance(kind="knock_out", at_time=1.0)], ["disturbance"]
         )
+
+
+@pytest.mark.parametrize("task", ["/etc/passwd", "../tasks/evil.yaml", "a/b", ""])
+def test_a_bags_metadata_cannot_name_a_file_as_its_task(tmp_path: Path, task: str) -> None:
+    from goc_bag import messages as msg
+    from goc_bag.metadata import recorded
+
+    meta = msg.string(json.dumps({"task": task, "seed": 1}))
+    path = write_bag(tmp_path / "meta.mcap", [*joints(), ("/goc/scene", meta, 0)])
+    # the configuration takes a shipped task's name from a bag, never a path: it falls back
+    assert recorded("task", str(path), "/goc/scene", None, "block_stacking") == "block_stacking"
+    assert recorded("seed", str(path), "/goc/scene", None, 0) == 1
+    assert recorded("task", str(path), "/goc/scene", "mine.yaml", "x") == "mine.yaml"  # given

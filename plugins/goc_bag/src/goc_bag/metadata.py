@@ -5,11 +5,15 @@ from __future__ import annotations
 import contextlib
 import functools
 import json
+import re
 from pathlib import Path
 from typing import Any
 
 from goc_framework.errors import GocError
 
+TASK_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,127}")
+"""What a bag's recorded task may be: a task's name (``multi_stacking_5x2``), never a path
+(a bag's metadata must not make ``goc`` open a file the user did not name)."""
 SCALARS = (str, int, float, bool)
 """The recorded values :func:`recorded` hands to the configuration (others fall back)."""
 
@@ -83,8 +87,9 @@ def recorded(key: str, path: str | None, topic: str | None, given: Any, fallback
     """``given`` when set, else the bag's recorded ``key`` (``task``, ``seed``), else ``fallback``.
 
     Never raises (an exception inside an interpolation reaches the user as a traceback):
-    a missing, unreadable or corrupt bag, one without metadata, or a recorded value that
-    is not a plain value (a string, number or boolean) gives ``fallback``, and the replay
+    a missing, unreadable or corrupt bag, one without metadata, a recorded value that is
+    not a plain value (a string, number or boolean), or a recorded task that is not a
+    task's name (:data:`TASK_NAME`: a path is refused) gives ``fallback``, and the replay
     world then reports what is wrong with the bag.
     """
     if given is not None:
@@ -94,4 +99,6 @@ def recorded(key: str, path: str | None, topic: str | None, given: Any, fallback
     except Exception:  # documented never to raise: the replay world names the problem
         meta = {}
     value = meta.get(key, fallback)
+    if key == "task" and not (isinstance(value, str) and TASK_NAME.fullmatch(value)):
+        return fallback  # a bag names a shipped task, never a file: the user gives paths
     return value if isinstance(value, SCALARS) else fallback
