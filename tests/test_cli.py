@@ -206,3 +206,37 @@ def test_a_missing_plugin_command_names_its_distribution(monkeypatch, capsys) ->
     assert "goc record is provided by the goc-bag distribution" in capsys.readouterr().err
     assert cli.main(["--help"]) == 0
     assert "record            not installed: provided by the goc-bag" in capsys.readouterr().out
+
+
+def test_a_relative_task_file_is_the_launch_directorys_with_hydra_job_chdir(tmp_path: Path) -> None:
+    from goc_framework.model.task_file import builtin_task_dir
+
+    (tmp_path / "mine.yaml").write_text((builtin_task_dir() / "block_stacking.yaml").read_text())
+    res = goc(
+        "run",
+        "task=mine.yaml",
+        "env=kinematic",
+        "max_time=0.2",
+        "hydra.job.chdir=true",
+        f"hydra.run.dir={tmp_path / 'out'}",
+        cwd=tmp_path,
+    )
+    assert res.returncode == 0, res.stderr
+    assert json.loads((tmp_path / "out" / "metrics.json").read_text())["task"] == "block_stacking"
+
+
+@pytest.mark.parametrize(
+    ("make", "said"),
+    [
+        (lambda p: os.mkfifo(p), "a FIFO (named pipe), not a task file"),
+        (lambda p: p.symlink_to("/dev/zero"), "a character device, not a task file"),
+        (lambda p: p.symlink_to(p), "a loop of symbolic links, not a task file"),
+        (lambda p: p.symlink_to(p.with_name("gone.yaml")), "a symbolic link to nothing"),
+    ],
+    ids=["fifo", "device", "loop", "dangling"],
+)
+def test_a_task_path_that_is_no_regular_file_is_named(tmp_path: Path, make, said: str) -> None:
+    path = tmp_path / "task.yaml"
+    make(path)
+    res = goc("run", f"task={path}", "env=kinematic", cwd=tmp_path)
+    assert res.returncode == 2 and said in res.stderr and "Traceback" not in res.stderr

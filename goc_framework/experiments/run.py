@@ -59,7 +59,7 @@ def build(cfg: DictConfig, tap: SolveTap | None = None) -> dict[str, Any]:
             cannot use (naming its key).
     """
     check_settings(cfg)
-    task = load_task(str(cfg.task))
+    task = configured_task(cfg)
     recorder = ProblemRecorder() if cfg.get("record_problems", False) else None
     solvers = {}
     for slot in SLOTS:
@@ -493,3 +493,22 @@ def _skip(cfg: DictConfig, multirun: bool, out_dir: Path, config_sha256: str) ->
 def wanted(setting: bool | None, multirun: bool) -> bool:
     """Whether an episode shows its bar: never in a sweep (that has its own), else as set."""
     return not multirun and progress.wanted(setting)
+
+
+def configured_task(cfg: DictConfig) -> TaskGraph:
+    """The task ``cfg.task`` names (a task's name or a task file's path).
+
+    A relative path is the launch directory's: with ``hydra.job.chdir=true`` a job runs in
+    its output directory, where the file the user named is not.
+
+    Raises:
+        TaskFileError: No such task (see :func:`~goc_framework.model.task_file.load_task`).
+    """
+    from hydra.core.hydra_config import HydraConfig
+
+    spec = str(cfg.task)
+    if HydraConfig.initialized() and not Path(spec).is_absolute() and not Path(spec).exists():
+        launched = Path(str(HydraConfig.get().runtime.cwd)) / spec
+        if launched.exists():
+            spec = str(launched)
+    return load_task(spec)

@@ -38,7 +38,9 @@ in one pass over the file's schema.
 from __future__ import annotations
 
 import dataclasses
+import errno
 import logging
+import stat
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from importlib import resources
 from pathlib import Path
@@ -168,8 +170,7 @@ def _resolve(spec: str | Path, search_dirs: Sequence[Path] | None) -> Path:
     if path.suffix in {".yaml", ".yml"} or path.exists():
         if path.is_file():
             return path
-        what = "a directory, not a task file" if path.is_dir() else "no such task file"
-        raise TaskFileError(str(path), "", what)
+        raise TaskFileError(str(path), "", _not_a_task_file(path))
     dirs = list(search_dirs) if search_dirs is not None else registered_task_dirs()
     for d in dirs:
         for suffix in (".yaml", ".yml"):
@@ -177,6 +178,25 @@ def _resolve(spec: str | Path, search_dirs: Sequence[Path] | None) -> Path:
                 return d / f"{spec}{suffix}"
     known = [p.stem for d in dirs if d.is_dir() for p in d.glob("*.y*ml")]
     raise TaskFileError(str(spec), "", f"unknown task; valid tasks: {choices(known)}")
+
+
+def _not_a_task_file(path: Path) -> str:
+    """Why ``path`` (not a regular file) is no task file: missing, or what it is instead."""
+    try:
+        mode = path.stat().st_mode
+    except OSError as exc:
+        if exc.errno == errno.ELOOP:
+            return "a loop of symbolic links, not a task file"
+        return "a symbolic link to nothing" if path.is_symlink() else "no such task file"
+    kinds = (
+        (stat.S_ISDIR, "a directory"),
+        (stat.S_ISFIFO, "a FIFO (named pipe)"),
+        (stat.S_ISCHR, "a character device"),
+        (stat.S_ISBLK, "a block device"),
+        (stat.S_ISSOCK, "a socket"),
+    )
+    kind = next((name for test, name in kinds if test(mode)), "not a regular file")
+    return f"{kind}, not a task file (a task file is a regular YAML file)"
 
 
 def parse_task(data: Mapping[str, Any], source: str = "<dict>") -> TaskGraph:

@@ -28,8 +28,7 @@ from goc_bag.realsense import RealsenseNoise
 from goc_bag.topics import Topics
 from goc_bag.writer import BagRecorder
 from goc_framework.experiments.metrics import write_json
-from goc_framework.experiments.run import run_from_config, wanted
-from goc_framework.model.task_file import load_task
+from goc_framework.experiments.run import configured_task, run_from_config, wanted
 
 log = logging.getLogger("goc.record")
 
@@ -41,7 +40,7 @@ def recorder(cfg: DictConfig, out_dir: Path) -> BagRecorder:
     """The bag writer the ``record`` node of ``cfg`` configures."""
     rec = cfg.record
     path = Path(str(rec.path)) if rec.get("path") else out_dir / DEFAULT_NAME
-    task = load_task(str(cfg.task))
+    task = configured_task(cfg)
     meta: dict[str, Any] = {
         "task": task.name,
         "seed": int(cfg.seed),

@@ -102,8 +102,7 @@ def robot_sim_job(cfg: DictConfig) -> dict[str, Any]:
     from hydra.core.hydra_config import HydraConfig
 
     from goc_framework.experiments.metrics import write_json
-    from goc_framework.experiments.run import check_settings
-    from goc_framework.model.task_file import load_task
+    from goc_framework.experiments.run import check_settings, configured_task
 
     hydra_cfg = HydraConfig.get()
     check_settings(cfg, hydra_cfg)
@@ -114,7 +113,7 @@ def robot_sim_job(cfg: DictConfig) -> dict[str, Any]:
     _check_no_disturbance(cfg)
     out_dir = Path(hydra_cfg.runtime.output_dir)
     path = Path(settings.record_verdict) if settings.record_verdict else out_dir / "verdict.json"
-    task = load_task(str(cfg.task))
+    task = configured_task(cfg)
     world = make_world(cfg)
     try:
         bus = Bus(domain_id=settings.domain_id, loopback=settings.loopback)
