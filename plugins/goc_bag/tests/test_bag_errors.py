@@ -103,6 +103,11 @@ def test_camera_without_intrinsics(tmp_path: Path) -> None:
         GocError, match=r"camera 'cam' has no intrinsics: K on /cam/color/camera_info is \[0.0"
     ):
         Bag(zero, Topics(), AGENTS)
+    nan = write_bag(tmp_path / "nank.mcap", joints() + camera_messages(k=np.full((3, 3), np.nan)))
+    with pytest.raises(
+        GocError, match=r"camera 'cam' has no intrinsics: K on /cam/color/camera_info is \[nan"
+    ):
+        Bag(nan, Topics(), AGENTS)
 
 
 def test_camera_without_pose(tmp_path: Path) -> None:
