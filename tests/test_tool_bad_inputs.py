@@ -11,13 +11,19 @@ back instead of raising.
 from __future__ import annotations
 
 import csv
+import errno
+import io
 import json
 import os
 import shutil
 import subprocess
 import sys
+import zipfile
+from collections.abc import Iterator, Sequence
 from pathlib import Path
+from typing import Any
 
+import numpy as np
 import pytest
 
 from goc_framework.cli import main
@@ -349,3 +355,258 @@ def test_corrupt_bag_exit_status_in_a_subprocess(tmp_path: Path) -> None:
     res = goc("run", "perception=replay", f"replay.path={bag}", "hydra.run.dir=out", cwd=tmp_path)
     assert res.returncode == 2, res.stderr
     clean_error(res.stderr, str(bag), phrase)
+
+
+# --- files that would block, exhaust memory or recurse without bound (issue 27) -------------
+
+HUGE_INT = "1" * 5000
+"""A JSON integer of 5,000 digits: more than Python converts (its int-digit limit)."""
+
+
+def make_fifo(path: Path) -> Path:
+    """A FIFO at ``path`` (nothing ever writes to it: opening it to read would block)."""
+    if not hasattr(os, "mkfifo"):
+        pytest.skip("no FIFOs on this platform")
+    os.mkfifo(path)
+    return path
+
+
+def deep_chain(base: Path, levels: int) -> tuple[list[Path], bool]:
+    """Directories ``base/d/d/...`` up to ``levels`` deep (fewer where paths get too long).
+
+    Returns:
+        Every directory made, shallowest first, and whether all ``levels`` were made.
+    """
+    base.mkdir(exist_ok=True)
+    made, path = [], base
+    for _ in range(levels):
+        path = path / "d"
+        try:
+            os.mkdir(path)
+        except OSError as exc:  # ENAMETOOLONG: as deep as the filesystem allows
+            if exc.errno != errno.ENAMETOOLONG:
+                raise
+            return made, False
+        made.append(path)
+    return made, True
+
+
+def remove_chain(made: Sequence[Path]) -> None:
+    """Remove :func:`deep_chain`'s directories deepest first (``shutil.rmtree`` recurses)."""
+    for path in reversed(made):
+        for entry in os.scandir(path):
+            os.unlink(entry.path)
+        os.rmdir(path)
+
+
+def unreadable_lines(md: str) -> dict[str, str]:
+    """The ``Unreadable runs`` section of ``report.md``: relative path -> reason."""
+    section = md.split("\n## Unreadable runs (left out)\n", 1)[1].split("\n## ", 1)[0]
+    lines = [x[2:] for x in section.splitlines() if x.startswith("- `")]
+    return dict(x.split("`: ", 1) for x in (x.removeprefix("`") for x in lines))
+
+
+@pytest.fixture
+def hostile_sweep(real_run: Path, tmp_path: Path) -> Iterator[tuple[Path, dict[str, str]]]:
+    """A sweep of two good runs and every hostile run; relative path -> expected reason."""
+    from goc_framework.experiments.report import MAX_DIR_DEPTH
+
+    sweep = tmp_path / "sweep"
+    for name in ("goc_mpc-0", "goc_mpc-1"):
+        copy_run(real_run, sweep / name)
+    good = (real_run / "metrics.json").read_text()
+    expected = {}
+    (sweep / "fifo_metrics").mkdir()
+    make_fifo(sweep / "fifo_metrics" / "metrics.json")
+    expected["fifo_metrics/metrics.json"] = "not a regular file (a FIFO (named pipe))"
+    (sweep / "zero").mkdir()
+    (sweep / "zero" / "metrics.json").symlink_to("/dev/zero")
+    expected["zero/metrics.json"] = "a symlink to a character device (/dev/zero)"
+    (sweep / "loop").mkdir()
+    (sweep / "loop" / "metrics.json").symlink_to("metrics.json")
+    expected["loop/metrics.json"] = "a symlink loop"
+    (sweep / "digits").mkdir()
+    text = json.dumps(dict(json.loads(good), max_cycle_s="HUGE"))
+    text = text.replace('"HUGE"', HUGE_INT)
+    (sweep / "digits" / "metrics.json").write_text(text)
+    expected["digits/metrics.json"] = "not JSON (an integer of 5000 digits (the limit is 4300))"
+    (sweep / "fifo_cycles").mkdir()
+    (sweep / "fifo_cycles" / "metrics.json").write_text(good)
+    make_fifo(sweep / "fifo_cycles" / "cycles.csv")
+    expected["fifo_cycles/cycles.csv"] = "not a regular file (a FIFO (named pipe))"
+    made, _ = deep_chain(sweep / "deep", 1500)
+    assert len(made) > MAX_DIR_DEPTH + 1
+    (made[-1] / "metrics.json").write_text(good)  # too deep to be found, where it was made
+    capped = made[MAX_DIR_DEPTH - 2].relative_to(sweep).as_posix()  # sweep/deep: level 1
+    expected[capped] = f"{MAX_DIR_DEPTH} directory levels below {sweep}, the limit of goc report"
+    locked = sweep / "locked" / "run"
+    copy_run(real_run, locked)
+    locked.parent.chmod(0)
+    try:
+        if not os.access(locked.parent, os.R_OK):  # as root, the directory stays readable
+            expected["locked"] = "directory cannot be read (Permission denied); not searched"
+        yield sweep, expected
+    finally:
+        locked.parent.chmod(0o755)
+        remove_chain(made)
+
+
+def test_report_lists_hostile_runs_and_returns(hostile_sweep: tuple[Path, dict[str, str]]) -> None:
+    sweep, expected = hostile_sweep
+    res = goc("report", str(sweep), cwd=sweep.parent)  # a subprocess: a FIFO cannot hang us
+    assert res.returncode == 0, res.stderr
+    assert "Traceback" not in res.stderr and "RecursionError" not in res.stderr
+    runs = 2 if "locked" in expected else 3  # root reads the locked run
+    assert f"| block_stacking | none | goc_mpc | 0/{runs} |" in res.stdout
+    listed = unreadable_lines((sweep / "report.md").read_text())
+    for rel, reason in expected.items():
+        assert rel in listed and reason in listed[rel], (rel, listed)
+        line = next(x for x in res.stderr.splitlines() if f"{sweep / rel}:" in x)
+        assert line.startswith("warning: ") and reason in line, line
+    assert "locked" in listed or os.access(sweep / "locked", os.R_OK)
+
+
+def test_report_lists_a_directory_it_cannot_list(
+    real_run: Path,
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    """Without permission (simulated: root can read every directory)."""
+    for name in ("ok", "locked/run"):
+        copy_run(real_run, tmp_path / name)
+    scandir = os.scandir
+
+    def refuse(path: Any) -> Any:
+        if Path(path) == tmp_path / "locked":
+            raise PermissionError(13, "Permission denied", str(path))
+        return scandir(path)
+
+    from goc_framework.experiments import report
+
+    monkeypatch.setattr(report.os, "scandir", refuse)
+    assert main(["report", str(tmp_path)]) == 0
+    cap = capsys.readouterr()
+    reason = "directory cannot be read (Permission denied); not searched"
+    assert unreadable_lines(cap.out) == {"locked": reason}
+    assert f"warning: {tmp_path / 'locked'}: unreadable" in cap.err and reason in cap.err
+
+
+def test_report_of_only_a_too_deep_run_names_the_cap(
+    tmp_path: Path, real_run: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from goc_framework.experiments.report import MAX_DIR_DEPTH
+
+    made, _ = deep_chain(tmp_path, 1500)
+    try:
+        shutil.copy(real_run / "metrics.json", made[-1] / "metrics.json")
+        assert main(["report", str(tmp_path)]) == 2
+        clean_error(
+            capsys.readouterr().err,
+            "no readable metrics.json",
+            f"{MAX_DIR_DEPTH} directory levels below {tmp_path}",
+            "MAX_DIR_DEPTH",
+        )
+    finally:
+        remove_chain(made)
+
+
+@pytest.mark.parametrize("case", ["fifo", "fifo_cycles", "dev_zero", "loop", "digits", "deep"])
+def test_graph_refuses_a_hostile_graph_json(case: str, real_run: Path, tmp_path: Path) -> None:
+    run = copy_run(real_run, tmp_path / "run")
+    graph = run / "graph.json"
+    culprit, args = graph, ["--out", str(tmp_path / "g.png")]
+    graph.unlink()
+    if case == "fifo":
+        make_fifo(graph)
+        why = "not a regular file (a FIFO (named pipe))"
+    elif case == "fifo_cycles":
+        shutil.copy(real_run / "graph.json", graph)
+        (run / "cycles.csv").unlink()
+        culprit, args = make_fifo(run / "cycles.csv"), [*args, "--cycle", "0"]
+        why = "cannot read the run's cycles (not a regular file (a FIFO (named pipe)))"
+    elif case == "dev_zero":
+        graph.symlink_to("/dev/zero")
+        why = "a symlink to a character device (/dev/zero), not a regular file"
+    elif case == "loop":
+        graph.symlink_to("graph.json")
+        why = "a symlink loop"
+    elif case == "digits":
+        graph.write_text('{"task": "t", "agents": [' + HUGE_INT + "]}")
+        why = "an integer of 5000 digits (the limit is 4300)"
+    else:
+        graph.write_text("[" * 5000 + "]" * 5000)
+        why = "nested 5000 levels deep, deeper than the limit of"
+    res = goc("graph", str(run), *args, cwd=tmp_path)  # a subprocess: a FIFO cannot hang us
+    assert res.returncode == 2, res.stderr
+    clean_error(res.stderr, str(culprit), why)
+    assert not (tmp_path / "g.png").exists()
+
+
+def lying_npz(path: Path) -> Path:
+    """An ``.npz`` whose ``float64`` member's header claims 2**40 floats, with 8 bytes of data."""
+    header = io.BytesIO()
+    np.lib.format.write_array_header_1_0(
+        header, {"descr": "<f8", "fortran_order": False, "shape": (2**40,)}
+    )
+    manifest = io.BytesIO()
+    np.save(manifest, np.frombuffer(b"{}", dtype=np.uint8))
+    with zipfile.ZipFile(path, "w") as z:
+        z.writestr("manifest.npy", manifest.getvalue())
+        z.writestr("float64.npy", b"\x93NUMPY\x01\x00" + header.getvalue()[8:] + bytes(8))
+    return path
+
+
+def zip_bomb(path: Path, size: int) -> Path:
+    """An ``.npz`` whose one member is ``size`` zero bytes, deflated (small on disk)."""
+    chunk = bytes(1 << 20)
+    with (
+        zipfile.ZipFile(path, "w", zipfile.ZIP_DEFLATED, compresslevel=1) as z,
+        z.open("float64.npy", "w", force_zip64=True) as f,
+    ):
+        for _ in range(size // len(chunk)):
+            f.write(chunk)
+        f.write(bytes(size % len(chunk)))
+    return path
+
+
+def test_compare_refuses_an_npz_whose_header_lies(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    bad = lying_npz(tmp_path / "lying.npz")
+    assert main(["compare", "--problems", str(bad), "solver/horizon=piqp"]) == 2
+    clean_error(
+        capsys.readouterr().err,
+        str(bad),
+        "member 'float64' refused",
+        "its header claims 8.0 TiB (8796093022208 bytes) of data",
+        "the member holds 8 bytes",
+    )
+
+
+def test_compare_refuses_a_zip_bomb_before_inflating_it(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from goc_framework.experiments.recording import MAX_INFLATED_BYTES
+
+    bomb = zip_bomb(tmp_path / "bomb.npz", MAX_INFLATED_BYTES + 1)
+    assert bomb.stat().st_size < MAX_INFLATED_BYTES // 100
+    assert main(["compare", "--problems", str(bomb), "solver/horizon=piqp"]) == 2
+    clean_error(
+        capsys.readouterr().err,
+        str(bomb),
+        "'float64.npy': 1.0 GiB (1073741825 bytes)",
+        "more than 1.0 GiB (1073741824 bytes) (MAX_INFLATED_BYTES",
+    )
+
+
+def test_compare_refuses_a_fifo_and_dev_zero(tmp_path: Path) -> None:
+    fifo = make_fifo(tmp_path / "fifo.npz")
+    res = goc("compare", "--problems", str(fifo), "solver/horizon=piqp", cwd=tmp_path)
+    assert res.returncode == 2
+    clean_error(res.stderr, str(fifo), "not a problems file (not a regular file (a FIFO")
+    zero = tmp_path / "zero.npz"
+    zero.symlink_to("/dev/zero")
+    res = goc("compare", "--problems", str(zero), "solver/horizon=piqp", cwd=tmp_path)
+    assert res.returncode == 2
+    clean_error(res.stderr, str(zero), "a symlink to a character device (/dev/zero)")

@@ -15,18 +15,28 @@ and :func:`check_image_path` a file name matplotlib cannot write, each with a
 
 from __future__ import annotations
 
+import contextlib
 import csv
-import json
-from collections.abc import Sequence
+import io
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
 from goc_framework.errors import ConfigError, GocError
+from goc_framework.experiments.safe_io import (
+    MAX_CYCLES_BYTES,
+    MAX_GRAPH_BYTES,
+    FileReadError,
+    load_json,
+    read_text,
+)
 from goc_framework.interfaces.planner import CycleRecord
 from goc_framework.model.graph import TaskGraph
 
 RADIUS = 0.3
 """Node radius in layout units (one unit between columns and between rows)."""
+MAX_GRAPH_DEPTH = 16
+"""The deepest nesting of arrays and objects in a ``graph.json`` (a record is 4 deep)."""
 NOT_WRITTEN = frozenset({"pgf"})
 """matplotlib formats left out of ``--out``: ``pgf`` needs a LaTeX installation."""
 
@@ -81,9 +91,9 @@ def load_graph(run_dir: Path) -> dict[str, Any]:
         raise GocError(f"{run_dir}: no such run directory")
     path = run_dir / "graph.json"
     try:
-        graph = json.loads(path.read_bytes().decode("utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
-        raise GocError(f"{path}: cannot read the run's graph ({exc})") from None
+        graph = load_json(path, MAX_GRAPH_BYTES, MAX_GRAPH_DEPTH, "a run's graph.json")
+    except FileReadError as exc:
+        raise GocError(f"{path}: cannot read the run's graph ({exc.reason})") from None
     problem = graph_problem(graph)
     if problem:
         raise GocError(f"{path}: not a graph of a goc run: {problem}")
@@ -222,9 +232,11 @@ def state_at_cycle(run_dir: Path, cycle: int) -> dict[str, Any]:
     """
     path = run_dir / "cycles.csv"
     try:
-        with path.open(newline="", encoding="utf-8") as f:
-            rows = list(csv.DictReader(f))
-    except (OSError, UnicodeDecodeError, csv.Error) as exc:
+        text = read_text(path, MAX_CYCLES_BYTES, "a run's cycles.csv")
+        rows = list(csv.DictReader(io.StringIO(text, newline="")))
+    except FileReadError as exc:
+        raise GocError(f"{path}: cannot read the run's cycles ({exc.reason})") from None
+    except csv.Error as exc:
         raise GocError(f"{path}: cannot read the run's cycles ({exc})") from None
     if not -len(rows) <= cycle < len(rows):
         valid = (
@@ -341,6 +353,9 @@ def draw_graph(
         out: The PNG file to write.
         title: The figure title (default: task, time, cycle and nodes complete).
 
+    Every text (node ids, names, the title) is drawn as the literal string, never as
+    mathtext or LaTeX (:func:`plain_text`).
+
     Returns:
         ``out``, the file written.
 
@@ -353,34 +368,64 @@ def draw_graph(
     import matplotlib.pyplot as plt
 
     pos = layout(graph)
-    remaining = set(state["remaining"])
     xs = [p[0] for p in pos.values()] or [0.0]
     ys = [p[1] for p in pos.values()] or [0.0]
     width = min(40.0, max(6.0, 1.4 * (max(xs) - min(xs) + 2)))
     height = min(30.0, max(3.5, 1.0 * (max(ys) - min(ys) + 2)))
-    fig, ax = plt.subplots(figsize=(width, height))
-    try:
-        _draw_edges(ax, graph, pos)
-        for node in graph["nodes"]:
-            agents = node_agents(graph, node, state["assign"])
-            _draw_node(ax, pos[node["id"]], agents, node["id"] not in remaining)
-            x, y = pos[node["id"]]
-            ax.text(x, y - RADIUS - 0.08, node["id"], ha="center", va="top", fontsize=7)
-        _legend(ax, graph)
-        done = len(graph["nodes"]) - len(remaining & {n["id"] for n in graph["nodes"]})
-        ax.set_title(
-            title
-            or f"{graph['task']}: t = {state['t']:.2f} s (cycle {state['cycle']}), "
-            f"{done}/{len(graph['nodes'])} nodes complete"
-        )
-        ax.set_xlim(min(xs) - 0.8, max(xs) + 0.8)
-        ax.set_ylim(min(ys) - 0.9, max(ys) + 0.6)
-        ax.set_aspect("equal")
-        ax.axis("off")
-        _save(fig, out)
-    finally:
-        plt.close(fig)
+    with plain_text():
+        fig, ax = plt.subplots(figsize=(width, height))
+        try:
+            _draw(ax, graph, state, pos, title)
+            _save(fig, out)
+        finally:
+            plt.close(fig)
     return out
+
+
+@contextlib.contextmanager
+def plain_text() -> Iterator[None]:
+    r"""Matplotlib draws every text made and rendered inside as the literal string.
+
+    Node ids, task, agent and run names come from the user's files: with matplotlib's
+    defaults a ``$`` in one starts mathtext (``place_$\undefinedmacro{x}^$`` makes
+    ``savefig`` raise) and ``text.usetex`` would hand it to LaTeX. Inside, the rc
+    parameters ``text.parse_math`` and ``text.usetex`` are off; a text object reads them
+    when it is made (tick labels: when the figure is drawn), so the figure must be made,
+    drawn and saved inside.
+    """
+    import matplotlib
+
+    with matplotlib.rc_context({"text.parse_math": False, "text.usetex": False}):
+        yield
+
+
+def _draw(
+    ax: Any,
+    graph: dict[str, Any],
+    state: dict[str, Any],
+    pos: dict[str, tuple[float, float]],
+    title: str | None,
+) -> None:
+    remaining = set(state["remaining"])
+    xs = [p[0] for p in pos.values()] or [0.0]
+    ys = [p[1] for p in pos.values()] or [0.0]
+    _draw_edges(ax, graph, pos)
+    for node in graph["nodes"]:
+        agents = node_agents(graph, node, state["assign"])
+        _draw_node(ax, pos[node["id"]], agents, node["id"] not in remaining)
+        x, y = pos[node["id"]]
+        ax.text(x, y - RADIUS - 0.08, node["id"], ha="center", va="top", fontsize=7)
+    _legend(ax, graph)
+    done = len(graph["nodes"]) - len(remaining & {n["id"] for n in graph["nodes"]})
+    ax.set_title(
+        title
+        or f"{graph['task']}: t = {state['t']:.2f} s (cycle {state['cycle']}), "
+        f"{done}/{len(graph['nodes'])} nodes complete"
+    )
+    ax.set_xlim(min(xs) - 0.8, max(xs) + 0.8)
+    ax.set_ylim(min(ys) - 0.9, max(ys) + 0.6)
+    ax.set_aspect("equal")
+    ax.axis("off")
 
 
 def _save(fig: Any, out: Path) -> None:

@@ -9,24 +9,68 @@
 - ``graph_<run>.png``: the graph of constraints of one representative run (the
   successful run of median makespan of the first condition) halfway through it, nodes
   coloured by completion and by assigned agent (:mod:`goc_framework.experiments.graph_figure`).
+
+Every text drawn (task, planner and disturbance names, node ids, titles) is drawn as the
+literal string, never as mathtext or LaTeX (:func:`~goc_framework.experiments.graph_figure.
+plain_text`); the graph's file name is bounded to :data:`NAME_MAX` bytes (:func:`file_name`).
 """
 
 from __future__ import annotations
 
 import csv
+import functools
+import hashlib
+import io
 import re
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, ParamSpec, TypeVar
 
 import numpy as np
 
 from goc_framework.errors import GocError
+from goc_framework.experiments.safe_io import MAX_CYCLES_BYTES, read_text
 
 Run = tuple[Path, dict[str, Any]]
 """A run directory and its ``metrics.json``."""
 SCALING_TASK = re.compile(r"multi_stacking_(\d+)x(\d+)$")
 """Task names of the scalability grid: N objects, M agents."""
+NAME_MAX = 255
+"""The longest file name [bytes] that common file systems take (ext4, XFS, Btrfs, APFS)."""
+HASH_CHARS = 16
+"""Hex digits of the SHA-256 that end a shortened file name."""
+
+P = ParamSpec("P")
+R = TypeVar("R")
+
+
+def file_name(stem: str, suffix: str, limit: int = NAME_MAX) -> str:
+    """``stem + suffix``, or where that is longer than ``limit`` bytes (UTF-8) a shortened one.
+
+    The shortened name is the longest prefix of ``stem`` (whole characters) that fits,
+    ``-``, then the first :data:`HASH_CHARS` hex digits of the SHA-256 of the whole stem,
+    then ``suffix``: deterministic, and different stems give different names.
+    """
+    name = stem + suffix
+    if len(name.encode("utf-8", "surrogateescape")) <= limit:
+        return name
+    raw = stem.encode("utf-8", "surrogateescape")  # a path's undecodable bytes, as on disk
+    digest = hashlib.sha256(raw).hexdigest()[:HASH_CHARS]
+    room = limit - len(f"-{digest}{suffix}".encode())
+    return raw[: max(room, 0)].decode("utf-8", "ignore") + f"-{digest}{suffix}"
+
+
+def _plain(draw: Callable[P, R]) -> Callable[P, R]:
+    """``draw`` run inside :func:`~goc_framework.experiments.graph_figure.plain_text`."""
+
+    @functools.wraps(draw)
+    def wrapper(*args: P.args, **kwargs: P.kwargs) -> R:
+        from goc_framework.experiments.graph_figure import plain_text
+
+        with plain_text():
+            return draw(*args, **kwargs)
+
+    return wrapper
 
 
 def condition(metrics: dict[str, Any]) -> tuple[str, str, str]:
@@ -61,13 +105,15 @@ def by_condition(runs: Sequence[Run]) -> dict[tuple[str, str, str], list[Run]]:
 def cycle_times(run_dir: Path) -> np.ndarray:
     """Wall time of every cycle of a run [s] (``total_s`` of ``cycles.csv``).
 
-    Empty when the run has no ``cycles.csv`` or it cannot be read (not UTF-8, not CSV, a
-    row without a number in ``total_s``); non-finite times are left out.
+    Empty when the run has no ``cycles.csv`` or it cannot be read (not a regular file,
+    larger than :data:`~goc_framework.experiments.safe_io.MAX_CYCLES_BYTES`, not UTF-8, not
+    CSV, a row without a number in ``total_s``); non-finite times are left out.
     """
     try:
-        with (run_dir / "cycles.csv").open(newline="", encoding="utf-8") as f:
-            times = np.array([float(row["total_s"]) for row in csv.DictReader(f)])
-    except (OSError, KeyError, ValueError, TypeError, csv.Error):
+        text = read_text(run_dir / "cycles.csv", MAX_CYCLES_BYTES, "a run's cycles.csv")
+        rows = csv.DictReader(io.StringIO(text, newline=""))
+        times = np.array([float(row["total_s"]) for row in rows])
+    except (GocError, KeyError, ValueError, TypeError, csv.Error):
         return np.zeros(0)
     return times[np.isfinite(times)]
 
@@ -96,6 +142,7 @@ def _box_figure(n: int) -> tuple[Any, Any]:
     return plt.subplots(figsize=(max(6.0, 1.3 * n + 2), 4.8))
 
 
+@_plain
 def plot_cycle_times(groups: dict[tuple[str, str, str], list[Run]], out: Path) -> Path | None:
     """``cycle_times.png``: a box per condition over all cycles of its runs [ms].
 
@@ -107,19 +154,22 @@ def plot_cycle_times(groups: dict[tuple[str, str, str], list[Run]], out: Path) -
     if not data:
         return None
     fig, ax = _box_figure(len(data))
-    from matplotlib.ticker import ScalarFormatter
+    from matplotlib.ticker import LogFormatter, ScalarFormatter
 
     ax.boxplot(list(data.values()), whis=(5, 95), showfliers=True, flierprops={"markersize": 2})
     ticks = [f"{label(k)}\n({v.size} cycles)" for k, v in data.items()]
     ax.set_xticks(range(1, len(data) + 1), ticks, fontsize=8)
     ax.set_yscale("log")
     ax.yaxis.set_major_formatter(ScalarFormatter())
+    # the log scale's own minor labels are mathtext, drawn literally here: plain numbers
+    ax.yaxis.set_minor_formatter(LogFormatter(labelOnlyBase=False))
     ax.set_ylabel("cycle wall time [ms]")
     ax.set_title("Per-cycle time (whiskers: 5th-95th percentile)")
     ax.grid(axis="y", which="both", alpha=0.3)
     return _save(fig, out)
 
 
+@_plain
 def plot_path_lengths(groups: dict[tuple[str, str, str], list[Run]], out: Path) -> Path | None:
     """``path_lengths.png``: each run's total path length per condition, with a box.
 
@@ -156,6 +206,7 @@ def scaling_grid(runs: Sequence[Run]) -> dict[tuple[str, str], dict[tuple[int, i
     return dict(sorted(grid.items()))
 
 
+@_plain
 def plot_scalability(runs: Sequence[Run], out: Path) -> Path | None:
     """``scalability.png``: success rate and average cycle time over objects x agents.
 
@@ -228,6 +279,9 @@ def representative(groups: dict[tuple[str, str, str], list[Run]]) -> Path | None
 def plot_graph(root: Path, run_dir: Path) -> Path | None:
     """``graph_<run>.png`` in ``root``: the run's graph of constraints halfway through it.
 
+    ``<run>`` is the run directory's path below ``root``, parts joined by ``_``; a name
+    longer than :data:`NAME_MAX` bytes is shortened (:func:`file_name`).
+
     Returns:
         The PNG file, or ``None`` when the run's graph or cycles cannot be read (a
         malformed ``graph.json`` or ``cycles.csv`` included: the report goes on without it).
@@ -241,7 +295,7 @@ def plot_graph(root: Path, run_dir: Path) -> Path | None:
     except GocError:
         return None
     name = "_".join(run_dir.relative_to(root).parts) if run_dir != root else run_dir.name
-    return draw_graph(graph, state, root / f"graph_{name}.png")
+    return draw_graph(graph, state, root / file_name(f"graph_{name}", ".png"))
 
 
 def write_plots(root: Path, runs: Sequence[Run]) -> list[Path]:

@@ -19,14 +19,20 @@ it never runs code. Its members are exactly:
 :func:`load_problems` refuses anything else with a :class:`~goc_framework.errors.GocError`
 that names the file, the instance and the field: an old pickle file (``problems.pkl.gz``),
 a corrupt archive, an object array, an unknown version, type tag or constraint type, a
-missing, extra, overlapping or ill-shaped array.
+missing, extra, overlapping or ill-shaped array; and, before anything is inflated, a file
+that is not a regular file (a FIFO is refused without blocking), members that inflate to
+more than :data:`MAX_INFLATED_BYTES` together (a zip bomb), a member whose ``.npy`` header
+claims more data than the member holds.
 """
 
 from __future__ import annotations
 
 import copy
+import io
 import json
 import math
+import os
+import struct
 import zipfile
 import zlib
 from dataclasses import dataclass
@@ -37,6 +43,7 @@ import numpy as np
 
 from goc_framework.errors import GocError
 from goc_framework.experiments.problem_codec import F8, ProblemCodecError, decode, encode
+from goc_framework.experiments.safe_io import FileReadError, open_regular, size_text
 from goc_framework.planning.slots import (
     HorizonSolution,
     HorizonSolver,
@@ -59,8 +66,20 @@ SLOTS = ("waypoint", "timing", "horizon")
 POOLS = ("float64", "int64", "bool")
 """The array members, by dtype name."""
 _ZIP_MAGIC, _GZIP_MAGIC = b"PK\x03\x04", b"\x1f\x8b"
-_READ_ERRORS = (OSError, EOFError, ValueError, zipfile.BadZipFile, zlib.error)
+_READ_ERRORS = (OSError, EOFError, ValueError, struct.error, zipfile.BadZipFile, zlib.error)
 """What reading a damaged archive raises (``ValueError`` also for object arrays)."""
+MAX_INFLATED_BYTES = 1 << 30
+"""The most bytes the members of a problems file may inflate to, together (1 GiB)."""
+_MAX_NPY_HEADER = 10000
+"""The longest ``.npy`` header read (numpy's own ``max_header_size``)."""
+_NPY_MAGIC = b"\x93NUMPY"
+_NPY_HEADERS = {
+    (1, 0): ("<H", np.lib.format.read_array_header_1_0),
+    (2, 0): ("<I", np.lib.format.read_array_header_2_0),
+}
+"""``.npy`` version -> the format of its header length and numpy's reader of the header."""
+_CHUNK = 1 << 20
+"""Bytes inflated per read of a member."""
 
 Instance = tuple[Any, Any]
 """``(problem, start)``: ``start`` is the waypoint solve's ``w0``, else ``None``."""
@@ -202,49 +221,127 @@ def load_problems(path: Path) -> RecordedProblems:
 
 
 def _read_members(path: Path) -> dict[str, np.ndarray]:
-    """Every member of the archive as an array (never unpickling)."""
-    _check_kind(path)
+    """Every member of the archive as an array (never unpickling, never inflating too much).
+
+    The archive is read through :mod:`zipfile`, not ``np.load``: its members' declared
+    sizes together are at most :data:`MAX_INFLATED_BYTES`, each member's ``.npy`` header is
+    checked (a plain dtype, a shape whose data fits in what the member holds) before its
+    data is read, in bounded chunks, into an array of exactly the header's size.
+    """
+    fd = _open_archive(path)
     members: dict[str, np.ndarray] = {}
     try:
-        with np.load(path, allow_pickle=False) as npz:
-            for name in npz.files:
-                members[name] = _read_member(path, npz, name)
+        with os.fdopen(fd, "rb") as f, zipfile.ZipFile(f) as archive:
+            infos = archive.infolist()
+            declared = sum(info.file_size for info in infos)
+            if declared > MAX_INFLATED_BYTES:
+                biggest = max(infos, key=lambda info: info.file_size)
+                raise GocError(
+                    f"{path}: refused: its members inflate to {size_text(declared)} "
+                    f"({biggest.filename!r}: {size_text(biggest.file_size)}), more than "
+                    f"{size_text(MAX_INFLATED_BYTES)} (MAX_INFLATED_BYTES, the limit of a "
+                    "problems file)"
+                )
+            for info in infos:
+                name = info.filename.removesuffix(".npy")
+                members[name] = _read_member(path, archive, info, name)
     except _READ_ERRORS as exc:
         raise GocError(f"{path}: not a readable problems file ({exc})") from None
     return members
 
 
-def _read_member(path: Path, npz: Any, name: str) -> np.ndarray:
-    try:
-        value = npz[name]
-    except _READ_ERRORS as exc:
-        raise GocError(f"{path}: member {name!r} refused ({exc})") from None
-    if not isinstance(value, np.ndarray) or value.dtype.hasobject:
-        raise GocError(f"{path}: member {name!r} is not a plain numeric array")
-    return value
+def _read_member(path: Path, archive: zipfile.ZipFile, info: zipfile.ZipInfo, name: str) -> Any:
+    """One member as an array: its ``.npy`` header checked before any data is read."""
+    with archive.open(info) as f:
+        magic = f.read(8)
+        if len(magic) < 8 or not magic.startswith(_NPY_MAGIC):
+            raise GocError(f"{path}: member {name!r} is not a plain numeric array")
+        version = (magic[6], magic[7])
+        if version not in _NPY_HEADERS:
+            raise GocError(f"{path}: member {name!r} refused (unsupported .npy version {version})")
+        length_format, read_header = _NPY_HEADERS[version]
+        length_bytes = f.read(struct.calcsize(length_format))
+        (length,) = struct.unpack(length_format, length_bytes)
+        if length > _MAX_NPY_HEADER:
+            raise GocError(
+                f"{path}: member {name!r} refused (a header of {length} bytes, more than "
+                f"{_MAX_NPY_HEADER})"
+            )
+        header = f.read(length)
+        try:
+            shape, fortran, dtype = read_header(io.BytesIO(length_bytes + header))
+        except ValueError as exc:
+            raise GocError(f"{path}: member {name!r} refused ({exc})") from None
+        if dtype.hasobject:
+            raise GocError(
+                f"{path}: member {name!r} refused (object arrays are never loaded: loading "
+                "one can run code)"
+            )
+        if any(n < 0 for n in shape):
+            raise GocError(f"{path}: member {name!r} refused (negative shape {shape})")
+        claimed = math.prod(shape) * dtype.itemsize
+        room = info.file_size - len(magic) - len(length_bytes) - length
+        if claimed > room:
+            raise GocError(
+                f"{path}: member {name!r} refused: its header claims {size_text(claimed)} of "
+                f"data (shape {shape} of {dtype}) but the member holds {size_text(max(room, 0))}"
+            )
+        data = _read_exactly(f, claimed)
+        while f.read(_CHUNK):  # the rest, so that zipfile checks the member's CRC
+            pass
+    if len(data) < claimed:
+        raise GocError(f"{path}: member {name!r} refused (truncated: data ends early)")
+    flat = np.frombuffer(data, dtype=dtype)
+    return flat.reshape(shape[::-1]).T if fortran else flat.reshape(shape)
 
 
-def _check_kind(path: Path) -> None:
-    """Raise unless ``path`` is a file that starts like a zip archive."""
-    if not path.exists():
-        raise GocError(f"{path}: no such problems file")
-    if not path.is_file():
-        raise GocError(f"{path}: not a problems file (not a regular file)")
+def _read_exactly(f: Any, n: int) -> bytearray:
+    """Up to ``n`` bytes of ``f``, in chunks of :data:`_CHUNK` (fewer at its end)."""
+    data = bytearray(n)
+    view, pos = memoryview(data), 0
+    while pos < n:
+        chunk = f.read(min(_CHUNK, n - pos))
+        if not chunk:
+            return data[:pos]
+        view[pos : pos + len(chunk)] = chunk
+        pos += len(chunk)
+    return data
+
+
+def _open_archive(path: Path) -> int:
+    """A descriptor of ``path``: a regular file that starts like a zip archive.
+
+    Raises:
+        GocError: Missing, not a regular file (a FIFO is refused without blocking),
+            unreadable, empty, an old gzip'd pickle, or not a zip archive.
+    """
     try:
-        with path.open("rb") as f:
-            head = f.read(4)
+        fd = open_regular(path)
+    except FileReadError as exc:
+        if exc.reason == "no such file":
+            raise GocError(f"{path}: no such problems file") from None
+        if "regular file" in exc.reason:
+            raise GocError(f"{path}: not a problems file ({exc.reason})") from None
+        raise GocError(f"{path}: not a readable problems file ({exc.reason})") from None
+    try:
+        head = os.pread(fd, 4, 0)
+        if not head:
+            raise GocError(f"{path}: not a readable problems file (the file is empty)")
+        if head.startswith(_GZIP_MAGIC):
+            raise GocError(
+                f"{path}: not a readable problems file: a gzip'd pickle of an older goc "
+                f"(problems.pkl.gz), refused because loading a pickle can run code; record "
+                f"the run again (goc run record_problems=true writes {FILE_NAME})"
+            )
+        if head != _ZIP_MAGIC:
+            raise GocError(f"{path}: not a readable problems file (not an .npz archive)")
     except OSError as exc:
+        os.close(fd)
         raise GocError(f"{path}: not a readable problems file ({exc.strerror})") from None
-    if not head:
-        raise GocError(f"{path}: not a readable problems file (the file is empty)")
-    if head.startswith(_GZIP_MAGIC):
-        raise GocError(
-            f"{path}: not a readable problems file: a gzip'd pickle of an older goc "
-            f"(problems.pkl.gz), refused because loading a pickle can run code; record "
-            f"the run again (goc run record_problems=true writes {FILE_NAME})"
-        )
-    if head != _ZIP_MAGIC:
-        raise GocError(f"{path}: not a readable problems file (not an .npz archive)")
+    except GocError:
+        os.close(fd)
+        raise
+    return fd
 
 
 def _reject_constant(name: str) -> float:

@@ -18,10 +18,16 @@ to its video and recording (:mod:`goc_framework.experiments.report_html`).
 A job that failed (``status: "error"`` in its ``metrics.json``) counts as a run that did
 not succeed, is left out of the time and length statistics, and is counted in ``errors``.
 
-A ``metrics.json`` that cannot be read (not UTF-8, not JSON, not an object, or without the
-figures the report needs: :func:`metrics_problems`) is left out of the tables and the
-figures and listed, with the reason, at the end of ``report.md`` (:func:`unreadable_markdown`;
-``goc report`` also writes each on stderr); the report goes on with the readable runs.
+A ``metrics.json`` that cannot be read (not a regular file, larger than
+:data:`MAX_METRICS_BYTES`, not UTF-8, not JSON, not an object, or without the figures the
+report needs: :func:`metrics_problems`) is left out of the tables and the figures and
+listed, with the reason, at the end of ``report.md`` (:func:`unreadable_markdown`;
+``goc report`` also writes each on stderr); the report goes on with the readable runs. So
+is a run whose ``cycles.csv`` is not a regular file or is too large
+(:func:`cycles_problem`), and a directory that cannot be searched (no permission, or more
+than :data:`MAX_DIR_DEPTH` levels deep: :func:`find_metrics`). Nothing read blocks (a FIFO
+is refused unopened for reading) or is read beyond its limit
+(:mod:`goc_framework.experiments.safe_io`).
 """
 
 from __future__ import annotations
@@ -29,6 +35,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+import os
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -38,6 +45,14 @@ import numpy as np
 
 from goc_framework.errors import GocError
 from goc_framework.experiments.paper_results import paper_row
+from goc_framework.experiments.safe_io import (
+    MAX_CYCLES_BYTES,
+    MAX_METRICS_BYTES,
+    FileReadError,
+    load_json,
+    open_regular,
+    size_text,
+)
 
 FIELDS = (
     "task",
@@ -91,14 +106,19 @@ OPTIONAL_FIGURES = {
 }
 """Report column stem -> the ``metrics.json`` key of figures older runs may lack [s]."""
 """The keys of a run's ``config`` that the report reads (strings when present)."""
+MAX_JSON_DEPTH = 64
+"""The deepest nesting of arrays and objects in a ``metrics.json`` the report parses."""
+MAX_DIR_DEPTH = 100
+"""How many directory levels below the sweep directory the report searches."""
 
 
 @dataclass(frozen=True)
 class Unreadable:
-    """A ``metrics.json`` left out of the report.
+    """A ``metrics.json`` left out of the report (or a run's ``cycles.csv``, or a directory).
 
     Attributes:
-        path: The file.
+        path: The file (``cycles.csv`` when that is what cannot be read; a directory that
+            could not be searched).
         reason: Why it cannot be used (``not JSON (...)``, ``max_cycle_s missing``, ...).
     """
 
@@ -200,26 +220,101 @@ def metrics_problems(metrics: Any) -> list[str]:
 def read_metrics(path: Path) -> dict[str, Any]:
     """A ``metrics.json`` the report can use (see :func:`metrics_problems`).
 
+    Read with :func:`~goc_framework.experiments.safe_io.load_json`: a regular file (a FIFO,
+    a device or a symlink to one is refused without blocking) of at most
+    :data:`MAX_METRICS_BYTES`, JSON nested at most :data:`MAX_JSON_DEPTH` deep.
+
     Raises:
-        GocError: Its reason (without the path): unreadable, not UTF-8, not JSON, or
-            incomplete.
+        GocError: Its reason (without the path): unreadable, not a regular file, too large,
+            not UTF-8, not JSON, or incomplete.
     """
     try:
-        metrics = json.loads(path.read_bytes().decode("utf-8"))
-    except OSError as exc:
-        raise GocError(f"cannot be read ({exc.strerror or exc})") from None
-    except UnicodeDecodeError as exc:
-        raise GocError(f"not UTF-8 text ({exc})") from None
-    except (json.JSONDecodeError, RecursionError) as exc:
-        raise GocError(f"not JSON ({exc})") from None
+        metrics = load_json(path, MAX_METRICS_BYTES, MAX_JSON_DEPTH, "a run's metrics.json")
+    except FileReadError as exc:
+        raise GocError(exc.reason) from None
     problems = metrics_problems(metrics)
     if problems:
         raise GocError("; ".join(problems))
     return metrics
 
 
+def cycles_problem(run_dir: Path) -> str | None:
+    """Why the run's ``cycles.csv`` (when it has one) cannot be read, else ``None``.
+
+    Only what would block or exhaust memory is checked here (not a regular file, larger
+    than :data:`MAX_CYCLES_BYTES`): malformed rows are left to the figures, which go on
+    without the run's cycles.
+    """
+    path = run_dir / "cycles.csv"
+    if not os.path.lexists(path):
+        return None
+    try:
+        fd = open_regular(path)
+    except FileReadError as exc:
+        return exc.reason
+    try:
+        size = os.fstat(fd).st_size
+    finally:
+        os.close(fd)
+    if size > MAX_CYCLES_BYTES:
+        return (
+            f"{size_text(size)}, larger than {size_text(MAX_CYCLES_BYTES)}, the limit of "
+            "a run's cycles.csv"
+        )
+    return None
+
+
+def find_metrics(root: Path) -> tuple[list[Path], list[Unreadable]]:
+    """Every ``metrics.json`` below ``root`` (iteratively, at most :data:`MAX_DIR_DEPTH` deep).
+
+    Symlinked directories are not entered (a link may lead back up: a loop); an entry
+    named ``metrics.json`` that is not a regular file is returned (and refused when read).
+
+    Returns:
+        The files found, sorted, and the directories that could not be searched (one that
+        cannot be listed, e.g. without permission; one at :data:`MAX_DIR_DEPTH` levels
+        below ``root`` that holds directories), sorted.
+    """
+    found: list[Path] = []
+    skipped: list[Unreadable] = []
+    stack: list[tuple[Path, int]] = [(root, 0)]
+    while stack:
+        folder, depth = stack.pop()
+        try:
+            with os.scandir(folder) as entries:
+                listed = list(entries)
+        except OSError as exc:
+            reason = exc.strerror or str(exc)
+            skipped.append(Unreadable(folder, f"directory cannot be read ({reason}); not searched"))
+            continue
+        subdirs = []
+        for entry in listed:
+            if entry.name == "metrics.json":
+                found.append(Path(entry.path))
+            try:
+                if entry.is_dir(follow_symlinks=False):
+                    subdirs.append(Path(entry.path))
+            except OSError:
+                continue
+        if subdirs and depth >= MAX_DIR_DEPTH:
+            skipped.append(
+                Unreadable(
+                    folder,
+                    f"{depth} directory levels below {root}, the limit of goc report "
+                    f"(MAX_DIR_DEPTH = {MAX_DIR_DEPTH}); its subdirectories are not searched",
+                )
+            )
+            continue
+        stack += [(d, depth + 1) for d in subdirs]
+    return sorted(found), sorted(skipped, key=lambda u: u.path)
+
+
 def scan_runs(root: Path) -> Scan:
     """Every ``metrics.json`` below ``root``: the readable ones and the others.
+
+    A run whose ``cycles.csv`` would block or exhaust memory (:func:`cycles_problem`) is
+    left out and listed with that file; so is a directory that cannot be searched
+    (:func:`find_metrics`).
 
     Raises:
         GocError: ``root`` is missing or not a directory, holds no ``metrics.json``, or
@@ -230,11 +325,19 @@ def scan_runs(root: Path) -> Scan:
     if not root.is_dir():
         raise GocError(f"{root}: not a directory (give a sweep directory)")
     runs, unreadable = [], []
-    for path in sorted(root.rglob("metrics.json")):
+    paths, skipped = find_metrics(root)
+    for path in paths:
         try:
-            runs.append((path.parent, read_metrics(path)))
+            metrics = read_metrics(path)
         except GocError as exc:
             unreadable.append(Unreadable(path, " ".join(str(exc).split())))
+            continue
+        problem = cycles_problem(path.parent)
+        if problem:
+            unreadable.append(Unreadable(path.parent / "cycles.csv", problem))
+        else:
+            runs.append((path.parent, metrics))
+    unreadable = sorted(unreadable + skipped, key=lambda u: u.path)
     if not runs and not unreadable:
         raise GocError(f"{root}: no metrics.json below it (run a sweep into it first)")
     if not runs:
@@ -508,11 +611,45 @@ def _write(root: Path, scan: Scan) -> str:
     write_html(root, runs, rows, replay_rows, pngs, scan.unreadable)
     rows += replay_rows
     (root / "report.md").write_text(text)
-    with (root / "report.csv").open("w", newline="") as f:
+    write_csv(root / "report.csv", rows)
+    return text
+
+
+FORMULA_START = ("=", "+", "-", "@", "\t", "\r")
+"""First characters that make a spreadsheet evaluate a cell (OWASP's CSV injection list)."""
+
+
+def csv_cell(value: Any) -> Any:
+    """``value`` as a ``report.csv`` cell no spreadsheet evaluates as a formula.
+
+    A text starting with ``=``, ``+``, ``-``, ``@``, a tab or a carriage return gets a
+    leading ``'`` (the OWASP rule for CSV injection: ``=HYPERLINK("x")`` is written as
+    ``'=HYPERLINK("x")``), unless it is a plain finite number (``-0.5``, ``+1e-3``: what
+    :func:`float` parses, without spaces or ``_``), which stays as it is. Numbers and other
+    values that are not text are returned unchanged (the csv module writes them).
+    """
+    if not isinstance(value, str) or not value.startswith(FORMULA_START):
+        return value
+    try:
+        number = float(value)
+    except ValueError:
+        number = math.nan
+    plain = math.isfinite(number) and not any(c.isspace() or c == "_" for c in value)
+    return value if plain else "'" + value
+
+
+def write_csv(path: Path, rows: Sequence[dict[str, Any]]) -> None:
+    """``report.csv``: a header of :data:`FIELDS`, then one row per condition (UTF-8).
+
+    Every cell goes through :func:`csv_cell`: task, planner and disturbance names come
+    from the runs' files, and a cell a spreadsheet would evaluate (``=``, ``+``, ``-``,
+    ``@``, tab or carriage return first) is written with a leading ``'``; plain numbers,
+    negative ones included, are written as numbers.
+    """
+    with path.open("w", newline="", encoding="utf-8") as f:
         writer = csv.DictWriter(f, fieldnames=FIELDS)
         writer.writeheader()
-        writer.writerows(rows)
-    return text
+        writer.writerows({k: csv_cell(v) for k, v in row.items()} for row in rows)
 
 
 def report(root: Path) -> str:

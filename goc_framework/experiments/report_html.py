@@ -6,7 +6,8 @@ file that can be mailed or opened anywhere), and one row per run: failed runs fi
 their reason, each with links to its run directory, its video (``video.mp4``) and its Rerun
 recording (``run.rrd``, with the ``goc view`` command that opens it) where the run has them.
 Links are relative to the report, so they work where the sweep directory is copied whole.
-Everything from the runs' files is HTML-escaped.
+Everything from the runs' files is HTML-escaped; a command shown (:func:`command`) has each
+argument shell-quoted first, so that copying it runs just that command.
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ from __future__ import annotations
 import base64
 import html
 import math
+import shlex
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -57,6 +59,15 @@ CONDITION_COLUMNS = (
 
 def _esc(value: Any) -> str:
     return html.escape(str(value), quote=True)
+
+
+def command(*args: Any) -> str:
+    """A shell command line of ``args``, each quoted with :func:`shlex.quote` (not escaped).
+
+    ``command("goc", "view", "x; touch pwned")`` is ``goc view 'x; touch pwned'``:
+    ``shlex.split`` of it gives back the arguments. HTML-escape it to show it.
+    """
+    return " ".join(shlex.quote(str(a)) for a in args)
 
 
 def _pm(row: dict[str, Any], stem: str) -> str:
@@ -108,7 +119,7 @@ def _links(run_dir: Path, root: Path) -> str:
     if (run_dir / RECORDING).is_file():
         parts.append(
             f'<a href="{_esc(rel)}/{RECORDING}">recording</a> '
-            f"(<code>goc view {_esc(run_dir)}</code>)"
+            f"(<code>{_esc(command('goc', 'view', run_dir))}</code>)"
         )
     return " ".join(parts)
 
