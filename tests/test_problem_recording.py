@@ -564,6 +564,9 @@ OTHER_CASES = {
     "horizon shape": ("horizon", _array("ref_vel", lambda x: x[:-1].copy()), "ref_vel: shape"),
     "horizon nan limit": ("horizon", _array("v_max", lambda x: x * np.nan), "v_max: holds NaN"),
     "horizon dt": ("horizon", _set(("dt",), float("nan")), "dt: nan is not finite"),
+    "horizon huge dt": ("horizon", _set(("dt",), 1e308), "dt: 1e+308 outside (0, 10]"),
+    "horizon zero dt": ("horizon", _set(("dt",), 0.0), "dt: 0.0 outside (0, 10]"),
+    "horizon weight": ("horizon", _set(("w_acc",), -1.0), "w_acc: -1.0 outside [0, 1e+12]"),
     "horizon as timing": ("horizon", _set(("type",), "timing"), "missing field(s)"),
 }
 

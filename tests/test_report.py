@@ -107,6 +107,12 @@ def test_table4_sweep_then_report(tmp_path: Path) -> None:
     assert res.returncode == 0, res.stderr
     assert "| multi_stacking_5x2 | none | goc_mpc | 2/2 |" in res.stdout
     assert "table4" in res.stdout and "0.319 +- 0.055" in res.stdout
+    # it says what it wrote, and each of those files is there
+    said = res.stderr.strip().splitlines()[-1]
+    assert said.startswith("goc report: wrote report.md, report.csv, report.html and ")
+    assert said.endswith(f"figure(s) into {sweep}")
+    figures = int(said.split(" and ")[1].split()[0])
+    assert figures == len(list(sweep.glob("*.png"))) > 0
 
 
 # --- failed jobs and figures ---------------------------------------------------------------

@@ -124,6 +124,9 @@ def _report(args: list[str]) -> int:
             f"warning: {bad.path}: unreadable, left out of the report ({bad.reason})\n"
         )
     sys.stdout.write(result.text)
+    shown = ", ".join(p.name for p in result.written[:3])
+    figures = len(result.written) - 3
+    sys.stderr.write(f"goc report: wrote {shown} and {figures} figure(s) into {ns.dir}\n")
     return 0
 
 

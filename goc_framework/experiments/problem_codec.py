@@ -764,6 +764,13 @@ def _construct(cls: type, **kwargs: Any) -> Any:
 _HORIZON_FINITE = ("q0", "qd0", "ref_pos", "ref_vel", "normals")
 _HORIZON_LIMITS = ("v_max", "a_max", "lower", "upper")
 _HORIZON_SCALARS = ("dt", "min_distance", "w_pos", "w_vel", "w_acc", "w_slack", "w_slack_quad")
+_HORIZON_RANGES: dict[str, tuple[float, float]] = {
+    "dt": (0.0, 10.0),
+    "min_distance": (0.0, 100.0),
+    **dict.fromkeys(("w_pos", "w_vel", "w_acc", "w_slack", "w_slack_quad"), (0.0, 1e12)),
+}
+"""What each recorded horizon scalar may be: ``dt`` [s] in ``(0, 10]``, ``min_distance``
+[m] in ``[0, 100]``, the weights in ``[0, 1e12]``."""
 
 
 def _encode_horizon(p: HorizonProblem) -> tuple[Manifest, Arrays]:
@@ -793,8 +800,22 @@ def _decode_horizon(data: Manifest, reader: ArrayReader) -> HorizonProblem:
     for name in _HORIZON_LIMITS:
         values[name] = reader.take(data[name], name, (F8,), (d,), "no_nan")
     for name in _HORIZON_SCALARS:
-        values[name] = _float(data[name], name)
+        values[name] = _in_range(_float(data[name], name), name, *_HORIZON_RANGES[name])
     return _construct(HorizonProblem, **values)
+
+
+def _in_range(value: float, where: str, low: float, high: float) -> float:
+    """``value`` when ``low < value <= high`` (``dt``) or ``low <= value <= high`` (the rest).
+
+    Raises:
+        ProblemCodecError: Outside, naming the field and the range (a ``dt`` of 1e308 would
+            overflow the problem's ``H dt v_max`` bounds).
+    """
+    ok = (low < value <= high) if where == "dt" else (low <= value <= high)
+    if not ok:
+        lo = "(" if where == "dt" else "["
+        raise ProblemCodecError(where, f"{value!r} outside {lo}{low:g}, {high:g}]")
+    return value
 
 
 _CODECS: dict[

@@ -146,10 +146,13 @@ class Report:
     Attributes:
         text: The text of ``report.md``.
         unreadable: The ``metrics.json`` files it left out.
+        written: The files it wrote (``report.md``, ``report.csv``, ``report.html``, the
+            figures).
     """
 
     text: str
     unreadable: list[Unreadable]
+    written: tuple[Path, ...] = ()
 
 
 def _kind(value: Any) -> str:
@@ -588,13 +591,13 @@ def build_report(root: Path) -> Report:
     """
     scan = scan_runs(root)
     try:
-        text = _write(root, scan)
+        text, written = _write(root, scan)
     except OSError as exc:
         raise GocError(f"{root}: cannot write the report ({exc})") from None
-    return Report(text, scan.unreadable)
+    return Report(text, scan.unreadable, written)
 
 
-def _write(root: Path, scan: Scan) -> str:
+def _write(root: Path, scan: Scan) -> tuple[str, tuple[Path, ...]]:
     from goc_framework.experiments.plots import write_plots
     from goc_framework.experiments.report_html import write_html
 
@@ -612,7 +615,8 @@ def _write(root: Path, scan: Scan) -> str:
     rows += replay_rows
     (root / "report.md").write_text(text)
     write_csv(root / "report.csv", rows)
-    return text
+    files = ("report.md", "report.csv", "report.html")
+    return text, (*(root / f for f in files), *pngs)
 
 
 FORMULA_START = ("=", "+", "-", "@", "\t", "\r")
