@@ -7,14 +7,19 @@ from typing import Any
 from goc_framework import registry
 from goc_framework.cli.commands import GROUP as COMMANDS_GROUP
 
+CONFIGS_GROUP = "goc_framework.configs"
+"""Packages of YAML configs put on Hydra's search path (``hydra_plugins/goc_framework``)."""
+
 
 def plugin_table() -> dict[str, list[dict[str, Any]]]:
     """``{group: [{"name", "distribution", "version", "loads", "error"}]}`` for every group.
 
-    The groups are the registry's and ``goc_framework.commands`` (plugin sub-commands).
+    The groups are the registry's, ``goc_framework.configs`` (config packages: "loads"
+    means the package imports, as Hydra imports it to read its YAML files) and
+    ``goc_framework.commands`` (plugin sub-commands).
     """
     table: dict[str, list[dict[str, Any]]] = {}
-    for group in (*registry.GROUPS.values(), COMMANDS_GROUP):
+    for group in (*registry.GROUPS.values(), CONFIGS_GROUP, COMMANDS_GROUP):
         rows = []
         for name, ep in sorted(registry.available(group).items()):
             dist = ep.dist

@@ -1,10 +1,12 @@
 """``report.html``: a sweep's report as one self-contained page.
 
-The page holds the tables of ``report.md`` (per condition, and the replays' Table V), the
-figures and the graph picture (PNG files embedded as ``data:`` URIs, so the page is one
-file that can be mailed or opened anywhere), and one row per run: failed runs first with
-their reason, each with links to its run directory, its video (``video.mp4``) and its Rerun
-recording (``run.rrd``, with the ``goc view`` command that opens it) where the run has them.
+The page holds the tables of ``report.md`` (per condition with the paper's figures beside
+ours, the replays' Table V, and "Cycle times": the percentiles of the cycle times, wall and
+CPU), the figures and the graph picture (PNG files embedded as ``data:`` URIs, so the page
+is one file that can be mailed or opened anywhere), and one row per run: failed runs first
+with their reason, each with links to its run directory, its video (``video.mp4``) and its
+Rerun recording (``run.rrd``, with the ``goc view`` command that opens it) where the run has
+them.
 Links are relative to the report, so they work where the sweep directory is copied whole.
 Everything from the runs' files is HTML-escaped; a command shown (:func:`command`) has each
 argument shell-quoted first, so that copying it runs just that command.
@@ -53,8 +55,12 @@ CONDITION_COLUMNS = (
     ("paper_success", "paper Success"),
     ("paper_max_time", "paper Max Time"),
     ("paper_avg_time", "paper Avg. Time"),
+    ("paper_length", "paper Length"),
 )
-"""Columns of the per-condition table: row key (or ``<stem>`` of a mean/std pair), heading."""
+"""Columns of the per-condition table: row key (or ``<stem>`` of a mean/std pair), heading
+(those of ``report.md``'s table, :func:`goc_framework.experiments.report.markdown`)."""
+CYCLE_STATS = ("p50", "p95", "p99", "max")
+"""The cycle-time figures of the "Cycle times" table, wall then CPU (``report.md``'s)."""
 
 
 def _esc(value: Any) -> str:
@@ -93,6 +99,34 @@ def condition_table(rows: Sequence[dict[str, Any]], title: str) -> str:
         for r in rows
     )
     return f"<h2>{_esc(title)}</h2>\n<table><tr>{head}</tr>\n{body}</table>\n"
+
+
+def cycle_table(rows: Sequence[dict[str, Any]], replay_rows: Sequence[dict[str, Any]]) -> str:
+    """The "Cycle times" table of ``report.md`` (``report.cycle_markdown``), in HTML.
+
+    Per condition, live runs then replays, the mean +- std over runs of each run's p50,
+    p95, p99 and max cycle time [s], wall then CPU; ``runs`` counts the runs that ran,
+    ``CPU runs`` those with CPU times (``-`` where no run has a figure).
+    """
+    if not rows and not replay_rows:
+        return ""
+    heads = ["task", "disturbance", "planner", "source", "runs", "CPU runs"]
+    heads += [f"{s} (s)" for s in CYCLE_STATS] + [f"CPU {s} (s)" for s in CYCLE_STATS]
+    head = "".join(f"<th>{_esc(h)}</th>" for h in heads)
+    body = []
+    for source, group in (("live", rows), ("replay", replay_rows)):
+        for r in group:
+            ran = r.get("runs", 0) - r.get("errors", 0)
+            cells = [_esc(c) for c in (r["task"], r["disturbance"], r["planner"], source)]
+            cells += [_esc(ran), _esc(r.get("cpu_runs", 0))]
+            cells += [_pm(r, f"{s}_time") for s in CYCLE_STATS]
+            cells += [_pm(r, f"{s}_cpu") for s in CYCLE_STATS]
+            body.append("<tr>" + "".join(f"<td>{c}</td>" for c in cells) + "</tr>")
+    return (
+        "<h2>Cycle times</h2>\n<p>Mean &plusmn; std over runs of each run's cycle-time figure "
+        "[s]: wall time, then the planner thread's CPU time.</p>\n"
+        f"<table><tr>{head}</tr>\n" + "\n".join(body) + "</table>\n"
+    )
 
 
 def _number(metrics: dict[str, Any], key: str, scale: float = 1.0, fmt: str = ".3g") -> str:
@@ -215,6 +249,7 @@ def write_html(
         f"(from <code>{_esc(root)}</code>).</p>",
         condition_table(rows, "Per condition"),
         condition_table(replay_rows, "Replayed recordings (Table V)"),
+        cycle_table(rows, replay_rows),
         run_table(runs, root),
         figures(pngs),
         unreadable(left_out, root),

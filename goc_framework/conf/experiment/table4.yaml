@@ -1,7 +1,7 @@
 # @package _global_
 # Paper Table IV: scalability of GoC-MPC, (objects, agents) in {5,8,11} x {2,3,4}, 5 seeds,
 # and the larger teams beyond the paper: (15, 4), (20, 6), (30, 8), (50, 10).
-max_time: 400.0
+max_time: 400.0   # [s] of world time per episode (the default is 60); docs/running.md quotes it
 hydra:
   sweep:
     dir: outputs/experiments/table4
