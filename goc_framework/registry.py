@@ -10,7 +10,7 @@ the plugin is first used.
 from __future__ import annotations
 
 import inspect
-from importlib.metadata import EntryPoint, entry_points
+from importlib.metadata import EntryPoint, PackageNotFoundError, distribution, entry_points
 from typing import Any
 
 from goc_framework.errors import ConfigError, ParameterError, PluginError, choices
@@ -28,6 +28,55 @@ GROUPS = {
 }
 """Short slot name -> entry-point group."""
 
+PROVIDED_BY = {
+    **{("env", n): f"goc-{n}" for n in ("kinematic", "maniskill", "ros2")},
+    ("env", "replay"): "goc-bag",
+    ("perception", "replay"): "goc-bag",
+    ("planner", "rekep"): "goc-rekep",
+    ("viz", "rerun"): "goc-rerun",
+    **{("waypoint", n): "goc-solvers" for n in ("slsqp", "sqp", "ipopt")},
+    **{("timing", n): "goc-solvers" for n in ("varpro", "sqp", "toppra")},
+    **{("horizon", n): "goc-solvers" for n in ("piqp", "clarabel", "cvxpy")},
+    ("waypoint", "auglag"): "goc-example-plugin",
+}
+"""(slot, name) -> the distribution of this project that registers that plugin, named in
+the error for a plugin that is not installed (:func:`not_installed`)."""
+CHECKOUT_PATHS = {"goc-example-plugin": "examples/third_party_plugin"}
+"""A distribution's folder in a checkout of this project, where not ``plugins/goc_NAME``."""
+
+
+def not_installed(group: str, name: str) -> str | None:
+    """How to install the distribution that provides plugin ``name`` of ``group``.
+
+    Args:
+        group: The registry group (``env``, ``viz``, ``waypoint``, ...).
+        name: The plugin's name.
+
+    Returns:
+        ``None`` for a name that is not one of this project's plugins (:data:`PROVIDED_BY`),
+        else ``provided by the goc-rerun distribution, which is not installed: pip install
+        goc-rerun, or from a checkout pip install -c constraints.txt -e plugins/goc_rerun``
+        (the example plugin: only from a checkout); when the distribution is installed but
+        does not register it, to reinstall it.
+    """
+    dist = PROVIDED_BY.get((group, name))
+    if dist is None:
+        return None
+    path = CHECKOUT_PATHS.get(dist, f"plugins/{dist.replace('-', '_')}")
+    from_checkout = f"pip install -c constraints.txt -e {path}"
+    try:
+        distribution(dist)
+    except PackageNotFoundError:
+        how = (
+            from_checkout
+            if dist in CHECKOUT_PATHS
+            else f"pip install {dist}, or from a checkout {from_checkout}"
+        )
+        return f"provided by the {dist} distribution, which is not installed: {how}"
+    return (
+        f"provided by the {dist} distribution, installed without it: reinstall it, {from_checkout}"
+    )
+
 
 def available(group: str) -> dict[str, EntryPoint]:
     """Registered plugins of a group by name (no import)."""
@@ -38,11 +87,14 @@ def load(group: str, name: str) -> Any:
     """Import and return the object a plugin's entry point names.
 
     Raises:
-        PluginError: Unknown name (the message lists the installed ones) or a failing import.
+        PluginError: Unknown name (the message lists the installed ones and, for a plugin of
+            this project's distributions, which one to install) or a failing import.
     """
     eps = available(group)
     if name not in eps:
-        raise PluginError(f"unknown {group} plugin {name!r}; installed: {choices(eps)}")
+        hint = not_installed(group, name)
+        hint = f", {hint}" if hint else ""
+        raise PluginError(f"unknown {group} plugin {name!r}{hint}; installed: {choices(eps)}")
     try:
         return eps[name].load()
     except Exception as exc:  # a broken plugin must not break the others

@@ -184,7 +184,9 @@ def test_goc_plugins_and_goc_run_survive_a_broken_plugin(broken_site: Path, tmp_
     res = goc(*args, f"hydra.run.dir={out}", cwd=tmp_path, site=broken_site)
     assert res.returncode == 0, res.stderr
     warning = f"perception plugin 'broken' ({BROKEN_MODULE}:Broken) fails to load: {BROKEN_MESSAGE}"
-    assert warning in res.stderr  # reported by the run too, as a warning
+    # a run imports only the plugins it uses (the configs are registered lazily): the broken
+    # one is not even imported, so it neither stops nor slows the run
+    assert warning not in res.stderr
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["status"] == "ok" and metrics["cycles"] > 0
     # selecting the broken one is bad input: exit 2 without a traceback, the reason reported

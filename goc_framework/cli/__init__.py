@@ -253,7 +253,7 @@ def run_hydra(
     from goc_framework.experiments import sweep
     from goc_framework.experiments.run import run_job
 
-    register_plugin_configs([CONF_DIR])
+    register_plugin_configs([CONF_DIR], lazy=True)
     task_function = job or run_job
 
     @hydra.main(version_base=None, config_path=str(CONF_DIR), config_name=config_name)
@@ -261,16 +261,28 @@ def run_hydra(
         from hydra.core.hydra_config import HydraConfig
         from hydra.types import RunMode
 
+        hydra_cfg = HydraConfig.get()
+        multirun = hydra_cfg.mode == RunMode.MULTIRUN
+        guard = _LogGuard(
+            sweep.swept_values(
+                [str(o) for o in hydra_cfg.overrides.task], os.environ.get(sweep.SWEPT_ENV)
+            )
+            if multirun
+            else ""
+        )
         try:
             problem = check_job(cfg)  # recorded; a sweep counts the job as bad input
             if problem is not None:
-                if HydraConfig.get().mode == RunMode.MULTIRUN:
+                if multirun:
                     return
                 raise problem
             task_function(cfg)
-        except GocError as exc:  # only a single run raises: a sweep records its failures
+            guard.check()
+        except GocError as exc:  # a sweep records its jobs' failures; a full disk stops it
             sys.stderr.write(f"error: {exc}\n")
             sys.exit(2)
+        finally:
+            guard.release()
 
     saved = sys.argv
     sys.argv = [prog, *overrides]
@@ -280,13 +292,137 @@ def run_hydra(
         if problem is not None:
             sys.stderr.write(f"error: {problem}\n")
             return 2
-        _app()
+        with _EnvironmentErrorsReported():
+            _app()
     except SystemExit as exc:
         return int(exc.code or 0)
     finally:
         sys.argv = saved
         sweep.stop_bar()
     return _sweep_status(sweep.last_summary())
+
+
+class _LogGuard:
+    """A job's log handlers: swept values in the lines, and a log file that cannot be written.
+
+    Hydra's file handler (``<run dir>/<job name>.log``) prints a logging traceback on stderr
+    for every line it cannot write (a full disk) and the run goes on as if it had. Here the
+    first failure is kept, nothing is printed, and :meth:`check` raises it once the job has
+    run. In a sweep each line of the job's log gets the job's swept values
+    (``[disturbance=knock_out] ...``), so that jobs differing only in them log different lines.
+
+    Args:
+        swept: The job's swept values (``""``: none; a single run).
+    """
+
+    def __init__(self, swept: str) -> None:
+        self.failure: tuple[str, BaseException] | None = None
+        self.handlers: list[tuple[logging.Handler, Any]] = []
+        self.filter: logging.Filter | None = None
+        if swept:
+            self.filter = _SweptFilter(swept)
+        for handler in logging.getLogger().handlers:
+            if self.filter is not None:
+                handler.addFilter(self.filter)
+            if isinstance(handler, logging.FileHandler):
+                self.handlers.append((handler, handler.__dict__.get("handleError")))
+                handler.handleError = self._failed(handler)  # type: ignore[method-assign]
+
+    def _failed(self, handler: logging.FileHandler) -> Callable[[logging.LogRecord], None]:
+        def handle_error(record: logging.LogRecord) -> None:
+            exc = sys.exc_info()[1]
+            if self.failure is None and exc is not None:
+                self.failure = (handler.baseFilename, exc)
+
+        return handle_error
+
+    def check(self) -> None:
+        """Raise the first failure of writing the log (a full disk: ``DiskFullError``)."""
+        from goc_framework.errors import GocError
+        from goc_framework.experiments.metrics import DiskFullError, disk_full
+
+        if self.failure is None:
+            return
+        path, exc = self.failure
+        if disk_full(exc):
+            raise DiskFullError(path, exc if isinstance(exc, OSError) else None)
+        raise GocError(f"{path}: cannot write the run's log: {exc}")
+
+    def release(self) -> None:
+        """Take the filter and the error handlers off again."""
+        for handler in logging.getLogger().handlers:
+            if self.filter is not None:
+                handler.removeFilter(self.filter)
+        for handler, own in self.handlers:
+            if own is None:
+                handler.__dict__.pop("handleError", None)
+            else:
+                handler.handleError = own  # type: ignore[method-assign]
+
+
+class _SweptFilter(logging.Filter):
+    """Puts a job's swept values before each of its log lines (once per record)."""
+
+    def __init__(self, swept: str) -> None:
+        super().__init__()
+        self.prefix = f"[{swept}] "
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        if not getattr(record, "goc_swept", False):
+            record.msg = self.prefix + record.getMessage()
+            record.args = None
+            record.goc_swept = True
+        return True
+
+
+class _EnvironmentErrorsReported:
+    """Around ``hydra.main``: a full disk or too long a name where Hydra writes, exit 2.
+
+    Hydra creates the run directories and writes ``.hydra/*.yaml`` and ``multirun.yaml``
+    itself; what it raises there would be its traceback and exit 1. An ``OSError`` of a
+    full disk (``ENOSPC``, ``EDQUOT``) or of a name too long (``ENAMETOOLONG``) prints one
+    message naming the file and exits 2.
+    """
+
+    def __enter__(self) -> None:
+        import hydra._internal.utils as hydra_utils
+
+        self.module = hydra_utils
+        self.saved = hydra_utils.run_and_report
+        original = self.saved
+
+        def run_and_report(func: Any) -> Any:
+            def guarded() -> Any:
+                try:
+                    return func()
+                except OSError as exc:
+                    message = _environment_message(exc)
+                    if message is None:
+                        raise
+                    sys.stderr.write(f"error: {message}\n")
+                    sys.exit(2)
+
+            return original(guarded)
+
+        hydra_utils.run_and_report = run_and_report  # type: ignore[assignment]
+
+    def __exit__(self, *exc: object) -> None:
+        self.module.run_and_report = self.saved  # type: ignore[assignment]
+
+
+def _environment_message(exc: OSError) -> str | None:
+    """The message of a full disk or a name too long (``None``: another error)."""
+    import errno
+
+    from goc_framework.experiments.metrics import disk_full
+
+    where = exc.filename if exc.filename is not None else "a file of the run"
+    if disk_full(exc):
+        why = "disk quota exceeded" if exc.errno == errno.EDQUOT else "no space left on device"
+        return f"{where}: cannot write it: {why}"
+    if exc.errno == errno.ENAMETOOLONG:
+        return f"{where}: file name too long (at most 255 bytes a name)"
+    return None
 
 
 HYDRA_ONLY_FLAGS = (
@@ -330,7 +466,7 @@ def composition_error(args: list[str], config_name: str = "config") -> str | Non
     from hydra.types import RunMode
     from omegaconf.errors import OmegaConfBaseException
 
-    from goc_framework.cli.bad_input import composition_message, sweep_job_error
+    from goc_framework.cli.bad_input import composition_message
 
     errors = (HydraException, OmegaConfBaseException, ValueError)  # Hydra's defaults list
 
@@ -361,9 +497,256 @@ def composition_error(args: list[str], config_name: str = "config") -> str | Non
             master = compose(list(parsed.overrides))
         except errors as exc:
             return composition_message(exc, list(parsed.overrides), fails_alone)
-        if mode == RunMode.MULTIRUN:
-            return sweep_job_error(composer, master)
+        given = list(parsed.overrides)
+        if mode == RunMode.RUN:
+            return output_dir_error(master, "hydra.run.dir", given, "run directory")
+        problem = output_dir_error(master, "hydra.sweep.dir", given, "sweep directory")
+        return problem or sweep_value_error(composer, master, given)
     return None
+
+
+MAX_PROBES = 500
+"""The most jobs :func:`sweep_value_error` composes before a sweep runs (some 0.1 s each)."""
+NAME_MAX = 255
+"""The longest name of a file or directory [bytes] (Linux, macOS)."""
+MIN_FREE_BYTES = 1 << 20
+"""The least free space a run directory's file system must have [bytes]."""
+VIRTUAL_ROOTS = ("/proc", "/sys")
+"""Kernel file systems, never a run's directory."""
+
+
+def directory_problem(path: str) -> str | None:
+    """Why ``path`` can be neither used nor created as a writable directory (``None``: it can).
+
+    It can when it is a writable directory, or when it does not exist, its nearest existing
+    ancestor is a writable directory and no name on the way is longer than
+    :data:`NAME_MAX` bytes; not under ``/proc`` or ``/sys``; with at least
+    :data:`MIN_FREE_BYTES` free on its file system.
+    """
+    import errno
+
+    target = Path(os.path.abspath(path))
+    for part in target.parts:
+        size = len(os.fsencode(part))
+        if size > NAME_MAX:
+            return f"the name {part[:24]}... is {size} bytes long (at most {NAME_MAX})"
+    place = target
+    while not os.path.lexists(place) and place != place.parent:
+        place = place.parent
+    real = os.path.realpath(place)
+    for root in VIRTUAL_ROOTS:
+        if real == root or real.startswith(root + "/") or str(target).startswith(root + "/"):
+            return f"it is under {root} (a kernel file system)"
+    if not os.path.exists(place):
+        return f"{place} is a dangling symbolic link"
+    if not os.path.isdir(place):
+        what = _file_kind(os.stat(place).st_mode)
+        return f"{place} is not a directory ({what})"
+    if not os.access(place, os.W_OK | os.X_OK):
+        try:  # a read-only file system says so
+            readonly = bool(os.statvfs(place).f_flag & os.ST_RDONLY)
+        except OSError:
+            readonly = False
+        why = "a read-only file system" if readonly else "no write permission"
+        return f"{place} is not writable ({why})"
+    try:
+        fs = os.statvfs(place)
+    except OSError:
+        return None
+    free = fs.f_bavail * fs.f_frsize
+    if fs.f_blocks and free < MIN_FREE_BYTES:
+        reason = os.strerror(errno.ENOSPC).lower()
+        return f"{reason} ({free} bytes free on {place}; a run needs at least 1 MiB)"
+    return None
+
+
+def _file_kind(mode: int) -> str:
+    """What a file that is not a directory is, for a message (``a character device``)."""
+    import stat
+
+    for test, name in (
+        (stat.S_ISCHR, "a character device"),
+        (stat.S_ISBLK, "a block device"),
+        (stat.S_ISFIFO, "a FIFO (named pipe)"),
+        (stat.S_ISSOCK, "a socket"),
+    ):
+        if test(mode):
+            return name
+    return "a file"
+
+
+def _raw(config: Any, key: str, given: list[str]) -> str:
+    """``key=VALUE`` as the user gave it (the last override of it), else as configured."""
+    from omegaconf import OmegaConf
+
+    for override in reversed(given):
+        name, _, value = override.lstrip("+").partition("=")
+        if name == key:
+            return f"{key}={value}"
+    parent, _, leaf = key.rpartition(".")
+    node = OmegaConf.select(config, parent)
+    raw = OmegaConf.to_container(node, resolve=False).get(leaf) if node is not None else None
+    return f"{key}={raw}"
+
+
+def output_dir_error(config: Any, key: str, given: list[str], what: str) -> str | None:
+    """The message when ``hydra.run.dir`` or ``hydra.sweep.dir`` is no usable directory.
+
+    Args:
+        config: The composed configuration (with Hydra's node).
+        key: ``hydra.run.dir`` or ``hydra.sweep.dir``.
+        given: The command line's overrides (the message shows the value as given).
+        what: ``run directory`` or ``sweep directory``.
+
+    Returns:
+        ``hydra.run.dir=/dev/null/x cannot be the run directory: /dev/null is not a
+        directory (a character device)``, or ``None`` (also when the value does not resolve
+        here: Hydra reports that).
+    """
+    from hydra.core.utils import setup_globals
+    from omegaconf import OmegaConf, open_dict
+
+    setup_globals()  # the ${now:...} resolver
+    try:
+        path = str(OmegaConf.select(config, key))
+    except Exception:  # an interpolation only Hydra's job can resolve
+        return None
+    problem = directory_problem(path)
+    if problem is None and key == "hydra.sweep.dir":
+        probe = config.copy()
+        with open_dict(probe):
+            probe.hydra.job.num = 0
+            probe.hydra.job.id = "0"
+        problem = subdir_problem(probe)
+        if problem is not None:
+            return f"{_raw(config, 'hydra.sweep.subdir', given)} cannot be used: {problem}"
+    if problem is None:
+        return None
+    return f"{_raw(config, key, given)} cannot be the {what}: {problem}"
+
+
+def subdir_problem(job_config: Any) -> str | None:
+    """Why a job's ``hydra.sweep.subdir`` cannot be a directory name (too long a name)."""
+    from omegaconf import OmegaConf
+
+    try:
+        subdir = str(OmegaConf.select(job_config, "hydra.sweep.subdir"))
+    except Exception:  # resolves only inside the job (${hydra:...})
+        return None
+    for part in Path(subdir).parts:
+        size = len(os.fsencode(part))
+        if size > NAME_MAX:
+            return (
+                f"the job's directory name {part[:24]}... is {size} bytes long (at most {NAME_MAX})"
+            )
+    return None
+
+
+def sweep_value_error(composer: Any, master: Any, given: list[str]) -> str | None:
+    """Compose each swept value once before a sweep runs; the first that fails, as bad input.
+
+    Not every job is composed (that is the sweep's product of values, some 0.1 s each: a
+    sweep of 100,000 seeds would start no job for hours): each swept value is composed once,
+    with every other key at its first value (:func:`~goc_framework.experiments.sweep.
+    probe_jobs`), and only for keys that may fail to compose (a group, a missing or typed
+    key; not ``seed=range(100000)``: :func:`_may_fail`), at most :data:`MAX_PROBES` jobs.
+    A combination of values that fails only together is found by Hydra's basic sweeper
+    when it composes the batch of its job (then the jobs before it have run). The probes'
+    directory names (``hydra.sweep.subdir``) are checked too.
+
+    Returns:
+        ``None``, ``sweep job N (OVERRIDES) cannot be composed (no job ran): HYDRA'S
+        MESSAGE``, ``the sweep cannot be expanded (no job ran): OVERRIDE: MESSAGE``, or
+        ``hydra.sweep.subdir=... cannot be used: ...``.
+    """
+    from hydra.errors import HydraException
+    from omegaconf import open_dict
+    from omegaconf.errors import OmegaConfBaseException
+
+    from goc_framework.cli.bad_input import hydra_message
+    from goc_framework.experiments import sweep
+
+    errors = (HydraException, OmegaConfBaseException)
+    loader = composer.config_loader
+    try:
+        lists = sweep.swept_lists(master, loader)
+    except errors as exc:
+        culprit = ""
+        for arg in sweep.sweep_arguments(master):  # the override that cannot be expanded alone
+            try:
+                sweep.sweep_jobs(master, loader, [arg])
+            except errors:
+                culprit = f"{arg}: "
+                break
+        return f"the sweep cannot be expanded (no job ran): {culprit}{hydra_message(exc)}"
+    if lists is None:
+        return None
+    risky = _may_fail(master, loader)
+    probes = [
+        (num, job)
+        for num, job in sweep.probe_jobs(lists)
+        if num == 0 or any(o.split("=", 1)[0] in risky for o in job if o not in _firsts(lists))
+    ]
+    for num, job in probes[:MAX_PROBES]:
+        try:
+            job_config = loader.load_sweep_config(master, list(job))
+        except errors as exc:
+            shown = " ".join(job)
+            return (
+                f"sweep job {num} ({shown}) cannot be composed (no job ran): {hydra_message(exc)}"
+            )
+        with open_dict(job_config):
+            job_config.hydra.job.num = num
+            job_config.hydra.job.id = str(num)
+        problem = subdir_problem(job_config)
+        if problem is not None:
+            shown = _raw(master, "hydra.sweep.subdir", given)
+            return f"{shown} cannot be used for sweep job {num} ({' '.join(job)}): {problem}"
+    return None
+
+
+def _firsts(lists: dict[str, list[str]]) -> set[str]:
+    return {v[0] for v in lists.values()}
+
+
+def _may_fail(master: Any, config_loader: Any) -> set[str]:
+    """The swept keys whose values may fail to compose.
+
+    A value of a key the master config has, untyped, composes whatever it is (whether it is
+    good is the job's to check). Anything else may not: a config group
+    (``env=kinematic,nope``), a missing key (``planner.nope=1,2``), ``+``/``++``/``~``, a
+    typed node.
+    """
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+    from omegaconf import DictConfig, OmegaConf
+    from omegaconf.nodes import AnyNode
+
+    from goc_framework.experiments.sweep import sweep_arguments
+
+    choices = OmegaConf.select(master, "hydra.runtime.choices") or {}
+    parser = OverridesParser.create(config_loader=config_loader)
+    risky: set[str] = set()
+    for o in parser.parse_overrides(sweep_arguments(master)):
+        if not o.is_sweep_override():
+            continue
+        key = o.key_or_group
+        name = o.get_key_element()
+        if o.is_add() or o.is_delete() or o.is_force_add() or o.package is not None:
+            risky.add(name)
+            continue
+        if "/" in key or key in choices:
+            risky.add(name)
+            continue
+        parent, _, leaf = key.rpartition(".")
+        container = OmegaConf.select(master, parent) if parent else master
+        untyped = (
+            isinstance(container, DictConfig)
+            and leaf in container
+            and isinstance(container._get_node(leaf), AnyNode)
+        )
+        if not untyped:
+            risky.add(name)
+    return risky
 
 
 def _sweep_status(summary: Any) -> int:

@@ -191,7 +191,14 @@ def _composes_anyway(master: DictConfig, config_loader: Any) -> bool:
 
 
 def hydra_message(exc: Exception) -> str:
-    """A Hydra error as Hydra prints it: its text, then the first line of an OmegaConf cause."""
+    """A Hydra error as Hydra prints it: its text, then the first line of an OmegaConf cause.
+
+    An option of a config group that Hydra cannot find (``env=nope``, ``viz=rerun``
+    without goc-rerun) is one line instead (:func:`missing_option_message`).
+    """
+    missing = missing_option_message(exc)
+    if missing is not None:
+        return missing
     text = str(exc).strip()
     cause = exc.__cause__
     if isinstance(cause, OmegaConfBaseException) and str(cause).strip():
@@ -229,3 +236,45 @@ def composition_message(
         if fails_alone(override) == text:
             return f"override {override!r}: {text}"
     return text
+
+
+_IN_PARENT = re.compile(r"^In '([^']+)': ")
+"""Hydra's prefix naming the config whose defaults list names the missing option."""
+
+
+def missing_option_message(exc: Exception) -> str | None:
+    """One line for a config-group option Hydra cannot find, instead of Hydra's dump.
+
+    Hydra's message spans lines (the available options, then its config search path).
+    This names the group, the unknown option and the installed ones and, for a plugin of
+    this project whose distribution is not installed (``env=maniskill`` without
+    goc-maniskill, ``viz=rerun`` without goc-rerun, ``solver/waypoint=auglag`` without the
+    example plugin), the distribution to install (:func:`goc_framework.registry.
+    not_installed`)::
+
+        viz='nope': Could not find 'viz/nope' (no such plugin or config); installed: none, rerun
+
+    Args:
+        exc: What composing raised.
+
+    Returns:
+        The line, or ``None`` when ``exc`` is not Hydra's missing config of a group.
+    """
+    from hydra.errors import MissingConfigException
+
+    if not isinstance(exc, MissingConfigException) or not exc.missing_cfg_file:
+        return None
+    group, _, name = str(exc.missing_cfg_file).rpartition("/")
+    if not group:
+        return None  # a primary config (-cn nope): Hydra's message is about that
+    from goc_framework import registry
+    from goc_framework.cli.hydra_configs import CONFIG_GROUPS
+
+    options = [str(o) for o in exc.options or []]
+    slot = CONFIG_GROUPS.get(group)
+    hint = registry.not_installed(slot, name) if slot else None
+    parent = _IN_PARENT.match(str(exc).strip())
+    where = f" (in the defaults of '{parent[1]}')" if parent and "/" in parent[1] else ""
+    why = hint or ("no such plugin or config" if slot else "no such config")
+    listed = f"installed: {', '.join(options)}" if options else f"'{group}' has no options"
+    return f"{group}={name!r}: Could not find '{group}/{name}'{where} ({why}); {listed}"

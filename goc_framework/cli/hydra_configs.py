@@ -18,6 +18,9 @@ from importlib.metadata import entry_points
 from pathlib import Path
 from typing import Any
 
+from hydra.core.config_store import ConfigNode, ConfigStore
+from omegaconf import OmegaConf
+
 from goc_framework import registry
 
 log = logging.getLogger(__name__)
@@ -84,17 +87,22 @@ def yaml_config_names(conf_dirs: list[Path], found: Any = None) -> set[str]:
     return names
 
 
-def register_plugin_configs(conf_dirs: list[Path] | None = None) -> list[str]:
+def register_plugin_configs(conf_dirs: list[Path] | None = None, lazy: bool = False) -> list[str]:
     """Store one Hydra node per registered plugin that has no YAML config of its own.
 
     Args:
         conf_dirs: Primary config directories (their YAML files take precedence).
+        lazy: Import a plugin only when Hydra composes its node (``env=maniskill``), not
+            here (:class:`PluginNode`): ``goc run`` then imports the plugins it runs, not
+            every installed one (ManiSkill's world imports torch: about 0.8 s). Hydra lists
+            the option either way. A plugin that fails to load gets a node with only its
+            ``name`` (a warning says why), so the run fails building it, with the
+            registry's message naming the plugin and its error.
 
     Returns:
-        The plugins that failed to load (reported as warnings, never fatal).
+        The plugins that failed to load (reported as warnings, never fatal); with ``lazy``
+        none is loaded here, so none is listed.
     """
-    from hydra.core.config_store import ConfigStore
-
     store = ConfigStore.instance()
     found = entry_points()  # scanned once: every `goc run` registers the configs
     has_yaml = yaml_config_names(conf_dirs or [], found)
@@ -104,6 +112,9 @@ def register_plugin_configs(conf_dirs: list[Path] | None = None) -> list[str]:
         for name, ep in by_name.items():  # as registry.available(slot) lists them
             if f"{group}/{name}" in has_yaml:
                 continue
+            if lazy:
+                _store_lazily(store, group, slot, name)
+                continue
             try:
                 defaults = plugin_defaults(ep.load())
             except Exception as exc:  # a broken plugin must not break the others
@@ -112,3 +123,39 @@ def register_plugin_configs(conf_dirs: list[Path] | None = None) -> list[str]:
                 continue
             store.store(group=group, name=name, node={"name": name, **defaults})
     return broken
+
+
+class PluginNode(ConfigNode):
+    """A plugin's node in Hydra's config store, made when Hydra first loads it.
+
+    Hydra reads ``node`` only for an option it composes; until then the plugin is not
+    imported. It holds names only, so it pickles (Hydra's joblib and Ray launchers send
+    the config store to their workers).
+    """
+
+    def __init__(self, group: str, slot: str, name: str) -> None:
+        self.name, self.group, self.package, self.provider = f"{name}.yaml", group, None, None
+        self.slot, self.plugin = slot, name
+        self.made: dict[str, Any] = {}  # shared by the copies Hydra's store makes
+
+    def __getattr__(self, attr: str) -> Any:
+        """``node``: ``{name: NAME, **defaults}`` (imports the plugin, once)."""
+        made = self.__dict__.get("made")
+        if attr != "node" or made is None:
+            raise AttributeError(attr)
+        if "node" not in made:
+            try:
+                defaults = plugin_defaults(registry.load(self.slot, self.plugin))
+            except Exception as exc:  # a broken plugin must not break the others
+                log.warning("%s", exc)
+                defaults = {}
+            made["node"] = OmegaConf.structured({"name": self.plugin, **defaults})
+        return made["node"]
+
+
+def _store_lazily(store: ConfigStore, group: str, slot: str, name: str) -> None:
+    """Put a :class:`PluginNode` where ``store.store(group=group, name=name)`` puts a node."""
+    folder = store.repo
+    for part in group.split("/"):
+        folder = folder.setdefault(part, {})
+    folder[f"{name}.yaml"] = PluginNode(group, slot, name)

@@ -4,6 +4,9 @@ A job's run directory is finished when its ``metrics.json`` is readable, records
 ``"ok"`` and carries the same configuration fingerprint (``config_sha256``) as the job about
 to run. A job that raises leaves a ``metrics.json`` with ``success: false``,
 ``status: "error"``, the error and its traceback, so a sweep keeps every other result.
+A resume never overwrites a ``metrics.json`` that is JSON but cannot be parsed here (an
+integer of more than 4300 digits, nesting deeper than Python's recursion limit): the job
+fails with :class:`UnparsableMetricsError` and leaves the file as it is.
 Each job of a multirun also drops a marker ``<sweep dir>/.goc_jobs/<job number>.json``
 (its status and directory), which the launching process counts for its progress bar and
 its summary (:mod:`goc_framework.experiments.sweep`).
@@ -20,7 +23,7 @@ from typing import Any
 from omegaconf import DictConfig, OmegaConf
 
 from goc_framework.errors import GocError
-from goc_framework.experiments.metrics import write_json
+from goc_framework.experiments.metrics import DiskFullError, write_json
 
 UNHASHED_KEYS = ("skip_finished", "progress")
 """Config keys that change how a job runs, not what it computes."""
@@ -45,8 +48,28 @@ def fingerprint(cfg: DictConfig) -> str:
     return hashlib.sha256(text.encode()).hexdigest()
 
 
+class UnparsableMetricsError(GocError):
+    """A job's ``metrics.json`` is JSON that cannot be parsed here; it is left as it is.
+
+    Attributes:
+        path: The file.
+    """
+
+    def __init__(self, path: Path, reason: str) -> None:
+        self.path = path
+        super().__init__(
+            f"{path} cannot be parsed ({reason}); left as it is and the job not run again "
+            "over it: move the file away (or pass skip_finished=false) to run the job again"
+        )
+
+
 def finished(out_dir: Path, config_sha256: str) -> tuple[bool, str]:
     """Whether ``out_dir`` holds a complete, successful-to-run job of this configuration.
+
+    A file that is not JSON at all (``{trunc``, binary) is not a finished job's (the job
+    writes it atomically) and the job runs again; JSON that Python cannot parse (an
+    integer of more than 4300 digits: a ``ValueError``; too deep: a ``RecursionError``)
+    may be one, and is never overwritten.
 
     Args:
         out_dir: The job's run directory.
@@ -54,14 +77,20 @@ def finished(out_dir: Path, config_sha256: str) -> tuple[bool, str]:
 
     Returns:
         ``(finished, why)``; ``why`` says what is missing or different when not finished.
+
+    Raises:
+        UnparsableMetricsError: ``metrics.json`` is JSON this process cannot parse.
     """
     path = out_dir / "metrics.json"
     if not path.is_file():
         return False, "no metrics.json"
     try:
-        metrics = json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError):
+        metrics = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, json.JSONDecodeError, UnicodeDecodeError):
         return False, "metrics.json is unreadable"
+    except (ValueError, RecursionError) as exc:  # int digits over 4300, too deep
+        reason = (str(exc).splitlines() or [type(exc).__name__])[0]
+        raise UnparsableMetricsError(path, f"{type(exc).__name__}: {reason}") from None
     if not isinstance(metrics, dict):
         return False, "metrics.json is not an object"
     if metrics.get("status") != "ok":
@@ -114,9 +143,23 @@ def failure_metrics(cfg: DictConfig, exc: BaseException, config_sha256: str) -> 
 
 
 def record_failure(out_dir: Path, cfg: DictConfig, exc: BaseException, config_sha256: str) -> None:
-    """Write :func:`failure_metrics` to ``out_dir/metrics.json``."""
-    out_dir.mkdir(parents=True, exist_ok=True)
-    write_json(out_dir / "metrics.json", failure_metrics(cfg, exc, config_sha256))
+    """Write :func:`failure_metrics` to ``out_dir/metrics.json``.
+
+    Nothing is written for an :class:`UnparsableMetricsError` (the file it names is kept).
+
+    Raises:
+        DiskFullError: The record does not fit on the device either; when ``exc`` was a
+            full disk already, that one (naming the first file that did not fit).
+    """
+    if isinstance(exc, UnparsableMetricsError):
+        return
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        write_json(out_dir / "metrics.json", failure_metrics(cfg, exc, config_sha256))
+    except DiskFullError:
+        if isinstance(exc, DiskFullError):
+            raise exc from None
+        raise
 
 
 def mark_job(sweep_dir: Path, num: int, out_dir: Path, status: str, error: str = "") -> None:

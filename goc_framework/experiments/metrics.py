@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import contextlib
 import csv
+import errno
+import io
 import json
 import os
 from collections.abc import Sequence
@@ -11,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from goc_framework.errors import ConfigError
+from goc_framework.errors import ConfigError, GocError
 from goc_framework.interfaces.events import Backtrack, Event, Reassign, TrackingFault
 from goc_framework.interfaces.planner import CycleRecord
 
@@ -148,28 +151,86 @@ def write_outputs(
 
     ``metrics.json`` is written last and atomically, so a run directory holding a
     readable ``metrics.json`` holds the other files too (sweeps rely on this to skip
-    finished jobs).
+    finished jobs). Each file is written atomically (:func:`write_text`).
+
+    Raises:
+        DiskFullError: No space left on the device, naming the file.
     """
     out_dir.mkdir(parents=True, exist_ok=True)
-    with (out_dir / "cycles.csv").open("w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=CSV_FIELDS)
-        writer.writeheader()
-        for i, r in enumerate(records):
-            writer.writerow(record_row(i, r))
+    table = io.StringIO(newline="")
+    writer = csv.DictWriter(table, fieldnames=CSV_FIELDS)
+    writer.writeheader()
+    for i, r in enumerate(records):
+        writer.writerow(record_row(i, r))
+    write_text(out_dir / "cycles.csv", table.getvalue())
     write_json(out_dir / "events.json", [e.as_dict() for e in events])
     write_json(out_dir / "metrics.json", metrics)
 
 
+DISK_FULL = frozenset({errno.ENOSPC, errno.EDQUOT})
+"""The errors of a full disk (or an exhausted quota): bad input of the run, exit 2."""
+
+
+class DiskFullError(GocError):
+    """A file could not be written: no space left on its device (or the quota is used up).
+
+    Attributes:
+        path: The file.
+    """
+
+    def __init__(self, path: Path | str, cause: OSError | None = None) -> None:
+        self.path = Path(path)
+        quota = cause is not None and cause.errno == errno.EDQUOT
+        why = "disk quota exceeded" if quota else "no space left on device"
+        super().__init__(f"{path}: cannot write it: {why}")
+
+
+def disk_full(exc: BaseException) -> bool:
+    """Whether ``exc`` is an ``OSError`` of a full disk (``ENOSPC``, ``EDQUOT``)."""
+    return isinstance(exc, OSError) and exc.errno in DISK_FULL
+
+
+def _open_tmp(tmp: Path) -> Any:
+    """Create and open the temporary file of :func:`write_text` (tests replace it)."""
+    return tmp.open("x", encoding="utf-8", newline="")
+
+
+def write_text(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` atomically: a temporary file beside it, then a rename.
+
+    The temporary file (``.NAME.PID.tmp``) is removed whatever happens, so a failed write
+    leaves ``path`` as it was and nothing else behind.
+
+    Raises:
+        DiskFullError: The device is full (``ENOSPC``) or the quota used up (``EDQUOT``).
+        OSError: Any other failure to write.
+    """
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.unlink(missing_ok=True)  # left by a killed process of the same id
+    try:
+        with _open_tmp(tmp) as f:
+            f.write(text)
+        os.replace(tmp, path)
+    except OSError as exc:
+        if disk_full(exc):
+            raise DiskFullError(path, exc) from exc
+        raise
+    finally:
+        with contextlib.suppress(OSError):
+            tmp.unlink(missing_ok=True)  # gone after the rename; a failed write's remains
+
+
 def write_json(path: Path, data: Any) -> None:
-    """Write ``data`` as indented JSON atomically (a temporary file, then a rename).
+    """Write ``data`` as indented JSON atomically (:func:`write_text`).
 
     Args:
         path: The file to write.
         data: JSON-serialisable data (numpy arrays and scalars are converted).
+
+    Raises:
+        DiskFullError: No space left on the device (nothing is left behind).
     """
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(json.dumps(data, indent=2, default=_jsonable) + "\n")
-    os.replace(tmp, path)
+    write_text(path, json.dumps(data, indent=2, default=_jsonable) + "\n")
 
 
 def _jsonable(x: Any) -> Any:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import logging
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from omegaconf import DictConfig, OmegaConf
 
@@ -16,13 +16,17 @@ from goc_framework.experiments.episode import Disturbance, EpisodeResult, run_ep
 from goc_framework.experiments.graph_figure import graph_record
 from goc_framework.experiments.metrics import write_json, write_outputs
 from goc_framework.experiments.progress import episode_bar
-from goc_framework.experiments.recording import SLOTS, ProblemRecorder
-from goc_framework.experiments.viz import SolveTap, build_visualizer
 from goc_framework.interfaces.options import ParameterError, flag_param, integer_param, real_param
 from goc_framework.interfaces.viz import Visualizer
 from goc_framework.interfaces.world import Observation, World
 from goc_framework.model.graph import TaskGraph
 from goc_framework.model.task_file import load_task
+
+if TYPE_CHECKING:
+    from goc_framework.experiments.viz import SolveTap
+
+# Imported where used: recording and viz import the planning problems (scipy.sparse, some
+# 0.13 s), which a run that stops on bad input never needs.
 
 log = logging.getLogger("goc.run")
 
@@ -58,6 +62,8 @@ def build(cfg: DictConfig, tap: SolveTap | None = None) -> dict[str, Any]:
             disturbance (one the world does not know), or a plugin parameter a plugin
             cannot use (naming its key).
     """
+    from goc_framework.experiments.recording import SLOTS, ProblemRecorder
+
     check_settings(cfg)
     task = configured_task(cfg)
     recorder = ProblemRecorder() if cfg.get("record_problems", False) else None
@@ -118,10 +124,12 @@ def check_settings(cfg: DictConfig, hydra: Any | None = None) -> None:
     """Check the top-level keys of a run's config (those it has).
 
     ``seed`` is an integer >= 0 (``1.0`` is 1, ``1.5`` is refused), ``max_time`` a finite
-    number > 0, ``task`` a string (a task name or file), ``record_problems`` and ``video``
-    booleans, ``skip_finished`` and ``progress`` null or booleans. Given Hydra's config of
-    the job, a top-level key that only the command line added (``+max_tme=3``: a typo that
-    nothing would read) is refused too (:func:`added_top_level_keys`).
+    number > 0 and, with the world's ``env.control_dt``, at most :data:`MAX_STEPS` steps
+    (``max_time / env.control_dt``), ``task`` a string (a task name or file),
+    ``record_problems`` and ``video`` booleans, ``skip_finished`` and ``progress`` null or
+    booleans. Given Hydra's config of the job, a top-level key that only the command line
+    added (``+max_tme=3``: a typo that nothing would read) is refused too
+    (:func:`added_top_level_keys`).
 
     Args:
         cfg: The run's configuration.
@@ -146,6 +154,7 @@ def check_settings(cfg: DictConfig, hydra: Any | None = None) -> None:
         integer_param("seed", cfg.seed, low=0)
     if "max_time" in cfg:
         real_param("max_time", cfg.max_time, low=0.0, strict=True)
+        _check_steps(cfg)
     if "task" in cfg and not isinstance(cfg.task, str):
         raise ParameterError("task", f" must be a task name or a task YAML file, got {cfg.task!r}")
     for key in ("record_problems", "video"):
@@ -154,6 +163,33 @@ def check_settings(cfg: DictConfig, hydra: Any | None = None) -> None:
     for key in ("skip_finished", "progress"):
         if cfg.get(key) is not None:
             flag_param(key, cfg[key])
+
+
+MAX_STEPS = 10**6
+"""Most world steps an episode may take, ``max_time / env.control_dt`` (a minute at 60 us a
+step): more is an episode that would run for days (``env.control_dt=1e-308``: forever)."""
+
+
+def _check_steps(cfg: DictConfig) -> None:
+    """Refuse ``max_time / env.control_dt`` above :data:`MAX_STEPS` (where both are numbers).
+
+    A ``control_dt`` that is not a number > 0 is left to the world to refuse (its own
+    message names its range).
+    """
+    env = cfg.get("env")
+    if not isinstance(env, DictConfig) or "control_dt" not in env:
+        return
+    try:
+        dt = real_param("env.control_dt", env.control_dt, low=0.0, strict=True)
+    except ParameterError:
+        return
+    steps = float(cfg.max_time) / dt
+    if steps > MAX_STEPS:
+        raise ConfigError(
+            f"max_time / env.control_dt (the steps an episode may take) must be <= "
+            f"{MAX_STEPS}, got {cfg.max_time!r} / {env.control_dt!r} = {steps:.3g}: "
+            "lower max_time or raise env.control_dt"
+        )
 
 
 def added_top_level_keys(
@@ -327,7 +363,7 @@ def _check_after_node(node: str, task: TaskGraph, key: str) -> None:
 def run_from_config(
     cfg: DictConfig,
     out_dir: Path | None = None,
-    progress: bool = False,
+    progress: bool | str = False,
     on_observation: Callable[[World, Observation], None] | None = None,
 ) -> EpisodeResult:
     """Run one episode as configured and write its outputs to ``out_dir``.
@@ -339,7 +375,9 @@ def run_from_config(
     Args:
         cfg: The run's configuration.
         out_dir: Where to write; defaults to Hydra's run directory.
-        progress: Show a progress bar of the episode's world time on stderr.
+        progress: Show a progress bar of the episode's world time on stderr;
+            ``"lines"`` (:data:`~goc_framework.experiments.progress.LINES`): a log line
+            every 10 s instead (:func:`~goc_framework.experiments.progress.episode_mode`).
         on_observation: Called with the world and each of its observations (see
             :func:`~goc_framework.experiments.episode.run_episode`; ``goc record`` writes them).
 
@@ -350,6 +388,9 @@ def run_from_config(
         from hydra.core.hydra_config import HydraConfig
 
         out_dir = Path(HydraConfig.get().runtime.output_dir)
+    from goc_framework.experiments.recording import SLOTS
+    from goc_framework.experiments.viz import SolveTap
+
     check_settings(cfg)
     viz = visualizer(cfg, out_dir)
     tap = SolveTap() if viz is not None else None
@@ -420,6 +461,8 @@ def visualizer(cfg: DictConfig, out_dir: Path) -> Visualizer | None:
         PluginError: An unknown visualiser (listing the valid ones).
         ConfigError: A parameter it does not take or cannot use (``viz.KEY``).
     """
+    from goc_framework.experiments.viz import build_visualizer
+
     node = cfg.get("viz")
     if node is None:
         return None
@@ -464,7 +507,8 @@ def run_job(cfg: DictConfig) -> str:
         if _skip(cfg, multirun, out_dir, config_sha256):
             status = "skipped"
         else:
-            run_from_config(cfg, out_dir, progress=wanted(cfg.get("progress"), multirun))
+            shown = progress.episode_mode(cfg.get("progress"), multirun)
+            run_from_config(cfg, out_dir, progress=shown)
     except Exception as exc:
         jobs.record_failure(out_dir, cfg, exc, config_sha256)
         if not multirun:
@@ -491,7 +535,11 @@ def _skip(cfg: DictConfig, multirun: bool, out_dir: Path, config_sha256: str) ->
 
 
 def wanted(setting: bool | None, multirun: bool) -> bool:
-    """Whether an episode shows its bar: never in a sweep (that has its own), else as set."""
+    """Whether an episode shows its bar: never in a sweep (that has its own), else as set.
+
+    (``goc run`` passes :func:`~goc_framework.experiments.progress.episode_mode` instead,
+    which adds periodic lines where stderr is not a terminal.)
+    """
     return not multirun and progress.wanted(setting)
 
 

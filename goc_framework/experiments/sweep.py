@@ -6,7 +6,14 @@ At the start of a multirun it
   it to every job as an override, so jobs that a launcher starts in another working
   directory (Ray workers, cluster jobs) write where the sweep was launched;
 - clears the job markers an earlier sweep left in that directory;
-- counts the sweep's jobs (for Hydra's basic sweeper) and, when wanted (``progress``),
+- counts the sweep's jobs (for Hydra's basic sweeper) and logs how many it will run;
+- has Hydra's basic sweeper, with its basic launcher, compose and launch the jobs in
+  batches of :data:`BATCH_SIZE` (``hydra.sweeper.max_batch_size``, unless set), so that
+  the first job of a huge sweep (``seed=range(0,100000)``) starts at once instead of
+  after every job was composed;
+- tells every job which keys the sweep sweeps (:data:`SWEPT_ENV`), so that its log lines
+  name the job's swept values (:func:`swept_values`);
+- counts the sweep's jobs and, when wanted (``progress``),
   shows a bar of jobs done out of the total, fed by the markers the jobs drop
   (:mod:`goc_framework.experiments.jobs`); a launcher whose jobs cannot see the sweep directory
   leaves the bar still.
@@ -38,6 +45,11 @@ from goc_framework.experiments.progress import sweep_bar, wanted
 log = logging.getLogger("goc.sweep")
 
 BASIC_SWEEPER = "hydra._internal.core_plugins.basic_sweeper.BasicSweeper"
+BASIC_LAUNCHER = "hydra._internal.core_plugins.basic_launcher.BasicLauncher"
+BATCH_SIZE = 8
+"""Jobs the basic sweeper composes (and checks) at a time with the basic launcher."""
+SWEPT_ENV = "GOC_SWEPT_KEYS"
+"""Environment variable of a job (``hydra.job.env_set``): the sweep's swept keys, ``a,b``."""
 
 
 BAD_INPUT = "config_error"
@@ -209,6 +221,65 @@ def count_jobs(config: DictConfig) -> int | None:
     return math.prod(lengths.values())
 
 
+def swept_lists(config: DictConfig, config_loader: Any = None) -> dict[str, list[str]] | None:
+    """Each key of a basic-sweeper sweep and its job overrides (``seed=0``, ``seed=1``, ...).
+
+    The keys in the order the sweeper takes them; a key that is not swept has one
+    override. ``None`` for another sweeper.
+
+    Raises:
+        hydra.errors.HydraException: The sweep cannot be expanded.
+    """
+    from hydra._internal.core_plugins.basic_sweeper import BasicSweeper
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    if OmegaConf.select(config, "hydra.sweeper._target_") != BASIC_SWEEPER:
+        return None
+    parser = OverridesParser.create(config_loader=config_loader)
+    lists: dict[str, list[str]] = {}
+    for o in parser.parse_overrides(sweep_arguments(config)):
+        key = o.get_key_element()
+        if o.is_sweep_override():
+            BasicSweeper.split_arguments([o], max_batch_size=1)  # refuses interval() etc.
+            lists[key] = [f"{key}={v}" for v in o.sweep_string_iterator()]
+        else:
+            lists[key] = [f"{key}={o.get_value_element_as_str()}"]
+    return lists
+
+
+def probe_jobs(lists: dict[str, list[str]]) -> list[tuple[int, list[str]]]:
+    """Jobs that together use every swept value once: ``(job number, overrides)``.
+
+    The first job, then for each swept key each of its other values with every other key
+    at its first value (as many jobs as the sweep has values, not their product). The job
+    numbers are the basic sweeper's (:func:`itertools.product` order).
+    """
+    keys = list(lists)
+    sizes = [len(lists[k]) for k in keys]
+    first = [lists[k][0] for k in keys]
+    probes = [(0, first)]
+    for i, key in enumerate(keys):
+        stride = math.prod(sizes[i + 1 :])
+        for j, override in enumerate(lists[key][1:], start=1):
+            probes.append((j * stride, [*first[:i], override, *first[i + 1 :]]))
+    return probes
+
+
+def swept_keys(config: DictConfig) -> list[str]:
+    """The keys a basic-sweeper sweep sweeps (more than one value), else ``[]``."""
+    try:
+        lists = swept_lists(config)
+    except Exception:  # glob() needs the config loader; then the lines name no values
+        return []
+    return [k for k, v in (lists or {}).items() if len(v) > 1]
+
+
+def swept_values(job_overrides: list[str], keys: str | None) -> str:
+    """The job's overrides of the swept ``keys`` (``a,b``): ``disturbance=knock_out seed=1``."""
+    wanted_keys = {k for k in (keys or "").split(",") if k}
+    return " ".join(o for o in job_overrides if o.split("=", 1)[0] in wanted_keys)
+
+
 def _quote(text: str) -> str:
     """``text`` as a quoted value of a Hydra override.
 
@@ -263,6 +334,22 @@ class SweepCallback(Callback):
         self.sweep_dir = absolute_sweep_dir(config)
         jobs.clear_marks(self.sweep_dir)
         self.total = count_jobs(config)
+        basic = OmegaConf.select(config, "hydra.sweeper._target_") == BASIC_SWEEPER
+        with read_write(config.hydra), open_dict(config.hydra):
+            if (
+                basic
+                and OmegaConf.select(config, "hydra.launcher._target_") == BASIC_LAUNCHER
+                and OmegaConf.select(config, "hydra.sweeper.max_batch_size") is None
+            ):
+                config.hydra.sweeper.max_batch_size = BATCH_SIZE
+            keys = swept_keys(config)
+            if keys:
+                config.hydra.overrides.hydra.append(
+                    f"++hydra.job.env_set.{SWEPT_ENV}={_quote(','.join(keys))}"
+                )
+        if self.total is not None:
+            shown = f" over {', '.join(keys)}" if keys else ""
+            log.info("sweep %s: %d jobs%s", self.sweep_dir, self.total, shown)
         if wanted(OmegaConf.select(config, "progress", default=None)):
             self._stop.clear()
             self._thread = threading.Thread(target=self._poll, name="goc-sweep-bar", daemon=True)

@@ -27,8 +27,9 @@ from omegaconf import DictConfig, OmegaConf
 from goc_bag.realsense import RealsenseNoise
 from goc_bag.topics import Topics
 from goc_bag.writer import BagRecorder
+from goc_framework.experiments import progress
 from goc_framework.experiments.metrics import write_json
-from goc_framework.experiments.run import configured_task, run_from_config, wanted
+from goc_framework.experiments.run import configured_task, run_from_config
 
 log = logging.getLogger("goc.record")
 
@@ -66,7 +67,7 @@ def recorder(cfg: DictConfig, out_dir: Path) -> BagRecorder:
     )
 
 
-def record(cfg: DictConfig, out_dir: Path, progress: bool = False) -> dict[str, Any]:
+def record(cfg: DictConfig, out_dir: Path, progress: bool | str = False) -> dict[str, Any]:
     """Run the configured episode, write its bag and ``out_dir/record.json``.
 
     Returns:
@@ -165,5 +166,6 @@ def record_job(cfg: DictConfig) -> str:
 
     hydra_cfg = HydraConfig.get()
     multirun = hydra_cfg.mode == RunMode.MULTIRUN
-    record(cfg, Path(hydra_cfg.runtime.output_dir), wanted(cfg.get("progress"), multirun))
+    shown = progress.episode_mode(cfg.get("progress"), multirun)
+    record(cfg, Path(hydra_cfg.runtime.output_dir), shown)
     return "ok"

@@ -38,7 +38,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from goc_framework.errors import ConfigError, GocError, choices
-from goc_framework.interfaces.options import integer_param
+from goc_framework.interfaces.options import integer_param, real_param
 from goc_framework.interfaces.world import (
     Command,
     Evaluation,
@@ -62,6 +62,11 @@ logger = logging.getLogger(__name__)
 
 SETTLE_TIME = 5.0
 """Longest a cloth is left to come to rest before the verdict [s]."""
+MIN_CONTROL_DT = 1e-6
+"""Shortest step [s]: at 1e-308 s a step adds nothing to the clock and an episode never
+ends; 1 us already makes a minute of world time 6e7 steps (``goc run`` caps the steps)."""
+MAX_CONTROL_DT = 10.0
+"""Longest step [s]: past that the arms jump their whole reach in one step."""
 
 
 class KinematicWorld(World):
@@ -86,7 +91,8 @@ class KinematicWorld(World):
             ``[1, 100]`` (:data:`~goc_kinematic.checks.MAX_CLOTH_ITERATIONS`).
         cloth_sweeps: Spring sweeps per cloth substep, an integer in ``[1, 100]``.
 
-    ``control_dt`` and ``grasp_radius`` are finite numbers > 0, ``v_max`` and ``a_max``
+    ``control_dt`` is a number in ``[1e-06, 10]`` [s] (:data:`MIN_CONTROL_DT`,
+    :data:`MAX_CONTROL_DT`), ``grasp_radius`` a finite number > 0, ``v_max`` and ``a_max``
     4 of them, ``table_height`` finite, ``home_height`` above ``table_height`` and
     ``home_inset`` >= 0; ``cameras`` is ``true``, ``false`` or ``null`` (checked whether or
     not the cameras are on, like ``camera_size`` and ``num_cameras``).
@@ -117,7 +123,10 @@ class KinematicWorld(World):
         cloth_substeps: int = 2,
         cloth_sweeps: int = 4,
     ) -> None:
-        self.control_dt = checks.number("control_dt", control_dt)
+        checks.number("control_dt", control_dt)  # > 0 first, then its range [s]
+        self.control_dt = real_param(
+            "control_dt", control_dt, low=MIN_CONTROL_DT, high=MAX_CONTROL_DT
+        )
         self.v_max = checks.positive_vector("v_max", v_max)
         self.a_max = checks.positive_vector("a_max", a_max)
         self.grasp_radius = checks.number("grasp_radius", grasp_radius)

@@ -22,6 +22,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from goc_framework.errors import ConfigError, GocError, choices
+from goc_framework.interfaces.options import real_param
 from goc_framework.interfaces.world import (
     Command,
     Evaluation,
@@ -68,6 +69,24 @@ TOUCH_RADIUS = 0.02
 """An arm whose target is this close (horizontally) to bodies is reaching down to them (a
 cube to grasp, a stack to place on) and may touch them; every other body is an obstacle
 for its spheres [m]."""
+
+
+MIN_CONTROL_DT = 1e-6
+"""Shortest control period [s] (at 1e-308 s a step adds nothing to the clock)."""
+MAX_CONTROL_DT = 10.0
+"""Longest control period [s]."""
+
+
+def control_period(control_freq: Any) -> float:
+    """The world's ``control_dt``: one period of the env's ``control_freq`` [s].
+
+    Raises:
+        ParameterError: A period outside ``[1e-06, 10]`` s (a frequency of 0, below 0.1 Hz
+            or above 1 MHz): an episode would never end, or jump seconds a step.
+    """
+    freq = real_param("env control_freq", control_freq, low=0.0, strict=True)
+    name = f"control_dt (1 / the ManiSkill env's control_freq {freq:g} Hz)"
+    return real_param(name, 1.0 / freq, low=MIN_CONTROL_DT, high=MAX_CONTROL_DT)
 
 
 class ManiSkillWorld(World):
@@ -224,7 +243,7 @@ class ManiSkillWorld(World):
             obs_mode="rgb+depth+segmentation" if self.cameras else "none",
         )
         self._key = key
-        self.control_dt = 1.0 / float(self.env.control_freq)
+        self.control_dt = control_period(self.env.control_freq)
 
     def reset(self, task: TaskGraph, seed: int) -> Observation:
         """Build (or reuse) the env for ``task`` and reset it with ``seed``.
