@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import logging
-import time
 from pathlib import Path
 from typing import Any
 
@@ -212,9 +211,21 @@ def test_realtime_replay_waits_for_the_recorded_times(tmp_path: Path, monkeypatc
         max_time=0.4,
     )
     duration = seen[-1].t - seen[0].t
-    t0 = time.perf_counter()
-    rep = replay(path, "ground_truth", realtime=True)
-    assert time.perf_counter() - t0 >= duration
+    # a virtual wall clock that only the replay's sleeps advance: the waits add up to the
+    # recording's duration exactly, and no step is late
+    clock = [0.0]
+    slept: list[float] = []
+
+    def sleep(seconds: float) -> None:
+        slept.append(seconds)
+        clock[0] += seconds
+
+    with monkeypatch.context() as patched:
+        patched.setattr("goc_bag.world.time.perf_counter", lambda: clock[0])
+        patched.setattr("goc_bag.world.time.sleep", sleep)
+        rep = replay(path, "ground_truth", realtime=True)
+    assert sum(slept) == pytest.approx(duration, abs=1e-9) and len(slept) == len(seen) - 1
+    assert rep.metrics["world"]["late_steps"] == 0
     assert rep.metrics["world"]["realtime"] and rep.metrics["world"]["observations"] == len(seen)
     assert not rep.metrics["success"]
     assert rep.metrics["reason"].startswith("the world's step limit reached")  # the bag ended
