@@ -11,9 +11,11 @@ from __future__ import annotations
 import dataclasses
 from typing import Any
 
-from goc_bag.world import SINK
+import numpy as np
+
+from goc_bag.world import SINK, SOURCE
 from goc_framework import registry
-from goc_framework.errors import ConfigError
+from goc_framework.errors import ConfigError, GocError
 from goc_framework.interfaces.perception import Perception
 from goc_framework.interfaces.world import Observation
 from goc_framework.model.graph import TaskGraph
@@ -51,7 +53,17 @@ class ReplayPerception(Perception):
         """
         frames = dict(obs.frames or {})
         sink = frames.pop(SINK, None)
-        seen = self.inner.observe(dataclasses.replace(obs, frames=frames))
+        source = frames.pop(SOURCE, None)
+        try:
+            seen = self.inner.observe(dataclasses.replace(obs, frames=frames))
+        except GocError as exc:
+            blind = _blind_cameras(frames)
+            if not blind:
+                raise
+            raise GocError(
+                f"{source or 'the bag'}: at t={obs.t:.3f} s: {exc} (the depth frame of camera(s) "
+                f"{blind} has no valid pixel: every one NaN, inf, 0 or negative)"
+            ) from None
         if sink is not None:
             sink(seen.keypoints)
         return seen
@@ -59,3 +71,9 @@ class ReplayPerception(Perception):
     def summary(self) -> dict[str, Any]:
         """The inner source's summary, with its name."""
         return {"source": self.source, **self.inner.summary()}
+
+
+def _blind_cameras(frames: dict[str, Any]) -> list[str]:
+    """The cameras whose depth frame has no valid pixel (all NaN, inf, 0 or negative)."""
+    cams = frames.get("cameras") or {}
+    return sorted(n for n, c in cams.items() if not (np.asarray(c.get("depth"), float) > 0).any())

@@ -63,6 +63,8 @@ if TYPE_CHECKING:
 
 log = logging.getLogger(__name__)
 
+SOURCE = "replay_source"
+"""Key of the bag's path in every observation's ``frames`` (for messages that name it)."""
 SINK = "replay_sink"
 """Key of :meth:`ReplayWorld.note_estimates` in every observation's ``frames``: where
 ``perception=replay`` hands back the estimates the verdict is judged on."""
@@ -253,7 +255,7 @@ class ReplayWorld(World):
             gripper_closed=step.closed.copy(),
             keypoints=kps,
             keypoint_age=dict.fromkeys(kps, 0.0),
-            frames={**step.frames, SINK: self.note_estimates},
+            frames={**step.frames, SINK: self.note_estimates, SOURCE: str(self.path)},
             tool_rotations=step.rotations,
         )
 
