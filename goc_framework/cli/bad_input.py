@@ -8,8 +8,9 @@ error handling (exit 1, a traceback or Hydra's bare message):
   an unset environment variable (``${oc.env:NOPE}``), a mandatory value left ``???``.
   :func:`resolution_error` finds it before the job runs (:func:`check_job` records it);
 - a swept value that does not compose (``env=kinematic,nope``, ``planner.nope=1,2``):
-  :func:`sweep_job_error` composes every job of a sweep before any of them runs, as
-  Hydra's basic sweeper does next, and names the first job that fails.
+  :func:`sweep_value_error` composes each swept value once before any job runs and names
+  the first job that fails (a value that fails only with another is found by Hydra's
+  basic sweeper when it composes that job's batch).
 
 Messages of what does not compose name the culprit override where Hydra's do not
 (:func:`composition_message`).
@@ -108,86 +109,115 @@ def check_job(cfg: DictConfig) -> ConfigError | None:
     return problem
 
 
-def sweep_job_error(composer: Any, master: DictConfig) -> str | None:
-    """Compose every job of a sweep before any runs; the first that fails, as bad input.
+MAX_PROBES = 500
+"""The most jobs :func:`sweep_value_error` composes before a sweep runs (some 0.1 s each)."""
 
-    Only Hydra's basic sweeper is enumerated (:func:`goc_framework.experiments.sweep.
-    sweep_jobs`); it composes every job itself before it launches any, so a job that fails
-    here would have failed the whole sweep there (exit 1). Composing them first costs as
-    much again (some 0.1 s a job), so a sweep whose swept overrides only set values of
-    existing untyped keys (``seed=range(100)``, ``planner.sync_gap=0.1,0.5``: they compose
-    whatever the value) is not composed job by job (:func:`_composes_anyway`).
 
-    Args:
-        composer: Hydra's ``Hydra`` object (its ``config_loader`` composes).
-        master: The multirun's composed configuration.
+def sweep_value_error(composer: Any, master: Any, given: list[str]) -> str | None:
+    """Compose each swept value once before a sweep runs; the first that fails, as bad input.
+
+    Not every job is composed (that is the sweep's product of values, some 0.1 s each: a
+    sweep of 100,000 seeds would start no job for hours): each swept value is composed once,
+    with every other key at its first value (:func:`~goc_framework.experiments.sweep.
+    probe_jobs`), and only for keys that may fail to compose (a group, a missing or typed
+    key; not ``seed=range(100000)``: :func:`_may_fail`), at most :data:`MAX_PROBES` jobs.
+    A combination of values that fails only together is found by Hydra's basic sweeper
+    when it composes the batch of its job (then the jobs before it have run). The probes'
+    directory names (``hydra.sweep.subdir``) are checked too.
 
     Returns:
-        ``None`` when every job composes (or the sweeper is not the basic one), else
-        ``sweep job N (OVERRIDES) cannot be composed (no job ran): HYDRA'S MESSAGE``, or
-        ``the sweep cannot be expanded (no job ran): OVERRIDE: MESSAGE`` for a sweep the
-        basic sweeper cannot expand (``seed=interval(0,1)``, ``seed=0,${nope}``).
+        ``None``, ``sweep job N (OVERRIDES) cannot be composed (no job ran): HYDRA'S
+        MESSAGE``, ``the sweep cannot be expanded (no job ran): OVERRIDE: MESSAGE``, or
+        ``hydra.sweep.subdir=... cannot be used: ...``.
     """
     from hydra.errors import HydraException
+    from omegaconf import open_dict
+    from omegaconf.errors import OmegaConfBaseException
 
-    from goc_framework.experiments.sweep import sweep_arguments, sweep_jobs
+    from goc_framework.cli.run_dirs import raw_override, subdir_problem
+    from goc_framework.experiments import sweep
 
     errors = (HydraException, OmegaConfBaseException)
+    loader = composer.config_loader
     try:
-        job_list = sweep_jobs(master, composer.config_loader)
+        lists = sweep.swept_lists(master, loader)
     except errors as exc:
         culprit = ""
-        for arg in sweep_arguments(master):  # the override that cannot be expanded alone
+        for arg in sweep.sweep_arguments(master):  # the override that cannot be expanded alone
             try:
-                sweep_jobs(master, composer.config_loader, [arg])
+                sweep.sweep_jobs(master, loader, [arg])
             except errors:
                 culprit = f"{arg}: "
                 break
         return f"the sweep cannot be expanded (no job ran): {culprit}{hydra_message(exc)}"
-    if job_list is None or _composes_anyway(master, composer.config_loader):
+    if lists is None:
         return None
-    for num, overrides in enumerate(job_list):
+    risky = _may_fail(master, loader)
+    probes = [
+        (num, job)
+        for num, job in sweep.probe_jobs(lists)
+        if num == 0 or any(o.split("=", 1)[0] in risky for o in job if o not in _firsts(lists))
+    ]
+    for num, job in probes[:MAX_PROBES]:
         try:
-            composer.config_loader.load_sweep_config(master, list(overrides))
+            job_config = loader.load_sweep_config(master, list(job))
         except errors as exc:
-            shown = " ".join(overrides)
+            shown = " ".join(job)
             return (
                 f"sweep job {num} ({shown}) cannot be composed (no job ran): {hydra_message(exc)}"
             )
+        with open_dict(job_config):
+            job_config.hydra.job.num = num
+            job_config.hydra.job.id = str(num)
+        problem = subdir_problem(job_config)
+        if problem is not None:
+            shown = raw_override(master, "hydra.sweep.subdir", given)
+            return f"{shown} cannot be used for sweep job {num} ({' '.join(job)}): {problem}"
     return None
 
 
-def _composes_anyway(master: DictConfig, config_loader: Any) -> bool:
-    """Whether every swept override sets a value of a key the master config has, untyped.
+def _firsts(lists: dict[str, list[str]]) -> set[str]:
+    return {v[0] for v in lists.values()}
 
-    Such an override composes whatever its value (an untyped node takes any value; whether
-    the value is good is the job's to check). Anything else may fail to compose: a config
-    group (``env=kinematic,nope``), a key that is missing (``planner.nope=1,2``) or only
-    exists under another group option, ``+``/``++``/``~``, a typed node (a structured
-    config that refuses ``abc``).
+
+def _may_fail(master: Any, config_loader: Any) -> set[str]:
+    """The swept keys whose values may fail to compose.
+
+    A value of a key the master config has, untyped, composes whatever it is (whether it is
+    good is the job's to check). Anything else may not: a config group
+    (``env=kinematic,nope``), a missing key (``planner.nope=1,2``), ``+``/``++``/``~``, a
+    typed node.
     """
     from hydra.core.override_parser.overrides_parser import OverridesParser
+    from omegaconf import DictConfig, OmegaConf
     from omegaconf.nodes import AnyNode
 
     from goc_framework.experiments.sweep import sweep_arguments
 
     choices = OmegaConf.select(master, "hydra.runtime.choices") or {}
     parser = OverridesParser.create(config_loader=config_loader)
+    risky: set[str] = set()
     for o in parser.parse_overrides(sweep_arguments(master)):
         if not o.is_sweep_override():
-            continue  # composed with the master config already
+            continue
         key = o.key_or_group
+        name = o.get_key_element()
         if o.is_add() or o.is_delete() or o.is_force_add() or o.package is not None:
-            return False
+            risky.add(name)
+            continue
         if "/" in key or key in choices:
-            return False
+            risky.add(name)
+            continue
         parent, _, leaf = key.rpartition(".")
         container = OmegaConf.select(master, parent) if parent else master
-        if not isinstance(container, DictConfig) or leaf not in container:
-            return False
-        if not isinstance(container._get_node(leaf), AnyNode):  # typed, or a dict or list
-            return False
-    return True
+        untyped = (
+            isinstance(container, DictConfig)
+            and leaf in container
+            and isinstance(container._get_node(leaf), AnyNode)
+        )
+        if not untyped:
+            risky.add(name)
+    return risky
 
 
 def hydra_message(exc: Exception) -> str:
