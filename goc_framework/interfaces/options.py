@@ -148,6 +148,19 @@ def choice_param(name: str, value: Any, valid: Iterable[str]) -> str:
     return value
 
 
+def mapping_param(name: str, value: Any) -> dict[str, Any]:
+    """A mapping-valued parameter as a dict with string keys (``None``: empty).
+
+    Raises:
+        ParameterError: ``value`` is not a mapping (naming ``name``).
+    """
+    if value is None:
+        return {}
+    if not isinstance(value, Mapping):
+        raise ParameterError(name, f" must be a mapping, got {value!r}")
+    return {str(k): v for k, v in value.items()}
+
+
 def check_options(
     options: Any,
     *,

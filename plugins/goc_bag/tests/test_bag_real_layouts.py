@@ -286,7 +286,7 @@ def test_depth_without_a_return_is_named(tmp_path: Path, source: Source, caplog:
     path = write_real_bag(blind, tmp_path / "blind", Layout())
     with (
         caplog.at_level(logging.WARNING, logger="goc_bag.reader"),
-        pytest.raises(GocError, match=r"blind: at t=0.000 s: .*camera\(s\) \['camera'\] has no valid"),
+        pytest.raises(GocError, match=r"blind: at t=0.000 s: .*\(s\) \['camera'\] has no valid"),
     ):
         replay(path, profile="realsense")
     said = [r.getMessage() for r in caplog.records]

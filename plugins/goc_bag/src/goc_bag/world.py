@@ -47,7 +47,7 @@ from goc_bag.arms import ArmSpec, arm_specs
 from goc_bag.reader import Bag, Step
 from goc_bag.topics import Topics
 from goc_framework.errors import ConfigError, GocError, ParameterError
-from goc_framework.interfaces.options import flag_param, real_param
+from goc_framework.interfaces.options import flag_param, mapping_param, real_param
 from goc_framework.interfaces.world import (
     Command,
     Evaluation,
@@ -68,19 +68,6 @@ SOURCE = "replay_source"
 SINK = "replay_sink"
 """Key of :meth:`ReplayWorld.note_estimates` in every observation's ``frames``: where
 ``perception=replay`` hands back the estimates the verdict is judged on."""
-
-
-def _mapping(key: str, value: Any) -> dict[str, Any]:
-    """``replay.<key>`` as a dict (``None``: empty).
-
-    Raises:
-        ParameterError: Not a mapping.
-    """
-    if value is None:
-        return {}
-    if not isinstance(value, Mapping):
-        raise ParameterError(key, f" must be a mapping, got {value!r}")
-    return {str(k): v for k, v in value.items()}
 
 
 def _margins(margins: Mapping[str, Any] | None) -> dict[str, float] | None:
@@ -153,7 +140,7 @@ class ReplayWorld(World):
         self.path = Path(path)
         self.realtime = bool(realtime)
         self.topics = Topics.from_config(topics, str(profile))
-        self.arm, self.arms = _mapping("arm", arm), _mapping("arms", arms)
+        self.arm, self.arms = mapping_param("arm", arm), mapping_param("arms", arms)
         self.slop = real_param("slop", slop, low=0.0, high=1.0)
         self.tolerance = real_param("tolerance", tolerance, low=0.0, high=10.0)
         self.goal_tol = None if goal_tol is None else float(goal_tol)

@@ -72,7 +72,7 @@ from goc_bag.world import goal_verdict
 
 from goc_framework.errors import ConfigError, GocError
 from goc_framework.experiments.graph_figure import graph_record
-from goc_framework.interfaces.options import choice_param, flag_param, real_param
+from goc_framework.interfaces.options import choice_param, flag_param, mapping_param, real_param
 from goc_framework.interfaces.planner import CycleRecord
 from goc_framework.interfaces.world import Command, Evaluation, Observation, World
 from goc_ros2 import commands as cmd
@@ -81,7 +81,7 @@ from goc_ros2.link import CellLink
 from goc_ros2.observer import COMPRESSED, FrameSet, Observer, Snapshot
 from goc_ros2.session_bag import SessionBag
 from goc_ros2.topics import BOOL, MARKERS, POSE, STRING, TWIST, CellTopics
-from goc_ros2.world_options import COMMANDS, cameras_param, mapping_param, sim_time_param
+from goc_ros2.world_options import COMMANDS, cameras_param, sim_time_param
 
 if TYPE_CHECKING:
     from goc_framework.model.graph import TaskGraph

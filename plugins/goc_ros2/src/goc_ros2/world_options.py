@@ -6,7 +6,7 @@ Each parser takes the value of one ``env.KEY`` and returns it checked, or raises
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from typing import Any
 
 from goc_framework.errors import ParameterError
@@ -16,19 +16,6 @@ COMMANDS = ("twist", "pose", "both")
 """``env.command``: what moves the arms (the gripper command always goes)."""
 SIM_TIME = ("auto", "true", "false")
 """``env.sim_time``: follow ``/clock`` when it is published, always, or never."""
-
-
-def mapping_param(key: str, value: Any) -> dict[str, Any]:
-    """``env.<key>`` as a dict (``None``: empty).
-
-    Raises:
-        ParameterError: Not a mapping.
-    """
-    if value is None:
-        return {}
-    if not isinstance(value, Mapping):
-        raise ParameterError(key, f" must be a mapping, got {value!r}")
-    return {str(k): v for k, v in value.items()}
 
 
 def cameras_param(value: Any) -> list[str] | None:
