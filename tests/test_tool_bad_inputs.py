@@ -122,7 +122,9 @@ def test_report_lists_unreadable_runs_and_goes_on(
     good, mixed = sweeps
     assert main(["report", str(good)]) == 0
     alone = capsys.readouterr()
-    assert "Unreadable" not in alone.out and alone.err == ""
+    assert "Unreadable" not in alone.out
+    # no warning: stderr only says what the report wrote
+    assert alone.err.startswith("goc report: wrote report.md") and len(alone.err.splitlines()) == 1
     assert main(["report", str(mixed)]) == 0
     cap = capsys.readouterr()
     assert "Traceback" not in cap.err
