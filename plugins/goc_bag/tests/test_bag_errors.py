@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 
 import numpy as np
@@ -230,3 +231,16 @@ def test_a_bags_metadata_cannot_name_a_file_as_its_task(tmp_path: Path, task: st
     assert recorded("task", str(path), "/goc/scene", None, "block_stacking") == "block_stacking"
     assert recorded("seed", str(path), "/goc/scene", None, 0) == 1
     assert recorded("task", str(path), "/goc/scene", "mine.yaml", "x") == "mine.yaml"  # given
+
+
+@pytest.mark.parametrize("kind", ["fifo", "device"])
+def test_a_replay_path_that_is_no_regular_file_is_refused_by_name(
+    tmp_path: Path, kind: str
+) -> None:
+    path = tmp_path / "run.mcap"
+    if kind == "fifo":
+        os.mkfifo(path)  # opening it would block: it must never be opened
+    else:
+        path.symlink_to("/dev/zero")
+    with pytest.raises(GocError, match=r"run\.mcap: not a regular file or a rosbag2 directory"):
+        Bag(path, Topics(), AGENTS)
