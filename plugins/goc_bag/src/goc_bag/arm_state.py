@@ -241,3 +241,16 @@ class ArmReader:
         if not spec.gripper_joints:
             return "no gripper joints (replay.arms.<agent>.gripper_joints)"
         return f"joints {list(spec.gripper_joints)} < {spec.closed_below}"
+
+
+def differenced(
+    qd: np.ndarray, q: np.ndarray, t: float, prev: tuple[float, np.ndarray] | None
+) -> np.ndarray:
+    """``qd`` with the velocities not recorded (NaN) differenced from ``prev = (t', q')``.
+
+    ``(q - q') / (t - t')`` [per s]; zero at the first state or when ``t <= t'``.
+    """
+    if not np.isnan(qd).any():
+        return qd
+    dq = (q - prev[1]) / (t - prev[0]) if prev is not None and t > prev[0] else 0.0 * q
+    return np.where(np.isnan(qd), dq, qd)

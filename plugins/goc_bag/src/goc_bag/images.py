@@ -665,3 +665,20 @@ def undistort(
     if not model.distorted:
         return rgb, depth_m
     return undistorter(model, size)(rgb, depth_m)
+
+
+def aligned(model: CameraModel, color_msg: Any, depth_msg: Any) -> tuple[np.ndarray, np.ndarray]:
+    """One camera's colour (RGB) and depth [m] decoded, undistorted and checked to align.
+
+    Raises:
+        GocError: An image that does not decode (see :func:`color`, :func:`depth`), or the two
+            differ in size (depth must be aligned to colour).
+    """
+    rgb, depth_m = undistort(model, color(color_msg), depth(depth_msg))
+    assert rgb is not None and depth_m is not None
+    if rgb.shape[:2] != depth_m.shape:
+        raise GocError(
+            f"colour {rgb.shape[1]}x{rgb.shape[0]} and depth {depth_m.shape[1]}x"
+            f"{depth_m.shape[0]} differ in size (depth must be aligned to colour)"
+        )
+    return rgb, depth_m

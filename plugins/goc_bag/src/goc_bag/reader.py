@@ -47,11 +47,11 @@ from rosbags.rosbag2 import Reader
 
 from goc_bag import images
 from goc_bag import messages as msg
-from goc_bag.arm_state import ArmReader
+from goc_bag.arm_state import ArmReader, differenced
 from goc_bag.arms import ArmSpec
 from goc_bag.series import JointSeries
 from goc_bag.sync import latest_at, nearest_within, pair_by_stamp
-from goc_bag.tfbuffer import TfBuffer
+from goc_bag.tfbuffer import TfBuffer, camera_extrinsic
 from goc_bag.topics import Topics
 from goc_framework.errors import GocError
 
@@ -200,7 +200,8 @@ class Bag:
         self._index()
         self.plans = self._plans()
         self.arms = ArmReader(self, self.arm_specs)
-        self.intrinsics = {c: self._intrinsic(c) for c in self.cameras}
+        for camera in self.cameras:
+            self._intrinsic(camera)  # every camera has a usable camera info
         self._usable()
         self._warn_optional()
 
@@ -502,7 +503,6 @@ class Bag:
             raise GocError(f"{self.path}: no usable step: {self._no_steps(why)}")
         self.plans = kept
         self.t0 = kept[0].stamp
-        self.extrinsics = self._extrinsics(kept[0])
 
     def _no_steps(self, why: Counter[str]) -> str:
         if why:
@@ -553,18 +553,7 @@ class Bag:
         if exact is not None:
             return np.asarray(exact, float)
         frame = self.model(camera, stamp).frame_id
-        try:
-            pose = self.tf.lookup(self.topics.world_frame, frame, stamp)
-        except GocError as exc:
-            raise GocError(
-                f"camera {camera!r} has no pose: no chain of tf_static transforms from "
-                f"{self.topics.world_frame!r} to its frame {frame!r} ({exc})"
-            ) from None
-        r, t = pose[:, :3], pose[:, 3]
-        return np.hstack([r.T, (-r.T @ t)[:, None]])
-
-    def _extrinsics(self, plan: Plan) -> dict[str, np.ndarray]:
-        return {c: self._extrinsic(c, plan.stamp) for c in self.cameras if c in plan.images}
+        return camera_extrinsic(self.tf, self.topics.world_frame, frame, camera, stamp)
 
     def _warn_optional(self) -> None:
         for name in self.cameras:
@@ -651,18 +640,10 @@ class Bag:
             ) from None
         exact = self.world_time.get(plan.stamp)
         t = exact if exact is not None else (plan.stamp - self.t0) * 1e-9
-        qd = self._velocities(t, q, qd)
+        qd, self._prev = differenced(qd, q, t, self._prev), (t, q)
         k = latest_at([s for s, _ in self.keypoints], plan.stamp)
         kps = dict(self.keypoints[k][1]) if k is not None else {}
         return Step(plan.stamp, t, q, qd, closed, frames, kps, rot if self.tool_rotations else None)
-
-    def _velocities(self, t: float, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
-        """``qd`` with what was not recorded (NaN) differenced from the previous step."""
-        prev, self._prev = self._prev, (t, q)
-        if not np.isnan(qd).any():
-            return qd
-        dq = (q - prev[1]) / (t - prev[0]) if prev is not None and t > prev[0] else 0 * q
-        return np.where(np.isnan(qd), dq, qd)
 
     def _frames(self, plan: Plan, held: Mapping[tuple[str, int], Any]) -> dict[str, Any]:
         cams = {}
@@ -671,15 +652,10 @@ class Bag:
                 key: self.decode(*held[(self._topic_of(key, name), k)]) for key, k in parts.items()
             }
             model = self.model(name, plan.stamp)
-            rgb, depth = images.undistort(
-                model, images.color(decoded["color"]), images.depth(decoded["depth"])
-            )
-            if rgb.shape[:2] != depth.shape:
-                raise GocError(
-                    f"camera {name!r}: colour {rgb.shape[1]}x{rgb.shape[0]} and depth "
-                    f"{depth.shape[1]}x{depth.shape[0]} differ in size (depth must be aligned "
-                    "to colour)"
-                )
+            try:
+                rgb, depth = images.aligned(model, decoded["color"], decoded["depth"])
+            except GocError as exc:
+                raise GocError(f"camera {name!r}: {exc}") from None
             if not (depth > 0.0).any():
                 self._no_depth(name, plan.stamp)
             cam = {

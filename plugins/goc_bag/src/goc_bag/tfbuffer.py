@@ -181,6 +181,25 @@ class TfBuffer:
         return self._by_stamp[child].get(stamp)
 
 
+def camera_extrinsic(tf: TfBuffer, world: str, frame: str, camera: str, stamp: int) -> np.ndarray:
+    """The extrinsic ``[R^T | -R^T t]`` (world -> camera) of optical ``frame`` at ``stamp``.
+
+    ``[R | t]`` is the frame's pose in ``world`` on tf.
+
+    Raises:
+        GocError: No chain of transforms joins them there (naming the camera and frame).
+    """
+    try:
+        pose = tf.lookup(world, frame, stamp)
+    except GocError as exc:
+        raise GocError(
+            f"camera {camera!r} has no pose: no chain of tf_static or tf transforms from {world!r} "
+            f"to its frame {frame!r} ({exc})"
+        ) from None
+    r, t = pose[:, :3], pose[:, 3]
+    return np.hstack([r.T, (-r.T @ t)[:, None]])
+
+
 def _matrix(pose: np.ndarray) -> np.ndarray:
     out = np.eye(4)
     out[:3, :] = pose

@@ -39,11 +39,11 @@ from typing import Any
 import numpy as np
 from goc_bag import images
 from goc_bag import messages as msg
-from goc_bag.arm_state import ArmReader
+from goc_bag.arm_state import ArmReader, differenced
 from goc_bag.arms import ArmSpec
 from goc_bag.series import JointSeries
 from goc_bag.sync import nearest_within, pair_by_stamp
-from goc_bag.tfbuffer import TfBuffer
+from goc_bag.tfbuffer import TfBuffer, camera_extrinsic
 from goc_bag.topics import Topics
 
 from goc_framework.errors import GocError, choices
@@ -262,7 +262,8 @@ class Observer:
         self.truth_expected = False
         """Whether a publisher of true keypoints is matched (their frame sets need them)."""
         self._routes: dict[str, tuple[str, str]] = {}
-        self._prev: tuple[int, np.ndarray] | None = None
+        self._prev: tuple[float, np.ndarray] | None = None
+        self._stamp0: int | None = None
         for camera in cameras:
             self.add_camera(camera)
 
@@ -437,7 +438,10 @@ class Observer:
         cams = {
             name: self._camera(name, frames.stamp, pair) for name, pair in frames.images.items()
         }
-        qd = self._velocities(frames.stamp, q, qd)
+        if self._stamp0 is None:
+            self._stamp0 = frames.stamp
+        t = (frames.stamp - self._stamp0) * 1e-9  # [s] since the first snapshot
+        qd, self._prev = differenced(qd, q, t, self._prev), (t, q)
         snap = Snapshot(
             frames.stamp,
             q,
@@ -455,18 +459,9 @@ class Observer:
         stream = self.cameras[name]
         model = stream.model()
         try:
-            rgb, depth = images.undistort(
-                model, images.color(pair[0].message), images.depth(pair[1].message)
-            )
+            rgb, depth = images.aligned(model, pair[0].message, pair[1].message)
         except GocError as exc:
             raise GocError(f"camera {name!r}: {exc}") from None
-        assert rgb is not None and depth is not None
-        if rgb.shape[:2] != depth.shape:
-            raise GocError(
-                f"camera {name!r}: colour {rgb.shape[1]}x{rgb.shape[0]} and depth "
-                f"{depth.shape[1]}x{depth.shape[0]} differ in size (depth must be aligned "
-                "to colour)"
-            )
         cam = {
             "rgb": rgb,
             "depth": depth,
@@ -481,24 +476,7 @@ class Observer:
     def _extrinsic(self, camera: str, stamp: int) -> np.ndarray:
         """World -> camera ``[R | t]`` at ``stamp`` from tf (naming what is missing)."""
         frame = self.cameras[camera].model().frame_id
-        try:
-            pose = self.tf.lookup(self.topics.world_frame, frame, stamp)
-        except GocError as exc:
-            raise GocError(
-                f"camera {camera!r} has no pose: no chain of tf transforms from "
-                f"{self.topics.world_frame!r} to its frame {frame!r} ({exc})"
-            ) from None
-        r, t = pose[:, :3], pose[:, 3]
-        return np.hstack([r.T, (-r.T @ t)[:, None]])
-
-    def _velocities(self, stamp: int, q: np.ndarray, qd: np.ndarray) -> np.ndarray:
-        """``qd`` with what the cell did not give (NaN) differenced from the last snapshot."""
-        prev, self._prev = self._prev, (stamp, q)
-        if not np.isnan(qd).any():
-            return qd
-        dt = (stamp - prev[0]) * 1e-9 if prev is not None else 0.0
-        dq = (q - prev[1]) / dt if prev is not None and dt > 0.0 else 0.0 * q
-        return np.where(np.isnan(qd), dq, qd)
+        return camera_extrinsic(self.tf, self.topics.world_frame, frame, camera, stamp)
 
     def _truth_near(self, stamp: int) -> bool:
         return any(abs(s - stamp) <= self.slop_ns for s, _ in self.keypoints)
