@@ -13,6 +13,7 @@ import scipy.sparse as sp
 from goc_framework.errors import GocError, PluginError
 from goc_framework.planning.problems.horizon import (
     FALLBACK_AXIS,
+    HorizonLimits,
     HorizonProblem,
     HorizonProblemError,
     build_horizon_problem,
@@ -53,11 +54,7 @@ def make_problem(
         ref_pos=ref_pos,
         ref_vel=np.zeros_like(ref_pos) if ref_vel is None else ref_vel,
         dt=dt,
-        v_max=v_max,
-        a_max=a_max,
-        lower=lower,
-        upper=upper,
-        min_distance=min_distance,
+        limits=HorizonLimits(v_max, a_max, lower, upper, min_distance),
         previous=previous,
         **weights,
     )

@@ -56,7 +56,11 @@ from goc_framework.planning.assignment.search import (
     solve_candidate,
 )
 from goc_framework.planning.observed import KeypointMemory
-from goc_framework.planning.problems.horizon import build_horizon_problem, pairs_in_range
+from goc_framework.planning.problems.horizon import (
+    HorizonLimits,
+    build_horizon_problem,
+    pairs_in_range,
+)
 from goc_framework.planning.problems.timing import TimingProblem
 from goc_framework.planning.problems.waypoint import WaypointOptions, tightened
 from goc_framework.planning.slots import HorizonSolver, TimingSolution, TimingSolver, WaypointSolver
@@ -787,11 +791,7 @@ class GocMpc:
             ref_pos,
             ref_vel,
             dt,
-            v_max,
-            np.asarray(self.opts.a_max, float),
-            lower,
-            upper,
-            min_distance,
+            HorizonLimits(v_max, np.asarray(self.opts.a_max, float), lower, upper, min_distance),
             previous=self.previous_horizon,
             pairs=pairs_in_range(q0, v_max, dt, steps, min_distance),
             w_acc=self.opts.horizon_accel_weight,

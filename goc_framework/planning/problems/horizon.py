@@ -89,6 +89,25 @@ class HorizonSolution:
     info: dict[str, Any] = field(default_factory=dict)
 
 
+@dataclass(frozen=True)
+class HorizonLimits:
+    """The limits of the horizon QP, as one value.
+
+    Attributes:
+        v_max: ``(d,)`` velocity limits ``|v_k| <= v_max`` [m/s, rad/s] (``inf`` = none).
+        a_max: ``(d,)`` acceleration limits ``|a_k| <= a_max`` [m/s^2, rad/s^2].
+        lower: ``(d,)`` lower bounds on every ``x_k`` (``-inf`` = none).
+        upper: ``(d,)`` upper bounds on every ``x_k`` (``+inf`` = none).
+        min_distance: Minimum distance between the positions ``q[:3]`` of any two agents [m].
+    """
+
+    v_max: np.ndarray
+    a_max: np.ndarray
+    lower: np.ndarray
+    upper: np.ndarray
+    min_distance: float
+
+
 class HorizonProblemError(GocError, ValueError):
     """Inputs of the horizon problem have inconsistent shapes or invalid values."""
 
@@ -310,11 +329,7 @@ def build_horizon_problem(
     ref_pos: np.ndarray,
     ref_vel: np.ndarray,
     dt: float,
-    v_max: np.ndarray,
-    a_max: np.ndarray,
-    lower: np.ndarray,
-    upper: np.ndarray,
-    min_distance: float,
+    limits: HorizonLimits,
     previous: np.ndarray | None = None,
     pairs: np.ndarray | None = None,
     **weights: float,
@@ -330,11 +345,7 @@ def build_horizon_problem(
         ref_pos: ``(H, M, d)`` reference at ``t + k dt``, ``k = 1..H``.
         ref_vel: ``(H, M, d)`` reference velocities.
         dt: Step [s].
-        v_max: ``(d,)`` velocity limits [m/s, rad/s].
-        a_max: ``(d,)`` acceleration limits [m/s^2, rad/s^2].
-        lower: ``(d,)`` lower bounds of ``x_k`` (``-inf`` = none).
-        upper: ``(d,)`` upper bounds of ``x_k`` (``+inf`` = none).
-        min_distance: Minimum distance between agents' positions [m].
+        limits: The velocity, acceleration, box and separation limits.
         previous: ``(H, M, d)`` positions of the previous cycle's solution (at
             ``t - dt + k dt``), unshifted; ``None`` to linearise around the reference.
         pairs: ``(P, 2)`` the agent pairs with separation rows (:func:`pairs_in_range`);
@@ -373,11 +384,11 @@ def build_horizon_problem(
         ref_pos=ref_pos,
         ref_vel=ref_vel,
         dt=dt,
-        v_max=v_max,
-        a_max=a_max,
-        lower=lower,
-        upper=upper,
-        min_distance=min_distance,
+        v_max=limits.v_max,
+        a_max=limits.a_max,
+        lower=limits.lower,
+        upper=limits.upper,
+        min_distance=limits.min_distance,
         normals=separation_normals(q0, predicted, pairs),
         pairs=pairs,
         **weights,
