@@ -1,13 +1,16 @@
 """goc-framework: Graph-of-Constraints MPC for reactive multi-agent task and motion planning.
 
 The public names are imported lazily, so that ``goc`` can pin BLAS threads before numpy
-loads.
+loads. A plugin imports from :mod:`goc_framework.api`; the import paths of 0.1.0 still work
+through 0.2.x with a ``DeprecationWarning`` (:mod:`goc_framework.deprecated`).
 """
 
 from __future__ import annotations
 
 import importlib
 from typing import TYPE_CHECKING, Any
+
+from goc_framework import deprecated
 
 if TYPE_CHECKING:
     from goc_framework.errors import GocError, TaskFileError
@@ -25,7 +28,9 @@ _EXPORTS = {
 }
 
 __all__ = ["AgentPaths", "GocError", "TaskFileError", "TaskGraph", "agent_paths", "load_task"]
-__version__ = "0.1.0"
+__version__ = "0.2.0"
+
+deprecated.install()
 
 
 def __getattr__(name: str) -> Any:

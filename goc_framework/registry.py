@@ -4,16 +4,31 @@ Groups: ``goc_framework.waypoint_solvers``, ``goc_framework.timing_solvers``,
 ``goc_framework.horizon_solvers``, ``goc_framework.perception``, ``goc_framework.segmenters``,
 ``goc_framework.tasks``, ``goc_framework.envs``, ``goc_framework.planners``,
 ``goc_framework.viz``. Discovery reads metadata only; a plugin's module is imported when
-the plugin is first used.
+the plugin is first used. A plugin declares the framework releases it supports in its
+distribution's dependency on ``goc-framework`` (``goc-framework>=0.2,<0.3``); one built for
+another release is refused by name before its module is imported (:func:`incompatibility`).
 """
 
 from __future__ import annotations
 
 import inspect
-from importlib.metadata import EntryPoint, PackageNotFoundError, distribution, entry_points
+from importlib.metadata import (
+    Distribution,
+    EntryPoint,
+    PackageNotFoundError,
+    distribution,
+    entry_points,
+)
 from typing import Any
 
+from packaging.requirements import InvalidRequirement, Requirement
+from packaging.utils import canonicalize_name
+
+from goc_framework import __version__
 from goc_framework.errors import ConfigError, ParameterError, PluginError, choices
+
+FRAMEWORK = "goc-framework"
+"""The distribution a plugin's dependency range names."""
 
 GROUPS = {
     "waypoint": "goc_framework.waypoint_solvers",
@@ -78,6 +93,50 @@ def not_installed(group: str, name: str) -> str | None:
     )
 
 
+def incompatibility(dist: Distribution | None, version: str = __version__) -> str | None:
+    """Why a plugin's distribution cannot run on this framework release, or ``None``.
+
+    Args:
+        dist: The distribution that registers the plugin (``None``: not known, accepted).
+        version: The framework's version (this release's by default).
+
+    Returns:
+        ``goc-old-plugin 1.0 requires goc-framework<0.2; this is goc-framework 0.2.0`` when
+        the distribution's requirement on :data:`FRAMEWORK` (markers evaluated without
+        extras) does not admit ``version``; ``None`` when it does, or names no range.
+    """
+    if dist is None or canonicalize_name(dist.name) == FRAMEWORK:
+        return None
+    for line in dist.requires or ():
+        try:
+            req = Requirement(line)
+        except InvalidRequirement:
+            continue
+        if canonicalize_name(req.name) != FRAMEWORK:
+            continue
+        if req.marker is not None and not req.marker.evaluate({"extra": ""}):
+            continue
+        if not req.specifier.contains(version, prereleases=True):
+            return (
+                f"{dist.name} {dist.version} requires {FRAMEWORK}{req.specifier}; "
+                f"this is {FRAMEWORK} {version}"
+            )
+    return None
+
+
+def load_entry_point(ep: EntryPoint) -> Any:
+    """Import what ``ep`` names, after checking its distribution supports this release.
+
+    Raises:
+        PluginError: The distribution was built for another framework release.
+        Exception: Whatever the plugin's import raises.
+    """
+    reason = incompatibility(ep.dist)
+    if reason:
+        raise PluginError(f"built for another framework release: {reason}")
+    return ep.load()
+
+
 def available(group: str) -> dict[str, EntryPoint]:
     """Registered plugins of a group by name (no import)."""
     return {ep.name: ep for ep in entry_points(group=GROUPS.get(group, group))}
@@ -96,7 +155,7 @@ def load(group: str, name: str) -> Any:
         hint = f", {hint}" if hint else ""
         raise PluginError(f"unknown {group} plugin {name!r}{hint}; installed: {choices(eps)}")
     try:
-        return eps[name].load()
+        return load_entry_point(eps[name])
     except Exception as exc:  # a broken plugin must not break the others
         raise PluginError(
             f"{group} plugin {name!r} ({eps[name].value}) fails to load: {exc}"

@@ -19,6 +19,7 @@ from collections.abc import Callable
 from importlib.metadata import EntryPoint, entry_points
 from typing import Any
 
+from goc_framework import registry
 from goc_framework.errors import PluginError
 
 GROUP = "goc_framework.commands"
@@ -63,7 +64,7 @@ def load_command(ep: EntryPoint) -> CommandFunction:
     """
     where = f"command {ep.name!r} ({ep.value}, from {describe(ep)})"
     try:
-        func = ep.load()
+        func = registry.load_entry_point(ep)
     except Exception as exc:  # a broken plugin must not break goc
         raise CommandLoadError(where, f"fails to load: {type(exc).__name__}: {exc}") from exc
     if not callable(func):

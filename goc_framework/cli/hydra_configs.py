@@ -116,7 +116,7 @@ def register_plugin_configs(conf_dirs: list[Path] | None = None, lazy: bool = Fa
                 _store_lazily(store, group, slot, name)
                 continue
             try:
-                defaults = plugin_defaults(ep.load())
+                defaults = plugin_defaults(registry.load_entry_point(ep))
             except Exception as exc:  # a broken plugin must not break the others
                 log.warning("%s plugin %r (%s) fails to load: %s", slot, name, ep.value, exc)
                 broken.append(f"{slot}/{name}")

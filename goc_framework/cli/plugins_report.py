@@ -16,7 +16,9 @@ def plugin_table() -> dict[str, list[dict[str, Any]]]:
 
     The groups are the registry's, ``goc_framework.configs`` (config packages: "loads"
     means the package imports, as Hydra imports it to read its YAML files) and
-    ``goc_framework.commands`` (plugin sub-commands).
+    ``goc_framework.commands`` (plugin sub-commands). A plugin of a distribution built for
+    another framework release does not load, with that reason
+    (:func:`~goc_framework.registry.incompatibility`).
     """
     table: dict[str, list[dict[str, Any]]] = {}
     for group in (*registry.GROUPS.values(), CONFIGS_GROUP, COMMANDS_GROUP):
@@ -24,7 +26,7 @@ def plugin_table() -> dict[str, list[dict[str, Any]]]:
         for name, ep in sorted(registry.available(group).items()):
             dist = ep.dist
             try:
-                ep.load()
+                registry.load_entry_point(ep)
                 loads, error = True, None
             except Exception as exc:  # reported, never fatal
                 loads, error = False, f"{type(exc).__name__}: {exc}"

@@ -145,7 +145,7 @@ def registered_task_dirs() -> list[Path]:
     dirs = []
     for name, ep in registry.available("tasks").items():
         try:
-            dirs.append(Path(ep.load()()))
+            dirs.append(Path(registry.load_entry_point(ep)()))
         except Exception as exc:  # a broken plugin must not break the others
             log.warning("task plugin %r (%s) fails to load: %s", name, ep.value, exc)
     return dirs or [builtin_task_dir()]
