@@ -24,8 +24,8 @@ from goc_framework.interfaces.planner import CycleOutput, CycleRecord
 from goc_framework.interfaces.world import Observation
 from goc_framework.model.graph import TaskGraph
 from goc_framework.model.task_file import load_task
-from goc_framework.mpc.cycle import STARVED_CYCLES
 from goc_framework.mpc.options import CycleOptions
+from goc_framework.mpc.search_schedule import STARVED_CYCLES
 from goc_framework.perception.sources import GroundTruth
 from goc_framework.planning.assignment.search import (
     Candidate,
@@ -290,7 +290,7 @@ def test_the_budget_bounds_the_cycles_of_a_slow_solver() -> None:
     assert free.result.metrics["success"] and budgeted.result.metrics["success"]
     assert_charged(free.result.records, EXTRA_S)
     assert_charged(budgeted.result.records, EXTRA_S)
-    # A search step starts when c + e_kind + e_rest <= B (GocMpc._leave); a solve costs
+    # A search step starts when c + e_kind + e_rest <= B (CpuBudget.allow); a solve costs
     # EXTRA_S and nothing else does, so a cycle's solves (the incumbent's first) stop at
     # the most n with n * EXTRA_S + REST_S <= B: every cycle within the budget, exactly.
     # (The first cycle has no rest estimate yet: n * EXTRA_S <= B, the same n here.)
@@ -353,7 +353,7 @@ def test_a_candidate_solve_longer_than_the_budget_is_cut_and_resumed() -> None:
     assert cut.result.metrics["success"] and whole.result.metrics["success"]
     assert cut.searches, "searches finish"
     # A 60-iteration solve in a 28-iteration budget stops at the deadline, cpu0 + B - e_rest
-    # (GocMpc._leave), and resumes in later cycles. A solve starts only where
+    # (CpuBudget.allow), and resumes in later cycles. A solve starts only where
     # c + e_solve + e_rest <= B, so at or before the deadline, and runs one iteration at
     # least: no cycle passes the budget by more than one iteration. (The first cycle has
     # no rest estimate yet, its deadline is cpu0 + B: it may pass it by REST_S more.)
@@ -373,7 +373,7 @@ def test_a_search_starved_by_its_cycles_still_goes_on(caplog: pytest.LogCaptureF
     # every solve alone is over the budget: no search step ever fits it
     budget = 6 * TICK_S
     assert budget < EXTRA_S
-    with caplog.at_level(logging.WARNING, logger="goc_framework.mpc.cycle"):
+    with caplog.at_level(logging.WARNING, logger="goc_framework.mpc.search_schedule"):
         run = slow_episode(budget)
     assert run.result.metrics["success"]
     assert run.searches, "searches finish, a step every few cycles"

@@ -5,7 +5,18 @@ import pytest
 from goc_test_helpers import observe
 
 from goc_framework import load_task
-from goc_framework.mpc.cycle import HOME, PARK, WAIT, CycleOptions, GocMpc
+from goc_framework.mpc.cycle import GocMpc
+from goc_framework.mpc.options import CycleOptions
+from goc_framework.mpc.progression import node_holds
+from goc_framework.planning.agent_rows import (
+    HOME,
+    PARK,
+    WAIT,
+    AgentRow,
+    end_turns,
+    plan_rows,
+    spline_v0,
+)
 
 PICK_PLACE = {
     "name": "pick_place",
@@ -104,9 +115,9 @@ def test_node_waits_for_its_remaining_predecessor(solvers) -> None:
         assert not out.record.events
         keys, _, _ = rows(mpc, seen)
         assert keys[1][0] == "touch"  # next on b's row: no wait point in front of it
-        assert mpc._node_holds("touch", mpc.memory.complete(seen))
+        assert holds(mpc, "touch", mpc.memory.complete(seen))
     # the same scene with the predecessors done: nothing else kept `touch` back
-    mpc.remaining -= {"grasp", "place"}
+    mpc.state.remaining -= {"grasp", "place"}
     out = mpc.step(observe([[0.0, -0.3, 0.2, 0.0], at(GOAL)], {"box": GOAL}, t=0.15))
     assert [e["node"] for e in out.record.events if e["type"] == "progress"] == ["touch"]
     assert mpc.remaining == set()
@@ -116,10 +127,18 @@ def test_all_nodes_done_finishes(solvers) -> None:
     mpc = controller(solvers)
     obs = observe([at(BOX), FAR_B], {"box": BOX})
     mpc.reset(obs)
-    mpc.remaining = set()
+    mpc.state.remaining = set()
     out = mpc.step(obs)
     assert mpc.done and mpc.status == "done"
     np.testing.assert_allclose(out.command.positions[0], obs.q)
+
+
+def holds(mpc: GocMpc, node_id: str, obs) -> bool:
+    """Whether ``node_id``'s constraints hold on ``obs`` (line 16 of Algorithm 1)."""
+    opts = mpc.opts
+    return node_holds(
+        mpc.task, node_id, mpc.assign, obs, mpc.offsets, opts.epsilon, opts.max_keypoint_age
+    )
 
 
 def first_crossing(mpc: GocMpc, agent: int, t: float) -> tuple[str, float]:
@@ -134,7 +153,7 @@ def first_crossing(mpc: GocMpc, agent: int, t: float) -> tuple[str, float]:
         The key of the agent's first spline point and ``Delta_j(0)``, the duration of the
         segment into it (the arrival recorded by the cycle's timing solve) [s].
     """
-    mine = {k: a - t for (j, k), a in mpc.arrivals.items() if j == agent}
+    mine = {k: a - t for (j, k), a in mpc.state.arrivals.items() if j == agent}
     key = min(mine, key=mine.__getitem__)
     return key, mine[key]
 
@@ -151,7 +170,7 @@ def test_cutoff_gates_progression(solvers, cutoff_over_tau_min, progresses) -> N
     key, crossing = first_crossing(mpc, 0, obs.t)
     assert key == "grasp"
     assert crossing >= tau_min - 1e-12
-    assert mpc._node_holds("grasp", mpc.memory.complete(obs))
+    assert holds(mpc, "grasp", mpc.memory.complete(obs))
     assert (crossing <= cutoff) is progresses
     progressed = [e["node"] for e in out.record.events if e["type"] == "progress"]
     assert progressed == (["grasp"] if progresses else [])
@@ -163,9 +182,17 @@ def test_cutoff_gates_progression(solvers, cutoff_over_tau_min, progresses) -> N
 
 
 # -- wait points, park points, stops and turns ----------------------------------------------
+def planned_rows(mpc: GocMpc, obs) -> list[AgentRow]:
+    """The per-agent rows of the last cycle's plan, seen from ``obs``."""
+    s = mpc.state
+    return plan_rows(
+        obs.q, obs.qd, mpc.cand, s.waiting, s.turning, s.last_gripper, mpc.row_settings
+    ).rows
+
+
 def rows(mpc: GocMpc, obs) -> tuple[list[list[str]], list[np.ndarray], list[np.ndarray]]:
     """The per-agent spline rows of the last cycle's plan, seen from ``obs``."""
-    agent_rows = mpc._agent_rows(obs, mpc.cand)
+    agent_rows = planned_rows(mpc, obs)
     return (
         [r.keys for r in agent_rows],
         [r.points for r in agent_rows],
@@ -258,25 +285,18 @@ def test_meeting_nodes_and_gripper_nodes_are_passed_at_rest(solvers) -> None:
     assert not at_rest["pour"]  # the cup turns on through it (its tilt changes by ~2 rad)
 
 
-def test_turning_agent_keeps_only_its_velocity_towards_its_next_point(solvers) -> None:
-    mpc = controller(solvers)
-    obs = observe([[0.0, -0.3, 0.2, 0.0], FAR_B], {"box": BOX})
-    mpc.reset(obs)
+def test_turning_agent_keeps_only_its_velocity_towards_its_next_point() -> None:
     points = [np.array([[0.0, 0.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0]]), np.zeros((1, 4))]
-    moving = observe(
-        [[0.0, 0.0, 0.0, 0.0], FAR_B], {"box": BOX}, qd=[[0.1, 0.2, 0.0, 0.3], [0.0] * 4]
-    )
-    mpc.turning = {0}
-    mpc._end_turns(moving, points)
-    v0 = mpc._spline_v0(moving, points)
+    turn_speed = CycleOptions().turn_speed
+    moving = np.array([[0.1, 0.2, 0.0, 0.3], [0.0] * 4])
+    turning = end_turns(moving, points, {0}, turn_speed)
+    v0 = spline_v0(moving, points, turning)
     np.testing.assert_allclose(v0[0], [0.1, 0.0, 0.0, 0.3])  # across part left out
-    assert mpc.turning == {0}
-    slow = observe(
-        [[0.0, 0.0, 0.0, 0.0], FAR_B], {"box": BOX}, qd=[[0.1, 0.01, 0.0, 0.0], [0.0] * 4]
-    )
-    mpc._end_turns(slow, points)
-    np.testing.assert_allclose(mpc._spline_v0(slow, points)[0], [0.1, 0.01, 0.0, 0.0])
-    assert mpc.turning == set()
+    assert turning == {0}
+    slow = np.array([[0.1, 0.01, 0.0, 0.0], [0.0] * 4])
+    turning = end_turns(slow, points, turning, turn_speed)
+    np.testing.assert_allclose(spline_v0(slow, points, turning)[0], [0.1, 0.01, 0.0, 0.0])
+    assert turning == set()
 
 
 def test_approach_height_adds_vertical_approach_and_retreat(solvers) -> None:
@@ -287,7 +307,7 @@ def test_approach_height_adds_vertical_approach_and_retreat(solvers) -> None:
     obs = observe([[0.0, -0.3, 0.2, 0.0], FAR_B], {"box": BOX})
     mpc.reset(obs)
     mpc.step(obs)
-    agent_rows = mpc._agent_rows(obs, mpc.cand)
+    agent_rows = planned_rows(mpc, obs)
     keys, points = [r.keys for r in agent_rows], [r.points for r in agent_rows]
     knots = [r.knots for r in agent_rows]
     path = mpc.cand.paths.paths[0]
@@ -360,11 +380,11 @@ def test_agents_arrive_together_at_a_node_of_both(solvers) -> None:
     apart = GocMpc(load_task(meeting(False)), *solvers)
     apart.reset(obs)
     apart.step(obs)
-    alone_a, alone_b = apart.arrivals[(0, "meet_a")], apart.arrivals[(1, "meet_b")]
+    alone_a, alone_b = apart.state.arrivals[(0, "meet_a")], apart.state.arrivals[(1, "meet_b")]
     assert alone_a - alone_b > 0.5, (alone_a, alone_b)  # measured 1.54 s and 0.52 s
     together = GocMpc(load_task(meeting(True)), *solvers)
     together.reset(obs)
     together.step(obs)
-    t_a, t_b = together.arrivals[(0, "meet")], together.arrivals[(1, "meet")]
+    t_a, t_b = together.state.arrivals[(0, "meet")], together.state.arrivals[(1, "meet")]
     assert t_a == pytest.approx(t_b, abs=1e-6)
     assert t_b - alone_b > 0.5  # b waits for a (measured 1.30 s, both)

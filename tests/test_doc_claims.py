@@ -39,7 +39,8 @@ from goc_framework.interfaces.planner import CycleRecord
 from goc_framework.interfaces.world import Observation
 from goc_framework.model.graph import TaskGraph
 from goc_framework.model.task_file import load_task
-from goc_framework.mpc.cycle import CycleOptions, GocMpc
+from goc_framework.mpc.cycle import GocMpc
+from goc_framework.mpc.options import CycleOptions
 from goc_framework.planning.assignment.search import (
     Candidate,
     WaypointContext,

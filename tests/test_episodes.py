@@ -158,10 +158,10 @@ class PlanLog(GocMpcPlanner):
         assert self.mpc is not None
         solve_timing = self.mpc._solve_timing
 
-        def logged(obs: Observation, cand: Candidate, rec: CycleRecord) -> Any:
+        def logged(obs: Observation, cand: Candidate) -> Any:
             assert cand.solution is not None
             self.plans[-1] = [w.copy() for w in cand.problem.waypoints(cand.solution.w)]
-            return solve_timing(obs, cand, rec)
+            return solve_timing(obs, cand)
 
         self.mpc._solve_timing = logged  # type: ignore[method-assign]
 

@@ -16,13 +16,16 @@ from goc_framework.planning.problems.horizon import (
     HorizonLimits,
     HorizonProblem,
     HorizonProblemError,
+    SparseQP,
     build_horizon_problem,
     horizon_qp,
     horizon_qp_structure,
     horizon_qp_values,
     positions_velocities,
     separation_normals,
+    stack_terms,
 )
+from goc_framework.planning.problems.horizon_terms import TERMS
 from goc_framework.planning.slots import HorizonSolver
 
 D = 4
@@ -171,21 +174,25 @@ def test_rows_give_velocities_accelerations_bounds_and_separation() -> None:
     a_off = np.zeros((h, m, D))
     a_off[0] = -q0 / DT**2 - qd0 / DT
     a_off[1] = q0 / DT**2
-    np.testing.assert_allclose(cw[structure.rows_vel], (v - v_off).ravel(), atol=1e-9)
-    np.testing.assert_allclose(cw[structure.rows_acc], (a - a_off).ravel(), atol=1e-7)
+    vel, acc, box, sep_rows, slack_rows = (
+        structure.term_rows(name)
+        for name in ("velocity", "acceleration", "box", "separation", "slack")
+    )
+    np.testing.assert_allclose(cw[vel], (v - v_off).ravel(), atol=1e-9)
+    np.testing.assert_allclose(cw[acc], (a - a_off).ravel(), atol=1e-7)
     tile = (h, m, 1)
-    np.testing.assert_allclose(qp.l[structure.rows_vel], (-np.tile(v_max, tile) - v_off).ravel())
-    np.testing.assert_allclose(qp.u[structure.rows_vel], (np.tile(v_max, tile) - v_off).ravel())
-    np.testing.assert_allclose(qp.u[structure.rows_acc], (np.tile(a_max, tile) - a_off).ravel())
-    np.testing.assert_allclose(cw[structure.rows_box], ref.ravel())
-    np.testing.assert_array_equal(qp.l[structure.rows_box], np.tile(lower, tile).ravel())
-    np.testing.assert_array_equal(qp.u[structure.rows_box], np.tile(upper, tile).ravel())
+    np.testing.assert_allclose(qp.l[vel], (-np.tile(v_max, tile) - v_off).ravel())
+    np.testing.assert_allclose(qp.u[vel], (np.tile(v_max, tile) - v_off).ravel())
+    np.testing.assert_allclose(qp.u[acc], (np.tile(a_max, tile) - a_off).ravel())
+    np.testing.assert_allclose(cw[box], ref.ravel())
+    np.testing.assert_array_equal(qp.l[box], np.tile(lower, tile).ravel())
+    np.testing.assert_array_equal(qp.u[box], np.tile(upper, tile).ravel())
     sep = pair_separations(problem, ref)[:, 0]
-    np.testing.assert_allclose(cw[structure.rows_sep], sep + slack)
-    np.testing.assert_array_equal(qp.l[structure.rows_sep], 0.2)
-    np.testing.assert_allclose(cw[structure.rows_slack], slack)
-    assert np.all(qp.l[structure.rows_slack] == 0.0)
-    assert np.all(np.isinf(qp.u[structure.rows_sep]) & np.isinf(qp.u[structure.rows_slack]))
+    np.testing.assert_allclose(cw[sep_rows], sep + slack)
+    np.testing.assert_array_equal(qp.l[sep_rows], 0.2)
+    np.testing.assert_allclose(cw[slack_rows], slack)
+    assert np.all(qp.l[slack_rows] == 0.0)
+    assert np.all(np.isinf(qp.u[sep_rows]) & np.isinf(qp.u[slack_rows]))
 
 
 def test_pattern_depends_only_on_structure_key() -> None:
@@ -207,6 +214,75 @@ def test_single_agent_has_no_separation() -> None:
     assert problem.structure_key == (3, 1, D, ())
     qp = horizon_qp(problem)
     assert qp.C.shape == (3 * 3 * D, 3 * D)
+
+
+def three_agent_problem(rng: np.random.Generator) -> HorizonProblem:
+    return make_problem(
+        rng.normal(size=(3, D)),
+        rng.normal(size=(4, 3, D)),
+        qd0=rng.normal(size=(3, D)),
+        v_max=np.array([1.0, 2.0, np.inf, 4.0]),
+        lower=np.array([-1.0, -np.inf, 0.0, -np.inf]),
+        previous=rng.normal(size=(4, 3, D)),
+    )
+
+
+def test_terms_own_consecutive_rows_and_the_bound_rows() -> None:
+    problem = three_agent_problem(np.random.default_rng(3))
+    structure = horizon_qp_structure(problem.structure_key)
+    names = [term.name for term in TERMS]
+    assert names == ["position", "velocity", "acceleration", "box", "separation", "slack"]
+    rows = [structure.term_rows(name) for name in names]
+    assert rows[0] == slice(0, 0)  # the tracking cost has no rows
+    assert [r.start for r in rows[1:]] == [r.stop for r in rows[:-1]]
+    assert rows[-1].stop == structure.num_rows
+    box, slack = structure.term_rows("box"), structure.term_rows("slack")
+    expected = np.concatenate([np.arange(box.start, box.stop), np.arange(slack.start, slack.stop)])
+    np.testing.assert_array_equal(structure.bound_rows, expected)
+    np.testing.assert_array_equal(structure.bound_cols, np.arange(structure.num_vars))
+    c = horizon_qp(problem).C.toarray()
+    np.testing.assert_array_equal(c[structure.bound_rows], np.eye(structure.num_vars))
+    with pytest.raises(KeyError, match="no horizon term 'jerk'"):
+        structure.term_rows("jerk")
+
+
+def test_each_term_gives_values_that_fit_its_pattern() -> None:
+    problem = three_agent_problem(np.random.default_rng(4))
+    structure = horizon_qp_structure(problem.structure_key)
+    for stacked in structure.terms:
+        pattern = stacked.pattern
+        values = stacked.term.values(problem, pattern)
+        assert values.coefficients.shape == pattern.rows.shape == pattern.cols.shape
+        assert values.lower.shape == values.upper.shape == (pattern.num_rows,)
+        assert (values.cost is None) == (pattern.cost is None) == (stacked.cost is None)
+        if pattern.cost is not None and values.cost is not None:
+            variables = pattern.cost.variables
+            assert values.cost.q.shape == (variables.stop - variables.start,)
+
+
+def test_a_subset_of_the_terms_stacks_to_their_rows_and_costs() -> None:
+    problem = three_agent_problem(np.random.default_rng(5))
+    velocity, box = TERMS[1], TERMS[3]
+    sub = stack_terms(problem.structure_key, (box, velocity))
+    full = horizon_qp_structure(problem.structure_key)
+    values, full_qp = horizon_qp_values(problem, sub), horizon_qp(problem)
+    rows = np.r_[full.term_rows("box"), full.term_rows("velocity")]
+    np.testing.assert_array_equal(sub.c_matrix(values.c_data).toarray(), full_qp.C[rows].toarray())
+    np.testing.assert_array_equal(values.l, full_qp.l[rows])
+    np.testing.assert_array_equal(values.u, full_qp.u[rows])
+    # Only the velocity cost: w_vel |D1 x / dt + v_off - ref_vel|^2.
+    w = np.random.default_rng(6).normal(size=sub.num_vars)
+    v, _ = kinematics(problem, w[: problem.ref_pos.size].reshape(problem.ref_pos.shape))
+    sub_qp = SparseQP(
+        sub.p_matrix(values.p_data),
+        values.q,
+        sub.c_matrix(values.c_data),
+        values.l,
+        values.u,
+        values.offset,
+    )
+    expected = problem.w_vel * float(np.sum((v - problem.ref_vel) ** 2))
+    assert sub_qp.objective(w) == pytest.approx(expected, rel=1e-10)
 
 
 def test_normals_from_reference_previous_and_fallbacks() -> None:

@@ -89,7 +89,8 @@ def test_memory_holds_lost_keypoints_and_ages_them():
 
 @pytest.mark.parametrize(("max_age", "waits"), [(0.2, True), (float("inf"), False)])
 def test_stale_keypoints_do_not_progress(solvers, max_age, waits):
-    from goc_framework.mpc.cycle import CycleOptions, GocMpc
+    from goc_framework.mpc.cycle import GocMpc
+    from goc_framework.mpc.options import CycleOptions
 
     mpc = GocMpc(TASK, *solvers, options=CycleOptions(max_keypoint_age=max_age))
     start = observe(Q, KPS, t=0.0)

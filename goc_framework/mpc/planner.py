@@ -12,7 +12,8 @@ from goc_framework.errors import ConfigError
 from goc_framework.interfaces.planner import Clocks, CycleOutput, Planner, safer
 from goc_framework.interfaces.world import Observation
 from goc_framework.model.graph import TaskGraph
-from goc_framework.mpc.cycle import CycleOptions, GocMpc
+from goc_framework.mpc.cycle import GocMpc
+from goc_framework.mpc.options import CycleOptions
 from goc_framework.planning.slots import HorizonSolver, TimingSolver, WaypointSolver
 
 log = logging.getLogger(__name__)
@@ -28,7 +29,7 @@ class GocMpcPlanner(Planner):
         clocks: The clocks the controller measures with (a Python argument, not a
             configuration key; default: the system clocks,
             :data:`~goc_framework.interfaces.planner.SYSTEM_CLOCKS`).
-        **options: Fields of :class:`~goc_framework.mpc.cycle.CycleOptions`.
+        **options: Fields of :class:`~goc_framework.mpc.options.CycleOptions`.
 
     Raises:
         ConfigError: An unknown option, or one out of its range (naming ``planner.NAME``).
@@ -69,7 +70,7 @@ class GocMpcPlanner(Planner):
     def adopt_margins(self, margins: Mapping[str, float]) -> None:
         """Move the options a world names (``min_distance``, ...) to its safer values."""
         fields = CycleOptions.__dataclass_fields__
-        raised = {
+        raised: dict[str, Any] = {
             k: float(v)
             for k, v in margins.items()
             if k in fields and safer(k, float(v), float(getattr(self.options, k)))

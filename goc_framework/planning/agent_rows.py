@@ -12,8 +12,10 @@ physical team needs:
 - vertical approach and retreat points around grasp and release waypoints
   (:func:`with_approach`).
 
-Everything here is a pure function of its arguments; which point an agent that is already
-inside the clearance keeps waiting at is the cycle's state (:mod:`goc_framework.mpc.cycle`).
+Everything here is a pure function of its arguments. :func:`plan_rows` assembles every
+agent's row of one cycle from the pieces of the episode's state it reads (where waiting
+agents hold, which agents turn, where each last used its gripper) and returns the rows with
+the new waits and turns; the cycle applies them (:mod:`goc_framework.mpc.episode_state`).
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from goc_framework.planning.approach import ABOVE, EPS, LIFT, in_column, lift_point
+from goc_framework.planning.assignment.candidates import Candidate
 from goc_framework.planning.problems.clearance import first_clear, last_clear
 from goc_framework.planning.problems.timing import rest_to_rest_duration
 
@@ -60,7 +63,7 @@ class AgentRow:
 
     keys: list[str]
     points: np.ndarray
-    stops: Sequence[bool]
+    stops: Sequence[bool] | np.ndarray
     index: list[int]
     first_node: int = 1
     n_nodes: int = -1
@@ -304,3 +307,263 @@ def with_approach(
         if grip:
             add(ABOVE, w + up, True)
     return AgentRow(out_keys, np.asarray(out_pts), out_stops, index)
+
+
+Waiting = Mapping[int, tuple[str, np.ndarray]]
+"""Agent -> (the node it waits for, the point where it holds while it waits [m, rad])."""
+
+
+@dataclass(frozen=True)
+class RowSettings:
+    """What the rows of every cycle of one episode are built with.
+
+    Attributes:
+        gripper_nodes: The nodes that act with a gripper (passed at rest, approached
+            vertically).
+        approach_height: ``h`` of the vertical approach (0: none) [m].
+        clearance: ``c``, the distance wait and park points keep from other agents'
+            waypoints [m].
+        return_home: After its last node an agent returns to its start (else it parks).
+        turn_speed: A turn ends once the velocity across the new direction is at most this
+            [m/s].
+        bases: Per agent, its base ``(2,)`` or wider [m], or ``None`` when the task gives none.
+        home: ``(M, 4)`` the agents' configurations at the episode's start [m, rad].
+    """
+
+    gripper_nodes: frozenset[str]
+    approach_height: float
+    clearance: float
+    return_home: bool
+    turn_speed: float
+    bases: tuple[np.ndarray | None, ...]
+    home: np.ndarray
+
+
+@dataclass(frozen=True)
+class RowPlan:
+    """The rows of one cycle and what the cycle's state becomes with them.
+
+    Attributes:
+        rows: Per agent, its :class:`AgentRow`.
+        waiting: The new :data:`Waiting`: agents inside a blocker's clearance and where they
+            hold.
+        turning: The agents still turning (their turn not yet ended).
+        v0: Per agent, the initial velocity of its spline [m/s, rad/s].
+    """
+
+    rows: list[AgentRow]
+    waiting: dict[int, tuple[str, np.ndarray]]
+    turning: set[int]
+    v0: tuple[np.ndarray, ...]
+
+
+def passed_at_rest(v: str, actors: Mapping[str, tuple[int, ...]], gripper: frozenset[str]) -> bool:
+    """Whether node ``v`` is a stop: it acts with the gripper or several agents meet there."""
+    return v in gripper or len(actors[v]) > 1
+
+
+def still_lifting(
+    q: np.ndarray, last_gripper: Mapping[int, np.ndarray], height: float
+) -> dict[int, np.ndarray]:
+    """The agents whose lift after their last gripper node is not over yet.
+
+    The lift after a gripper node (:func:`~goc_framework.planning.approach.lift_point`) is
+    one rise; an agent that has risen from it or moved away forgets it, so coming down near
+    that node again (a cube placed within a few centimetres of where it was picked up) it
+    goes on to its next point instead of rising once more.
+
+    Args:
+        q: ``(M, 4)`` the agents' configurations [m, rad].
+        last_gripper: Agent -> where it last acted with its gripper [m, rad].
+        height: ``h`` of the vertical approach [m].
+    """
+    return {
+        j: p
+        for j, p in last_gripper.items()
+        if lift_point(np.asarray(q[j], float), p, height) is not None
+    }
+
+
+def wait_points(
+    q: np.ndarray,
+    wps: Sequence[np.ndarray],
+    le: Sequence[tuple[int, int, int, int]],
+    clearance: float,
+) -> list[WaitPoint | None]:
+    """Per agent, :func:`wait_point` before its first node.
+
+    Args:
+        q: ``(M, 4)`` the agents' configurations [m, rad].
+        wps: Per agent, its waypoints ``(N_j, 4)`` in path order [m, rad].
+        le: The ``E<=`` rows ``(j_a, l_a, j_b, l_b)``; the blockers of agent ``j`` are the
+            waypoints of the rows into its first node (``j_b = j``, ``l_b = 0``).
+        clearance: ``c`` [m].
+    """
+    out: list[WaitPoint | None] = []
+    for j in range(len(wps)):
+        blockers = [wps[ja][la][:3] for ja, la, jb, lb in le if jb == j and lb == 0]
+        out.append(wait_point(q[j], wps[j][0], blockers, clearance) if blockers else None)
+    return out
+
+
+def retreat(j: int, point: np.ndarray, wps: Sequence[np.ndarray], s: RowSettings) -> np.ndarray:
+    """Where agent ``j``, inside a blocker's clearance at ``point``, holds while it waits.
+
+    Where it is, in a world of points (``approach_height`` 0). In a world of bodies an arm
+    waiting there stands in the way of the one it waits for (it holds a cube low beside the
+    goal the other must place on), so it backs off to the first point clear of the other
+    agents' remaining waypoints (:func:`park_point`) on the way from ``point`` towards
+    ``r = point + c u``: ``u`` the horizontal direction from the nearest of those waypoints
+    to the agent's base (to its start when the task gives no base), ``c`` the clearance
+    [m]; where it is when that way is never clear.
+    """
+    if s.approach_height <= 0.0:
+        return point
+    others = [w for k, w in enumerate(wps) if k != j and len(w)]
+    if not others:
+        return point
+    pts = np.vstack([o[:, :3] for o in others])
+    nearest = pts[np.argmin(np.linalg.norm(pts - point[:3], axis=1))]
+    base = s.bases[j]
+    toward = s.home[j][:2] if base is None else np.asarray(base, float)[:2]
+    u = np.zeros(4)
+    u[:2] = toward - nearest[:2]
+    norm = float(np.linalg.norm(u))
+    if norm < 1e-9:
+        return point
+    back = park_point(point, point + s.clearance * u / norm, others, s.clearance)
+    return point if back is None else back
+
+
+def held_waits(
+    waits: Sequence[WaitPoint | None],
+    paths: Sequence[Sequence[str]],
+    waiting: Waiting,
+    wps: Sequence[np.ndarray],
+    s: RowSettings,
+) -> dict[int, tuple[str, np.ndarray]]:
+    """The new :data:`Waiting`: where each agent inside a blocker's clearance holds.
+
+    An agent already inside the clearance waits where it was when it began to wait for its
+    first node (:func:`retreat` from there), not wherever it is now, and the horizon holds
+    it exactly there: a wait point that moved with the agent, or a slow spline back to it,
+    would not hold it against a world's drift (an arm sagging under its load would sink
+    on). Agents that wait outside the clearance, or not at all, are dropped.
+    """
+    out = dict(waiting)
+    for j, (wait, path) in enumerate(zip(waits, paths, strict=True)):
+        if wait is None or not wait.inside:
+            out.pop(j, None)
+            continue
+        node_id = path[0] if path else ""
+        held = out.get(j)
+        if held is None or held[0] != node_id:
+            out[j] = (node_id, retreat(j, wait.point, wps, s))
+    return out
+
+
+def wait_at(j: int, wait: WaitPoint | None, waiting: Waiting) -> np.ndarray | None:
+    """The point agent ``j`` waits at this cycle: its held point when inside the clearance."""
+    if wait is None:
+        return None
+    if wait.inside and j in waiting:
+        return waiting[j][1].copy()
+    return wait.point
+
+
+def tail(
+    j: int, qj: np.ndarray, wps: Sequence[np.ndarray], s: RowSettings
+) -> tuple[str, np.ndarray] | None:
+    """The point after agent ``j``'s last node: ``(HOME, start)``, ``(PARK, p)`` or none."""
+    if s.return_home:
+        return HOME, s.home[j]
+    if len(wps[j]):
+        return None
+    others = [w for k, w in enumerate(wps) if k != j and len(w)]
+    park = park_point(qj, s.home[j], others, s.clearance)
+    return None if park is None else (PARK, park)
+
+
+def end_turns(
+    qd: np.ndarray, points: Sequence[np.ndarray], turning: set[int], turn_speed: float
+) -> set[int]:
+    """The agents still turning.
+
+    A turn ends once the velocity across the agent's new direction (:func:`turn_split`) is
+    at most ``turn_speed`` [m/s].
+    """
+    ended = {
+        j for j, (_, across) in turn_split(qd, points, turning).items() if across <= turn_speed
+    }
+    return turning - ended
+
+
+def spline_v0(
+    qd: np.ndarray, points: Sequence[np.ndarray], turning: set[int]
+) -> tuple[np.ndarray, ...]:
+    """Per agent, the initial velocity of its spline [m/s, rad/s].
+
+    The observed velocity ``v``, except for an agent turning: after a backtrack, or after a
+    node passed at rest progressed shortly before the agent stopped there, its motion was
+    meant for a point that is no longer next. Its spline then starts with only
+    ``max(v . u, 0) u``, the part along the direction ``u`` to its next point, so the new
+    path is straight and the horizon brakes the rest instead of the spline bending around
+    it. The turn ends (:func:`end_turns`) once the rest is at most ``turn_speed``.
+    """
+    qd = np.asarray(qd, float)
+    out = [qd[j].copy() for j in range(len(qd))]
+    for j, (along, _) in turn_split(qd, points, turning).items():
+        out[j][:3] = along
+    return tuple(out)
+
+
+def plan_rows(
+    q: np.ndarray,
+    qd: np.ndarray,
+    cand: Candidate,
+    waiting: Waiting,
+    turning: set[int],
+    last_gripper: Mapping[int, np.ndarray],
+    s: RowSettings,
+) -> RowPlan:
+    """Per agent, its row of spline points, and the waits and turns that come with them.
+
+    A node passed at rest (:func:`passed_at_rest`) or within :data:`STILL` of where the
+    agent already is is a stop. An agent whose next node waits for another agent's node (an
+    ``E<=`` row into it) first goes to a wait point on its straight approach
+    (:func:`wait_points`) and holds there (where it began to wait, :func:`held_waits`, when
+    it is already inside the clearance). After its last node an agent returns home
+    (``return_home``) or parks (:func:`tail`). With ``approach_height > 0`` grasp and release
+    waypoints are approached and left vertically.
+
+    Args:
+        q: ``(M, 4)`` the agents' configurations [m, rad].
+        qd: ``(M, 4)`` their velocities [m/s, rad/s].
+        cand: The candidate whose waypoints the rows pass (solved).
+        waiting: The :data:`Waiting` of the previous cycle.
+        turning: The agents turning after a backtrack or a stop.
+        last_gripper: Agent -> where it last acted with its gripper [m, rad].
+        s: The episode's row settings.
+    """
+    assert cand.solution is not None
+    wps = cand.problem.waypoints(cand.solution.w)
+    q = np.asarray(q, float)
+    waits = wait_points(q, wps, cand.paths.le, s.clearance)
+    held = held_waits(waits, cand.paths.paths, waiting, wps, s)
+    rows = [
+        agent_row(
+            q[j],
+            path,
+            wps[j],
+            [passed_at_rest(v, cand.actors, s.gripper_nodes) for v in path],
+            s.gripper_nodes,
+            wait_at(j, waits[j], held),
+            tail(j, q[j], wps, s),
+            s.approach_height,
+            last_gripper.get(j),
+        )
+        for j, path in enumerate(cand.paths.paths)
+    ]
+    points = [row.points for row in rows]
+    still_turning = end_turns(qd, points, turning, s.turn_speed)
+    return RowPlan(rows, held, still_turning, spline_v0(qd, points, still_turning))

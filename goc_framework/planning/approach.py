@@ -53,7 +53,9 @@ def lift_point(q: np.ndarray, last_gripper: np.ndarray | None, h: float) -> np.n
     of it horizontally, first rises straight up from where it is (see the module
     docstring); otherwise there is no lift.
     """
-    low = last_gripper is not None and q[2] < last_gripper[2] + h - EPS
+    if last_gripper is None:
+        return None
+    low = q[2] < last_gripper[2] + h - EPS
     if not (low and in_column(q, last_gripper, h, LIFT_RADIUS)):
         return None
     return np.array([q[0], q[1], last_gripper[2] + h, q[3]])

@@ -139,7 +139,8 @@ def solve_from(
 def free_subtasks(task: TaskGraph, remaining: Sequence[str]) -> tuple[list[int], set[int]]:
     """``(free, locked)`` subtask rows: locked ones have progress, free ones none."""
     rem = set(remaining)
-    active, done = set(), set()
+    active: set[int] = set()
+    done: set[int] = set()
     for node in task.nodes.values():
         for k in task.subtasks_of(node):
             (active if node.id in rem else done).add(k)

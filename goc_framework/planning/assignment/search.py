@@ -269,9 +269,10 @@ class SearchJob:
         if opts.strategy == "exhaustive" and m ** len(free) <= opts.max_candidates:
             chosen = list(assignments(self.incumbent, free, m))
         else:
-            chosen = yield from self._ranked(free)
-            if chosen is None:
+            ranked = yield from self._ranked(free)
+            if ranked is None:
                 return None
+            chosen = ranked
         for a in chosen:
             if not self._is_main(a) and not self._is_solved(a):
                 yield from self._build_and_solve(a)

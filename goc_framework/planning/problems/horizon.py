@@ -32,16 +32,17 @@ The neutral form handed to backends is :class:`SparseQP`:
 ``min 1/2 w'Pw + q'w + offset  s.t.  l <= Cw <= u``. Its sparsity depends only on
 :attr:`HorizonProblem.structure_key`; :class:`HorizonQPStructure` (built once per key) holds
 the patterns and :func:`horizon_qp_values` the numbers that change between cycles, so a
-backend can update a native solver in place.
-
-It is one module of over 500 lines because the problem, its neutral sparse form (structure
-and values, split for in-place updates) and its solution share the one layout of ``w`` that
-every horizon backend depends on.
+backend can update a native solver in place. Both are stacked by :func:`stack_terms` from one
+block per term (position, velocity, acceleration, box, separation, slack:
+:data:`~goc_framework.planning.problems.horizon_terms.TERMS`), each of which gives its rows,
+their bounds and its share of the cost.
 """
 
 from __future__ import annotations
 
+import functools
 import itertools
+import operator
 from dataclasses import dataclass, field, fields
 from functools import lru_cache
 from typing import Any
@@ -50,6 +51,15 @@ import numpy as np
 import scipy.sparse as sp
 
 from goc_framework.errors import GocError, choices
+from goc_framework.planning.problems.horizon_terms import (
+    TERMS,
+    CostPattern,
+    CostValues,
+    HorizonTerm,
+    TermPattern,
+    TermValues,
+    VariableLayout,
+)
 
 POSITION_DIM = 3
 """Leading entries of a configuration that are a position [m] (used for separation)."""
@@ -63,6 +73,12 @@ PAIR_RANGE_MARGIN = 1e-3
 
 WEIGHT_NAMES = ("w_pos", "w_vel", "w_acc", "w_slack", "w_slack_quad")
 """Keyword weights accepted by :func:`build_horizon_problem`."""
+
+StructureKey = tuple[int, int, int, tuple[tuple[int, int], ...]]
+"""``(H, M, d, pairs)``: what the QP's sparsity depends on."""
+
+_NO_INDEX = np.zeros(0, dtype=np.intp)
+_NO_INDEX.setflags(write=False)
 
 
 _ARRAY_FIELDS = frozenset(
@@ -248,7 +264,7 @@ class HorizonProblem:
             "a_max": (d,),
             "lower": (d,),
             "upper": (d,),
-            "normals": (h, len(self.pairs), POSITION_DIM),
+            "normals": (h, self.num_pairs, POSITION_DIM),
         }
         for name, shape in expected.items():
             if getattr(self, name).shape != shape:
@@ -285,7 +301,7 @@ class HorizonProblem:
         return len(self.pairs)  # type: ignore[arg-type]
 
     @property
-    def structure_key(self) -> tuple[int, int, int, tuple[tuple[int, int], ...]]:
+    def structure_key(self) -> StructureKey:
         """``(H, M, d, pairs)``: the QP's sparsity depends only on this."""
         pairs = tuple((int(i), int(j)) for i, j in self.pairs)  # type: ignore[union-attr]
         return (self.horizon, self.num_agents, self.dof, pairs)
@@ -323,48 +339,20 @@ def separation_normals(
     )
 
 
-def build_horizon_problem(
-    q0: np.ndarray,
-    qd0: np.ndarray,
-    ref_pos: np.ndarray,
-    ref_vel: np.ndarray,
-    dt: float,
-    limits: HorizonLimits,
-    previous: np.ndarray | None = None,
-    pairs: np.ndarray | None = None,
-    **weights: float,
-) -> HorizonProblem:
-    """Build the horizon QP, linearising the separation around a predicted trajectory.
-
-    The prediction is ``previous`` shifted by one step (``previous[1:]`` followed by a copy
-    of ``previous[-1]``) when given, else ``ref_pos``.
+def _prediction(q0: np.ndarray, ref_pos: np.ndarray, previous: np.ndarray | None) -> np.ndarray:
+    """``previous`` shifted by one step (its last step repeated), or ``ref_pos`` if ``None``.
 
     Args:
         q0: ``(M, d)`` current configurations [m, rad].
-        qd0: ``(M, d)`` current velocities [m/s, rad/s].
-        ref_pos: ``(H, M, d)`` reference at ``t + k dt``, ``k = 1..H``.
-        ref_vel: ``(H, M, d)`` reference velocities.
-        dt: Step [s].
-        limits: The velocity, acceleration, box and separation limits.
-        previous: ``(H, M, d)`` positions of the previous cycle's solution (at
-            ``t - dt + k dt``), unshifted; ``None`` to linearise around the reference.
-        pairs: ``(P, 2)`` the agent pairs with separation rows (:func:`pairs_in_range`);
-            ``None``: every pair.
-        **weights: Any of :data:`WEIGHT_NAMES`.
+        ref_pos: ``(H, M, d)`` reference configurations.
+        previous: ``(H, M, d)`` the previous cycle's positions, unshifted, or ``None``.
 
     Returns:
-        The problem.
+        ``(H, M, d)`` the predicted configurations.
 
     Raises:
-        HorizonProblemError: On an unknown weight or inconsistent shapes.
+        HorizonProblemError: On inconsistent shapes.
     """
-    unknown = set(weights) - set(WEIGHT_NAMES)
-    if unknown:
-        raise HorizonProblemError(
-            f"unknown weight(s) {choices(unknown)}; valid: {choices(WEIGHT_NAMES)}"
-        )
-    q0 = np.asarray(q0, dtype=float)
-    ref_pos = np.asarray(ref_pos, dtype=float)
     if previous is None:
         predicted = ref_pos
     else:
@@ -378,6 +366,57 @@ def build_horizon_problem(
         raise HorizonProblemError(
             f"q0 (M, d) and ref_pos (H, M, d) disagree: {q0.shape} vs {ref_pos.shape}"
         )
+    return predicted
+
+
+def _check_weights(weights: dict[str, float]) -> None:
+    """Refuse a weight that is not one of :data:`WEIGHT_NAMES`.
+
+    Raises:
+        HorizonProblemError: On an unknown weight.
+    """
+    unknown = set(weights) - set(WEIGHT_NAMES)
+    if unknown:
+        raise HorizonProblemError(
+            f"unknown weight(s) {choices(unknown)}; valid: {choices(WEIGHT_NAMES)}"
+        )
+
+
+def build_horizon_problem(
+    q0: np.ndarray,
+    qd0: np.ndarray,
+    ref_pos: np.ndarray,
+    ref_vel: np.ndarray,
+    dt: float,
+    limits: HorizonLimits,
+    previous: np.ndarray | None = None,
+    pairs: np.ndarray | None = None,
+    **weights: float,
+) -> HorizonProblem:
+    """Build the horizon QP, linearising the separation around a predicted trajectory.
+
+    Args:
+        q0: ``(M, d)`` current configurations [m, rad].
+        qd0: ``(M, d)`` current velocities [m/s, rad/s].
+        ref_pos: ``(H, M, d)`` reference at ``t + k dt``, ``k = 1..H``.
+        ref_vel: ``(H, M, d)`` reference velocities.
+        dt: Step [s].
+        limits: The velocity, acceleration, box and separation limits.
+        previous: ``(H, M, d)`` positions of the previous cycle's solution (at
+            ``t - dt + k dt``), unshifted: the prediction is ``previous[1:]`` followed by a
+            copy of ``previous[-1]``; ``None`` to linearise around ``ref_pos``.
+        pairs: ``(P, 2)`` the agent pairs with separation rows (:func:`pairs_in_range`);
+            ``None``: every pair.
+        **weights: Any of :data:`WEIGHT_NAMES`.
+
+    Returns:
+        The problem.
+
+    Raises:
+        HorizonProblemError: On an unknown weight or inconsistent shapes.
+    """
+    _check_weights(weights)
+    q0, ref_pos = np.asarray(q0, dtype=float), np.asarray(ref_pos, dtype=float)
     return HorizonProblem(
         q0=q0,
         qd0=qd0,
@@ -389,7 +428,7 @@ def build_horizon_problem(
         lower=limits.lower,
         upper=limits.upper,
         min_distance=limits.min_distance,
-        normals=separation_normals(q0, predicted, pairs),
+        normals=separation_normals(q0, _prediction(q0, ref_pos, previous), pairs),
         pairs=pairs,
         **weights,
     )
@@ -455,66 +494,67 @@ class RowSelection:
 
 
 @dataclass(frozen=True)
-class HorizonQPStructure:
-    """What is constant for one :attr:`HorizonProblem.structure_key`: patterns and templates.
-
-    ``P``'s data is ``2 (w_pos p_pos + w_vel / dt^2 p_vel + w_acc / dt^4 p_acc)
-    + w_slack_quad p_slack`` on one fixed upper-triangle pattern. ``C``'s data is built from
-    triplets (``c_base`` scaled by ``1/dt`` on the velocity rows and ``1/dt^2`` on the
-    acceleration rows, normals on the separation rows) permuted by ``c_perm`` into CSC order.
+class StackedCost:
+    """A term's cost at its place in ``P`` and ``q``.
 
     Attributes:
-        key: ``(H, M, d, P)``.
-        num_x: ``n_x = H M d`` configuration variables.
-        num_slack: ``n_s = H P`` slacks.
-        pair_i: ``(P,)`` first agent of each pair.
-        pair_j: ``(P,)`` second agent of each pair.
+        variables: The entries of ``w`` (and ``q``) it acts on.
+        p_template: Its Hessian per unit scale as data on ``P``'s pattern.
+    """
+
+    variables: slice
+    p_template: np.ndarray
+
+
+@dataclass(frozen=True)
+class StackedTerm:
+    """One term of :data:`~goc_framework.planning.problems.horizon_terms.TERMS` in the QP.
+
+    Attributes:
+        term: The term.
+        pattern: Its pattern for the structure's layout.
+        rows: Its rows of ``C``.
+        cost: Its cost; ``None`` for a term without one.
+    """
+
+    term: HorizonTerm
+    pattern: TermPattern
+    rows: slice
+    cost: StackedCost | None
+
+
+@dataclass(frozen=True)
+class HorizonQPStructure:
+    """What is constant for one :attr:`HorizonProblem.structure_key`: the stacked terms.
+
+    ``P``'s data is ``sum_t hessian_scale_t p_template_t`` over the terms ``t`` with a cost,
+    on one fixed upper-triangle pattern. ``C``'s data is the terms' triplet values, stacked in
+    term order, permuted by ``c_perm`` into CSC order.
+
+    Attributes:
+        key: ``(H, M, d, pairs)``.
+        layout: Where the entries of ``w`` are.
+        terms: The terms, in the order of their rows in ``C``.
+        num_rows: ``m``, the rows of ``C``.
         p_indptr: CSC column pointers of ``P`` (upper triangle).
         p_indices: CSC row indices of ``P``.
-        p_pos: ``P`` data of ``I`` on the ``x`` block (the tracking term per unit weight).
-        p_vel: ``P`` data of ``D1' D1`` (the velocity term at ``dt = 1``).
-        p_acc: ``P`` data of ``E1' E1`` (the acceleration term at ``dt = 1``).
-        p_slack: ``P`` data of ``I`` on the slack block.
         c_indptr: CSC column pointers of ``C``.
         c_indices: CSC row indices of ``C``.
-        c_base: Triplet values at ``dt = 1`` (separation normals left 0).
-        c_perm: ``C.data = triplets[c_perm]``.
-        tri_vel: Triplets of the velocity rows.
-        tri_acc: Triplets of the acceleration rows.
-        tri_sep: Triplets of the normals in the separation rows, ordered ``[k][p][+n, -n]``.
-        rows_vel: Rows ``v_k`` (``n_x`` of them, ordered like ``x``).
-        rows_acc: Rows ``a_k``.
-        rows_box: Rows ``lower <= x_k <= upper``.
-        rows_sep: Rows of the separation, ordered ``[k][p]``.
-        rows_slack: Rows ``s >= 0``.
+        c_perm: ``C.data = triplets[c_perm]`` for the stacked triplet values.
         bound_rows: Rows that are a unit entry on one variable (box and slack rows).
         bound_cols: The variable of each of ``bound_rows``.
         eq_rows: Rows that are always equalities (none: ``x_0`` is substituted).
     """
 
-    key: tuple[int, int, int, int]
-    num_x: int
-    num_slack: int
-    pair_i: np.ndarray
-    pair_j: np.ndarray
+    key: StructureKey
+    layout: VariableLayout
+    terms: tuple[StackedTerm, ...]
+    num_rows: int
     p_indptr: np.ndarray
     p_indices: np.ndarray
-    p_pos: np.ndarray
-    p_vel: np.ndarray
-    p_acc: np.ndarray
-    p_slack: np.ndarray
     c_indptr: np.ndarray
     c_indices: np.ndarray
-    c_base: np.ndarray
     c_perm: np.ndarray
-    tri_vel: slice
-    tri_acc: slice
-    tri_sep: slice
-    rows_vel: slice
-    rows_acc: slice
-    rows_box: slice
-    rows_sep: slice
-    rows_slack: slice
     bound_rows: np.ndarray
     bound_cols: np.ndarray
     eq_rows: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.intp))
@@ -529,12 +569,18 @@ class HorizonQPStructure:
     @property
     def num_vars(self) -> int:
         """``n = n_x + n_s``."""
-        return self.num_x + self.num_slack
+        return self.layout.num_vars
 
-    @property
-    def num_rows(self) -> int:
-        """``m``, the rows of ``C``."""
-        return self.rows_slack.stop
+    def term_rows(self, name: str) -> slice:
+        """The rows of ``C`` of the term ``name`` (e.g. ``"velocity"``: ``v_k``, like ``x``).
+
+        Raises:
+            KeyError: If no term has that name.
+        """
+        for stacked in self.terms:
+            if stacked.term.name == name:
+                return stacked.rows
+        raise KeyError(f"no horizon term {name!r}; valid: {[t.term.name for t in self.terms]}")
 
     def p_matrix(self, p_data: np.ndarray) -> sp.csc_matrix:
         """``P`` (upper triangle) as CSC for its data array ``p_data``."""
@@ -606,17 +652,135 @@ class HorizonQPValues:
         )
 
 
-def _difference_operator(num_x: int, block: int) -> sp.csr_matrix:
-    """``D1`` with ``(D1 x)_k = x_k - x_{k-1}`` (``x_0`` dropped), blocks of ``block``."""
-    eye = sp.eye(num_x, format="csr")
-    return (eye - sp.eye(num_x, k=-block, format="csr")).tocsr()
+def _variable_layout(key: StructureKey) -> VariableLayout:
+    """The layout of ``w`` for a structure key, its pairs checked.
+
+    Raises:
+        HorizonProblemError: If a pair is not ``(i, j)`` with ``0 <= i < j < M``, in order.
+    """
+    h, m, d = (int(v) for v in key[:3])
+    pairs = _pairs(np.asarray(key[3], dtype=np.intp).reshape(-1, 2), m)
+    return VariableLayout(h, m, d, pairs, POSITION_DIM)
+
+
+def _consecutive(sizes: list[int]) -> list[slice]:
+    """Back-to-back slices of the given sizes, starting at 0."""
+    ends = np.cumsum([0, *sizes])
+    return [slice(int(a), int(b)) for a, b in itertools.pairwise(ends)]
+
+
+def _c_pattern(
+    patterns: list[TermPattern], rows: list[slice], shape: tuple[int, int]
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``C``'s CSC pattern and the permutation of the stacked triplets into its data.
+
+    Returns:
+        ``(c_indptr, c_indices, c_perm)``.
+    """
+    tri_rows = np.concatenate([r.start + p.rows for p, r in zip(patterns, rows, strict=True)])
+    tri_cols = np.concatenate([p.cols for p in patterns])
+    tags = np.arange(1.0, tri_rows.size + 1.0)
+    tag = sp.coo_matrix((tags, (tri_rows, tri_cols)), shape=shape).tocsc()
+    tag.sort_indices()
+    return tag.indptr.astype(np.intp), tag.indices.astype(np.intp), (tag.data - 1.0).astype(np.intp)
+
+
+def _embedded_hessian(cost: CostPattern, num_vars: int) -> sp.csr_matrix:
+    """A cost's Hessian (per unit scale) as an ``(n, n)`` matrix on all of ``w``."""
+    hessian, start = cost.hessian.tocoo(), cost.variables.start
+    entries = (hessian.data, (hessian.row + start, hessian.col + start))
+    return sp.coo_matrix(entries, shape=(num_vars, num_vars)).tocsr()
+
+
+def _upper_union(hessians: list[sp.csr_matrix], num_vars: int) -> sp.csc_matrix:
+    """The union of the nonzero patterns of the ``(n, n)`` matrices' upper triangles, as CSC."""
+    upper = [abs(sp.triu(h)) for h in hessians]
+    empty = sp.csc_matrix((num_vars, num_vars))
+    union = functools.reduce(operator.add, upper).tocsc() if upper else empty
+    union.eliminate_zeros()
+    union.sort_indices()
+    return union
+
+
+def _stacked_cost(
+    cost: CostPattern | None, hessian: sp.csr_matrix | None, pattern: sp.csc_matrix
+) -> StackedCost | None:
+    """A cost with its embedded Hessian read out on ``P``'s ``pattern`` (``None``: none)."""
+    if cost is None or hessian is None:
+        return None
+    cols = np.repeat(np.arange(pattern.shape[1]), np.diff(pattern.indptr))
+    template = np.asarray(hessian[pattern.indices, cols], dtype=float).ravel()
+    return StackedCost(cost.variables, template)
+
+
+def _p_pattern(
+    patterns: list[TermPattern], num_vars: int
+) -> tuple[np.ndarray, np.ndarray, list[StackedCost | None]]:
+    """``P``'s CSC pattern (the union of the costs' upper triangles) and each cost on it.
+
+    Returns:
+        ``(p_indptr, p_indices, costs)``, ``costs`` one per pattern (``None`` without cost).
+    """
+    hessians = [None if p.cost is None else _embedded_hessian(p.cost, num_vars) for p in patterns]
+    union = _upper_union([h for h in hessians if h is not None], num_vars)
+    costs = [_stacked_cost(p.cost, h, union) for p, h in zip(patterns, hessians, strict=True)]
+    return union.indptr.astype(np.intp), union.indices.astype(np.intp), costs
+
+
+def _bound_rows(patterns: list[TermPattern], rows: list[slice]) -> tuple[np.ndarray, np.ndarray]:
+    """The rows that are a unit entry on one variable, and that variable.
+
+    Returns:
+        ``(bound_rows, bound_cols)``.
+    """
+    bound = [(p, r) for p, r in zip(patterns, rows, strict=True) if p.is_bound]
+    bound_rows = [np.arange(r.start, r.stop, dtype=np.intp) for _, r in bound]
+    bound_cols = [p.cols.astype(np.intp) for p, _ in bound]
+    return np.concatenate([_NO_INDEX, *bound_rows]), np.concatenate([_NO_INDEX, *bound_cols])
+
+
+def stack_terms(key: StructureKey, terms: tuple[HorizonTerm, ...]) -> HorizonQPStructure:
+    """Stack the blocks of ``terms`` into one QP structure, computing where each goes.
+
+    Term ``t`` owns the rows ``r_t .. r_t + num_rows_t`` of ``C`` with ``r_t`` the rows of the
+    terms before it; ``P`` and ``q`` sum the terms' costs.
+
+    Args:
+        key: ``(H, M, d, pairs)`` from :attr:`HorizonProblem.structure_key`.
+        terms: The terms, in the order of their rows.
+
+    Returns:
+        The structure.
+
+    Raises:
+        HorizonProblemError: If a pair is not ``(i, j)`` with ``0 <= i < j < M``, in order.
+    """
+    layout = _variable_layout(key)
+    patterns = [term.pattern(layout) for term in terms]
+    rows = _consecutive([p.num_rows for p in patterns])
+    num_rows = rows[-1].stop if rows else 0
+    p_indptr, p_indices, costs = _p_pattern(patterns, layout.num_vars)
+    c_indptr, c_indices, c_perm = _c_pattern(patterns, rows, (num_rows, layout.num_vars))
+    bound_rows, bound_cols = _bound_rows(patterns, rows)
+    stacked = zip(terms, patterns, rows, costs, strict=True)
+    return HorizonQPStructure(
+        key=key,
+        layout=layout,
+        terms=tuple(StackedTerm(*parts) for parts in stacked),
+        num_rows=num_rows,
+        p_indptr=p_indptr,
+        p_indices=p_indices,
+        c_indptr=c_indptr,
+        c_indices=c_indices,
+        c_perm=c_perm,
+        bound_rows=bound_rows,
+        bound_cols=bound_cols,
+    )
 
 
 @lru_cache(maxsize=32)
-def horizon_qp_structure(
-    key: tuple[int, int, int, tuple[tuple[int, int], ...]],
-) -> HorizonQPStructure:
-    """Build the constant part of the QP for one structure key (cached).
+def horizon_qp_structure(key: StructureKey) -> HorizonQPStructure:
+    """The constant part of the QP for one structure key (cached): :data:`TERMS` stacked.
 
     Args:
         key: ``(H, M, d, pairs)`` from :attr:`HorizonProblem.structure_key`.
@@ -627,121 +791,62 @@ def horizon_qp_structure(
     Raises:
         HorizonProblemError: If a pair is not ``(i, j)`` with ``0 <= i < j < M``, in order.
     """
-    h, m, d = (int(v) for v in key[:3])
-    pairs = _pairs(np.asarray(key[3], dtype=np.intp).reshape(-1, 2), m)
-    pair_i, pair_j = pairs[:, 0], pairs[:, 1]
-    num_pairs = len(pairs)
-    block = m * d
-    num_x, num_slack = h * block, h * num_pairs
-    n = num_x + num_slack
-
-    d1 = _difference_operator(num_x, block)  # (n_x, n_x)
-    e1 = (d1 @ d1).tocsr()  # second difference, x_0 and x_{-1} dropped
-
-    # P: dense once per structure (n_x is small), then the union of upper-triangle patterns.
-    dd = (d1.T @ d1).toarray()
-    ee = (e1.T @ e1).toarray()
-    eye = np.eye(num_x)
-    cols, rows = np.nonzero(np.triu((dd != 0) | (ee != 0) | (eye != 0)).T)  # CSC order
-    p_indices = np.concatenate([rows, num_x + np.arange(num_slack)]).astype(np.intp)
-    p_cols = np.concatenate([cols, num_x + np.arange(num_slack)])
-    p_indptr = np.concatenate([[0], np.cumsum(np.bincount(p_cols, minlength=n))]).astype(np.intp)
-    pad = np.zeros(num_slack)
-    p_pos = np.concatenate([eye[rows, cols], pad])
-    p_vel = np.concatenate([dd[rows, cols], pad])
-    p_acc = np.concatenate([ee[rows, cols], pad])
-    p_slack = np.concatenate([np.zeros(rows.size), np.ones(num_slack)])
-
-    # C triplets: velocity, acceleration, box, separation (normals, then slack), slack rows.
-    d1c, e1c = d1.tocoo(), e1.tocoo()
-    x_index = np.arange(num_x).reshape(h, m, d)
-    sep_row = np.arange(num_slack).reshape(h, num_pairs)
-    sep_cols = np.concatenate(
-        [x_index[:, pair_i, :POSITION_DIM], x_index[:, pair_j, :POSITION_DIM]], axis=-1
-    )  # (H, P, 6)
-    sep_rows = np.broadcast_to(sep_row[..., None], sep_cols.shape)
-    slack_cols = num_x + np.arange(num_slack)
-    r_vel, r_acc, r_box = 0, num_x, 2 * num_x
-    r_sep, r_slack = 3 * num_x, 3 * num_x + num_slack
-    tri_rows = np.concatenate(
-        [
-            r_vel + d1c.row,
-            r_acc + e1c.row,
-            r_box + np.arange(num_x),
-            r_sep + sep_rows.ravel(),
-            r_sep + np.arange(num_slack),
-            r_slack + np.arange(num_slack),
-        ]
-    )
-    tri_cols = np.concatenate(
-        [d1c.col, e1c.col, np.arange(num_x), sep_cols.ravel(), slack_cols, slack_cols]
-    )
-    c_base = np.concatenate(
-        [d1c.data, e1c.data, np.ones(num_x), np.zeros(sep_cols.size), np.ones(2 * num_slack)]
-    )
-    n_vel, n_acc = d1c.nnz, e1c.nnz
-    tri_sep = slice(n_vel + n_acc + num_x, n_vel + n_acc + num_x + sep_cols.size)
-    num_rows = 3 * num_x + 2 * num_slack
-    tag = sp.coo_matrix(
-        (np.arange(1.0, tri_rows.size + 1.0), (tri_rows, tri_cols)), shape=(num_rows, n)
-    ).tocsc()
-    tag.sort_indices()
-    return HorizonQPStructure(
-        key=key,
-        num_x=num_x,
-        num_slack=num_slack,
-        pair_i=pair_i,
-        pair_j=pair_j,
-        p_indptr=p_indptr,
-        p_indices=p_indices,
-        p_pos=p_pos,
-        p_vel=p_vel,
-        p_acc=p_acc,
-        p_slack=p_slack,
-        c_indptr=tag.indptr.astype(np.intp),
-        c_indices=tag.indices.astype(np.intp),
-        c_base=c_base,
-        c_perm=(tag.data - 1.0).astype(np.intp),
-        tri_vel=slice(0, n_vel),
-        tri_acc=slice(n_vel, n_vel + n_acc),
-        tri_sep=tri_sep,
-        rows_vel=slice(r_vel, r_vel + num_x),
-        rows_acc=slice(r_acc, r_acc + num_x),
-        rows_box=slice(r_box, r_box + num_x),
-        rows_sep=slice(r_sep, r_sep + num_slack),
-        rows_slack=slice(r_slack, r_slack + num_slack),
-        bound_rows=np.concatenate([r_box + np.arange(num_x), r_slack + np.arange(num_slack)]),
-        bound_cols=np.arange(n, dtype=np.intp),
-    )
+    return stack_terms(key, TERMS)
 
 
-def _difference_adjoint(y: np.ndarray) -> np.ndarray:
-    """``D1' y`` along axis 0: ``z_k = y_k - y_{k+1}`` (``y_{H+1} = 0``)."""
-    z = y.copy()
-    z[:-1] -= y[1:]
-    return z
+def _costs(
+    structure: HorizonQPStructure, values: list[TermValues]
+) -> list[tuple[StackedCost, CostValues]]:
+    """Each term's cost with its values this cycle, in term order.
 
-
-def _dynamics_offsets(problem: HorizonProblem) -> tuple[np.ndarray, np.ndarray]:
-    """Constant parts of ``v = D1 x / dt + v_off`` and ``a = D1^2 x / dt^2 + a_off``.
-
-    Returns:
-        ``(v_off, a_off)``, each ``(H, M, d)``.
+    Raises:
+        ValueError: If a term's values and its pattern disagree on whether it has a cost.
     """
-    dt, q0, qd0 = problem.dt, problem.q0, problem.qd0
-    v_off = np.zeros(problem.ref_pos.shape)
-    a_off = np.zeros(problem.ref_pos.shape)
-    v_off[0] = -q0 / dt
-    a_off[0] = -q0 / dt**2 - qd0 / dt
-    if problem.horizon > 1:
-        a_off[1] = q0 / dt**2
-    return v_off, a_off
+    out = []
+    for stacked, value in zip(structure.terms, values, strict=True):
+        if (stacked.cost is None) != (value.cost is None):
+            raise ValueError(f"horizon term {stacked.term.name!r}: cost in pattern xor values")
+        if stacked.cost is not None and value.cost is not None:
+            out.append((stacked.cost, value.cost))
+    return out
+
+
+def _linear_cost(num_vars: int, costs: list[tuple[StackedCost, CostValues]]) -> np.ndarray:
+    """``q``: on each set of variables, the sum of the costs' ``q`` in term order."""
+    shares: dict[tuple[int, int], list[np.ndarray]] = {}
+    for stacked, cost in costs:
+        variables = stacked.variables
+        shares.setdefault((variables.start, variables.stop), []).append(cost.q)
+    q = np.zeros(num_vars)
+    for (start, stop), parts in shares.items():
+        q[start:stop] = functools.reduce(operator.add, parts)
+    return q
+
+
+def _checked_structure(
+    problem: HorizonProblem, structure: HorizonQPStructure | None
+) -> HorizonQPStructure:
+    """``structure``, or the problem's own if ``None``.
+
+    Raises:
+        HorizonProblemError: If ``structure`` belongs to another structure key.
+    """
+    if structure is None:
+        return horizon_qp_structure(problem.structure_key)
+    if structure.key != problem.structure_key:
+        raise HorizonProblemError(
+            f"structure {structure.key} does not match the problem's {problem.structure_key}"
+        )
+    return structure
 
 
 def horizon_qp_values(
     problem: HorizonProblem, structure: HorizonQPStructure | None = None
 ) -> HorizonQPValues:
-    """The per-cycle numbers of the QP (vectorised, no loops over entries).
+    """The per-cycle numbers of the QP: every term's values, stacked (no loops over entries).
+
+    The costs are summed in term order without a starting zero (which would turn a term's
+    ``-0.0`` into ``0.0``).
 
     Args:
         problem: The problem.
@@ -754,52 +859,19 @@ def horizon_qp_values(
     Raises:
         HorizonProblemError: If ``structure`` belongs to another structure key.
     """
-    if structure is None:
-        structure = horizon_qp_structure(problem.structure_key)
-    elif structure.key != problem.structure_key:
-        raise HorizonProblemError(
-            f"structure {structure.key} does not match the problem's {problem.structure_key}"
-        )
-    dt = problem.dt
-    h, m = problem.horizon, problem.num_agents
-    s = structure
-    p_data = (
-        2.0 * problem.w_pos * s.p_pos
-        + (2.0 * problem.w_vel / dt**2) * s.p_vel
-        + (2.0 * problem.w_acc / dt**4) * s.p_acc
-        + problem.w_slack_quad * s.p_slack
+    structure = _checked_structure(problem, structure)
+    values = [s.term.values(problem, s.pattern) for s in structure.terms]
+    costs = _costs(structure, values)
+    offsets = [cost.offset for _, cost in costs if cost.offset is not None]
+    hessians = [cost.hessian_scale * stacked.p_template for stacked, cost in costs]
+    return HorizonQPValues(
+        p_data=functools.reduce(operator.add, hessians) if hessians else np.zeros(0),
+        q=_linear_cost(structure.num_vars, costs),
+        c_data=np.concatenate([v.coefficients for v in values])[structure.c_perm],
+        l=np.concatenate([v.lower for v in values]),
+        u=np.concatenate([v.upper for v in values]),
+        offset=functools.reduce(operator.add, offsets) if offsets else 0.0,
     )
-
-    v_off, a_off = _dynamics_offsets(problem)
-    vel_err = v_off - problem.ref_vel  # (H, M, d)
-    q_x = (
-        -2.0 * problem.w_pos * problem.ref_pos
-        + (2.0 * problem.w_vel / dt) * _difference_adjoint(vel_err)
-        + (2.0 * problem.w_acc / dt**2) * _difference_adjoint(_difference_adjoint(a_off))
-    )
-    q = np.concatenate([q_x.ravel(), np.full(s.num_slack, problem.w_slack)])
-    offset = (
-        problem.w_pos * float(np.sum(problem.ref_pos**2))
-        + problem.w_vel * float(np.sum(vel_err**2))
-        + problem.w_acc * float(np.sum(a_off**2))
-    )
-
-    triplets = s.c_base.copy()
-    triplets[s.tri_vel] /= dt
-    triplets[s.tri_acc] /= dt**2
-    triplets[s.tri_sep] = np.concatenate([problem.normals, -problem.normals], axis=-1).ravel()
-    c_data = triplets[s.c_perm]
-
-    v_max = np.broadcast_to(problem.v_max, (h, m, problem.dof)).ravel()
-    a_max = np.broadcast_to(problem.a_max, (h, m, problem.dof)).ravel()
-    lower = np.broadcast_to(problem.lower, (h, m, problem.dof)).ravel()
-    upper = np.broadcast_to(problem.upper, (h, m, problem.dof)).ravel()
-    v_off, a_off = v_off.ravel(), a_off.ravel()
-    sep = np.full(s.num_slack, problem.min_distance)
-    zeros, inf = np.zeros(s.num_slack), np.full(s.num_slack, np.inf)
-    l_rows = np.concatenate([-v_max - v_off, -a_max - a_off, lower, sep, zeros])
-    u_rows = np.concatenate([v_max - v_off, a_max - a_off, upper, inf, inf])
-    return HorizonQPValues(p_data=p_data, q=q, c_data=c_data, l=l_rows, u=u_rows, offset=offset)
 
 
 def horizon_qp(problem: HorizonProblem) -> SparseQP:

@@ -22,7 +22,7 @@ from goc_test_helpers import Recording, least_path_length, travelled
 from goc_framework import load_task, registry
 from goc_framework.errors import ConfigError
 from goc_framework.experiments.episode import Disturbance, run_episode
-from goc_framework.mpc.cycle import CycleOptions
+from goc_framework.mpc.options import CycleOptions
 from goc_framework.perception.sources import GroundTruth
 from goc_framework.planning.problems.waypoint import WaypointOptions
 
