@@ -11,6 +11,7 @@ import importlib
 from typing import TYPE_CHECKING, Any
 
 from goc_framework import deprecated
+from goc_framework.version import __version__ as __version__
 
 if TYPE_CHECKING:
     from goc_framework.errors import GocError, TaskFileError
@@ -28,8 +29,6 @@ _EXPORTS = {
 }
 
 __all__ = ["AgentPaths", "GocError", "TaskFileError", "TaskGraph", "agent_paths", "load_task"]
-__version__ = "0.2.0"
-
 deprecated.install()
 
 

@@ -24,8 +24,8 @@ from typing import Any
 from packaging.requirements import InvalidRequirement, Requirement
 from packaging.utils import canonicalize_name
 
-from goc_framework import __version__
 from goc_framework.errors import ConfigError, ParameterError, PluginError, choices
+from goc_framework.version import __version__
 
 FRAMEWORK = "goc-framework"
 """The distribution a plugin's dependency range names."""

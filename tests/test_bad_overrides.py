@@ -187,6 +187,9 @@ BAD = [
     (["+max_tme=3"], "unknown top-level key(s) 'max_tme' (added with `+`"),
     (["+max_tme=3"], "valid: disturbance, env, max_time, perception, planner,"),
     (["++extra.key=1"], "unknown top-level key(s) 'extra'"),
+    # Hydra's mode flags exclude each other (Hydra itself raises a ValueError)
+    (["-m", "--cfg", "job"], "-m/--multirun and --cfg cannot be given together; give one of"),
+    (["--run", "-m", "seed=0,1"], "--run and -m/--multirun cannot be given together"),
 ]
 
 

@@ -18,6 +18,7 @@ import os
 import shutil
 import subprocess
 import sys
+import tomllib
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -47,6 +48,8 @@ IGNORE = shutil.ignore_patterns(
 )
 """Left out of the source copy: a stale ``build/`` or egg-info must not leak into a wheel."""
 TAIL = 4000
+SHIPPED = ("conf", "tasks")
+"""Top-level folders of the repository that the core's wheel carries inside its package."""
 
 
 def _tail(text: str) -> str:
@@ -149,7 +152,35 @@ def test_wheels_hold_every_yaml_file(installed: Installed) -> None:
         assert not missing, f"{installed.wheels[name].name} lacks {missing}"
     core = set(zipfile.ZipFile(installed.wheels["goc_framework"]).namelist())
     assert "hydra_plugins/goc_framework/searchpath.py" in core
-    assert {"goc_framework/conf/config.yaml", "goc_framework/tasks/block_stacking.yaml"} <= core
+    for folder in SHIPPED:  # top-level conf/ and tasks/, inside the package in the wheel
+        shipped = {
+            f"goc_framework/{folder}/{p.relative_to(ROOT / folder).as_posix()}"
+            for p in (ROOT / folder).rglob("*.yaml")
+        }
+        assert shipped and not shipped - core, f"the wheel lacks {sorted(shipped - core)}"
+
+
+def test_every_wheel_is_typed(installed: Installed) -> None:
+    for name, wheel in installed.wheels.items():
+        assert f"{name}/py.typed" in zipfile.ZipFile(wheel).namelist(), (
+            f"{wheel.name} lacks py.typed"
+        )
+
+
+def test_the_package_list_holds_every_package_of_the_tree() -> None:
+    """pyproject.toml lists every package of the core (conf/ and tasks/ are mapped in)."""
+    listed = set(
+        tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"]
+    )
+    tree = {
+        ".".join(p.parent.relative_to(ROOT).parts)
+        for p in [
+            *(ROOT / "goc_framework").rglob("__init__.py"),
+            *(ROOT / "hydra_plugins").rglob("__init__.py"),
+        ]
+    }
+    assert tree - listed == set(), "packages missing from [tool.setuptools] packages"
+    assert listed - tree == {f"goc_framework.{f}" for f in SHIPPED}
 
 
 def test_installed_from_the_wheels_not_the_checkout(installed: Installed, tmp_path: Path) -> None:
@@ -218,7 +249,7 @@ def test_builtin_task_from_an_empty_directory(installed: Installed, tmp_path: Pa
 def test_task_file_by_path(installed: Installed, tmp_path: Path) -> None:
     cwd = empty_dir(tmp_path)
     task = tmp_path / "mine.yaml"
-    builtin = ROOT / "goc_framework" / "tasks" / "block_stacking.yaml"
+    builtin = ROOT / "tasks" / "block_stacking.yaml"
     task.write_text(builtin.read_text().replace("name: block_stacking", "name: mine"))
     out = tmp_path / "run"
     installed.goc("run", f"task={task}", "env=kinematic", f"hydra.run.dir={out}", cwd=cwd)

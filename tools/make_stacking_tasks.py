@@ -1,7 +1,7 @@
 """Writes the shipped multi-arm stacking task files from the generator.
 
 Usage: ``python tools/make_stacking_tasks.py [N M ...]`` (no arguments: every shipped cell).
-The files go to ``goc_framework/tasks/multi_stacking_<N>x<M>.yaml``; their header says which
+The files go to ``tasks/multi_stacking_<N>x<M>.yaml``; their header says which
 call made them (``tests/test_generators.py`` checks each equals the generator's mapping). A
 file whose mapping already equals the generator's is left as it is.
 """

@@ -19,19 +19,19 @@ import logging
 import os
 import sys
 from collections.abc import Callable
-from importlib import resources
 from pathlib import Path
 from typing import Any
 
 from goc_framework.cli import commands
+from goc_framework.shipped import shipped_dir
 
 THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 """Pinned to 1 unless set: threaded BLAS makes these small problems ~10x slower."""
 
 log = logging.getLogger("goc")
 
-CONF_DIR = Path(str(resources.files("goc_framework").joinpath("conf")))
-"""The primary Hydra config directory, shipped inside the goc_framework package."""
+CONF_DIR = shipped_dir("conf")
+"""The primary Hydra config directory (top-level ``conf/``; inside the package in a wheel)."""
 
 USAGE = """usage: goc COMMAND [ARGS]
 
@@ -326,7 +326,7 @@ class _LogGuard:
                 handler.addFilter(self.filter)
             if isinstance(handler, logging.FileHandler):
                 self.handlers.append((handler, handler.__dict__.get("handleError")))
-                handler.handleError = self._failed(handler)  # type: ignore[method-assign]
+                handler.handleError = self._failed(handler)  # type: ignore[assignment]
 
     def _failed(self, handler: logging.FileHandler) -> Callable[[logging.LogRecord], None]:
         def handle_error(record: logging.LogRecord) -> None:
@@ -404,10 +404,10 @@ class _EnvironmentErrorsReported:
 
             return original(guarded)
 
-        hydra_utils.run_and_report = run_and_report  # type: ignore[assignment]
+        hydra_utils.run_and_report = run_and_report
 
     def __exit__(self, *exc: object) -> None:
-        self.module.run_and_report = self.saved  # type: ignore[assignment]
+        self.module.run_and_report = self.saved
 
 
 def _environment_message(exc: OSError) -> str | None:
@@ -435,6 +435,16 @@ HYDRA_ONLY_FLAGS = (
     "config_dir",
 )
 """Hydra flags after which :func:`composition_error` leaves the command line to Hydra."""
+
+
+MODE_FLAGS = {
+    "--run": "run",
+    "-m/--multirun": "multirun",
+    "--cfg": "cfg",
+    "--info": "info",
+    "--shell-completion": "shell_completion",
+}
+"""Hydra's mutually exclusive mode flags -> their attribute in its parsed arguments."""
 
 
 def composition_error(args: list[str], config_name: str = "config") -> str | None:
@@ -473,6 +483,10 @@ def composition_error(args: list[str], config_name: str = "config") -> str | Non
     errors = (HydraException, OmegaConfBaseException, ValueError)  # Hydra's defaults list
 
     parsed, unknown = get_args_parser().parse_known_args(args)
+    modes = [flag for flag, attr in MODE_FLAGS.items() if getattr(parsed, attr, None)]
+    if len(modes) > 1:
+        together = " and ".join(modes)
+        return f"{together} cannot be given together; give one of {', '.join(MODE_FLAGS)}"
     if unknown or any(getattr(parsed, flag, None) for flag in HYDRA_ONLY_FLAGS):
         return None
     mode = RunMode.MULTIRUN if parsed.multirun else RunMode.RUN

@@ -42,7 +42,6 @@ import errno
 import logging
 import stat
 from collections.abc import Callable, Iterable, Mapping, Sequence
-from importlib import resources
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -71,6 +70,7 @@ from goc_framework.model.graph import (
 from goc_framework.model.scene import OBJECT_KINDS, SceneValueError, parse_object
 from goc_framework.model.scene import check_values as check_scene_values
 from goc_framework.model.yaml_safe import describe, load_yaml
+from goc_framework.shipped import shipped_dir
 
 log = logging.getLogger(__name__)
 
@@ -103,8 +103,8 @@ class _Ctx:
 
 
 def builtin_task_dir() -> Path:
-    """The ``tasks/`` directory shipped inside the goc_framework package."""
-    return Path(str(resources.files("goc_framework").joinpath("tasks")))
+    """The shipped task files (top-level ``tasks/``; inside the package in a wheel)."""
+    return shipped_dir("tasks")
 
 
 def load_task(

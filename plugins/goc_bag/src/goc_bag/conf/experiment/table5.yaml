@@ -7,9 +7,9 @@
 # more with `goc record ...` and sweep them: `goc run -m +experiment=table5
 # replay.path=a.mcap,b.mcap` (paths given so are relative to the directory goc runs in).
 #
-# The default paths are absolute, composed from where goc_framework/conf/ lies:
+# The default paths are absolute, composed from where the checkout's conf/ lies:
 # hydra.runtime.config_sources[1] is Hydra's "main" source (after its own, "hydra"), the
-# directory `goc run` composes from; two levels up is the repository root of an editable
+# directory `goc run` composes from; one level up is the repository root of an editable
 # install (pip install -e .). Hydra resolves the interpolation when it instantiates the
 # sweeper, before any job runs, so each job's replay.path is already absolute. A wheel install
 # has no tests/data/: give replay.path=... there.
@@ -23,6 +23,6 @@ hydra:
   sweeper:
     params:
       replay.path: >-
-        ${hydra.runtime.config_sources.1.path}/../../tests/data/block_stacking.mcap,
-        ${hydra.runtime.config_sources.1.path}/../../tests/data/pick_and_pour.mcap,
-        ${hydra.runtime.config_sources.1.path}/../../tests/data/cloth_folding.mcap
+        ${hydra.runtime.config_sources.1.path}/../tests/data/block_stacking.mcap,
+        ${hydra.runtime.config_sources.1.path}/../tests/data/pick_and_pour.mcap,
+        ${hydra.runtime.config_sources.1.path}/../tests/data/cloth_folding.mcap
