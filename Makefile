@@ -6,7 +6,7 @@ STAMP  := $(VENV)/.goc-setup
 export OMP_NUM_THREADS ?= 1
 export OPENBLAS_NUM_THREADS ?= 1
 
-.PHONY: setup run test lint clean sample-bags
+.PHONY: setup run test lint typecheck clean sample-bags
 
 setup: $(STAMP)
 
@@ -26,7 +26,10 @@ run: setup
 lint: setup
 	$(VENV)/bin/ruff check .
 
-test: setup lint
+typecheck: setup   # mypy over the core, hydra_plugins and every plugin ([tool.mypy])
+	$(VENV)/bin/mypy
+
+test: setup lint typecheck
 	$(VENV)/bin/pytest -q
 
 sample-bags: setup   # the ROS 2 bags under tests/data/ (tools/make_sample_bags.sh)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from goc_framework.experiments.metrics import keypoint_error_stats
+from goc_framework.perception.keypoint_errors import keypoint_error_stats
 
 
 def test_mean_p95_max_and_the_fraction_of_frames_each_keypoint_is_seen() -> None:

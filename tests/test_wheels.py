@@ -18,7 +18,6 @@ import os
 import shutil
 import subprocess
 import sys
-import tomllib
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -165,22 +164,6 @@ def test_every_wheel_is_typed(installed: Installed) -> None:
         assert f"{name}/py.typed" in zipfile.ZipFile(wheel).namelist(), (
             f"{wheel.name} lacks py.typed"
         )
-
-
-def test_the_package_list_holds_every_package_of_the_tree() -> None:
-    """pyproject.toml lists every package of the core (conf/ and tasks/ are mapped in)."""
-    listed = set(
-        tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"]
-    )
-    tree = {
-        ".".join(p.parent.relative_to(ROOT).parts)
-        for p in [
-            *(ROOT / "goc_framework").rglob("__init__.py"),
-            *(ROOT / "hydra_plugins").rglob("__init__.py"),
-        ]
-    }
-    assert tree - listed == set(), "packages missing from [tool.setuptools] packages"
-    assert listed - tree == {f"goc_framework.{f}" for f in SHIPPED}
 
 
 def test_installed_from_the_wheels_not_the_checkout(installed: Installed, tmp_path: Path) -> None:

@@ -91,7 +91,11 @@ def raw_override(config: Any, key: str, given: list[str]) -> str:
             return f"{key}={value}"
     parent, _, leaf = key.rpartition(".")
     node = OmegaConf.select(config, parent)
-    raw = OmegaConf.to_container(node, resolve=False).get(leaf) if node is not None else None
+    raw = None
+    if node is not None:
+        container = OmegaConf.to_container(node, resolve=False)
+        assert isinstance(container, dict)  # the parent of a dotted key is a mapping
+        raw = container.get(leaf)
     return f"{key}={raw}"
 
 

@@ -58,16 +58,16 @@ def parse_selection(arg: str) -> tuple[str, list[str]]:
 def quality(slot: str, problem: Any, solution: Any) -> tuple[float, float]:
     """``(objective, max violation)`` of a solution, computed from the problem alone."""
     if slot == "waypoint":
-        from goc_framework.planning.problems.waypoint import solution_quality
+        from goc_framework.planning.problems.waypoint import solution_quality as waypoint_quality
 
-        return solution_quality(problem, solution)
+        return waypoint_quality(problem, solution)
     if slot == "timing":
-        from goc_framework.planning.problems.timing import solution_quality
+        from goc_framework.planning.problems.timing import solution_quality as timing_quality
 
-        return solution_quality(problem, solution)
-    from goc_framework.planning.problems.horizon import solution_quality
+        return timing_quality(problem, solution)
+    from goc_framework.planning.problems.horizon import solution_quality as horizon_quality
 
-    return solution_quality(problem, solution)
+    return horizon_quality(problem, solution)
 
 
 def _solve(slot: str, solver: Any, problem: Any, start: Any) -> tuple[Any, float]:
@@ -85,15 +85,23 @@ def compare_slot(
     results: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = {}
     for name in names:
         solver = registry.create(slot, name)
-        times, objs, viols, ok = [], [], [], []
+        run_times: list[float] = []
+        run_objs: list[float] = []
+        run_viols: list[float] = []
+        run_ok: list[bool] = []
         for problem, start in instances:
             sol, dt = _solve(slot, solver, problem, start)
-            obj, viol = quality(slot, problem, sol)
-            times.append(dt)
-            objs.append(obj)
-            viols.append(viol)
-            ok.append(bool(sol.success))
-        results[name] = (np.array(times), np.array(objs), np.array(viols), np.array(ok))
+            run_obj, run_viol = quality(slot, problem, sol)
+            run_times.append(dt)
+            run_objs.append(run_obj)
+            run_viols.append(run_viol)
+            run_ok.append(bool(sol.success))
+        results[name] = (
+            np.array(run_times),
+            np.array(run_objs),
+            np.array(run_viols),
+            np.array(run_ok),
+        )
     objs = np.array([np.where(r[3], r[1], np.inf) for r in results.values()])
     best = objs.min(axis=0)
     rows = []

@@ -111,7 +111,8 @@ class ProblemRecorder:
         text = json.dumps(manifest, allow_nan=False, separators=(",", ":"))
         arrays[MANIFEST] = np.frombuffer(text.encode("utf-8"), dtype=np.uint8)
         with Path(path).open("wb") as f:  # every array numeric (encode makes them so)
-            np.savez_compressed(f, **arrays)
+            # numpy's stub: a ** mapping could also fill savez_compressed's allow_pickle flag
+            np.savez_compressed(f, **arrays)  # type: ignore[arg-type]
 
 
 def encode_instances(

@@ -5,7 +5,7 @@ from __future__ import annotations
 import logging
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, cast
 
 from omegaconf import DictConfig, OmegaConf
 
@@ -37,10 +37,11 @@ def _params(node: Any) -> tuple[str, dict[str, Any]]:
         OmegaConf.to_container(node, resolve=True) if isinstance(node, DictConfig) else dict(node)
     )
     assert isinstance(data, dict)
-    if "name" not in data:
-        raise ConfigError(f"plugin config {data} has no `name`")
-    name = data.pop("name")
-    return str(name), data
+    params = cast("dict[str, Any]", data)  # a config node's keys are strings
+    if "name" not in params:
+        raise ConfigError(f"plugin config {params} has no `name`")
+    name = params.pop("name")
+    return str(name), params
 
 
 def build(cfg: DictConfig, tap: SolveTap | None = None) -> dict[str, Any]:
@@ -76,8 +77,9 @@ def build(cfg: DictConfig, tap: SolveTap | None = None) -> dict[str, Any]:
     env_name, env_params = _params(cfg.env)
     perc_name, perc_params = _params(cfg.perception)
     plan_name, plan_params = _params(cfg.planner)
-    dist = OmegaConf.to_container(cfg.disturbance, resolve=True)
-    assert isinstance(dist, dict)
+    dist_node = OmegaConf.to_container(cfg.disturbance, resolve=True)
+    assert isinstance(dist_node, dict)
+    dist = cast("dict[str, Any]", dist_node)  # a config node's keys are strings
     episode_disturbances = disturbances(dist, task)  # checked before any plugin is built
     perception = registry.create("perception", perc_name, config_key="perception", **perc_params)
     if "cameras" in env_params and env_params["cameras"] is None:
@@ -466,6 +468,7 @@ def visualizer(cfg: DictConfig, out_dir: Path) -> Visualizer | None:
     node = cfg.get("viz")
     if node is None:
         return None
+    params: dict[str, Any]
     if isinstance(node, str):  # viz=NAME given where the config has no viz group
         name, params = node, {}
     else:

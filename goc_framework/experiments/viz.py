@@ -47,7 +47,7 @@ class SolveTap:
 
     def drain(self) -> dict[str, Sequence[Solve]]:
         """The calls since the last drain, per slot; the tap starts empty again."""
-        out = {slot: list(calls) for slot, calls in self.calls.items()}
+        out: dict[str, Sequence[Solve]] = {slot: list(calls) for slot, calls in self.calls.items()}
         for calls in self.calls.values():
             calls.clear()
         return out

@@ -19,7 +19,8 @@ import numbers
 from collections.abc import Iterable, Mapping, Sequence
 from typing import Any
 
-from goc_framework.errors import ConfigError, ParameterError, choices
+from goc_framework.errors import ConfigError, choices
+from goc_framework.errors import ParameterError as ParameterError  # raised to plugins: re-exported
 
 
 def _as_real(value: Any) -> float | None:
@@ -241,11 +242,11 @@ def check_options(
             )
     for name, size in (vectors or {}).items():
         _check_vector(options, name, size, prefix)
-    for low, high in ordered:
-        if _number(options, low, prefix, rules) > _number(options, high, prefix, rules):
+    for first, second in ordered:
+        if _number(options, first, prefix, rules) > _number(options, second, prefix, rules):
             raise ConfigError(
-                f"{prefix}.{low} must be <= {prefix}.{high}, got {low}={getattr(options, low)} "
-                f"and {high}={getattr(options, high)}"
+                f"{prefix}.{first} must be <= {prefix}.{second}, got "
+                f"{first}={getattr(options, first)} and {second}={getattr(options, second)}"
             )
 
 

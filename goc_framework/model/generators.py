@@ -76,7 +76,8 @@ def multi_arm_stacking(
     }
     keypoints: dict[str, Any] = {name: {"object": name} for name in objects}
     keypoints.update(goals)
-    nodes, edges = [], []
+    nodes: list[dict[str, Any]] = []
+    edges: list[dict[str, Any]] = []
     for i in range(n_objects):
         tower, level = divmod(i, tower_height)
         cube = f"c{i}"

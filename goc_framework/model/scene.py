@@ -148,7 +148,11 @@ def parse_object(name: str, entry: Any) -> ObjectSpec:
         raw = [*raw, 0.0]  # [x, y]: z only orders stacking
     position = _bounded(vector(raw, 3, f"{where}.position"), f"{where}.position", raw)
     jitter = entry.get("jitter", 0.0)
-    if not isinstance(jitter, Real) or not np.isfinite(jitter) or not 0 <= jitter <= MAX_MAGNITUDE:
+    if (
+        not isinstance(jitter, Real)
+        or not np.isfinite(float(jitter))
+        or not 0 <= float(jitter) <= MAX_MAGNITUDE
+    ):
         raise ConfigError(
             f"{where}.jitter must be a non-negative number [m] of at most {MAX_MAGNITUDE:g}, "
             f"got {describe(jitter)}"

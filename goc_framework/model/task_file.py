@@ -709,7 +709,9 @@ def _check_size(ctx: _Ctx, task: TaskGraph) -> None:
 
 def _check_reachable(ctx: _Ctx, task: TaskGraph) -> None:
     """Every fixed target an agent must bring a keypoint to lies in some agent's reach."""
-    reachers = [a for a in task.agents if a.base is not None and a.reach is not None]
+    reachers = [
+        (a.base, a.reach) for a in task.agents if a.base is not None and a.reach is not None
+    ]
     if not reachers:
         return
     for node in task.nodes.values():
@@ -720,7 +722,7 @@ def _check_reachable(ctx: _Ctx, task: TaskGraph) -> None:
             if spec.position is None:
                 continue
             point = spec.position + c.offset
-            dist = min(float(np.linalg.norm(point - a.base)) - float(a.reach) for a in reachers)  # type: ignore[operator]
+            dist = min(float(np.linalg.norm(point - b)) - float(r) for b, r in reachers)
             if dist > c.tol:
                 raise ctx.fail(
                     f"node {node.id}",

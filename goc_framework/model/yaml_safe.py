@@ -111,7 +111,6 @@ class _TaskRules:
     anchors: dict[Any, Node]
     check_event: Any
     peek_event: Any
-    construct_object: Any
 
     def _start(self) -> None:
         """Reset the counts (called once the PyYAML parts are initialised)."""

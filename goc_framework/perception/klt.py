@@ -44,10 +44,10 @@ from typing import Any
 import numpy as np
 
 from goc_framework.errors import GocError
-from goc_framework.experiments.metrics import keypoint_error_stats
 from goc_framework.interfaces.perception import Perception
 from goc_framework.interfaces.world import Observation
 from goc_framework.model.graph import TaskGraph
+from goc_framework.perception.keypoint_errors import keypoint_error_stats
 from goc_framework.perception.opencv import opencv
 from goc_framework.perception.rgbd import RgbdPerception, backproject
 
@@ -394,7 +394,12 @@ class KltPerception(Perception):
         conf = min(1.0, share / CORNER_SHARE) * track.confidence
         last = self.estimate.get(k)
         jumped = point is not None and last is not None and k not in self.carried
-        if jumped and float(np.linalg.norm(point - last)) > self.max_jump:
+        if (
+            jumped
+            and point is not None
+            and last is not None
+            and float(np.linalg.norm(point - last)) > self.max_jump
+        ):
             point = None
         if point is None or conf < self.min_confidence:
             track.point = None
@@ -438,8 +443,9 @@ class KltPerception(Perception):
     def summary(self) -> dict[str, Any]:
         """Keypoint errors against the world's truth [m], the corners' and the tracking counts.
 
-        The keypoint errors are :func:`~goc_framework.experiments.metrics.keypoint_error_stats`
-        (per cycle, overall, per keypoint).
+        The keypoint errors are
+        :func:`~goc_framework.perception.keypoint_errors.keypoint_error_stats` (per cycle,
+        overall, per keypoint).
         """
         corner = [v for e in self.errors for k, v in e.items() if k in self.corners]
         return {

@@ -40,13 +40,13 @@ from typing import Any
 import numpy as np
 
 from goc_framework.errors import ConfigError, GocError, choices
-from goc_framework.experiments.metrics import keypoint_error_stats
 from goc_framework.interfaces.options import real_param
 from goc_framework.interfaces.perception import Perception
 from goc_framework.interfaces.world import Observation
 from goc_framework.model.colors import parse_color
 from goc_framework.model.graph import TaskGraph
 from goc_framework.model.scene import ObjectSpec, parse_objects
+from goc_framework.perception.keypoint_errors import keypoint_error_stats
 from goc_framework.perception.pose import (
     body_point,
     handle_pose,
@@ -530,7 +530,7 @@ class RgbdPerception(Perception):
     def summary(self) -> dict[str, Any]:
         """Keypoint error against the world's truth [m]: per cycle, overall and per keypoint.
 
-        See :func:`goc_framework.experiments.metrics.keypoint_error_stats`; ``segmenter``
+        See :func:`goc_framework.perception.keypoint_errors.keypoint_error_stats`; ``segmenter``
         names the segmenter.
         """
         return {"segmenter": self.segmenter.name, **keypoint_error_stats(self.errors)}

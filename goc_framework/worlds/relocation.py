@@ -181,7 +181,7 @@ def draw_spot(
     ]
     lo, hi = spec.region
     for _ in range(TRIES):
-        xy = rng.uniform(lo, hi)
+        xy = np.asarray(rng.uniform(lo, hi))  # (2,) bounds: a (2,) array (the stub says float)
         point = np.array([*xy, here[2]])
         if reachers and not any(np.linalg.norm(point - b) <= r for b, r in reachers):
             continue

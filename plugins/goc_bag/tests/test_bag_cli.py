@@ -8,13 +8,13 @@ from pathlib import Path
 import pytest
 from test_cli import goc
 
-from goc_framework.cli import CONF_DIR
+import goc_framework
 
 
 def test_the_core_does_not_import_goc_bag() -> None:
     import re
 
-    core = CONF_DIR.parent
+    core = Path(goc_framework.__file__).parent
     pattern = re.compile(r"^\s*(from|import)\s+goc_bag\b", re.MULTILINE)
     offenders = [str(p) for p in core.rglob("*.py") if pattern.search(p.read_text())]
     assert not offenders, "goc record comes through goc_framework.commands, not an import"

@@ -47,19 +47,34 @@ State = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]
 class ArmSource(Protocol):
     """What an :class:`ArmReader` reads: a bag's, or a live cell's, messages so far.
 
-    Attributes:
-        agents: Agent names, in the planner's order.
-        joints: The joint states.
-        tf: The transforms.
-        topics: Topic names and frame ids.
-        path: What the messages come from, for messages (a bag's path, a cell's name).
+    Read-only members (plain attributes of a :class:`~goc_bag.reader.Bag` or a cell's
+    observer satisfy them).
     """
 
-    agents: Sequence[str]
-    joints: JointSeries
-    tf: TfBuffer
-    topics: Topics
-    path: Path | str
+    @property
+    def agents(self) -> Sequence[str]:
+        """Agent names, in the planner's order."""
+        ...
+
+    @property
+    def joints(self) -> JointSeries:
+        """The joint states."""
+        ...
+
+    @property
+    def tf(self) -> TfBuffer:
+        """The transforms."""
+        ...
+
+    @property
+    def topics(self) -> Topics:
+        """Topic names and frame ids."""
+        ...
+
+    @property
+    def path(self) -> Path | str:
+        """What the messages come from, for messages (a bag's path, a cell's name)."""
+        ...
 
 
 class ArmReader:

@@ -41,7 +41,7 @@ MAX_PIXELS = 64_000_000
 COLOR_ENCODINGS = {"rgb8": (3, (0, 1, 2)), "bgr8": (3, (2, 1, 0))}
 COLOR_ENCODINGS |= {"rgba8": (4, (0, 1, 2)), "bgra8": (4, (2, 1, 0)), "mono8": (1, (0, 0, 0))}
 """Raw colour encodings: encoding -> (channels, source channel of R, G, B)."""
-DEPTH_ENCODINGS = {"16UC1": np.dtype(np.uint16), "32FC1": np.dtype(np.float32)}
+DEPTH_ENCODINGS: dict[str, np.dtype] = {"16UC1": np.dtype(np.uint16), "32FC1": np.dtype(np.float32)}
 """Raw depth encodings: encoding -> element type (``16UC1`` [mm], ``32FC1`` [m])."""
 CODECS = ("jpeg", "png")
 """Codecs of a compressed colour image."""

@@ -8,7 +8,7 @@ is a ``geometry_msgs/TransformStamped`` with the unit quaternion ``(x, y, z, w)`
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 from rosbags.typesys import Stores, get_typestore
@@ -80,7 +80,7 @@ def image_array(msg: Any) -> np.ndarray:
             f"valid: {', '.join(ENCODINGS)}"
         )
     dtype, channels = ENCODINGS[msg.encoding]
-    order = ">" if msg.is_bigendian else "<"
+    order: Literal[">", "<"] = ">" if msg.is_bigendian else "<"
     dt = np.dtype(dtype).newbyteorder(order)
     row = msg.width * channels * dt.itemsize
     if msg.step < row or len(msg.data) < msg.step * msg.height:

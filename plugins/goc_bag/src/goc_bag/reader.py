@@ -482,7 +482,8 @@ class Bag:
 
     def _usable(self) -> None:
         """Drop the steps without a state; refuse a bag with none (naming why)."""
-        kept, why = [], Counter()
+        kept: list[Plan] = []
+        why: Counter[str] = Counter()
         for plan in self.plans:
             problem = self.arms.problem(plan.stamp) or self._pose_problem(plan)
             if problem is None:
@@ -578,7 +579,7 @@ class Bag:
                 yield self._step(plan, {})
             self.arms.warn_if_still()
             return
-        wanted: dict[tuple[str, int], int] = Counter()
+        wanted: Counter[tuple[str, int]] = Counter()
         for plan in self.plans:
             for cam, parts in plan.images.items():
                 for key, k in parts.items():
@@ -587,17 +588,17 @@ class Bag:
         held: dict[tuple[str, int], Any] = {}
         seen: Counter[str] = Counter()
         pending = iter(self.plans)
-        plan = next(pending, None)
+        current = next(pending, None)
         conns = [self.conns[t] for t in sorted(topics)]
         for conn, _, raw in self._messages(conns):
-            key = (conn.topic, seen[conn.topic])
+            slot = (conn.topic, seen[conn.topic])
             seen[conn.topic] += 1
-            if key in wanted:
-                held[key] = (conn, raw)
-            while plan is not None and self._ready(plan, held):
-                yield self._step(plan, held)
-                self._release(plan, held, wanted)
-                plan = next(pending, None)
+            if slot in wanted:
+                held[slot] = (conn, raw)
+            while current is not None and self._ready(current, held):
+                yield self._step(current, held)
+                self._release(current, held, wanted)
+                current = next(pending, None)
         for conn in conns:
             self.check_count(conn, seen[conn.topic])
         self.arms.warn_if_still()

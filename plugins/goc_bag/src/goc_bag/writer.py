@@ -443,7 +443,7 @@ class RobotArms:
         out = []
         for agent, model in self.models.items():
             base = self.bases[agent]
-            out.append(msg.transform(self.world_frame, model.spec.base_frame, base, stamp))
+            out.append(msg.transform(self.world_frame, _base_frame(model), base, stamp))
             chain = chain_transforms(model, self._positions(agent, self.first[agent]))
             out += [
                 msg.transform(parent, child, pose, stamp)
@@ -459,7 +459,7 @@ class RobotArms:
             entry = self._entry(agent, robots)
             base = base_pose(agent, entry)
             if not np.array_equal(base, self.bases[agent]):
-                out.append(msg.transform(self.world_frame, model.spec.base_frame, base, stamp))
+                out.append(msg.transform(self.world_frame, _base_frame(model), base, stamp))
             chain = chain_transforms(model, self._positions(agent, entry))
             out += [
                 msg.transform(parent, child, pose, stamp)
@@ -491,6 +491,13 @@ def arm_model(agent: str, entry: Mapping[str, Any]) -> ArmModel:
         "tool_link": str(entry.get("tool_link") or PANDA_TOOL_LINK),
     }
     return ArmModel(ArmSpec.from_config(agent, data))
+
+
+def _base_frame(model: ArmModel) -> str:
+    """The ``tf`` frame of an arm's base link (set with its URDF, which every arm has here)."""
+    frame = model.spec.base_frame
+    assert frame is not None  # ArmSpec.from_config names it when a URDF is given
+    return frame
 
 
 def base_pose(agent: str, entry: Mapping[str, Any]) -> np.ndarray:

@@ -86,7 +86,7 @@ CLOTH_KEYS = {
 
 def _non_negative(where: str, key: str, value: Any, upper: float | None = None) -> float:
     """A finite number ``>= 0`` (and ``<= upper``); a ConfigError names ``where.key``."""
-    ok = isinstance(value, Real) and not isinstance(value, bool) and np.isfinite(value)
+    ok = isinstance(value, Real) and not isinstance(value, bool) and np.isfinite(float(value))
     if not ok or value < 0 or (upper is not None and value > upper):
         bound = f"in [0, {upper:g}]" if upper is not None else ">= 0"
         raise ConfigError(f"{where}.{key} must be a number {bound}, got {value!r}")

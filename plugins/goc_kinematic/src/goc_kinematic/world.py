@@ -222,7 +222,7 @@ class KinematicWorld(World):
         target, close = checks.command_targets(command, st.q.shape[0])
         if self._sync.wanted and np.any(st.closed & ~close):
             opening = np.flatnonzero(st.closed & ~close)
-            self._sync.released(self.time, {j: self._held_keypoints(j) for j in opening})
+            self._sync.released(self.time, {int(j): self._held_keypoints(int(j)) for j in opening})
         st.apply_grippers(close, self.grasp_radius)
         q0 = st.q
         st.q, st.qd = motion.track(st.q, st.qd, target, self.v_max, self.a_max, self.control_dt)

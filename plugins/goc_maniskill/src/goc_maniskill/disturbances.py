@@ -44,7 +44,11 @@ KNOCK_DISTANCE = 0.15
 class DisturbedWorld(Protocol):
     """What a disturbance reads and moves of the world (the ManiSkill world provides it)."""
 
-    env: Any
+    @property
+    def env(self) -> Any:
+        """The ManiSkill env (read-only on the world)."""
+        ...
+
     binding: Binding
     arms: list[PandaArm]
     closed: np.ndarray

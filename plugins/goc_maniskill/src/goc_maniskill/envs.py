@@ -133,7 +133,7 @@ def _build_cup(scene: Any, spec: ObjectSpec, colour: tuple[float, ...]) -> Any:
     """An open-top box: a floor and four walls of thickness :data:`CUP_WALL`, and its handle."""
     hx, hy, hz = (float(v) for v in spec.half)
     w = CUP_WALL / 2
-    parts = [
+    parts: list[tuple[tuple[float, ...], tuple[float, ...]]] = [
         ((0.0, 0.0, -hz + w), (hx, hy, w)),
         ((hx - w, 0.0, 0.0), (w, hy, hz)),
         ((-hx + w, 0.0, 0.0), (w, hy, hz)),
@@ -370,8 +370,8 @@ class TaskSceneEnv(BaseEnv):
         if self.drops:
             self._fill_cup()
         agents = self.arm_agents
-        for agent, spec in zip(agents, self.task.agents, strict=True):
-            agent.robot.set_pose(base_pose(np.asarray(spec.base, float)))
+        for agent, agent_spec in zip(agents, self.task.agents, strict=True):
+            agent.robot.set_pose(base_pose(np.asarray(agent_spec.base, float)))
         if not self._home_qpos:
             self._home_qpos = [home_qpos(a.robot, *self.home, REST_QPOS) for a in agents]
         for agent, qpos in zip(agents, self._home_qpos, strict=True):
@@ -585,7 +585,8 @@ def make_env(
     if video_dir is not None:
         from mani_skill.utils.wrappers.record import RecordEpisode
 
-        fps = round(float(env.unwrapped.control_freq))
+        base: Any = env.unwrapped  # a ManiSkill BaseEnv (mani_skill has no type information)
+        fps = round(float(base.control_freq))
         env = RecordEpisode(
             env, output_dir=video_dir, save_trajectory=False, save_video=True, video_fps=fps
         )

@@ -25,6 +25,7 @@ changes and the native solver is set up once.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -218,7 +219,11 @@ def _body_rows(
     centres, body_r = bodies.centres[keep], bodies.radii[keep]
     if len(body_r) == 0:
         return
-    if bodies.arm_radii is not None and arm.body_spheres is not None:
+    if (
+        bodies.arm_radii is not None
+        and arm.body_spheres is not None
+        and arm.body_sphere_jac is not None
+    ):
         spheres, sphere_jac, radii = arm.body_spheres, arm.body_sphere_jac, bodies.arm_radii
     else:
         spheres, sphere_jac = arm.spheres, arm.sphere_jac
@@ -283,7 +288,7 @@ class JointStepSolver:
     """Solves :class:`JointStepQP` with ``piqp.DenseSolver``: set up once, then updated."""
 
     def __init__(self) -> None:
-        self._solver = None
+        self._solver: Any = None  # a piqp.DenseSolver (piqp has no type information)
         self._shape: tuple[int, int] | None = None
 
     def solve(self, qp: JointStepQP) -> np.ndarray:

@@ -400,7 +400,7 @@ class ManiSkillWorld(World):
             self.freeze[j] = self.grip_steps
             self.hold_qpos[j] = qpos[j]
             if not close[j]:
-                self.grasp.opened(j, states[j].tcp)
+                self.grasp.opened(int(j), states[j].tcp)
         targets = self._targets(command, states)
         poses = self.binding.poses()
         points = self.binding.grasp_points(poses)

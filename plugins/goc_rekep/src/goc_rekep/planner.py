@@ -314,7 +314,7 @@ class RekepPlanner(Planner):
         ``approach_height`` and ``plan_tol_scale`` move to the world's values when those
         are safer (:func:`goc_framework.interfaces.planner.safer`).
         """
-        moved: dict[str, float] = {}
+        moved: dict[str, Any] = {}  # option name -> its new float (dataclasses.replace)
         wanted = max(float(margins.get(k, 0.0)) for k in ("clearance", "min_distance"))
         if wanted > self.options.clearance:
             moved["clearance"] = wanted

@@ -82,7 +82,7 @@ def target_rotation(theta: float, convention: str, rotation: np.ndarray | None) 
     return rotation_of(theta, convention, float(np.arctan2(r[0, 1], -r[1, 1])))
 
 
-def _vector(v: Sequence[float]) -> Any:
+def _vector(v: Sequence[float] | np.ndarray) -> Any:
     return T["geometry_msgs/msg/Vector3"](x=float(v[0]), y=float(v[1]), z=float(v[2]))
 
 
@@ -176,7 +176,7 @@ def plan_markers(positions: np.ndarray, stamp: int, frame: str) -> Any:
 
 
 def _strip(j: int, points: np.ndarray, stamp: int, frame: str) -> Any:
-    marker = T["visualization_msgs/msg/Marker"]
+    marker: Any = T["visualization_msgs/msg/Marker"]  # its constants: class attributes
     hue = (0.1 + 0.6180339887 * j) % 1.0
     return marker(
         header=msg.header(stamp, frame),

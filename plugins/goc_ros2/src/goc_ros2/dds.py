@@ -167,7 +167,8 @@ def _base_type(name: str, bound: int, msgtype: str) -> Any:
     if name not in _BASE:
         raise GocError(f"{msgtype}: base type {name!r} not supported; valid: {choices(_BASE)}")
     if name == "string" and bound:
-        return idl.bounded_str[bound]
+        # cyclonedds' IDL types are indexed through an untyped __class_getitem__
+        return idl.bounded_str[bound]  # type: ignore[misc]
     return _BASE[name]
 
 
@@ -187,8 +188,8 @@ def _field_type(desc: Any, msgtype: str) -> Any:
     inner, size = rest
     element = _element_type(inner, msgtype)
     if kind == Nodetype.ARRAY:
-        return idl.array[element, size]
-    return idl.sequence[element, size] if size else idl.sequence[element]
+        return idl.array[element, size]  # type: ignore[misc]  # (see _base_type)
+    return idl.sequence[element, size] if size else idl.sequence[element]  # type: ignore[misc]
 
 
 @functools.cache

@@ -345,6 +345,7 @@ class Observer:
             (:attr:`FrameSet.skipped`), or ``None`` when there is none yet.
         """
         floor = -1 if after is None else after
+        candidates: list[tuple[int, Images | None]]
         if not self.cameras:
             stamps = sorted({s for s, _ in self.states if s > floor})
             candidates = [(s, {}) for s in stamps]

@@ -20,7 +20,7 @@ import signal
 import threading
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 from omegaconf import DictConfig, OmegaConf
 
@@ -67,8 +67,9 @@ def make_world(cfg: DictConfig) -> World:
         ConfigError: ``env=ros2`` or a bad world parameter (naming ``env.KEY``).
         PluginError: An unknown world.
     """
-    data = OmegaConf.to_container(cfg.env, resolve=True)
-    assert isinstance(data, dict)
+    node = OmegaConf.to_container(cfg.env, resolve=True)
+    assert isinstance(node, dict)
+    data = cast("dict[str, Any]", node)  # a config node's keys are strings
     name = str(data.pop("name", ""))
     if name in NOT_SERVED:
         raise ConfigError(
@@ -108,7 +109,7 @@ def robot_sim_job(cfg: DictConfig) -> dict[str, Any]:
     check_settings(cfg, hydra_cfg)
     node = OmegaConf.to_container(cfg.robot_sim, resolve=True) if "robot_sim" in cfg else {}
     assert isinstance(node, dict)
-    settings = Settings.from_config(node)
+    settings = Settings.from_config(cast("dict[str, Any]", node))  # a node's keys: strings
     settings.topic_set()
     _check_no_disturbance(cfg)
     out_dir = Path(hydra_cfg.runtime.output_dir)

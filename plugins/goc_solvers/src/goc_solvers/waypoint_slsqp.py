@@ -47,8 +47,8 @@ class SlsqpWaypointSolver(WaypointSolver):
             )
         bounds = list(
             zip(
-                np.where(np.isinf(problem.lower), None, problem.lower),
-                np.where(np.isinf(problem.upper), None, problem.upper),
+                [None if np.isinf(v) else float(v) for v in problem.lower],
+                [None if np.isinf(v) else float(v) for v in problem.upper],
                 strict=True,
             )
         )
