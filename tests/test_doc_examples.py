@@ -28,7 +28,7 @@ from goc_framework.experiments.report_html import cycle_table, write_html
 
 DOCS = Path(__file__).resolve().parents[1] / "docs"
 SAMPLE_TASKS = {"block_stacking", "pick_and_pour", "cloth_folding"}
-"""The tasks of table5's default bags (tests/data/<task>.mcap)."""
+"""The tasks of table5's default bags (goc-bag's samples/<task>.mcap)."""
 
 
 def task_file_example() -> tuple[str, str, list[str]]:

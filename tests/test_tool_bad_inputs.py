@@ -276,7 +276,7 @@ def test_bench_unknown_scenario_and_out_directory(
 
 # --- corrupt bags --------------------------------------------------------------------------
 
-SAMPLE = DATA / "block_stacking.mcap"
+SAMPLE = DATA.parent.parent / "plugins/goc_bag/src/goc_bag/samples/block_stacking.mcap"
 
 
 def flipped(data: bytes, at: int, n: int = 64) -> bytes:

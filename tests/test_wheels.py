@@ -293,3 +293,18 @@ def test_record_without_goc_bag_names_the_distribution(
         installed.goc("run", "env=kinematic", f"hydra.run.dir={tmp_path / 'run'}", cwd=cwd)
     finally:
         installed.pip("install", "-q", "--no-deps", str(installed.wheels["goc_bag"]), cwd=tmp_path)
+
+
+def test_sample_bags_from_the_wheel(installed: Installed, tmp_path: Path) -> None:
+    """goc-bag's wheel carries its sample bags: `goc bag-samples` and table5's defaults."""
+    cwd = empty_dir(tmp_path)
+    installed.goc("bag-samples", "samples", cwd=cwd)
+    copied = {p.relative_to(cwd / "samples").as_posix() for p in (cwd / "samples").rglob("*")}
+    assert {"block_stacking.mcap", "real_robot/block_stacking/metadata.yaml"} <= copied
+    info = installed.goc("bag-info", "samples/pick_and_pour.mcap", cwd=cwd)
+    assert "ready, 139 steps (0 dropped)" in info.stdout
+    only = "replay.path=${goc_bag.sample:cloth_folding.mcap}"  # the resolver table5's defaults use
+    installed.goc("run", "-m", "+experiment=table5", only, cwd=cwd)
+    (found,) = sorted(cwd.glob("outputs/experiments/table5/*/metrics.json"))
+    metrics = json.loads(found.read_text())
+    assert metrics["task"] == "cloth_folding" and metrics["success"] is True, metrics["reason"]

@@ -1,4 +1,4 @@
-"""Writes tests/data/real_robot/block_stacking: the realsense sample bag laid out as a real cell.
+"""Writes goc-bag's sample real_robot/block_stacking: the realsense bag laid out as a real cell.
 
 The content of ``tests/data/realsense/block_stacking.mcap`` (kinematic block stacking, one
 96 x 96 camera) rewritten with rosbags' own writer as the ROS 2 RealSense driver and
@@ -20,7 +20,7 @@ sys.path.insert(0, str(ROOT / "plugins" / "goc_bag" / "tests"))
 
 from real_layout import Layout, read_source, write_real_bag  # noqa: E402
 
-OUT = ROOT / "tests" / "data" / "real_robot" / "block_stacking"
+OUT = ROOT / "plugins" / "goc_bag" / "src" / "goc_bag" / "samples" / "real_robot" / "block_stacking"
 LAYOUT = Layout(
     color="jpeg",
     depth="compressedDepth",

@@ -6,9 +6,11 @@ command's shapes either: the three shape checks are expected failures (strict).
 
 from pathlib import Path
 
+from goc_bag.samples import sample
+
 from goc_framework.testing import world_suite
 
-BAG = Path(__file__).resolve().parents[3] / "tests" / "data" / "block_stacking.mcap"
+BAG = Path(sample("block_stacking.mcap"))
 WHY = "env=replay applies no command, so it does not check the command's shapes"
 
 TestReplayWorld = world_suite(

@@ -1,8 +1,8 @@
 """The worked example of docs/perception.md ("Replaying a real robot's bag") runs as written.
 
-The commands are taken from the page itself, run from a directory that sees the
-repository's ``tests/`` as the page's relative paths expect, and their outputs checked for
-what the page says they show.
+The commands are taken from the page itself, run in order from an empty directory (the first
+copies goc-bag's sample bags into it), and their outputs checked for what the page says they
+show.
 """
 
 from __future__ import annotations
@@ -25,14 +25,16 @@ def commands() -> list[list[str]]:
     start = text.index(SECTION)
     end = text.index("\n### ", start + len(SECTION))
     blocks = re.findall(r"```\n(.*?)\n```", text[start:end], re.S)
-    return [shlex.split(b.replace("\\\n", " ")) for b in blocks]
+    lines = [ln for b in blocks for ln in b.replace("\\\n", " ").splitlines() if ln.strip()]
+    return [shlex.split(ln) for ln in lines]
 
 
 @pytest.mark.slow
 def test_the_worked_example_runs_as_written(tmp_path: Path) -> None:
-    (tmp_path / "tests").symlink_to(ROOT / "tests")
-    info, ready, run = commands()
-    assert info[0] == ready[0] == run[0] == "goc"
+    copy, info, ready, run = commands()
+    assert copy[:2] == ["goc", "bag-samples"] and info[0] == ready[0] == run[0] == "goc"
+    res = goc(*copy[1:], cwd=tmp_path)
+    assert res.returncode == 0 and "4 sample(s) written to samples" in res.stderr, res.stderr
     res = goc(*info[1:], cwd=tmp_path)
     assert res.returncode == 0, res.stderr
     for shown in ("(not read)", "stamps are wall-clock", "105 pairs by header stamp"):

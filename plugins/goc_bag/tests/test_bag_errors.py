@@ -12,6 +12,7 @@ from bag_camera import CameraWorld
 from goc_bag import messages as msg
 from goc_bag.perception import ReplayPerception
 from goc_bag.reader import Bag
+from goc_bag.samples import sample
 from goc_bag.topics import Topics
 from goc_bag.world import ReplayWorld
 from goc_bag.writer import camera_pose, tool_pose
@@ -212,7 +213,7 @@ def test_a_replay_refuses_every_disturbance_before_the_episode() -> None:
     from goc_framework.experiments.episode import Disturbance
     from goc_framework.experiments.run import check_world_disturbances
 
-    world = ReplayWorld(path=str(Path(__file__).parents[3] / "tests/data/block_stacking.mcap"))
+    world = ReplayWorld(path=sample("block_stacking.mcap"))
     check_world_disturbances(world, [Disturbance(kind="none")], ["disturbance"])
     with pytest.raises(ConfigError, match=r"disturbance\.kind='knock_out'.*'replay'"):
         check_world_disturbances(

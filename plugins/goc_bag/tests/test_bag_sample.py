@@ -1,4 +1,4 @@
-"""The sample bags under tests/data/ (``make sample-bags``) replay with the recorded decisions.
+"""The sample bags goc-bag ships (``goc_bag/samples/``) replay with the recorded decisions.
 
 The recorded decisions are regenerated with the bags whenever behaviour changes, so a
 replay that matches them says nothing about whether the decisions are right. The oracle
@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 from goc_bag.decisions import decisions, same_decisions
 from goc_bag.reader import Bag
+from goc_bag.samples import samples_dir
 from goc_bag.topics import Topics
 from hydra import compose, initialize_config_dir
 
@@ -29,7 +30,7 @@ from goc_framework.interfaces.world import Observation
 from goc_framework.model.graph import TaskGraph
 from goc_framework.planning.observed import operand_vector
 
-DATA = Path(__file__).resolve().parents[3] / "tests" / "data"  # the repository's tests/data/
+DATA = samples_dir()  # the sample bags goc-bag ships
 BAGS = sorted(DATA.glob("*.mcap"))
 
 

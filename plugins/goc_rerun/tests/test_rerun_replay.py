@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from goc_bag.samples import sample
 from hydra import compose, initialize_config_dir
 from rrd_read import Recording, run_outputs
 
@@ -14,7 +15,7 @@ from goc_framework.cli import CONF_DIR
 from goc_framework.cli.hydra_configs import register_plugin_configs
 from goc_framework.experiments.run import run_from_config
 
-BAG = Path(__file__).resolve().parents[3] / "tests" / "data" / "block_stacking.mcap"
+BAG = Path(sample("block_stacking.mcap"))
 BACKGROUND, TABLE = 0, 1
 """Segmentation ids of no return and of the table in the recorded frames."""
 
