@@ -64,6 +64,7 @@ from goc_framework.interfaces.world import (
     TrackingLimits,
     World,
     agent_index,
+    check_command,
     check_disturbance,
 )
 from goc_framework.model.graph import TaskGraph
@@ -133,6 +134,7 @@ __all__ = [
     "WaypointSolver",
     "World",
     "agent_index",
+    "check_command",
     "check_disturbance",
     "check_options",
     "choice_param",

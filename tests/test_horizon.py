@@ -613,15 +613,6 @@ def test_infeasible_problem_fails_without_raising(make_solver) -> None:
     assert solver.solve(ok).success
 
 
-def test_piqp_updates_in_place() -> None:
-    from goc_solvers.horizon_piqp import PiqpHorizonSolver
-
-    solver = PiqpHorizonSolver()
-    problem = make_problem(TWO_APART, np.broadcast_to(TWO_APART, (5, 2, D)).copy())
-    assert solver.solve(problem).info["setup"] is True
-    assert solver.solve(problem).info["setup"] is False
-
-
 @pytest.mark.parametrize("num_agents", [1, 2])
 def test_open_limits_equal_huge_limits(make_solver, num_agents: int) -> None:
     q0 = TWO_APART[:num_agents]

@@ -12,7 +12,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from goc_framework.errors import ConfigError, choices
+from goc_framework.errors import ConfigError, GocError, choices
 
 if TYPE_CHECKING:
     from pathlib import Path
@@ -231,6 +231,41 @@ class World(ABC):
 
     def close(self) -> None:  # noqa: B027 - optional hook, a no-op by default
         """Release resources (renderers, files)."""
+
+
+COMMAND_DOF = 4
+"""Entries of one agent's configuration in a command: ``(x, y, z, theta)``."""
+
+
+def check_command(command: Command, num_agents: int) -> None:
+    """Refuse a command a world cannot follow, naming the field.
+
+    A world calls it first in ``step``: ``positions`` and ``velocities`` must be
+    ``(H, M, 4)`` with ``H >= 1`` and finite, ``gripper_close`` ``(M,)``, ``dt`` finite and
+    ``> 0`` [s].
+
+    Args:
+        command: The planner's command.
+        num_agents: ``M``, the world's agents.
+
+    Raises:
+        GocError: The first field with a wrong shape or a non-finite entry.
+    """
+    m = num_agents
+    for name in ("positions", "velocities"):
+        value = np.asarray(getattr(command, name), dtype=float)
+        if value.ndim != 3 or value.shape[0] < 1 or value.shape[1:] != (m, COMMAND_DOF):
+            raise GocError(
+                f"command.{name} must have shape (H, {m}, {COMMAND_DOF}) with H >= 1, "
+                f"got {value.shape}"
+            )
+        if not np.all(np.isfinite(value)):
+            raise GocError(f"command.{name} has non-finite entries")
+    close = np.asarray(command.gripper_close)
+    if close.shape != (m,):
+        raise GocError(f"command.gripper_close must have shape ({m},), got {close.shape}")
+    if not (np.isfinite(command.dt) and command.dt > 0.0):
+        raise GocError(f"command.dt must be a finite number > 0 [s], got {command.dt}")
 
 
 def check_disturbance(

@@ -1,5 +1,5 @@
-"""goc-solvers' own backends: the cvxpy horizon backend's solver choice and DPP reuse, and the
-optional dependencies of the timing backends (moved from the core's conformance suites).
+"""goc-solvers' own backends: the cvxpy horizon backend's solver choice and DPP reuse, piqp's
+in-place updates, and the optional dependencies of the timing backends.
 """
 
 from __future__ import annotations
@@ -8,11 +8,12 @@ import importlib
 import sys
 from typing import Any
 
+import numpy as np
 import pytest
 
 from goc_framework import registry
 from goc_framework.errors import ConfigError, PluginError
-from goc_framework.testing.horizon_problems import make_problem, random_instance
+from goc_framework.testing.horizon_problems import APART, make_problem, random_instance
 
 
 @pytest.mark.parametrize(
@@ -73,3 +74,13 @@ def test_cvxpy_builds_once_and_reuses_the_dpp_problem() -> None:
     assert solver._native is native
     slower = make_problem(second.q0, second.ref_pos, dt=0.1, min_distance=0.3)
     assert solver.solve(slower).info["setup"] is True  # P changed: rebuilt
+
+
+def test_piqp_updates_in_place() -> None:
+    from goc_solvers.horizon_piqp import PiqpHorizonSolver
+
+    solver = PiqpHorizonSolver()
+    q0 = APART[:2]
+    problem = make_problem(q0, np.broadcast_to(q0, (5, 2, 4)).copy())
+    assert solver.solve(problem).info["setup"] is True
+    assert solver.solve(problem).info["setup"] is False

@@ -29,6 +29,7 @@ from goc_framework.interfaces.world import (
     Observation,
     TrackingLimits,
     World,
+    check_command,
 )
 from goc_framework.worlds import relocation
 from goc_maniskill import disturbances
@@ -389,9 +390,7 @@ class ManiSkillWorld(World):
         """
         task = self._require_task()
         m = task.num_agents
-        pos = np.asarray(command.positions, float)
-        if pos.ndim != 3 or pos.shape[1:] != (m, 4):
-            raise GocError(f"command.positions must be (H, {m}, 4), got {pos.shape}")
+        check_command(command, m)
         qpos = self._qpos()
         states = [arm.state(q) for arm, q in zip(self.arms, qpos, strict=True)]
         close = np.asarray(command.gripper_close, bool).reshape(m)

@@ -74,7 +74,13 @@ from goc_framework.errors import ConfigError, GocError
 from goc_framework.experiments.graph_figure import graph_record
 from goc_framework.interfaces.options import choice_param, flag_param, mapping_param, real_param
 from goc_framework.interfaces.planner import CycleRecord
-from goc_framework.interfaces.world import Command, Evaluation, Observation, World
+from goc_framework.interfaces.world import (
+    Command,
+    Evaluation,
+    Observation,
+    World,
+    check_command,
+)
 from goc_ros2 import commands as cmd
 from goc_ros2.dds import Bus, check_domain_id
 from goc_ros2.link import CellLink
@@ -388,10 +394,12 @@ class Ros2World(World):
         observation is returned again.
 
         Raises:
-            GocError: Called before :meth:`reset`, or a message from the cell that cannot
-                be used (naming its topic).
+            GocError: Called before :meth:`reset`, a command of the wrong shape (naming the
+                field), or a message from the cell that cannot be used (naming its topic).
         """
         self._link()
+        assert self._task is not None
+        check_command(command, self._task.num_agents)
         if self.over_reason:
             return self._repeat()
         if self._stale():
