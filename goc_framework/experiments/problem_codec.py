@@ -31,9 +31,6 @@ A constraint ``VALUE`` is ``null``, a bool, an int, a string, a finite float,
 ``{"tuple": [VALUE, ...]}``, a list of values or an array ``REF``. Timing and horizon
 problems list their constructor's fields, arrays as ``REF`` (per-agent tuples as lists of
 ``REF``, optional ones ``null``).
-
-It is one module of over 500 lines because the three codecs share one strict reader (every
-field, array and index checked the same way) and one manifest format version.
 """
 
 from __future__ import annotations

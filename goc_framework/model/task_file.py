@@ -30,9 +30,6 @@ every keypoint ``object`` is one of ``scene.objects`` when the task has them, ev
 handles (:data:`MAX_TASK_NODES`, :data:`MAX_TASK_EDGES`, :data:`MAX_TASK_AGENTS`) is
 refused; messages describe a bad value briefly (:func:`~goc_framework.model.yaml_safe.describe`)
 and never expand it.
-
-It is one module of over 500 lines because every user-facing task-file error is raised here,
-in one pass over the file's schema.
 """
 
 from __future__ import annotations

@@ -28,9 +28,6 @@ mean. Object keypoints that are not cloth corners come from
 :class:`~goc_framework.perception.rgbd.RgbdPerception` (its ``segmenter``'s masks + depth);
 fixed keypoints pass through. When the world also reports true keypoints, the error is
 recorded per call and summarised.
-
-It is one module of over 500 lines because it is one perception source: detection, tracking,
-re-detection and the estimates share the tracker's state.
 """
 
 from __future__ import annotations

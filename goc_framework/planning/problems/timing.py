@@ -17,10 +17,6 @@ axis, whose normal equations are tridiagonal; :class:`TimingModel` eliminates th
 (variable projection), giving ``f(tau) = min_V J(tau, V)`` with its exact gradient
 (envelope theorem) and Hessian. Taus of all agents are *stacked* agent after agent into
 one vector ``x`` of length ``sum_j N_j``.
-
-It is one module of over 500 lines because the problem, its exact evaluation and its solution
-type are one definition: every timing backend and the conformance tests read the same stacked
-layout of ``x``, which split files would repeat.
 """
 
 from __future__ import annotations

@@ -6,9 +6,6 @@ per agent at its ``base`` facing the table centre, and the ``scene.objects`` as 
 for its place when the task file names none: red, green, blue, ...). The named environments
 are that scene for one task each. All share one success check: the task's goal constraints
 hold on the bodies' true positions, every body is at rest, and every gripper is open.
-
-It is one module of over 500 lines because every registered environment shares the one scene
-builder and the one success check defined here.
 """
 
 from __future__ import annotations

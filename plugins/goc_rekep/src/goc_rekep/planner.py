@@ -30,9 +30,6 @@ descent ends at the grasp subgoal itself.
 
 Records use goc-framework's slot names so its metrics apply unchanged: ``waypoint`` is the
 subgoal solve, ``timing`` the path solve, ``horizon`` building the command.
-
-It is one module of over 500 lines because it is one planner's state machine (stages, final
-moves, backtracking, retreats); its solves live in ``subgoal``, ``path`` and ``optimize``.
 """
 
 from __future__ import annotations

@@ -31,9 +31,6 @@ a first segment whose one-segment cost has two) is projected onto the feasible p
 by a second cvxpy problem, which also detects infeasibility. At convergence the active rows
 are made exact by a least-squares projection and the velocities are set to their exact
 minimiser for the final taus.
-
-It is one module of over 500 lines because it is one backend: its layout, structure cache,
-local model and iteration serve this solver alone.
 """
 
 from __future__ import annotations

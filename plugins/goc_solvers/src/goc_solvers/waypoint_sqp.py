@@ -52,9 +52,6 @@ decrease ``-Dphi(w_k; d) <= 1e-3 tol (1 + |phi(w_k)|)``, or when after a full st
 residual with the QP's multipliers (stationarity, feasibility, complementarity) is below
 ``tol``. Whatever the reason it stopped, ``success`` is ``problem.violation(w) <= feas_tol``.
 QPs with more than 48 variables use PIQP's sparse solver, smaller ones its dense solver.
-
-It is one module of over 500 lines because it is one backend: its QP wrappers, model and
-iteration serve this solver alone.
 """
 
 from __future__ import annotations
