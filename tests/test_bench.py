@@ -42,6 +42,10 @@ CPU_FIELDS = {  # and the planner reset's times
     "baseline_cpu_ratio",
     "max_reset_s",
     "max_reset_cpu_s",
+    "first_command_s",
+    "first_command_cpu_s",
+    "budget_s",
+    "max_cycle_cpu_over_budget",
 }
 
 
@@ -55,6 +59,7 @@ def test_scenarios_cover_the_paper_grid_and_beyond() -> None:
         "stacking_20x6",
         "stacking_30x8",
         "stacking_50x10",
+        "stacking_100x20",
     } <= names
     assert {f"stacking_{n}x{m}" for n in (5, 8, 11) for m in (2, 3, 4)} <= names
     with pytest.raises(ConfigError, match="unknown scenario 'nope'"):
@@ -212,3 +217,37 @@ def test_cycle_stats_are_the_hand_computed_figures() -> None:
         },
         rel=1e-12,
     )
+
+
+def test_first_command_and_budget_ratio_from_the_records(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The oracle: figures computed by hand from injected episodes with known times."""
+    from types import SimpleNamespace
+
+    def record(wall: float, cpu: float) -> SimpleNamespace:
+        return SimpleNamespace(times={"total": wall}, cpu={"total": cpu})
+
+    episodes = iter(
+        [  # seed 0: reset 0.5 s CPU, first cycle 0.02 s; seed 1: reset 0.2 s, first 0.1 s
+            ((0.6, 0.5), [record(0.03, 0.02), record(0.05, 0.04)]),
+            ((0.25, 0.2), [record(0.12, 0.1), record(0.01, 0.01)]),
+        ]
+    )
+
+    def episode(*args, **kwargs) -> SimpleNamespace:
+        (reset, reset_cpu), records = next(episodes)
+        metrics = {"success": True, "planner_reset_s": reset, "planner_reset_cpu_s": reset_cpu}
+        return SimpleNamespace(metrics=metrics, records=records)
+
+    monkeypatch.setattr(bench, "run_episode", episode)
+    planner = SimpleNamespace(name="goc_mpc", options=SimpleNamespace(cycle_budget=0.08))
+    row = bench.run_scenario(SCENARIOS["block_stacking_3x2"], [0, 1], lambda: planner)
+    assert row["first_command_cpu_s"] == pytest.approx(0.52)  # max(0.5 + 0.02, 0.2 + 0.1)
+    assert row["first_command_s"] == pytest.approx(0.63)  # max(0.6 + 0.03, 0.25 + 0.12)
+    assert row["budget_s"] == 0.08
+    assert row["max_cycle_cpu_over_budget"] == pytest.approx(0.1 / 0.08)
+    line = bench.table([row]).splitlines()[2].split(" | ")
+    assert line[-4:-2] == ["520.0", "1.25"]
+    unbudgeted = SimpleNamespace(name="rekep")
+    episodes = iter([((0.1, 0.1), [record(0.01, 0.01)])])
+    row = bench.run_scenario(SCENARIOS["block_stacking_3x2"], [0], lambda: unbudgeted)
+    assert row["budget_s"] is None and row["max_cycle_cpu_over_budget"] is None

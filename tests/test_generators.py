@@ -218,9 +218,9 @@ def check_multi_stacking(data: dict[str, Any], n: int, m: int) -> None:
 
 
 def test_every_multi_stacking_cell_of_the_docs_is_shipped() -> None:
-    """docs/tasks.md: every cell of Table IV (N in 5, 8, 11; M in 2, 3, 4), 15x4 ... 50x10."""
+    """docs/tasks.md: every cell of Table IV (N in 5, 8, 11; M in 2, 3, 4), 15x4 ... 100x20."""
     cells = {cell_of(p) for p in SHIPPED}
-    beyond = {(15, 4), (20, 6), (30, 8), (50, 10)}
+    beyond = {(15, 4), (20, 6), (30, 8), (50, 10), (100, 20)}
     assert cells == {(n, m) for n in (5, 8, 11) for m in (2, 3, 4)} | beyond
 
 

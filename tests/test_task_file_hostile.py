@@ -551,6 +551,7 @@ BEFORE = {
 ADDED = {
     "multi_stacking_30x8": "1701ff23dd8d823cc822",
     "multi_stacking_50x10": "05fefe67f7ba7844a6da",
+    "multi_stacking_100x20": "da28c1c3ad8f1316d879",
     "stack_pyramid": "6d7f334ba921cca1284b",
     "two_robot_stack_cube_lift_first": "d51cbc2252b5418eb66f",
 }

@@ -16,7 +16,13 @@ import yaml
 from goc_framework.model.generators import multi_arm_stacking
 from goc_framework.model.task_file import builtin_task_dir
 
-CELLS = [(n, m) for m in (2, 3, 4) for n in (5, 8, 11)] + [(15, 4), (20, 6), (30, 8), (50, 10)]
+CELLS = [(n, m) for m in (2, 3, 4) for n in (5, 8, 11)] + [
+    (15, 4),
+    (20, 6),
+    (30, 8),
+    (50, 10),
+    (100, 20),
+]
 """Every shipped cell: the paper's Table IV, then the larger teams of ``goc bench``."""
 
 

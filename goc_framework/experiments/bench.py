@@ -61,9 +61,10 @@ SCENARIOS = {
         Scenario("stacking_20x6", "multi_stacking_20x6", 240.0),
         Scenario("stacking_30x8", "multi_stacking_30x8", 300.0),
         Scenario("stacking_50x10", "multi_stacking_50x10", 400.0),
+        Scenario("stacking_100x20", "multi_stacking_100x20", 800.0),
     ]
 }
-"""Every scenario; the scalability cells of the paper's Table IV and four beyond."""
+"""Every scenario; the scalability cells of the paper's Table IV and five beyond."""
 DEFAULT = ("block_stacking_3x2", "pick_and_pour", "stacking_11x4", "stacking_15x4", "stacking_20x6")
 UNIT_SCENARIO = "block_stacking_3x2"
 """The scenario whose median cycle CPU time is the unit ``u`` (``unit_s``)."""
@@ -104,6 +105,10 @@ def run_scenario(
         ``subproblems`` and ``subproblems_cpu`` (per slot, the median over the cycles that
         ran it, wall and CPU [s]), ``max_reset_s`` and ``max_reset_cpu_s`` (the longest
         planner ``reset`` of the seeds, wall and CPU [s]: GoC-MPC's first plan with a cycle
+        budget), ``first_command_s`` and ``first_command_cpu_s`` (the longest time from the
+        first observation to the first command: ``reset`` and the first cycle [s]),
+        ``budget_s`` (the planner's ``cycle_budget`` [s], ``None`` without one),
+        ``max_cycle_cpu_over_budget`` (``max_cycle_cpu_s / budget_s``, ``None`` without a
         budget), ``baseline_ratio`` and ``baseline_cpu_ratio`` (``None``; :func:`bench`
         sets them).
     """
@@ -115,14 +120,24 @@ def run_scenario(
     cpu_subs: dict[str, list[float]] = {s: [] for s in SLOTS}
     successes = 0
     resets: list[tuple[float, float]] = []
+    firsts: list[tuple[float, float]] = []
+    budget: float | None = None
     for seed in seeds:
         planner = planner_factory()
         planner_name = getattr(planner, "name", planner_name)
+        budget = getattr(getattr(planner, "options", None), "cycle_budget", None)
         world = registry.create("env", "kinematic")
         result = run_episode(world, GroundTruth(), planner, task, seed, scenario.max_time)
         successes += bool(result.metrics["success"])
         metrics = result.metrics
         resets.append((metrics["planner_reset_s"], metrics["planner_reset_cpu_s"]))
+        first = result.records[0] if result.records else None
+        firsts.append(
+            (
+                resets[-1][0] + (first.times.get("total", 0.0) if first else 0.0),
+                resets[-1][1] + (first.cpu.get("total", 0.0) if first else 0.0),
+            )
+        )
         for r in result.records:
             totals.append(r.times.get("total", 0.0))
             cpu_totals.append(r.cpu.get("total", 0.0))
@@ -153,6 +168,10 @@ def run_scenario(
         "subproblems_cpu": _medians(cpu_subs),
         "max_reset_s": max(r[0] for r in resets),
         "max_reset_cpu_s": max(r[1] for r in resets),
+        "first_command_s": max(f[0] for f in firsts),
+        "first_command_cpu_s": max(f[1] for f in firsts),
+        "budget_s": budget,
+        "max_cycle_cpu_over_budget": cpu["max_cycle_cpu_s"] / budget if budget else None,
         "baseline_ratio": None,
         "baseline_cpu_ratio": None,
     }
@@ -196,8 +215,9 @@ def table(rows: Sequence[dict[str, Any]], unit_s: float | None = None) -> str:
 
     Returns:
         One line per scenario: success, the wall then the CPU cycle figures (avg, p50,
-        p95, p99, max), the per-slot medians (wall, then CPU) and the baseline's ratios
-        (average cycle over ours, wall then CPU).
+        p95, p99, max), the per-slot medians (wall, then CPU), the first command's CPU time
+        (``reset`` and the first cycle), the largest cycle's CPU time over the planner's
+        budget, and the baseline's ratios (average cycle over ours, wall then CPU).
     """
     unit = "ms" if unit_s is None else "u"
     figures = [f"{stat} {unit}" for stat in ("avg", *(f"p{p}" for p in PERCENTILES), "max")]
@@ -210,6 +230,8 @@ def table(rows: Sequence[dict[str, Any]], unit_s: float | None = None) -> str:
         *(f"CPU {f}" for f in figures),
         *(f"{s} {unit}" for s in SLOTS),
         *(f"{s} CPU {unit}" for s in SLOTS),
+        f"first command CPU {unit}",
+        "max CPU / budget",
         "baseline ratio",
         "baseline CPU ratio",
     ]
@@ -223,6 +245,8 @@ def table(rows: Sequence[dict[str, Any]], unit_s: float | None = None) -> str:
             *(_in_unit(r[k], unit_s, 1) for k in CYCLE_KEYS),
             *(_in_unit(r["subproblems"][s], unit_s, 2) for s in SLOTS),
             *(_in_unit(r.get("subproblems_cpu", {}).get(s), unit_s, 2) for s in SLOTS),
+            _in_unit(r.get("first_command_cpu_s"), unit_s, 1),
+            _fraction(r.get("max_cycle_cpu_over_budget")),
             *(_ratio(r.get(k)) for k in ("baseline_ratio", "baseline_cpu_ratio")),
         ]
         lines.append("| " + " | ".join(cells) + " |")
@@ -242,6 +266,11 @@ def _in_unit(seconds: float | None, unit_s: float | None, digits: int) -> str:
 
 def _ratio(value: float | None) -> str:
     return "n/a" if value is None else f"{value:.1f}"
+
+
+def _fraction(value: float | None) -> str:
+    """A ratio to the budget, two decimals (``n/a`` without a budget)."""
+    return "n/a" if value is None else f"{value:.2f}"
 
 
 def unit_line(unit: dict[str, Any]) -> str:
