@@ -13,6 +13,7 @@ from typing import Any
 
 import numpy as np
 from goc_test_helpers import observe
+from test_cycle import PICK_PLACE
 
 from goc_framework import load_task
 from goc_framework.mpc import cycle
@@ -22,27 +23,7 @@ from goc_framework.mpc.options import CycleOptions
 MAX_ENTRIES = 5
 """The most times one cycle may enter ``mpc/cycle.py`` (the issue's bound)."""
 
-TASK = {
-    "name": "pick_place",
-    "agents": [{"name": "a"}, {"name": "b"}],
-    "keypoints": {"box": {"object": "box"}, "goal": {"position": [0.3, 0.0, 0.02]}},
-    "nodes": [
-        {"id": "grasp", "agent": "a", "constraints": [{"type": "grasp", "keypoint": "box"}]},
-        {
-            "id": "place",
-            "agent": "a",
-            "constraints": [
-                {"type": "at", "keypoint": "box", "target": "goal", "tol": 0.01},
-                {"type": "release", "keypoint": "box"},
-            ],
-        },
-        {"id": "touch", "agent": "b", "constraints": [{"type": "grasp", "keypoint": "goal"}]},
-    ],
-    "edges": [
-        {"from": "grasp", "to": "place", "constraints": [{"type": "hold", "keypoint": "box"}]},
-        {"from": "place", "to": "touch"},
-    ],
-}
+TASK = PICK_PLACE
 
 
 def entries(mpc: GocMpc, obs: Any) -> tuple[int, list[str]]:

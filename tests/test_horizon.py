@@ -13,11 +13,9 @@ import scipy.sparse as sp
 from goc_framework.errors import GocError, PluginError
 from goc_framework.planning.problems.horizon import (
     FALLBACK_AXIS,
-    HorizonLimits,
     HorizonProblem,
     HorizonProblemError,
     SparseQP,
-    build_horizon_problem,
     horizon_qp,
     horizon_qp_structure,
     horizon_qp_values,
@@ -27,40 +25,10 @@ from goc_framework.planning.problems.horizon import (
 )
 from goc_framework.planning.problems.horizon_terms import TERMS
 from goc_framework.planning.slots import HorizonSolver
+from goc_framework.testing.horizon_problems import DT, OPEN, D, make_problem
 
-D = 4
-DT = 0.05
-NO_LOWER = np.full(D, -np.inf)
-NO_UPPER = np.full(D, np.inf)
-LOOSE = np.full(D, 1e3)
-
-
-def make_problem(
-    q0: np.ndarray,
-    ref_pos: np.ndarray,
-    *,
-    qd0: np.ndarray | None = None,
-    ref_vel: np.ndarray | None = None,
-    v_max: np.ndarray = LOOSE,
-    a_max: np.ndarray = LOOSE,
-    lower: np.ndarray = NO_LOWER,
-    upper: np.ndarray = NO_UPPER,
-    min_distance: float = 0.1,
-    previous: np.ndarray | None = None,
-    dt: float = DT,
-    **weights: float,
-) -> HorizonProblem:
-    q0 = np.asarray(q0, dtype=float)
-    return build_horizon_problem(
-        q0=q0,
-        qd0=np.zeros_like(q0) if qd0 is None else qd0,
-        ref_pos=ref_pos,
-        ref_vel=np.zeros_like(ref_pos) if ref_vel is None else ref_vel,
-        dt=dt,
-        limits=HorizonLimits(v_max, a_max, lower, upper, min_distance),
-        previous=previous,
-        **weights,
-    )
+NO_LOWER = -OPEN
+NO_UPPER = OPEN
 
 
 def kinematics(problem: HorizonProblem, positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -14,14 +14,8 @@ from goc_framework.planning.assignment.search import (
     solve_candidate,
 )
 from goc_framework.planning.problems.waypoint import WaypointOptions
+from goc_framework.testing.waypoint_problems import KPS, Q0
 
-Q0 = np.array([[0.0, -0.3, 0.2, 0.0], [0.0, 0.3, 0.2, 0.0]])
-KPS = {
-    "red": np.array([0.1, -0.25, 0.02]),
-    "green": np.array([0.1, 0.25, 0.02]),
-    "blue": np.array([-0.15, 0.0, 0.02]),
-    "goal": np.array([0.0, 0.0, 0.02]),
-}
 SOLVERS = [
     pytest.param(ep, id=ep.name) for ep in md.entry_points(group="goc_framework.waypoint_solvers")
 ]

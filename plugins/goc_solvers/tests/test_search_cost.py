@@ -12,14 +12,7 @@ from goc_framework.model.task_file import load_task
 from goc_framework.planning.assignment.cost_model import UNREACHABLE, AssignmentCostModel
 from goc_framework.planning.assignment.search import SearchOptions, WaypointContext, search
 from goc_framework.planning.problems.waypoint import WaypointOptions
-
-Q0 = np.array([[0.0, -0.3, 0.2, 0.0], [0.0, 0.3, 0.2, 0.0]])
-KPS = {
-    "red": np.array([0.1, -0.25, 0.02]),
-    "green": np.array([0.1, 0.25, 0.02]),
-    "blue": np.array([-0.15, 0.0, 0.02]),
-    "goal": np.array([0.0, 0.0, 0.02]),
-}
+from goc_framework.testing.waypoint_problems import KPS, Q0
 
 
 def context(keypoints: dict[str, np.ndarray] | None = None) -> WaypointContext:
