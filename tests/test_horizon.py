@@ -25,35 +25,11 @@ from goc_framework.planning.problems.horizon import (
 )
 from goc_framework.planning.problems.horizon_terms import TERMS
 from goc_framework.planning.slots import HorizonSolver
-from goc_framework.testing.horizon_problems import DT, OPEN, D, make_problem
+from goc_framework.testing.horizon_problems import DT, OPEN, D, kinematics, make_problem
+from goc_framework.testing.horizon_problems import modelled_cost as direct_cost
 
 NO_LOWER = -OPEN
 NO_UPPER = OPEN
-
-
-def kinematics(problem: HorizonProblem, positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Velocities and accelerations by explicit finite differences (independent of the builder)."""
-    h = problem.horizon
-    v = np.empty_like(positions)
-    a = np.empty_like(positions)
-    for k in range(h):
-        prev_x = problem.q0 if k == 0 else positions[k - 1]
-        v[k] = (positions[k] - prev_x) / problem.dt
-    for k in range(h):
-        prev_v = problem.qd0 if k == 0 else v[k - 1]
-        a[k] = (v[k] - prev_v) / problem.dt
-    return v, a
-
-
-def direct_cost(problem: HorizonProblem, positions: np.ndarray, slack: np.ndarray) -> float:
-    v, a = kinematics(problem, positions)
-    return float(
-        problem.w_pos * np.sum((positions - problem.ref_pos) ** 2)
-        + problem.w_vel * np.sum((v - problem.ref_vel) ** 2)
-        + problem.w_acc * np.sum(a**2)
-        + problem.w_slack * np.sum(slack)
-        + 0.5 * problem.w_slack_quad * np.sum(slack**2)
-    )
 
 
 def pair_separations(problem: HorizonProblem, positions: np.ndarray) -> np.ndarray:
