@@ -465,12 +465,19 @@ class Ros2World(World):
         self.stopped = False
 
     def _send(self, agent: str, arm: cmd.ArmCommand) -> None:
+        """One arm's command: the gripper first, then the motion.
+
+        A cell on sim time steps once every arm's stamped twist or pose answering its
+        observation has come; the gripper's ``std_msgs/Bool`` has no stamp to wait for, so
+        it goes out first: sent after the motion, a release could reach the cell a step late
+        and the arm carried the object one step further.
+        """
         link, c = self._link(), self.topics.commands
+        link.publish(c.of("gripper", agent), arm.gripper)
         if self.command in ("twist", "both"):
             link.publish(c.of("twist", agent), arm.twist)
         if self.command in ("pose", "both"):
             link.publish(c.of("pose", agent), arm.pose)
-        link.publish(c.of("gripper", agent), arm.gripper)
         self.stats.published += 1
 
     def _stop(self) -> None:
