@@ -14,6 +14,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from test_third_party_plugin import pip
 
 ROOT = Path(__file__).resolve().parents[1]
 PLUGINS = ROOT / "tests" / "data" / "plugins"
@@ -21,12 +22,6 @@ GOC = [sys.executable, "-m", "goc_framework.cli"]
 MOVED = "moved in goc-framework 0.2.0"
 
 pytestmark = pytest.mark.slow
-
-
-def pip(*args: str) -> None:
-    subprocess.run(
-        [sys.executable, "-m", "pip", "-q", *args], check=True, capture_output=True, timeout=600
-    )
 
 
 @pytest.fixture(scope="module")

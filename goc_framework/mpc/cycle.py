@@ -99,7 +99,7 @@ class GocMpc:
         self.row_settings = RowSettings(
             gripper_nodes=self.graph.gripper_nodes,
             approach_height=opts.approach_height,
-            clearance=max(opts.clearance, opts.min_distance),
+            clearance=self.clearance_m,
             return_home=opts.return_home,
             turn_speed=opts.turn_speed,
             bases=tuple(a.base for a in self.task.agents),
