@@ -60,8 +60,12 @@ def bag_samples_command(args: Sequence[str]) -> int:
     out = parser.parse_args(list(args)).dir
     if out.exists() and not out.is_dir():
         raise ConfigError(f"goc bag-samples: {out} exists and is not a directory")
-    out.mkdir(parents=True, exist_ok=True)
-    copied = [n for n in SAMPLES if _copy(samples_dir() / n, out / n)]
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        copied = [n for n in SAMPLES if _copy(samples_dir() / n, out / n)]
+    except OSError as exc:  # no permission, a full disk, a name too long
+        why = exc.strerror or exc
+        raise ConfigError(f"goc bag-samples: cannot write into {out}: {why}") from exc
     kept = [n for n in SAMPLES if n not in copied]
     sys.stderr.write(
         f"goc bag-samples: {len(copied)} sample(s) written to {out}"
