@@ -15,7 +15,8 @@ The groups:
 - perception: ``Perception``, ``Segmenter`` with its ``Mask`` and ``ObjectInfo``;
 - planners and visualisers: ``Planner``, ``CycleRecord``, ``CycleOutput``, ``Clocks``,
   ``Visualizer``, ``CycleView``, ``EpisodeStart``;
-- the task: ``TaskGraph`` and ``load_task``;
+- the task: ``TaskGraph``, ``load_task`` and ``Workspace`` (an agent's reachable set, which
+  a world gives through ``World.workspaces``);
 - the events, the errors (one root, :class:`GocError`) and the option-check helpers a
   plugin's constructor uses to reject a bad parameter by name.
 """
@@ -69,6 +70,7 @@ from goc_framework.interfaces.world import (
 )
 from goc_framework.model.graph import TaskGraph
 from goc_framework.model.task_file import load_task
+from goc_framework.model.workspace import Workspace
 from goc_framework.perception.segmenters.base import Mask, ObjectInfo, Segmenter
 from goc_framework.planning.problems.horizon import (
     HorizonLimits,
@@ -132,6 +134,7 @@ __all__ = [
     "WaypointProblem",
     "WaypointSolution",
     "WaypointSolver",
+    "Workspace",
     "World",
     "agent_index",
     "check_command",

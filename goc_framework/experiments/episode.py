@@ -22,7 +22,7 @@ from goc_framework.interfaces.perception import Perception
 from goc_framework.interfaces.planner import CycleRecord, Planner, stamp
 from goc_framework.interfaces.viz import CycleView, EpisodeStart, Visualizer
 from goc_framework.interfaces.world import Observation, World
-from goc_framework.model.graph import TaskGraph
+from goc_framework.model.graph import TaskGraph, with_workspaces
 
 log = logging.getLogger(__name__)
 
@@ -168,7 +168,7 @@ def run_episode(
     truth, obs = obs, perception.observe(obs)
     planner.adopt_margins(world.margins)
     set_up = stamp()
-    planner.reset(task, obs)
+    planner.reset(with_workspaces(task, world.workspaces), obs)
     reset_wall, reset_cpu = time.perf_counter() - set_up[0], time.thread_time() - set_up[1]
     if viz is not None:
         viz.on_reset(EpisodeStart(task, world, planner, truth, obs, int(seed)))

@@ -45,6 +45,7 @@ import numpy as np
 from goc_framework.errors import GocError, choices
 from goc_framework.model.constraints import AGENT_DIM, CONSTRAINT_TYPES, POINT_DIM, Constraint
 from goc_framework.model.constraints import Reach as _Reach
+from goc_framework.model.constraints import ReachHole as _ReachHole
 from goc_framework.planning.problems.horizon import POSITION_DIM, HorizonProblem
 from goc_framework.planning.problems.nlp import OperandMap, Term
 from goc_framework.planning.problems.timing import TimingProblem
@@ -65,7 +66,7 @@ F8, I8, B1 = np.dtype(np.float64), np.dtype(np.int64), np.dtype(np.bool_)
 FIELD_DTYPES = (F8, I8, B1)
 """The dtypes an array-valued constraint field may have."""
 
-IMPLICIT_CONSTRAINTS: dict[str, type[Constraint]] = {_Reach.type_name: _Reach}
+IMPLICIT_CONSTRAINTS: dict[str, type[Constraint]] = {c.type_name: c for c in (_Reach, _ReachHole)}
 """Constraint types a builder adds that task files cannot name (not in the registry)."""
 
 _D = AGENT_DIM

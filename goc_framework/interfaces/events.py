@@ -84,11 +84,28 @@ class Reassign(Event):
 
 @dataclass(frozen=True)
 class Infeasible(Event):
-    """The planner gave up: ``reason``."""
+    """The planner gave up: ``reason``.
+
+    Attributes:
+        reason: Why, in words.
+        t: World time [s].
+        node: The node it cannot do, where it knows one (a point outside the reach of
+            every agent allowed to act there); ``""`` otherwise.
+        agents: The agents allowed to act at ``node`` (indices); empty without a node.
+    """
 
     type: ClassVar[str] = "infeasible"
     reason: str
     t: float
+    node: str = ""
+    agents: list[int] = field(default_factory=list)
+
+    def as_dict(self) -> dict[str, Any]:
+        """The record; ``node`` and ``agents`` only when the planner named a node."""
+        out: dict[str, Any] = {"type": self.type, "reason": self.reason, "t": self.t}
+        if self.node:
+            out["node"], out["agents"] = self.node, list(self.agents)
+        return out
 
 
 @dataclass(frozen=True)

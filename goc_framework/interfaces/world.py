@@ -18,6 +18,7 @@ if TYPE_CHECKING:
     from pathlib import Path
 
     from goc_framework.model.graph import TaskGraph
+    from goc_framework.model.workspace import Workspace
 
 
 TIGHTENING_MARGINS: tuple[str, ...] = ("plan_tol_scale",)
@@ -174,6 +175,18 @@ class World(ABC):
         than the points of the kinematic world), except for the options in
         :data:`TIGHTENING_MARGINS`, where the smaller value is the safer one and a planner
         lowers its setting to at most the value. Empty by default.
+        """
+        return {}
+
+    @property
+    def workspaces(self) -> dict[str, Workspace]:
+        """Where each agent's gripper can get to, as this world knows it after :meth:`reset`.
+
+        Agent name -> :class:`~goc_framework.model.workspace.Workspace`: a region every
+        point of which the agent reaches in the orientation this world grasps with. The
+        episode hands the planner the task with these attached to its agents
+        (:func:`~goc_framework.model.graph.with_workspaces`); the task file's ``base`` /
+        ``reach`` sphere still applies as well. Empty by default (nothing known).
         """
         return {}
 

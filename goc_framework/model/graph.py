@@ -10,6 +10,7 @@ agent index of subtask ``k``: the row-stochastic matrix ``A`` of the paper is
 
 from __future__ import annotations
 
+import dataclasses
 from collections import deque
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -20,6 +21,7 @@ import numpy as np
 
 from goc_framework.errors import GocError
 from goc_framework.model.constraints import Constraint, Hold
+from goc_framework.model.workspace import Workspace
 
 
 @dataclass(frozen=True)
@@ -30,11 +32,15 @@ class Agent:
         name: Agent name; its position in :attr:`TaskGraph.agents` is its index.
         base: Base position [m], or ``None`` when the world supplies its own robots.
         reach: Reach radius around ``base`` [m], or ``None``.
+        workspace: Where the world says the agent's gripper can get to
+            (:class:`~goc_framework.model.workspace.Workspace`), or ``None`` (unknown; the
+            episode attaches the world's after its reset, see :func:`with_workspaces`).
     """
 
     name: str
     base: np.ndarray | None = None
     reach: float | None = None
+    workspace: Workspace | None = None
 
 
 @dataclass(frozen=True)
@@ -389,3 +395,26 @@ def assignment_matrix(assign: Sequence[int], num_agents: int) -> np.ndarray:
     a = np.zeros((len(assign), num_agents), dtype=int)
     a[np.arange(len(assign)), np.asarray(assign, dtype=int)] = 1
     return a
+
+
+def with_workspaces(task: TaskGraph, workspaces: Mapping[str, Workspace]) -> TaskGraph:
+    """A copy of ``task`` whose agents carry the given workspaces (agent name -> workspace).
+
+    Agents without an entry keep theirs; ``task`` itself is returned when ``workspaces`` is
+    empty, so a world that knows none changes nothing.
+
+    Raises:
+        GocError: An entry names no agent of the task.
+    """
+    if not workspaces:
+        return task
+    unknown = sorted(set(workspaces) - set(task.agent_index))
+    if unknown:
+        raise GocError(
+            f"workspaces for unknown agent(s) {unknown} of task {task.name!r}; "
+            f"agents: {sorted(task.agent_index)}"
+        )
+    agents = tuple(
+        dataclasses.replace(a, workspace=workspaces.get(a.name, a.workspace)) for a in task.agents
+    )
+    return dataclasses.replace(task, agents=agents)

@@ -281,5 +281,8 @@ class GocMpc:
         return max(self.opts.clearance, self.opts.min_distance)
 
     def gripper_closed(self) -> np.ndarray:
-        """Closed exactly for the agents inside a grasp-to-release interval."""
+        """Closed for the agents inside a grasp-to-release interval or holding at the end.
+
+        See :func:`~goc_framework.mpc.progression.grippers_closed`.
+        """
         return progression.grippers_closed(self.task, self.state.remaining, self.state.assign)

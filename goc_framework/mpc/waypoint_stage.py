@@ -3,7 +3,10 @@
 :func:`waypoint_stage` asks the :class:`~goc_framework.mpc.search_schedule.SearchSchedule`
 for the candidate to follow and returns what the cycle's state becomes with it
 (:class:`WaypointStage`): the candidate adopted, or, without a feasible one, the previous
-plan kept while it still fits ``R`` until the patience runs out.
+plan kept while it still fits ``R`` until the patience runs out. A remaining node that pins
+a point outside the reach of every agent allowed to do it
+(:func:`~goc_framework.planning.assignment.reachability.unreachable_pin`) ends the episode
+at once as infeasible, naming the node and the agents.
 """
 
 from __future__ import annotations
@@ -18,6 +21,7 @@ from goc_framework.interfaces.world import Observation
 from goc_framework.model.graph import TaskGraph
 from goc_framework.mpc.search_schedule import Incumbent, SearchHook, SearchSchedule
 from goc_framework.planning.assignment.candidates import Candidate, WaypointContext, candidate
+from goc_framework.planning.assignment.reachability import Pin, unreachable_pin
 from goc_framework.planning.problems.waypoint import WaypointOptions
 
 
@@ -93,6 +97,9 @@ def waypoint_stage(
         cpu0: The CPU clock's reading when the cycle began [s].
         on_search: Called when a search finishes.
     """
+    pin = unreachable_pin(ctx.task, ctx.remaining, state.assign, ctx.keypoints, ctx.offsets)
+    if pin is not None:
+        return _unreachable(ctx, state, pin, t)
     inc = Incumbent(state.assign, state.cand, state.warm, state.epoch)
     planned = schedule.plan(ctx, inc, cpu0, on_search)
     best = planned.best
@@ -102,6 +109,16 @@ def waypoint_stage(
     events = (Reassign(from_=list(state.assign), to=list(best.assign), t=t),) if moved else ()
     return WaypointStage(
         best, best, planned.solves, events, (), 0, True, state.status, state.reason
+    )
+
+
+def _unreachable(ctx: WaypointContext, state: StateView, pin: Pin, t: float) -> WaypointStage:
+    """Give up at once: a remaining node pins a point no allowed agent reaches."""
+    reason = pin.describe(ctx.task)
+    events = (Infeasible(reason=reason, t=t, node=pin.node, agents=list(pin.agents)),)
+    n = state.infeasible_cycles + 1
+    return WaypointStage(
+        None, None, 0, events, ("waypoint",), n, state.searched_once, "infeasible", reason
     )
 
 

@@ -10,6 +10,7 @@ from goc_framework.model.constraints.primitives import (
     Height,
     Hold,
     Reach,
+    ReachHole,
     Release,
     Tilt,
 )
@@ -35,6 +36,7 @@ __all__ = [
     "Hold",
     "Operand",
     "Reach",
+    "ReachHole",
     "Release",
     "Tilt",
     "constraint_table",

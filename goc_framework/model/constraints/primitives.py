@@ -435,6 +435,32 @@ class Reach(Constraint):
         return np.concatenate([u, [0.0]]).reshape(1, 4)
 
 
+@dataclass(repr=False)
+class ReachHole(Constraint):
+    """Implicit: an agent's gripper outside the hole of its workspace's shell.
+
+    ``phi = r_min - |q_p - centre|`` [m] (the inner row of a
+    :class:`~goc_framework.model.workspace.Workspace`; :class:`Reach` is its outer row).
+    """
+
+    type_name: ClassVar[str] = "reach_hole"
+    affine: ClassVar[bool] = False
+    centre: np.ndarray = field(default_factory=lambda: np.zeros(POINT_DIM))
+    r_min: float = 0.0
+    actor_index: int = 0
+
+    def __post_init__(self) -> None:
+        self.centre = np.asarray(self.centre, dtype=float).reshape(POINT_DIM)
+        self.operands = (actor(self.actor_index),)
+
+    def value(self, z: np.ndarray) -> np.ndarray:
+        return np.array([self.r_min - np.linalg.norm(z[:3] - self.centre)])
+
+    def jacobian(self, z: np.ndarray) -> np.ndarray:
+        _, u = _norm_and_unit(z[:3] - self.centre)
+        return np.concatenate([-u, [0.0]]).reshape(1, 4)
+
+
 __all__ = [
     "CONSTRAINT_TYPES",
     "Above",
@@ -446,6 +472,7 @@ __all__ = [
     "Hold",
     "Operand",
     "Reach",
+    "ReachHole",
     "Release",
     "Tilt",
 ]

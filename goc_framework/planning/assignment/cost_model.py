@@ -6,7 +6,9 @@ grasps at their keypoints, placements at their targets). An agent does its units
 the other (a unit being carried comes first, the rest by topological rank), so its path
 length is ``L_j = sum |p_next - p_prev|`` from its current position ``q0_j``. The model cost
 of an assignment is ``sum_j L_j + balance * max_j L_j`` [m] (the balance term stands for
-the makespan); each unit given to an agent that cannot reach it adds ``UNREACHABLE``.
+the makespan); each unit given to an agent that cannot reach it (a point outside its reach
+sphere or its workspace, see :func:`~goc_framework.planning.assignment.reachability.reaches`)
+adds ``UNREACHABLE``.
 """
 
 from __future__ import annotations
@@ -18,12 +20,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from goc_framework.model.graph import TaskGraph
+from goc_framework.planning.assignment.reachability import REACH_SLACK, reaches
 
-REACH_SLACK = 0.05
-"""The model counts a node reachable when its representative point is within ``reach +
-REACH_SLACK`` [m] of the agent's base: the point stands for a region (a node's tolerance,
-an offset), and a false "unreachable" would drop the only feasible assignment from the
-solves while a false "reachable" only costs one NLP solve that fails."""
 UNREACHABLE = 1e3
 """Model cost of giving an agent a unit outside its reach [m]: large but finite, so that
 local search can walk out of an infeasible start."""
@@ -128,11 +126,8 @@ class AssignmentCostModel:
         return hop
 
     def _reachable(self, pts: np.ndarray) -> np.ndarray:
-        ok = np.ones(self.task.num_agents, dtype=bool)
-        for j, a in enumerate(self.task.agents):
-            if a.base is not None and a.reach is not None:
-                ok[j] = bool(np.all(np.linalg.norm(pts - a.base, axis=1) <= a.reach + REACH_SLACK))
-        return ok
+        """``(M,)`` which agents reach every point of ``pts`` (:func:`reaches`)."""
+        return np.array([reaches(a, pts, REACH_SLACK) for a in self.task.agents], dtype=bool)
 
     @property
     def active(self) -> list[int]:

@@ -16,7 +16,9 @@ configuration ``q0_j``): ``f(w) = sum_j sum_l cbar(P_j[l-1], P_j[l])`` with ``P_
 and ``cbar(a, b) = sqrt(|S (a - b)|^2 + delta^2) - delta`` [m], ``S = diag(1, 1, 1, s_theta)``
 (:mod:`goc_framework.planning.problems.nlp`, shared with the ReKep baseline's path problem).
 Constraints ``g(w) <= 0``: every node constraint at its node, every edge constraint at both
-ends, the reach sphere of every agent with a base. Bounds: ``z >= z_min``, ``|theta| <= pi``.
+ends, the reach sphere of every agent with a base, and the shell of every agent's
+:class:`~goc_framework.model.workspace.Workspace` (``r_min <= |p - c| <= r_max``) at every
+node of its path. Bounds: ``z >= z_min``, ``|theta| <= pi``, and the workspace's box.
 A constraint that reads no entry of ``w`` (every operand an observed keypoint nobody moves,
 or a parameter) is left out: no waypoint can change it, and with the planning tolerances it
 could only make the problem infeasible. The cycle still checks it on the observations, for
@@ -31,7 +33,15 @@ from typing import Any
 
 import numpy as np
 
-from goc_framework.model.constraints import AGENT_DIM, POINT_DIM, At, Constraint, Grasp, Reach
+from goc_framework.model.constraints import (
+    AGENT_DIM,
+    POINT_DIM,
+    At,
+    Constraint,
+    Grasp,
+    Reach,
+    ReachHole,
+)
 from goc_framework.model.graph import Edge, TaskGraph
 from goc_framework.planning.problems.nlp import (
     OperandMap,
@@ -245,8 +255,10 @@ def build_waypoint_problem(
     terms = _node_terms(task, remaining, actors, index, model)
     terms += _edge_terms(task, remaining, actors, index, model)
     terms += _reach_terms(task, index)
+    terms += _workspace_terms(task, index)
     lower = np.tile([-np.inf, -np.inf, opts.z_min, -np.pi], n // D)
     upper = np.tile([np.inf, np.inf, np.inf, np.pi], n // D)
+    _workspace_bounds(task, index, lower, upper)
     prob = WaypointProblem(
         assign=tuple(int(a) for a in assign),
         paths=paths,
@@ -389,6 +401,48 @@ def _reach_terms(task: TaskGraph, index: Mapping[tuple[int, str], int]) -> list[
     return terms
 
 
+def _workspace_terms(task: TaskGraph, index: Mapping[tuple[int, str], int]) -> list[Term]:
+    """The shell of each agent's workspace at every node of its path (``r_min``, ``r_max``).
+
+    The outer row is a :class:`Reach` about the shell's centre, the inner one a
+    :class:`ReachHole`; a shell without a hole or without an outer bound has only the other.
+    """
+    terms = []
+    for (j, v), s in index.items():
+        a = task.agents[j]
+        ws = a.workspace
+        if ws is None:
+            continue
+        mp = (OperandMap(s, D, np.zeros(D)),)
+        if np.isfinite(ws.r_max):
+            c: Constraint = Reach(base=ws.centre, reach=ws.r_max)
+            terms.append(Term(c, mp, f"{v}:workspace:{a.name}"))
+        if ws.r_min > 0.0:
+            c = ReachHole(centre=ws.centre, r_min=ws.r_min)
+            terms.append(Term(c, mp, f"{v}:workspace_hole:{a.name}"))
+    return terms
+
+
+def _workspace_bounds(
+    task: TaskGraph, index: Mapping[tuple[int, str], int], lower: np.ndarray, upper: np.ndarray
+) -> None:
+    """Tighten the bounds of each waypoint's position to its agent's workspace box, in place.
+
+    Where the box and the bounds do not meet (a box below ``z_min``) the bounds win, so
+    the problem keeps ``lower <= upper``; its solver then reports the violation.
+    """
+    for (j, _v), s in index.items():
+        ws = task.agents[j].workspace
+        if ws is None:
+            continue
+        lo, hi = ws.box
+        new_lo = np.maximum(lower[s : s + 3], lo)
+        new_hi = np.minimum(upper[s : s + 3], hi)
+        ok = new_lo <= new_hi
+        lower[s : s + 3] = np.where(ok, new_lo, lower[s : s + 3])
+        upper[s : s + 3] = np.where(ok, new_hi, upper[s : s + 3])
+
+
 def _heuristic_guess(
     task: TaskGraph,
     prob: WaypointProblem,
@@ -412,7 +466,20 @@ def _heuristic_guess(
                     continue
                 goal = tgt.c if tgt.start < 0 else w[tgt.start : tgt.start + 3] + tgt.c
                 w[kp.start : kp.start + 3] = goal + c.offset - kp.c
+    _into_workspaces(task, prob, w)
     return np.clip(w, prob.lower, prob.upper)
+
+
+def _into_workspaces(task: TaskGraph, prob: WaypointProblem, w: np.ndarray) -> None:
+    """Move each guessed waypoint into its agent's workspace, in place.
+
+    The start is then where the shell's rows have a gradient (at the shell's centre the
+    hole's row has none).
+    """
+    for (j, _v), s in prob.index.items():
+        ws = task.agents[j].workspace
+        if ws is not None:
+            w[s : s + 3] = ws.project(w[s : s + 3])
 
 
 def tightened(task: TaskGraph, scale: float) -> TaskGraph:
