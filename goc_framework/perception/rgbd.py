@@ -16,12 +16,25 @@ its estimate while it stays consistent with what is seen, and a moved one follow
 visible edges. (The mean of a partly hidden face is biased towards the visible part, by
 6-7 mm under an approaching gripper.) Without a known size it falls back to the mean.
 
+Sizes (``sizes``): ``auto`` takes the task file's, else the world's
+(``frames["objects"][NAME]["half"]``, e.g. from a ManiSkill actor's collision shapes), else
+measures them from good views (:mod:`goc_framework.perception.sizes`: the top face's
+extents and its height above what it stands on; the median of a few views, then kept);
+``measure`` always measures. :meth:`RgbdPerception.summary` says which source each body's
+size came from.
+
 Stray points: a pixel that took a body's colour across an occluding edge (a JPEG's chroma
 bleeds by a pixel or two) carries the depth of what lies in front of the body, and seen
 down a camera's ray from above, that is above it: one such point would make the top face
 alone. An upright body spans ``2 h_z`` in ``z``, so the fits take only the points in the
 ``z`` window of ``2 (h_z + OUTSIDE_TOL)`` that holds the most of them
 (:func:`upright_points`); whether the body is upright, all of them say (``max_outside``).
+
+Held boxes: a box in a closed gripper moves with it, and the consistent centre nearest its
+last estimate trails it; it is observed only where its visible face pins its centre (the
+set above at most ``HELD_SPREAD`` wide), else the planner carries it with its gripper.
+Given objects: a keypoint on an object the world gives (``frames["given"][OBJECT]``, a
+position [m]: a goal marker hidden from the cameras) passes through like a fixed one.
 
 Which pixels are which object comes from a segmenter (``segmenter``: ``sim``, the world's
 segmentation image, or ``color``; see :mod:`goc_framework.perception.segmenters`). A keypoint
@@ -44,7 +57,7 @@ from goc_framework.interfaces.options import real_param
 from goc_framework.interfaces.perception import Perception
 from goc_framework.interfaces.world import Observation
 from goc_framework.model.colors import parse_color
-from goc_framework.model.graph import TaskGraph
+from goc_framework.model.graph import KeypointSpec, TaskGraph
 from goc_framework.model.scene import ObjectSpec, parse_objects
 from goc_framework.perception.keypoint_errors import keypoint_error_stats
 from goc_framework.perception.pose import (
@@ -55,6 +68,17 @@ from goc_framework.perception.pose import (
     symmetric_yaw,
 )
 from goc_framework.perception.segmenters import Mask, ObjectInfo, create_segmenter
+from goc_framework.perception.sizes import (
+    BELOW_TOP,
+    FaceMeasure,
+    box_half,
+    densest_window,
+    face_yaw,
+    fuse,
+    measure_face,
+    surface_height,
+    view_points,
+)
 
 FULL_VIEW = 0.9
 """Visible fraction (of the most pixels seen) from which a face's yaw is re-estimated."""
@@ -64,6 +88,20 @@ OUTSIDE_TOL = 0.006
 """How far [m] a body's point may lie outside its estimated upright box and count inside."""
 GRIP_REACH = 0.02
 """How far [m] outside the bounding box of a body's points a gripper may be and hold it."""
+SIZES = ("auto", "measure")
+"""The values of ``sizes``: where a body's half extents come from."""
+MEASURE_REACH = 0.05
+"""How far [m] outside the bounding box of a body's points every gripper is for a size view."""
+REST = 2e-3
+"""How little [m] a body's face moves between frames for it to count as at rest."""
+MEASURE_SAMPLES = 5
+"""How many size views are fused (median) into a body's measured size, then kept."""
+MIN_FACE_POINTS = 15
+"""Fewest top-face points that make a size view."""
+HELD_SPREAD = 0.004
+"""Widest [m] consistent set of centres (per box axis) from which a held box is observed."""
+HELD_PIXELS = 2.0
+"""... or that many pixel footprints at the body (a coarse camera's whole face is as wide)."""
 
 
 def backproject(
@@ -78,27 +116,6 @@ def backproject(
     return (cam - trans) @ rot
 
 
-def densest_window(values: np.ndarray, span: float) -> np.ndarray:
-    """``(N,)`` bool: which ``values`` ``(N,)`` lie in a window ``[a, a + span]`` holding the most.
-
-    Where several windows hold that many values, the values of any of them. (A window with
-    the most values can slide up to its lowest value without losing one, so the windows
-    starting at a value are the only ones to count.)
-    """
-    values = np.asarray(values, float)
-    order = np.argsort(values)
-    v = values[order]
-    end = np.searchsorted(v, v + span, side="right")  # [v_i, v_i + span] holds v_i .. v_end-1
-    count = end - np.arange(len(v))
-    starts = np.flatnonzero(count == count.max()) if len(v) else np.zeros(0, int)
-    marks = np.zeros(len(v) + 1, int)
-    np.add.at(marks, starts, 1)
-    np.add.at(marks, end[starts], -1)
-    keep = np.empty(len(v), bool)
-    keep[order] = np.cumsum(marks[:-1]) > 0
-    return keep
-
-
 def upright_points(points: np.ndarray, half: np.ndarray) -> np.ndarray:
     """The points ``(N, 3)`` [m] an upright body of half extents ``h`` can hold.
 
@@ -109,25 +126,6 @@ def upright_points(points: np.ndarray, half: np.ndarray) -> np.ndarray:
     otherwise make the top face alone.
     """
     return points[densest_window(points[:, 2], 2 * (float(half[2]) + OUTSIDE_TOL))]
-
-
-def face_yaw(xy: np.ndarray, half: np.ndarray, steps: int = 45) -> float:
-    """Yaw ``psi`` [rad] of the smallest-area rectangle around the points ``xy`` ``(N, 2)``.
-
-    Searched on a grid of ``steps`` angles in ``[0, pi/2)``; of the two equivalent answers
-    ``psi`` and ``psi + pi/2`` the one whose long side matches the box's long side
-    (``half`` ``(>=2,)`` [m]) is returned.
-    """
-    psi = np.arange(steps) * (np.pi / 2 / steps)
-    c, s = np.cos(psi), np.sin(psi)
-    u = xy[:, :1] * c + xy[:, 1:2] * s
-    v = -xy[:, :1] * s + xy[:, 1:2] * c
-    extent_u, extent_v = np.ptp(u, axis=0), np.ptp(v, axis=0)
-    k = int(np.argmin(extent_u * extent_v))
-    best = float(psi[k])
-    if (extent_u[k] >= extent_v[k]) != (half[0] >= half[1]):
-        best += np.pi / 2
-    return best
 
 
 def top_face(points: np.ndarray, top_band: float) -> tuple[np.ndarray, float]:
@@ -158,6 +156,10 @@ class TopFace:
         rot = rot2(face_yaw(xy, half) if yaw is None else float(yaw))
         uv = xy @ rot  # box-frame coordinates
         return cls(top, rot, uv.max(axis=0) - half[:2], uv.min(axis=0) + half[:2])
+
+    def spread(self) -> float:
+        """Widest extent [m] of ``[lo, hi]`` over the box axes (about 0 for a whole face)."""
+        return float(np.max(self.hi - self.lo))
 
     def contains(self, centre: np.ndarray, slack: float) -> bool:
         """Whether the centre [m] agrees with every visible face point (within ``slack``)."""
@@ -240,6 +242,14 @@ class RgbdPerception(Perception):
             [rad] (``|theta|``) is not observed: tilted, its silhouette no longer gives its
             centre (a cup on its side looks like an upright box 1-1.5 cm off), and the
             planner carries it with the gripper instead.
+        sizes: Where a body's half extents come from: ``auto`` (the task file's, else the
+            world's ``frames["objects"][NAME]["half"]``, else measured from the frames) or
+            ``measure`` (always measured, :mod:`goc_framework.perception.sizes`: a check of
+            the estimator on scenes of known size). Until measured, a body's centre is the
+            mean of its points.
+
+    Raises:
+        ConfigError: ``sizes`` is not one of :data:`SIZES` (or another option is invalid).
     """
 
     name = "rgbd"
@@ -255,7 +265,11 @@ class RgbdPerception(Perception):
         colors: dict[str, Any] | None = None,
         max_outside: float = 0.3,
         max_grip_tilt: float = 0.35,
+        sizes: str = "auto",
     ) -> None:
+        if sizes not in SIZES:
+            raise ConfigError(f"perception.sizes: unknown value {sizes!r}; valid: {choices(SIZES)}")
+        self.sizes = str(sizes)
         self.min_pixels = int(min_pixels)
         self.max_outside = real_param("max_outside", max_outside, low=0.0, high=1.0)
         self.max_grip_tilt = real_param("max_grip_tilt", max_grip_tilt, low=0.0, strict=True)
@@ -269,6 +283,17 @@ class RgbdPerception(Perception):
         self.best: dict[str, int] = {}
         self.last: dict[str, np.ndarray] = {}
         self.yaw: dict[str, float] = {}
+        self.given: dict[str, np.ndarray] = {}
+        self._reset_sizes()
+
+    def _reset_sizes(self) -> None:
+        """Forget every body's measured size and its size views (a new episode)."""
+        self.views: dict[str, list[np.ndarray]] = {}
+        self.measured: dict[str, np.ndarray] = {}
+        self.faces: dict[str, tuple[int, FaceMeasure]] = {}
+        self.probe: dict[str, FaceMeasure] = {}
+        self.used: dict[str, tuple[np.ndarray | None, str]] = {}
+        self.frame = 0
 
     def reset(self, task: TaskGraph) -> None:
         """Start an episode of ``task``.
@@ -289,18 +314,40 @@ class RgbdPerception(Perception):
             boxes = {n: o for n, o in objects.items() if o.get("kind", "cube") != "cloth"}
             shared = {s.name: s for s in parse_objects(boxes)} if boxes else {}
         self.task, self.specs, self.errors, self.best = task, shared, [], {}
-        self.last, self.yaw = {}, {}
+        self.last, self.yaw, self.given = {}, {}, {}
+        self._reset_sizes()
         self.segmenter.reset(self._infos({}, bodies))
 
+    def _size(
+        self, name: str, info: Mapping[str, Any], spec: ObjectSpec | None
+    ) -> tuple[np.ndarray | None, str]:
+        """Body ``name``'s half extents [m] (or ``None``) and their source.
+
+        ``auto``: the task file's (``task``), else the frames' (their ``half_source``,
+        ``world`` when unsaid), else the measured one (``measured``); ``measure``: only the
+        measured one. ``none`` until it is measured.
+        """
+        if self.sizes == "auto":
+            if spec is not None:
+                return np.asarray(spec.half, float), "task"
+            if info.get("half") is not None:
+                return np.asarray(info["half"], float), str(info.get("half_source") or "world")
+        if name in self.measured:
+            return self.measured[name], "measured"
+        return None, "none"
+
     def _infos(self, frames: Mapping[str, Any], names: list[str]) -> dict[str, ObjectInfo]:
-        """What the segmenter may know of each object: the frames', the task's, ``colors``."""
+        """What the segmenter may know of each object: its size (:meth:`_size`), its colour.
+
+        The colour: ``colors``, else the frames', else the task file's.
+        """
         given = frames.get("objects", {}) if frames else {}
         out = {}
         for name in names:
             info, spec = given.get(name) or {}, self.specs.get(name)
-            half = info.get("half")
-            if half is None and spec is not None:
-                half = spec.half
+            half, source = self._size(name, info, spec)
+            if frames:
+                self.used[name] = (half, source)
             color = self.colors.get(name) or info.get("color")
             if color is None and spec is not None:
                 color = spec.color
@@ -347,18 +394,44 @@ class RgbdPerception(Perception):
         assert self.task is not None
         return any(s.object == name and s.offset is not None for s in self.task.keypoints.values())
 
+    @staticmethod
+    def _pin(frames: Mapping[str, Any], masks: Mapping[str, Mask]) -> float:
+        """Widest set of centres [m] that pins a held body of ``masks``'s pixels.
+
+        :data:`HELD_SPREAD`, or :data:`HELD_PIXELS` pixel footprints (``depth / f_x``, the
+        median over the body's pixels: the camera that shows most of it) where wider.
+        """
+        sizes = [
+            c["depth"][masks[n].pixels & (c["depth"] > 0)] / float(c["intrinsic"][0, 0])
+            for n, c in frames["cameras"].items()
+            if n in masks
+        ]
+        foot = np.concatenate(sizes) if sizes else np.zeros(0)
+        return max(HELD_SPREAD, HELD_PIXELS * float(np.median(foot)) if len(foot) else 0.0)
+
     def _centre(
-        self, name: str, pts: np.ndarray, half: np.ndarray | None, conf: float
+        self,
+        name: str,
+        pts: np.ndarray,
+        half: np.ndarray | None,
+        conf: float,
+        pin: float | None = None,
     ) -> np.ndarray | None:
         """Body ``name``'s centre, or ``None`` when it cannot be trusted this frame.
 
         The yaw of a face seen whole is kept for partial views. A box whose visible face no
         longer agrees with the previous estimate has moved; partly hidden (``conf`` below
         :data:`FULL_VIEW`) its face would give a biased centre, so it is not observed until
-        it is seen whole (the planner holds its own estimate meanwhile). A body with a
-        handle, once seen, is observed only from a view of at least :data:`FULL_VIEW` (a
-        hand on its handle moves it, a cup above hides its far wall), and gets ``x, y``
-        from the top view of all its points
+        it is seen whole (the planner holds its own estimate meanwhile). A box held in a
+        closed gripper (``pin`` given [m], :meth:`_pin`) moves with it, so the consistent
+        centre nearest the previous estimate trails it: it is observed only where its
+        visible face pins its centre (the set of consistent centres at most ``pin`` wide
+        per axis); a hand camera that sees a held cube close up and cut by the fingers and
+        the image border left a 14 mm wide set, and the estimate 16 mm off. Otherwise the
+        planner carries it with its gripper (at first sight, with nothing to carry, the
+        set's middle is taken). A body with a handle, once seen, is observed only from a
+        view of at least :data:`FULL_VIEW` (a hand on its handle moves it, a cup above hides
+        its far wall), and gets ``x, y`` from the top view of all its points
         (:func:`~goc_framework.perception.pose.handle_pose`: walls and handle bound the
         centre far tighter than its thin rim, which a grip by the handle tips) and ``z`` from
         its top. The fits take the points an upright body can hold
@@ -379,6 +452,8 @@ class RgbdPerception(Perception):
             centre = np.array([guess[0], guess[1], top - float(half[2])])
             return self._accept(name, pts, centre, half)
         face = TopFace.of(xy, top, half, self.yaw[name])
+        if pin is not None and prior is not None and face.spread() > pin:
+            return None  # held, and too little of its face seen to pin it: the planner carries it
         if prior is not None and conf < FULL_VIEW and not face.contains(prior, SLACK):
             return None  # moved and partly hidden: wait for a whole view
         return self._accept(name, pts, face.centre(half, prior, SLACK), half)
@@ -440,7 +515,12 @@ class RgbdPerception(Perception):
                 )
 
     def observe(self, obs: Observation) -> Observation:
-        """Estimate every object keypoint from the frames (fixed keypoints pass through).
+        """Estimate every object keypoint from the frames (fixed and given ones pass through).
+
+        A keypoint on an object the world gives (``frames["given"][OBJECT]``, its position
+        [m]: a goal marker hidden from the cameras whose place the task states) is that
+        position (plus its ``offset``, unturned), like a fixed keypoint: age 0, confidence 1,
+        never segmented and never required to be seen; it counts in no keypoint error.
 
         Raises:
             GocError: The observation has no camera frames, or the segmenter cannot use
@@ -449,37 +529,163 @@ class RgbdPerception(Perception):
         """
         if self.task is None:
             raise GocError("perception=rgbd: reset(task) first")
-        frames = obs.frames
-        names = list(dict.fromkeys(s.object for s in self.task.keypoints.values() if s.object))
-        self._check_frames(frames, names)
-        infos = self._infos(frames, names)
-        masks = self.segmenter.segment(frames, infos, dict(self.last))
-        bodies = {}
-        grips = self._tilted_grips(obs)
-        for name in names:
-            found = self._body(frames, name, infos[name], masks, grips)
-            if found is not None:
-                bodies[name] = found
+        given = given_positions(obs.frames)
+        self.given.update(given)
+        bodies = self._bodies(obs, [n for n in self._objects() if n not in given])
         out, conf, err = {}, {}, {}
         for k, spec in self.task.keypoints.items():
-            if spec.object is None:
-                if k in obs.keypoints:
-                    out[k], conf[k] = np.asarray(obs.keypoints[k], float), 1.0
+            if spec.object is None or spec.object in given:
+                pos = obs.keypoints.get(k) if spec.object is None else given[spec.object]
+                if pos is not None:
+                    out[k], conf[k] = self._point(spec, np.asarray(pos, float)), 1.0
                 continue
             if spec.object not in bodies:
                 continue
-            centre, seen = bodies[spec.object]
-            out[k] = (
-                centre
-                if spec.offset is None
-                else body_point(centre, self.yaw.get(spec.object, 0.0), spec.offset)
-            )
-            conf[k] = seen
+            centre, conf[k] = bodies[spec.object]
+            out[k] = self._point(spec, centre)
             if k in obs.keypoints:
                 err[k] = float(np.linalg.norm(out[k] - np.asarray(obs.keypoints[k], float)))
         self.errors.append(err)
         return dataclasses.replace(
             obs, keypoints=out, keypoint_age=dict.fromkeys(out, 0.0), keypoint_confidence=conf
+        )
+
+    def _objects(self) -> list[str]:
+        """The task's objects that carry keypoints, in keypoint order."""
+        assert self.task is not None
+        return list(dict.fromkeys(s.object for s in self.task.keypoints.values() if s.object))
+
+    def _point(self, spec: KeypointSpec, centre: np.ndarray) -> np.ndarray:
+        """Keypoint ``spec``'s position [m] on its body at ``centre`` [m] (its yaw, 0 unseen).
+
+        A fixed keypoint (no object) is ``centre`` itself.
+        """
+        if spec.object is None or spec.offset is None:
+            return centre
+        return body_point(centre, self.yaw.get(spec.object, 0.0), spec.offset)
+
+    def _bodies(self, obs: Observation, names: list[str]) -> dict[str, tuple[np.ndarray, float]]:
+        """Body -> (centre [m], confidence) of the bodies ``names`` observed in ``obs``.
+
+        Bodies without a size from the task or the world are measured first
+        (:meth:`_measure`, until :data:`MEASURE_SAMPLES` views).
+        """
+        frames = obs.frames
+        self._check_frames(frames, names)
+        infos = self._infos(frames, names)
+        masks = self.segmenter.segment(frames, infos, dict(self.last))
+        bodies = {}
+        grips, closed = self._tilted_grips(obs), self._closed_grips(obs)
+        self.frame += 1
+        for name in names:
+            if self.used[name][1] in ("none", "measured") and (
+                len(self.views.get(name, [])) < MEASURE_SAMPLES
+            ):
+                half = self._measure(frames, name, masks, obs)
+                if half is not None:
+                    infos[name] = dataclasses.replace(infos[name], half=half)
+                    self.used[name] = (half, "measured")
+            found = self._body(frames, name, infos[name], masks, (grips, closed))
+            if found is not None:
+                bodies[name] = found
+                self._keep_face(name, found[0], infos[name].half)
+        return bodies
+
+    def _keep_face(self, name: str, centre: np.ndarray, half: np.ndarray | None) -> None:
+        """Record the top face of body ``name`` of known size, a support for a size view."""
+        if half is None:
+            return
+        face = FaceMeasure(
+            float(centre[2] + half[2]),
+            self.yaw.get(name, 0.0),
+            np.asarray(centre[:2], float),
+            np.asarray(half[:2], float),
+            0,
+        )
+        self.faces[name] = (self.frame, face)
+
+    def _measure(
+        self,
+        frames: Mapping[str, Any],
+        name: str,
+        masks: Mapping[str, Mapping[str, Mask]],
+        obs: Observation,
+    ) -> np.ndarray | None:
+        """One size view of body ``name`` (:mod:`goc_framework.perception.sizes`) if good.
+
+        A good view: no other body on it (:meth:`_under_another`); at least
+        :data:`MIN_FACE_POINTS` top-face points from the cameras that see the body whole
+        (:func:`~goc_framework.perception.sizes.hidden`: not cut by the image border or by
+        something in front); :data:`FULL_VIEW` of the most pixels seen; no gripper within
+        :data:`MEASURE_REACH` of the body's points (held, or hiding part of it); and the
+        face where the last frame saw it (within :data:`REST`: at rest). The support is
+        the top of another body under the face's centre (its face seen in this frame or the
+        last, at least :data:`~goc_framework.perception.sizes.BELOW_TOP` lower), else the
+        surface around the body. The body's size is the median of its views so far; after
+        :data:`MEASURE_SAMPLES` views it is kept for the episode (bodies are rigid).
+
+        Returns:
+            The body's measured half extents [m] when this frame gave a view, else ``None``.
+        """
+        own = {cam: m[name].pixels for cam, m in masks.items() if name in m}
+        taken: dict[str, np.ndarray] = {}
+        for cam, per in masks.items():
+            for mask in per.values():
+                taken[cam] = mask.pixels if cam not in taken else taken[cam] | mask.pixels
+        cams = frames["cameras"]
+        total = sum(int((m & (cams[c]["depth"] > 0)).sum()) for c, m in own.items() if c in cams)
+        seen = self._points(frames, {c: m[name] for c, m in masks.items() if name in m})
+        coarse = measure_face(seen, None, self.top_band) if len(seen) >= self.min_pixels else None
+        if coarse is None:
+            return None
+        self.faces[name] = (self.frame, coarse)  # a support for others, even half hidden
+        if self._under_another(name, coarse):
+            return None
+        pts, steps, surface = view_points(cams, own, taken)
+        if len(pts) < self.min_pixels:
+            return None
+        face = measure_face(pts, steps, self.top_band)
+        if face is None:
+            return None
+        prev = self.probe.get(name)
+        self.probe[name] = face
+        grips = np.asarray(obs.q, float).reshape(-1, 4)[:, :3]
+        lo, hi = pts.min(axis=0) - MEASURE_REACH, pts.max(axis=0) + MEASURE_REACH
+        near = bool(np.any(np.all((grips >= lo) & (grips <= hi), axis=1)))
+        best = max(self.best.get(name, 0), total)
+        if near or face.count < MIN_FACE_POINTS or total < FULL_VIEW * best:
+            return None
+        if prev is None or not _at_rest(prev, face):
+            return None
+        below = [
+            f.top
+            for f in self._recent_faces(name)
+            if f.contains(face.centre, 0.002) and f.top < face.top - BELOW_TOP
+        ]
+        support = max(below) if below else surface_height(face, surface)
+        if support is None:
+            return None
+        self.views.setdefault(name, []).append(box_half(face, support))
+        if name not in self.measured:
+            self.last.pop(name, None)  # the mean's estimate: the face starts afresh
+            self.yaw.pop(name, None)
+        self.measured[name] = fuse(self.views[name])
+        return self.measured[name]
+
+    def _recent_faces(self, name: str) -> list[FaceMeasure]:
+        """The top faces of the bodies other than ``name`` seen this frame or the last."""
+        return [f for n, (k, f) in self.faces.items() if n != name and k >= self.frame - 1]
+
+    def _under_another(self, name: str, face: FaceMeasure) -> bool:
+        """Whether another body stands on body ``name`` (``face``: its top face, all views).
+
+        On it: the other's face is at least ``BELOW_TOP`` higher and its centre within the
+        rectangle of ``face`` grown by the other's larger half extent (the faces overlap).
+        Such a body hides part of the face, whose edges no longer give its size.
+        """
+        return any(
+            f.top > face.top + BELOW_TOP and face.contains(f.centre, float(np.max(f.half_xy)))
+            for f in self._recent_faces(name)
         )
 
     def _tilted_grips(self, obs: Observation) -> np.ndarray:
@@ -488,6 +694,12 @@ class RgbdPerception(Perception):
         closed = np.asarray(obs.gripper_closed, bool).reshape(-1)
         tilted = closed & (np.abs(q[:, 3]) > self.max_grip_tilt)
         return q[tilted, :3]
+
+    @staticmethod
+    def _closed_grips(obs: Observation) -> np.ndarray:
+        """``(G, 3)`` positions [m] of the closed grippers."""
+        q = np.asarray(obs.q, float).reshape(-1, 4)
+        return q[np.asarray(obs.gripper_closed, bool).reshape(-1), :3]
 
     @staticmethod
     def _in_grip(pts: np.ndarray, grips: np.ndarray) -> bool:
@@ -506,22 +718,25 @@ class RgbdPerception(Perception):
         name: str,
         info: ObjectInfo,
         masks: Mapping[str, Mapping[str, Mask]],
-        grips: np.ndarray,
+        grips: tuple[np.ndarray, np.ndarray],
     ) -> tuple[np.ndarray, float] | None:
         """Body ``name``'s centre [m] and confidence this frame, or ``None`` (not observed).
 
-        ``grips``: the closed grippers tilted past ``max_grip_tilt`` (:meth:`_tilted_grips`);
-        a body one of them holds (:meth:`_in_grip`) is not observed.
+        ``grips``: the positions ``(G, 3)`` [m] of the closed grippers tilted past
+        ``max_grip_tilt`` (:meth:`_tilted_grips`) and of every closed one. A body one of the
+        first holds (:meth:`_in_grip`) is not observed; one any closed gripper holds is
+        observed only where its visible points pin its centre (:meth:`_centre`).
         """
         own = {cam: m[name] for cam, m in masks.items() if name in m}
         pts = self._points(frames, own)
-        if len(pts) < self.min_pixels or self._in_grip(pts, grips):
+        if len(pts) < self.min_pixels or self._in_grip(pts, grips[0]):
             return None
         self.best[name] = max(self.best.get(name, 0), len(pts))
         if len(pts) < self.min_visible * self.best[name]:
             return None
         seen = len(pts) / self.best[name]
-        centre = self._centre(name, pts, info.half, seen)
+        pin = self._pin(frames, own) if self._in_grip(pts, grips[1]) else None
+        centre = self._centre(name, pts, info.half, seen, pin)
         if centre is None:
             return None
         quality = [m.confidence for m in own.values() if m.pixels.any()]
@@ -531,6 +746,46 @@ class RgbdPerception(Perception):
         """Keypoint error against the world's truth [m]: per cycle, overall and per keypoint.
 
         See :func:`goc_framework.perception.keypoint_errors.keypoint_error_stats`; ``segmenter``
-        names the segmenter.
+        names the segmenter, ``size_source`` (object -> ``task``, ``world``, ``measured`` or
+        ``none``) where each body's size came from at the last frame and ``half_m`` (object
+        -> ``[h_x, h_y, h_z]`` [m] or ``None``) the size used, ``given`` the objects the world
+        gave in some frame (``frames["given"]``).
         """
-        return {"segmenter": self.segmenter.name, **keypoint_error_stats(self.errors)}
+        return {
+            "segmenter": self.segmenter.name,
+            **keypoint_error_stats(self.errors),
+            "given": sorted(self.given),
+            "size_source": {n: source for n, (_, source) in self.used.items()},
+            "half_m": {
+                n: None if half is None else [float(v) for v in half]
+                for n, (half, _) in self.used.items()
+            },
+        }
+
+
+def given_positions(frames: Mapping[str, Any] | None) -> dict[str, np.ndarray]:
+    """Object -> position ``(3,)`` [m] the world gives (``frames["given"]``; none without it).
+
+    Raises:
+        GocError: A given position is not three finite numbers.
+    """
+    out = {}
+    for name, pos in dict((frames or {}).get("given") or {}).items():
+        p = np.asarray(pos, float).reshape(-1)
+        if p.shape != (3,) or not np.all(np.isfinite(p)):
+            raise GocError(
+                f"perception=rgbd: frames['given'][{name!r}] must be a position [x, y, z] "
+                f"[m]; got {pos!r}"
+            )
+        out[str(name)] = p
+    return out
+
+
+def _at_rest(prev: FaceMeasure, face: FaceMeasure) -> bool:
+    """Whether a face seen in two frames stayed put: centre, top and extents within REST."""
+    moved = max(
+        float(np.max(np.abs(prev.centre - face.centre))),
+        abs(prev.top - face.top),
+        float(np.max(np.abs(np.sort(prev.half_xy) - np.sort(face.half_xy)))),
+    )
+    return moved <= REST

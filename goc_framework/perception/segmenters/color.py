@@ -90,7 +90,11 @@ class ColorSegmenter(Segmenter):
     """Masks from colour, a depth gate and connected components (module docstring).
 
     Args:
-        hue_tol: Half-width of the hue band (OpenCV units, 180 per turn).
+        hue_tol: Half-width of the hue band (OpenCV units, 180 per turn). 7: half the step
+            from the palette's red (0) to its orange (14). Rendered bodies lie within 4 of
+            their colour's hue; ManiSkill's wooden table is at 10-11, which a band of 10
+            around red reached (with ``min_height=0``, for a flat target, the table then
+            speckles red).
         min_saturation: Lowest saturation of a chromatic colour's pixels (0-255).
         min_value: Lowest value (brightness) of a chromatic colour's pixels (0-255).
         min_chroma: Saturation (0-255) below which a colour is achromatic.
@@ -105,7 +109,7 @@ class ColorSegmenter(Segmenter):
 
     def __init__(
         self,
-        hue_tol: float = 10.0,
+        hue_tol: float = 7.0,
         min_saturation: float = 60.0,
         min_value: float = 25.0,
         min_chroma: float = 50.0,
