@@ -493,14 +493,24 @@ def test_a_2000_node_task_file_is_refused_by_the_size_guard(tmp_path: Path) -> N
 # --- valid tasks parse as before --------------------------------------------------------
 
 
+LATER_FIELDS = {("Agent", "workspace")}
+"""Fields added after the fingerprints were taken, which a task file cannot set: left out of
+the picture while they hold ``None`` (what parsing gives them), so the old hashes hold."""
+
+
 def _value(v: Any) -> Any:
     """A JSON-able, type-tagged picture of a parsed value (arrays and dataclasses included)."""
     if isinstance(v, np.ndarray):
         return ["nd", str(v.dtype), v.tolist()]
     if dataclasses.is_dataclass(v) and not isinstance(v, type):
+        name = type(v).__name__
         return [
-            type(v).__name__,
-            {f.name: _value(getattr(v, f.name)) for f in dataclasses.fields(v)},
+            name,
+            {
+                f.name: _value(getattr(v, f.name))
+                for f in dataclasses.fields(v)
+                if (name, f.name) not in LATER_FIELDS or getattr(v, f.name) is not None
+            },
         ]
     if isinstance(v, dict):
         return {str(k): _value(x) for k, x in v.items()}
@@ -554,6 +564,13 @@ ADDED = {
     "multi_stacking_100x20": "da28c1c3ad8f1316d879",
     "stack_pyramid": "6d7f334ba921cca1284b",
     "two_robot_stack_cube_lift_first": "d51cbc2252b5418eb66f",
+    "pick_cube": "9793495058944e5f5197",
+    "place_sphere": "bf91c00eb0f60149c1c3",
+    "pull_cube": "ae32a5f93d07788975ab",
+    "push_cube": "75b3cd32db12ee7dbdae",
+    "stack_cube": "00c1e5b19a5140c91fb9",
+    "two_robot_pick_cube": "1936595ce3b65c177965",
+    "two_robot_stack_cube_distance": "bdc9285549681bf5f527",
 }
 """Tasks shipped after it, fingerprinted when they were added (a later change of how they
 parse shows here)."""

@@ -197,3 +197,31 @@ def test_a_held_box_is_not_turned_on_its_way_past_a_neighbour():
     assert policy.angle[0] == pytest.approx(0.0)
     policy.update(target, np.array([True]), neighbour, target.copy())  # arrived above it
     assert abs(abs(policy.angle[0]) - QUARTER) < 1e-9
+
+
+def test_a_goal_marker_flat_on_the_table_turns_no_held_box():
+    """TwoRobotStackCube-v1 seed 4: a cube put 4 cm from the target's centre (a `distance`
+    placement) saw the kinematic target as a neighbour and was turned a quarter turn at the
+    edge of the arm's reach. The world orients grippers by the bodies that move only."""
+    from types import SimpleNamespace
+
+    from goc_maniskill.world import ManiSkillWorld
+
+    free = {
+        "goal_region": (np.array([-0.023, -0.061]), 0.0, "cube"),  # 4 cm along the fingers
+        "cubeA": (np.array([0.3, 0.2]), -1.79, "cube"),
+        "cubeA@0": (np.array([0.3, 0.25]), 0.0, HANDLE),
+    }
+    world = SimpleNamespace(binding=SimpleNamespace(dynamic=frozenset({"cubeA", "cubeB"})))
+    kept = ManiSkillWorld._candidates(world, free)
+    assert set(kept) == {"cubeA", "cubeA@0"}
+    target = np.array([[0.016, -0.07, 0.11]])
+    closed = np.array([True])
+    for bodies, turned in (({"goal_region": free["goal_region"]}, True), (kept, False)):
+        home = np.stack([nominal("down", -QUARTER)])  # the right arm, facing -y
+        policy = GraspOrientation(home, np.array([[0.0, 0.75]]), 0.06)
+        policy.update(np.array([[0.3, 0.2, 0.1]]), np.array([False]), {"cubeB": free["cubeA"]})
+        before = policy.angle[0]
+        assert before == pytest.approx(-1.79)
+        policy.update(target, closed, bodies, target.copy())
+        assert bool(abs(policy.angle[0] - before) > 1.0) is turned  # the marker alone turns it

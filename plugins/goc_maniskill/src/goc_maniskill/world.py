@@ -37,11 +37,13 @@ from goc_maniskill.binding import HOLD_RADIUS, Binding, arm_agents, bind
 from goc_maniskill.joint_step import Bodies, JointStepOptions, JointStepSolver, build_joint_step
 from goc_maniskill.kinematics import ARM_DOF, PandaArm
 from goc_maniskill.orientation import GraspOrientation
+from goc_maniskill.reach import panda_workspace
 
 if TYPE_CHECKING:
     from collections.abc import Mapping
 
     from goc_framework.model.graph import TaskGraph
+    from goc_framework.model.workspace import Workspace
 
 logger = logging.getLogger(__name__)
 
@@ -212,6 +214,22 @@ class ManiSkillWorld(World):
         return dict(self._margins)
 
     @property
+    def workspaces(self) -> dict[str, Workspace]:
+        """Each Panda's region reachable in its grasp orientation (:mod:`goc_maniskill.reach`).
+
+        Empty before :meth:`reset`; the region of each robot model is computed once and
+        placed at each robot's base pose.
+        """
+        task = self._task
+        if task is None or self._env is None:
+            return {}
+        robots = [a.robot for a in arm_agents(self.env)]
+        return {
+            agent.name: panda_workspace(robot, arm.base_p, arm.base_r, arm.q_min, arm.q_max)
+            for agent, robot, arm in zip(task.agents, robots, self.arms, strict=True)
+        }
+
+    @property
     def tracking_limits(self) -> TrackingLimits:
         """When an arm off its command is a fault (``env.tracking_*``)."""
         return self._tracking
@@ -364,10 +382,19 @@ class ManiSkillWorld(World):
         )
 
     def _frames(self) -> dict[str, Any]:
-        """Camera images of the last env observation (see :func:`goc_maniskill.frames.frames`)."""
-        from goc_maniskill.frames import frames
+        """Camera images of the last env observation (see :func:`goc_maniskill.frames.frames`).
 
-        return frames(self._last_obs, self.binding.objects, getattr(self.env, "specs", []))
+        The objects' sizes are read once per reset (a reset binds anew), bodies being rigid;
+        the positions of the objects hidden from the cameras are ``frames["given"]``.
+        """
+        from goc_maniskill.frames import frames, given_positions, object_sizes
+
+        specs = getattr(self.env, "specs", [])
+        cached = getattr(self, "_sizes", None)
+        if cached is None or cached[0] is not self.binding:
+            self._sizes = (self.binding, object_sizes(self.binding.objects, specs))
+        given = given_positions(self.env, self.binding.objects)
+        return frames(self._last_obs, self.binding.objects, specs, self._sizes[1], given)
 
     def _targets(self, command: Command, states: list[Any]) -> np.ndarray:
         """Configurations wanted at ``t + control_dt`` (linear in the command's samples)."""
@@ -404,7 +431,7 @@ class ManiSkillWorld(World):
         poses = self.binding.poses()
         points = self.binding.grasp_points(poses)
         held = Binding.held(points, states, self.closed)
-        free = Binding.free_bodies(poses, held, self.kinds, points)
+        free = self._candidates(Binding.free_bodies(poses, held, self.kinds, points))
         self.grasp.update(targets, self.closed, free, np.stack([s.tcp for s in states]))
         rots = np.stack([self.grasp.rotation(j, targets[j, 3]) for j in range(m)])
         qp = build_joint_step(
@@ -432,6 +459,16 @@ class ManiSkillWorld(World):
         self._learn_load(goal, qpos)
         states = [arm.state(q) for arm, q in zip(self.arms, qpos, strict=True)]
         return self._observe(states)
+
+    def _candidates(
+        self, free: dict[str, tuple[np.ndarray, float, str]]
+    ) -> dict[str, tuple[np.ndarray, float, str]]:
+        """The free bodies that orient grippers: those that move (see :meth:`Binding.free_bodies`).
+
+        A kinematic marker (a goal region flat on the table) is neither grasped nor in the
+        fingers' way, so it neither aligns a gripper nor turns a held box a quarter turn.
+        """
+        return {n: b for n, b in free.items() if n.split("@")[0] in self.binding.dynamic}
 
     def _learn_load(self, goal: np.ndarray, qpos: np.ndarray) -> None:
         """Integrate the joint error left after a step into :attr:`bias` (integral action).
