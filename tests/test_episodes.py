@@ -107,8 +107,12 @@ def test_object_pushed_out_of_reach_ends_infeasible_with_reason() -> None:
     m = result.metrics
     assert m["success"] is False
     assert m["planner_status"] == "infeasible"
-    assert "no feasible assignment" in m["reason"]
-    assert m["solver_failures"]["waypoint"] >= 1
+    # the cube's new spot is out of both arms' reach: said at once, naming the node and arms
+    assert "node 'grasp_blue'" in m["reason"] and "outside" in m["reason"]
+    assert "left" in m["reason"] and "right" in m["reason"]
+    infeasible = [e for e in result.events if e["type"] == "infeasible"]
+    assert len(infeasible) == 1 and infeasible[0]["node"] == "grasp_blue"
+    assert infeasible[0]["t"] - 0.5 < 0.2  # the cycle after the push, not after the patience
 
 
 FAILING = range(40, 44)

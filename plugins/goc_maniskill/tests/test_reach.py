@@ -79,9 +79,28 @@ def _checked(arm: PandaArm, q: np.ndarray, p_world: np.ndarray) -> bool:
     return bool(np.linalg.norm(state.tcp - p_world) <= POSITION_TOL and tilt <= TILT_MAX + 1e-3)
 
 
-@pytest.mark.parametrize("agent", [0, 1])
-def test_points_inside_the_workspace_are_reachable(stacking_world, agent: int) -> None:
+@pytest.fixture
+def region_world(stacking_world):
+    """The block-stacking world with its Pandas' regions on (``env.workspaces=true``)."""
     world, task = stacking_world
+    assert world.workspaces == {}  # auto: a scene built from the task file gives none
+    world.use_workspaces = True
+    yield world, task
+    world.use_workspaces = "auto"
+
+
+def test_a_bad_workspaces_option_names_the_choices() -> None:
+    from goc_maniskill.world import ManiSkillWorld
+
+    from goc_framework.errors import ConfigError
+
+    with pytest.raises(ConfigError, match=r"env.workspaces='always'; valid: auto, true, false"):
+        ManiSkillWorld(workspaces="always")
+
+
+@pytest.mark.parametrize("agent", [0, 1])
+def test_points_inside_the_workspace_are_reachable(region_world, agent: int) -> None:
+    world, task = region_world
     ws = world.workspaces[task.agents[agent].name]
     arm, robot = world.arms[agent], arm_agents(world.env)[agent].robot
     rng = np.random.default_rng(agent)
@@ -89,8 +108,8 @@ def test_points_inside_the_workspace_are_reachable(stacking_world, agent: int) -
     assert not missed, f"{len(missed)} of {SAMPLES} points unreachable, e.g. {missed[0]}"
 
 
-def test_the_workspace_sits_at_each_base_and_reaches_the_table(stacking_world) -> None:
-    world, task = stacking_world
+def test_the_workspace_sits_at_each_base_and_reaches_the_table(region_world) -> None:
+    world, task = region_world
     for agent, arm in zip(task.agents, world.arms, strict=True):
         ws = world.workspaces[agent.name]
         np.testing.assert_allclose(ws.centre[:2], arm.base_p[:2], atol=1e-6)
@@ -103,11 +122,21 @@ def test_the_workspace_sits_at_each_base_and_reaches_the_table(stacking_world) -
         assert not ws.contains(arm.base_p - 0.5 * ahead + np.array([0.0, 0.0, 0.02]))
 
 
-def test_the_region_is_computed_once_per_robot_model(stacking_world) -> None:
-    import time
+def test_the_region_is_computed_once_per_robot_model(region_world, monkeypatch) -> None:
+    from goc_maniskill import reach
 
-    world, _ = stacking_world
-    world.workspaces  # noqa: B018 - the first call may sample
-    t0 = time.perf_counter()
-    world.workspaces  # noqa: B018
-    assert time.perf_counter() - t0 < 0.05
+    world, _ = region_world
+    calls: list[object] = []
+    sample = reach._sample
+
+    def counted(solver):
+        calls.append(solver)
+        return sample(solver)
+
+    monkeypatch.setattr(reach, "_CACHE", {})
+    monkeypatch.setattr(reach, "_sample", counted)
+    first = world.workspaces
+    second = world.workspaces
+    assert len(calls) == 1  # two arms of one model, asked twice: sampled once
+    for name, ws in first.items():
+        assert ws.r_min == second[name].r_min and ws.r_max == second[name].r_max

@@ -9,8 +9,8 @@ therefore sampled once, in the arm's vertical plane ahead of the base:
 - horizontal distances ``rho`` [m] ahead of joint 1's axis;
 - grasp yaws relative to the radial direction (:data:`YAWS` over half a turn: the gripper
   is symmetric under a half turn), each with the TCP pointing straight down or leaning out
-  by one of :data:`TILTS` (the world tracks the orientation softly, so an arm near the edge
-  of its reach leans its hand out; :func:`grasp_rotation`).
+  or in by one of :data:`TILTS` (the world tracks the orientation softly, so an arm near
+  the edge of its reach leans its hand out, and near its base in; :func:`grasp_rotation`).
 
 Each pose is solved by SAPIEN's pinocchio IK (sweeping ``rho`` out and in from
 :data:`RHO_START`, each solve from its neighbour's solution) and counts when it converges
@@ -26,7 +26,7 @@ region keeps the half space ahead of the base along the world axis closest to th
 written as one bound of the workspace box, with the height band as its ``z`` bounds.
 
 The sampled plane depends only on the robot model (its links and joint limits), so it is
-computed once per model (about two thousand IK solves, about 0.25 s) and placed at each
+computed once per model (about three thousand IK solves, about 0.3 s) and placed at each
 robot's base pose whenever the world is asked.
 """
 
@@ -64,12 +64,15 @@ Z_STEP = 0.05
 YAWS = 2
 """Grasp yaws sampled over half a turn (joint 7 turns the hand: the reach hardly depends on
 the yaw)."""
-TILTS: tuple[float, ...] = (0.0, 0.15, 0.3)
-"""Tilts of the TCP's approach axis from straight down [rad] a sample may use: the world
-tracks the TCP's orientation softly (``JointStepOptions.w_rot``), so an arm at the edge of
-its reach leans its hand out by some tenths of a radian (the ManiSkill ``TwoRobotStackCube``
-goal lies 0.85 m from the right arm's base, about 5 cm beyond its strictly top-down reach)."""
-TILT_MAX = max(TILTS)
+TILTS: tuple[float, ...] = (0.0, 0.15, 0.3, -0.15, -0.3)
+"""Tilts of the TCP's approach axis from straight down [rad] a sample may use, positive
+away from the base: the world tracks the TCP's orientation softly
+(``JointStepOptions.w_rot``), so an arm at the edge of its reach leans its hand out by some
+tenths of a radian (the ManiSkill ``TwoRobotStackCube`` goal lies 0.85 m from the right
+arm's base, about 5 cm beyond its strictly top-down reach), and one reaching close to its
+base leans it in (straight down, the TCP reaches the table top from 0.24 m out, leaning in
+from 0.20 m; a cube of the 8x3 stacking scene lies 0.24 m from an arm's base)."""
+TILT_MAX = max(abs(t) for t in TILTS)
 """Largest tilt [rad] a point of the region may need."""
 JOINT1_SPAN = 0.5
 """Largest ``|q_1|`` [rad] of a sample's IK solution: with it, turning joint 1 by up to
@@ -106,7 +109,7 @@ def grasp_rotation(yaw: float, tilt: float) -> np.ndarray:
     """``R_BT = R_y(-tilt) R_z(yaw) R_x(pi)``: a grasp orientation in the sampled plane.
 
     The TCP points down, turned by ``yaw`` about the vertical, then its approach axis is
-    tilted by ``tilt`` [rad] away from the base (towards ``+x``).
+    tilted by ``tilt`` [rad] away from the base (towards ``+x``; negative: towards it).
 
     Args:
         yaw: Grasp yaw about the base's ``z`` axis [rad].

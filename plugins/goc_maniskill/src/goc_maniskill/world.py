@@ -123,6 +123,10 @@ class ManiSkillWorld(World):
         tracking_time: Their ``max_time`` [s], the window an arm is judged over.
         tracking_travel: Their ``min_travel`` [m]: a Panda held still under a plan that
             restarts from rest each cycle is commanded about 4 cm/s.
+        workspaces: Whether :attr:`workspaces` gives each Panda's region
+            (:mod:`goc_maniskill.reach`) to the planner: ``True``, ``False``, or ``"auto"``
+            (the default): for ManiSkill's own env ids (``id`` given), not for a scene built
+            from the task file, whose task file's ``base``/``reach`` it was laid out for.
 
     Raises:
         ConfigError: A parameter has a bad value.
@@ -156,6 +160,7 @@ class ManiSkillWorld(World):
         tracking_error: float = 0.1,
         tracking_time: float = 2.0,
         tracking_travel: float = 0.06,
+        workspaces: bool | str = "auto",
     ) -> None:
         modes = ("pd_joint_pos", "pd_joint_pos_vel")
         if control_mode not in modes:
@@ -192,6 +197,9 @@ class ManiSkillWorld(World):
                 f"positive numbers, got {tracking_error!r}, {tracking_time!r}, "
                 f"{tracking_travel!r}"
             ) from exc
+        if not (workspaces == "auto" or isinstance(workspaces, bool)):
+            raise ConfigError(f"env.workspaces={workspaces!r}; valid: auto, true, false")
+        self.use_workspaces = workspaces
         self._last_obs: Any = None
         self._margins = dict(MARGINS if margins is None else margins)
         self.side_grasp = tuple(str(k) for k in side_grasp)
@@ -217,11 +225,13 @@ class ManiSkillWorld(World):
     def workspaces(self) -> dict[str, Workspace]:
         """Each Panda's region reachable in its grasp orientation (:mod:`goc_maniskill.reach`).
 
-        Empty before :meth:`reset`; the region of each robot model is computed once and
-        placed at each robot's base pose.
+        Empty before :meth:`reset` and where ``env.workspaces`` leaves them out (by
+        default, a scene built from the task file); the region of each robot model is
+        computed once and placed at each robot's base pose.
         """
         task = self._task
-        if task is None or self._env is None:
+        on = self.id is not None if self.use_workspaces == "auto" else self.use_workspaces
+        if task is None or self._env is None or not on:
             return {}
         robots = [a.robot for a in arm_agents(self.env)]
         return {
