@@ -8,8 +8,10 @@ so. Everything else in ``goc_framework`` is internal and may move between releas
 The groups:
 
 - the three solver slots (:mod:`goc_framework.planning.slots`): ``WaypointSolver``,
-  ``TimingSolver``, ``HorizonSolver``, each with its problem and its solution, and the
-  neutral sparse form of the horizon QP a native backend updates in place;
+  ``TimingSolver``, ``HorizonSolver``, each with its problem and its solution, the
+  neutral sparse form of the horizon QP a native backend updates in place, and
+  ``SolveLimits``, the bounds a planner with a cycle budget puts on a waypoint solve
+  (``WaypointSolver.solve_within``);
 - worlds and what passes through them: ``World``, ``Observation``, ``Command``,
   ``Evaluation``, ``TrackingLimits``;
 - perception: ``Perception``, ``Segmenter`` with its ``Mask`` and ``ObjectInfo``;
@@ -84,7 +86,7 @@ from goc_framework.planning.problems.horizon import (
 )
 from goc_framework.planning.problems.timing import TimingProblem, TimingSolution
 from goc_framework.planning.problems.waypoint import WaypointProblem, WaypointSolution
-from goc_framework.planning.slots import HorizonSolver, TimingSolver, WaypointSolver
+from goc_framework.planning.slots import HorizonSolver, SolveLimits, TimingSolver, WaypointSolver
 
 API_VERSION = "0.2"
 """The minor series whose names this module promises (``major.minor``)."""
@@ -122,6 +124,7 @@ __all__ = [
     "Reassign",
     "Segmenter",
     "SolverError",
+    "SolveLimits",
     "SparseQP",
     "TaskFileError",
     "TaskGraph",

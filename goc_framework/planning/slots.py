@@ -11,6 +11,7 @@ plan.
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -21,11 +22,40 @@ from goc_framework.planning.problems.waypoint import WaypointProblem, WaypointSo
 __all__ = [
     "HorizonSolution",
     "HorizonSolver",
+    "SolveLimits",
     "TimingSolution",
     "TimingSolver",
     "WaypointSolution",
     "WaypointSolver",
 ]
+
+
+@dataclass(frozen=True)
+class SolveLimits:
+    """How far one waypoint solve may go (:meth:`WaypointSolver.solve_within`).
+
+    ``None`` everywhere is the backend's own unbounded solve (:meth:`WaypointSolver.solve`).
+
+    Attributes:
+        deadline: Stop once the thread's CPU clock passes this reading [s]
+            (:meth:`WaypointSolver.solve_until`); ``None``: no deadline.
+        max_iter: Stop after at most this many iterations (a backend's own limit still
+            applies when it is lower); the solution is ``finished`` and its ``success`` says
+            whether the last iterate is feasible. ``None``: the backend's limit.
+        elastic_limit: Declare the problem locally infeasible (``success=False``,
+            ``finished=True``) after this many iterations in a row whose linearisation had
+            no feasible step, instead of raising the penalty to its end. ``None``: the
+            backend's own rule.
+    """
+
+    deadline: float | None = None
+    max_iter: int | None = None
+    elastic_limit: int | None = None
+
+    @property
+    def unbounded(self) -> bool:
+        """Whether no limit is set."""
+        return self.deadline is None and self.max_iter is None and self.elastic_limit is None
 
 
 class WaypointSolver(ABC):
@@ -59,6 +89,25 @@ class WaypointSolver(ABC):
             deadline: A reading of the planner's CPU clock [s].
         """
         del deadline
+        return self.solve(problem, w0)
+
+    def solve_within(
+        self, problem: WaypointProblem, w0: np.ndarray, limits: SolveLimits
+    ) -> WaypointSolution:
+        """Solve from ``w0`` within ``limits`` (an iteration cap, an early infeasible exit).
+
+        The planner bounds its solves this way when it has a cycle budget: the incumbent's
+        warm re-solve gets an iteration cap, the assignment search's candidates an early
+        exit when they cannot be made feasible. This default honours only the deadline
+        (:meth:`solve_until`); a backend that iterates overrides it.
+
+        Args:
+            problem: The built waypoint problem.
+            w0: Initial guess.
+            limits: The bounds of this solve.
+        """
+        if limits.deadline is not None:
+            return self.solve_until(problem, w0, limits.deadline)
         return self.solve(problem, w0)
 
 

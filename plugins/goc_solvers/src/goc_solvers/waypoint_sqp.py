@@ -45,17 +45,30 @@ Hessian from the callbacks only (about twice the iterations on these problems).
 
 Rows of the constraints whose class declares ``affine = True`` (among the primitives
 ``grasp``, ``at``, ``above``, ``height``, ``tilt``) are evaluated once per problem and then as
-``A w + b``; the other rows call their constraint.
+``A w + b``; the other rows call their constraint. The Jacobian ``J`` is sparse: its
+structure (the columns each term's operands read) is fixed once per solve, the affine rows'
+values with it, and each iteration refreshes the other rows' values in place; ``H_f`` is
+scattered from the segments' ``4 x 4`` blocks into a fixed sparse structure. The QP solvers
+get ``J``, the elastic rows ``[J, -I]`` and the upper triangle of ``B_k`` as sparse matrices
+(the values and the structure, explicit zeros left out, that the dense matrices have), so
+the iterates do not depend on this representation beyond rounding in products with ``J``.
+``C_k`` (and so ``B_k``) is dense.
 
 The iteration stops (``"converged"``) when ``|d|_inf <= tol``, when the predicted merit
 decrease ``-Dphi(w_k; d) <= 1e-3 tol (1 + |phi(w_k)|)``, or when after a full step the KKT
 residual with the QP's multipliers (stationarity, feasibility, complementarity) is below
 ``tol``. Whatever the reason it stopped, ``success`` is ``problem.violation(w) <= feas_tol``.
 QPs with more than 48 variables use PIQP's sparse solver, smaller ones its dense solver.
+
+:meth:`SqpWaypointSolver.solve_within` bounds one solve: a CPU-time deadline, an iteration
+cap and ``elastic_limit``, the number of iterations in a row whose linearisation had no
+feasible step (elastic QP with nonzero slack) after which the problem is declared locally
+infeasible.
 """
 
 from __future__ import annotations
 
+import functools
 import logging
 import time
 from collections.abc import Callable
@@ -71,7 +84,7 @@ from goc_framework.interfaces.options import choice_param, flag_param, integer_p
 from goc_framework.model.constraints import is_affine
 from goc_framework.planning.problems.nlp import cbar_hessian
 from goc_framework.planning.problems.waypoint import WaypointProblem
-from goc_framework.planning.slots import WaypointSolution, WaypointSolver
+from goc_framework.planning.slots import SolveLimits, WaypointSolution, WaypointSolver
 
 log = logging.getLogger(__name__)
 
@@ -92,6 +105,7 @@ _CURV_INIT = 1e-6
 _QP_EPS = 1e-9
 _DENSE_MAX_VARS = 48
 """QPs with more variables use PIQP's sparse solver (the elastic QP has ``n + m``)."""
+_NO_LIMITS = SolveLimits()
 
 
 def _start(problem: WaypointProblem, w0: np.ndarray) -> np.ndarray:
@@ -120,34 +134,105 @@ class _QpResult:
     mu: np.ndarray
 
 
+@functools.lru_cache(maxsize=8)
+def _upper_pattern(nb: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The upper triangle of an ``(nb, nb)`` matrix in column-major (CSC) order.
+
+    Returns:
+        ``(flat, rows, cols)``: the C-order flat index, the row (``int32``) and the column
+        of every entry ``(i, j)``, ``i <= j``, sorted by column, then row.
+    """
+    cols, rows = np.tril_indices(nb)
+    flat = rows * nb + cols
+    for a in (flat, rows, cols):
+        a.flags.writeable = False
+    return flat, rows.astype(np.int32), cols
+
+
+class _Sym:
+    """A dense symmetric block ``B`` of the QP Hessian ``P = blkdiag(B, 0)``.
+
+    The QP solvers read ``P`` as its upper triangle in CSC form without explicit zeros
+    (the matrix ``scipy.sparse.csc_matrix(np.triu(P))`` has), built once from ``B``
+    without forming ``P``, or as the dense ``P``.
+    """
+
+    def __init__(self, dense: np.ndarray) -> None:
+        self.dense = dense
+        self._upper: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+
+    def upper(self, size: int) -> sp.csc_matrix:
+        """The upper triangle of ``P`` (``size >= len(B)`` variables), zeros left out."""
+        if self._upper is None:
+            nb = self.dense.shape[0]
+            flat, rows, cols = _upper_pattern(nb)
+            vals = np.take(self.dense, flat)
+            keep = vals != 0.0
+            counts = np.bincount(cols[keep], minlength=nb)
+            self._upper = (vals[keep], rows[keep], counts)
+        data, indices, counts = self._upper
+        indptr = np.zeros(size + 1, dtype=np.int32)
+        np.cumsum(counts, out=indptr[1 : len(counts) + 1])
+        indptr[len(counts) + 1 :] = indptr[len(counts)]
+        return sp.csc_matrix((data, indices, indptr), shape=(size, size))
+
+    def full(self, size: int) -> np.ndarray:
+        """The dense ``P`` with ``size`` variables."""
+        nb = self.dense.shape[0]
+        if size == nb:
+            return self.dense
+        p = np.zeros((size, size))
+        p[:nb, :nb] = self.dense
+        return p
+
+
+def _csc_nonzero(mat: sp.csr_matrix) -> sp.csc_matrix:
+    """``mat`` in canonical CSC form without explicit zeros (as from a dense matrix)."""
+    out = mat.tocsc()
+    out.eliminate_zeros()
+    out.sort_indices()
+    return out
+
+
 class _PiqpQp:
     """``min 1/2 x'Px + c'x  s.t.  G x <= h,  lo <= x <= hi`` with PIQP.
 
-    The dense solver for small QPs, the sparse one above ``_DENSE_MAX_VARS`` variables.
+    The dense solver for small QPs, the sparse one above ``_DENSE_MAX_VARS`` variables
+    (given the sparse matrices as they are, no dense copy).
     """
 
     name = "piqp"
 
     def solve(
         self,
-        p: np.ndarray,
+        p: _Sym,
         c: np.ndarray,
-        g: np.ndarray,
+        g: sp.csc_matrix,
         h: np.ndarray,
         lo: np.ndarray,
         hi: np.ndarray,
     ) -> _QpResult:
-        """Solve the QP; ``lam`` are the multipliers of the rows of ``G``."""
+        """Solve the QP; ``lam`` are the multipliers of the rows of ``G``.
+
+        Args:
+            p: The Hessian's nonzero leading block.
+            c: The linear term (its length is the number of variables).
+            g: The rows ``G`` (CSC, no explicit zeros).
+            h: Their right-hand side.
+            lo: Lower bounds of ``x`` (``-inf``: none).
+            hi: Upper bounds of ``x`` (``inf``: none).
+        """
         k = g.shape[0]
+        nx = len(c)
         solver: Any
-        if len(c) <= _DENSE_MAX_VARS:
+        if nx <= _DENSE_MAX_VARS:
             solver = piqp.DenseSolver()
-            pm: Any = np.asfortranarray(p)
-            gm: Any = np.asfortranarray(g) if k else None
+            pm: Any = np.asfortranarray(p.full(nx))
+            gm: Any = np.asfortranarray(g.toarray()) if k else None
         else:
             solver = piqp.SparseSolver()
-            pm = sp.csc_matrix(np.triu(p))
-            gm = sp.csc_matrix(g) if k else None
+            pm = p.upper(nx)
+            gm = g if k else None
         solver.settings.verbose = False
         solver.settings.eps_abs = _QP_EPS
         solver.settings.eps_rel = 0.1 * _QP_EPS
@@ -162,7 +247,7 @@ class _PiqpQp:
         if status == piqp.PIQP_SOLVED:
             return _QpResult("solved", np.asarray(res.x, dtype=float), lam, mu)
         state = "infeasible" if status == piqp.PIQP_PRIMAL_INFEASIBLE else "failed"
-        return _QpResult(state, np.zeros(len(c)), lam, mu)
+        return _QpResult(state, np.zeros(nx), lam, mu)
 
 
 class _ClarabelQp:
@@ -179,31 +264,27 @@ class _ClarabelQp:
 
     def solve(
         self,
-        p: np.ndarray,
+        p: _Sym,
         c: np.ndarray,
-        g: np.ndarray,
+        g: sp.csc_matrix,
         h: np.ndarray,
         lo: np.ndarray,
         hi: np.ndarray,
     ) -> _QpResult:
-        """Solve the QP; ``lam`` are the multipliers of the rows of ``G``."""
+        """Solve the QP; ``lam`` are the multipliers of the rows of ``G`` (see :class:`_PiqpQp`)."""
         n, k = len(c), g.shape[0]
-        eye = np.eye(n)
         up, dn = np.isfinite(hi), np.isfinite(lo)
-        a = np.vstack([g, eye[up], -eye[dn]])
+        eye = sp.identity(n, format="csr")
+        a = _csc_nonzero(sp.vstack([g, eye[up], -eye[dn]], format="csr"))
         b = np.concatenate([h, hi[up], -lo[dn]])
         if a.shape[0] == 0:
             try:
-                return _QpResult("solved", np.linalg.solve(p, -c), np.zeros(0), np.zeros(n))
+                x = np.linalg.solve(p.full(n), -c)
+                return _QpResult("solved", x, np.zeros(0), np.zeros(n))
             except np.linalg.LinAlgError:
                 return _QpResult("failed", np.zeros(n), np.zeros(0), np.zeros(n))
         solver = clarabel.DefaultSolver(
-            sp.csc_matrix(np.triu(p)),
-            c,
-            sp.csc_matrix(a),
-            b,
-            [clarabel.NonnegativeConeT(a.shape[0])],
-            self.settings,
+            p.upper(n), c, a, b, [clarabel.NonnegativeConeT(a.shape[0])], self.settings
         )
         sol = solver.solve()
         z = np.asarray(sol.z, dtype=float)
@@ -230,72 +311,136 @@ _QP_BACKENDS: dict[str, Callable[[], _PiqpQp | _ClarabelQp]] = {
 
 
 class _Model:
-    """Fast evaluation of one problem's rows and its objective's Hessian.
+    """Fast evaluation of one problem's rows, their sparse Jacobian and ``H_f``.
 
-    The constraint rows keep the order of :meth:`WaypointProblem.constraints`. Affine rows
-    are stored as ``A w + b`` after one evaluation; the others call their constraint.
+    The constraint rows keep the order of :meth:`WaypointProblem.constraints`. The
+    Jacobian's sparsity structure (CSR, rows sorted by column) comes from the terms' operand
+    maps once per problem; every entry of a term's ``d phi / d z`` lands at a precomputed
+    position of the data array (entries of two operands read from the same columns are
+    summed in operand order). Affine rows are stored as ``A w + b`` after one evaluation,
+    their Jacobian values fixed; the others call their constraint. The objective Hessian has
+    the fixed structure of the segment incidence: each segment's ``4 x 4`` block is
+    scattered (with its signs) into precomputed positions.
+
+    Attributes:
+        m: The number of rows.
+        g0: ``g(w)`` at the build point.
+        j0: ``J(w)`` there (CSR).
     """
 
     def __init__(self, problem: WaypointProblem, w: np.ndarray) -> None:
         self.problem = problem
         n = problem.n
-        blocks: list[tuple[np.ndarray, np.ndarray]] = []
-        self.nonlinear: list[tuple[Any, int, int, list[tuple[int, int, int, int]]]] = []
+        self.n = n
+        values: list[np.ndarray] = []
+        e_rows: list[int] = []
+        e_cols: list[int] = []
+        e_nl: list[bool] = []
+        ent_vals: list[np.ndarray] = []
+        self.nonlinear: list[tuple[Any, int, int, np.ndarray | None]] = []
         row = 0
         for term in problem.terms:
             z = term.z(w)
             val = np.atleast_1d(np.asarray(term.constraint.value(z), dtype=float))
-            jz = np.asarray(term.constraint.jacobian(z), dtype=float).reshape(len(val), -1)
-            scatter = []
+            rows = len(val)
+            jz = np.asarray(term.constraint.jacobian(z), dtype=float).reshape(rows, -1)
+            zcols: list[int] = []
+            wcols: list[int] = []
             col = 0
             for mp in term.maps:
                 if mp.start >= 0:
-                    scatter.append((col, col + mp.dim, mp.start, mp.start + mp.dim))
+                    zcols.extend(range(col, col + mp.dim))
+                    wcols.extend(range(mp.start, mp.start + mp.dim))
                 col += mp.dim
-            jw = np.zeros((len(val), n))
-            for c0, c1, s0, s1 in scatter:
-                jw[:, s0:s1] += jz[:, c0:c1]
-            blocks.append((val, jw))
-            if not is_affine(term.constraint):
-                self.nonlinear.append((term, row, row + len(val), scatter))
-            row += len(val)
-        self.m = row
-        self.g0 = np.concatenate([b[0] for b in blocks]) if blocks else np.zeros(0)
-        self.j0 = np.vstack([b[1] for b in blocks]) if blocks else np.zeros((0, n))
-        self.a_lin = self.j0.copy()
-        self.nl_rows = np.zeros(self.m, dtype=bool)
+            # the z columns read from w, in operand order (None: all of them)
+            zc = None if len(zcols) == jz.shape[1] else np.asarray(zcols, dtype=np.intp)
+            width = len(wcols)
+            for r in range(row, row + rows):
+                e_rows.extend([r] * width)
+            e_cols.extend(wcols * rows)
+            ent_vals.append(jz.ravel() if zc is None else jz[:, zc].ravel())
+            affine = is_affine(term.constraint)
+            e_nl.extend([not affine] * (rows * width))
+            if not affine:
+                self.nonlinear.append((term, row, row + rows, zc))
+            values.append(val)
+            row += rows
+        self.m = m = row
+        self.g0 = np.concatenate(values) if values else np.zeros(0)
+        e_vals = np.concatenate(ent_vals) if ent_vals else np.zeros(0)
+        width = max(n, 1)
+        keys, pos = np.unique(
+            np.asarray(e_rows, dtype=np.intp) * width + np.asarray(e_cols, dtype=np.intp),
+            return_inverse=True,
+        )
+        self.nnz = nnz = len(keys)
+        self.jac_indices = (keys % width).astype(np.int32)
+        self.jac_indptr = np.zeros(m + 1, dtype=np.int32)
+        self.jac_indptr[1:] = np.cumsum(np.bincount(keys // width, minlength=m))
+        self.nl_pos = pos[np.asarray(e_nl, dtype=bool)]
+        data0 = np.zeros(nnz)
+        np.add.at(data0, pos, e_vals)
+        self.j0 = self.jacobian(data0)
+        self.a_data = data0.copy()
+        self.a_data[self.nl_pos] = 0.0
+        self.a_lin = self.jacobian(self.a_data)
+        self.nl_rows = np.zeros(m, dtype=bool)
         for _, r0, r1, _ in self.nonlinear:
             self.nl_rows[r0:r1] = True
-            self.a_lin[r0:r1] = 0.0
         self.b_lin = np.where(self.nl_rows, 0.0, self.g0 - self.a_lin @ w)
         self._segments(problem)
 
+    def jacobian(self, data: np.ndarray) -> sp.csr_matrix:
+        """The ``(m, n)`` matrix with the Jacobian's structure and the values ``data``."""
+        return sp.csr_matrix(
+            (data, self.jac_indices, self.jac_indptr), shape=(self.m, self.n), copy=False
+        )
+
     def _segments(self, problem: WaypointProblem) -> None:
-        """Incidence ``E`` with ``E w - c`` = the stacked segment differences ``b - a``."""
+        """The segments ``(a, b)`` and the positions of their blocks in ``H_f``'s structure.
+
+        ``H_f = E' blkdiag(H_s) E`` with ``E w - c`` the stacked differences ``b - a`` adds
+        ``H_s`` at ``(b, b)`` and, when ``a`` is a waypoint (not ``q0``), at ``(a, a)`` and
+        ``-H_s`` at ``(a, b)`` and ``(b, a)``.
+        """
         n = problem.n
-        rows: list[tuple[int, int, np.ndarray]] = []
+        seg_a: list[int] = []
+        seg_b: list[int] = []
+        owner: list[int] = []
         for j, path in enumerate(problem.paths.paths):
             prev = -1
             for v in path:
                 cur = problem.index[(j, v)]
-                rows.append((prev, cur, problem.q0[j]))
+                seg_a.append(prev)
+                seg_b.append(cur)
+                owner.append(j)
                 prev = cur
-        k = len(rows)
-        self.inc = np.zeros((D * k, n))
-        self.seg_c = np.zeros(D * k)
-        eye = np.eye(D)
-        for i, (a, b, q0) in enumerate(rows):
-            self.inc[D * i : D * i + D, b : b + D] += eye
-            if a >= 0:
-                self.inc[D * i : D * i + D, a : a + D] -= eye
-            else:
-                self.seg_c[D * i : D * i + D] = q0
-        blk = np.arange(D * k).reshape(k, D)
-        self.blk_r = np.repeat(blk, D, axis=1).ravel()
-        self.blk_c = np.tile(blk, (1, D)).ravel()
+        k = len(seg_b)
+        self.k = k
         self.scale = np.asarray(problem.scale, dtype=float)
         self.delta = float(problem.delta)
-        self.k = k
+        a = np.asarray(seg_a, dtype=np.intp)
+        b = np.asarray(seg_b, dtype=np.intp)
+        self.has_a = a >= 0
+        off = np.arange(D)
+        self.seg_bi = (b[:, None] + off).ravel()
+        self.seg_ai = (np.where(self.has_a, a, 0)[:, None] + off).ravel()
+        q0 = np.asarray(problem.q0, dtype=float).reshape(-1, D)
+        first = q0[np.asarray(owner, dtype=np.intp)] if k else np.zeros((0, D))
+        self.seg_c = np.where(self.has_a[:, None], 0.0, first).ravel()
+        self.seg_fixed = np.repeat(~self.has_a, D)
+        # entries of the blocks in the order (b, b), (a, a), (a, b), (b, a); p, q row-major
+        aa = a[self.has_a]
+        bb = b[self.has_a]
+        r_blk = np.concatenate([b, aa, aa, bb])
+        c_blk = np.concatenate([b, aa, bb, aa])
+        width = max(n, 1)
+        rows = np.broadcast_to(r_blk[:, None, None] + off[None, :, None], (len(r_blk), D, D))
+        cols = np.broadcast_to(c_blk[:, None, None] + off[None, None, :], (len(c_blk), D, D))
+        keys, self.h_pos = np.unique((rows * width + cols).ravel(), return_inverse=True)
+        self.h_flat = keys
+        self.h_rows = (keys // width).astype(np.int32)
+        self.h_cols = (keys % width).astype(np.int32)
 
     def rows(self, w: np.ndarray) -> np.ndarray:
         """``g(w)``."""
@@ -304,48 +449,68 @@ class _Model:
             g[r0:r1] = term.constraint.value(term.z(w))
         return g
 
-    def rows_and_jacobian(self, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``(g(w), J(w))``."""
+    def rows_and_jacobian(self, w: np.ndarray) -> tuple[np.ndarray, sp.csr_matrix]:
+        """``(g(w), J(w))``; ``J`` has the model's structure, its values refreshed."""
         g = self.a_lin @ w + self.b_lin
-        jac = self.a_lin.copy()
-        for term, r0, r1, scatter in self.nonlinear:
+        vals: list[np.ndarray] = []
+        for term, r0, r1, zc in self.nonlinear:
             z = term.z(w)
             g[r0:r1] = term.constraint.value(z)
             jz = np.asarray(term.constraint.jacobian(z), dtype=float).reshape(r1 - r0, -1)
-            for c0, c1, s0, s1 in scatter:
-                jac[r0:r1, s0:s1] += jz[:, c0:c1]
-        return g, jac
+            vals.append(jz.ravel() if zc is None else jz[:, zc].ravel())
+        data = self.a_data.copy()
+        if vals:
+            np.add.at(data, self.nl_pos, np.concatenate(vals))
+        return g, self.jacobian(data)
 
-    def objective_hessian(self, w: np.ndarray) -> np.ndarray:
-        """``H_f(w) = E' blkdiag_s(S (I / r_s - e_s e_s' / r_s^3) S) E``."""
+    def _hessian_values(self, w: np.ndarray) -> np.ndarray:
+        """The values of ``H_f(w)`` at the positions ``h_flat`` of its structure."""
+        diff = w[self.seg_bi] - np.where(self.seg_fixed, 0.0, w[self.seg_ai]) - self.seg_c
+        blocks = cbar_hessian(diff.reshape(self.k, D), self.scale, self.delta)
+        inner = blocks[self.has_a].ravel()
+        weights = np.concatenate([blocks.ravel(), inner, -inner, -inner])
+        return np.bincount(self.h_pos, weights=weights, minlength=len(self.h_flat))
+
+    def objective_hessian(self, w: np.ndarray) -> sp.csr_matrix:
+        """``H_f(w) = E' blkdiag_s(S (I / r_s - e_s e_s' / r_s^3) S) E`` (CSR, ``(n, n)``)."""
+        n = len(w)
         if self.k == 0:
-            return np.zeros((len(w), len(w)))
-        blocks = cbar_hessian(
-            (self.inc @ w - self.seg_c).reshape(self.k, D), self.scale, self.delta
-        )
-        hd = np.zeros((D * self.k, D * self.k))
-        hd[self.blk_r, self.blk_c] = blocks.ravel()
-        return self.inc.T @ hd @ self.inc
+            return sp.csr_matrix((n, n))
+        return sp.csr_matrix((self._hessian_values(w), (self.h_rows, self.h_cols)), shape=(n, n))
+
+    def plus_objective_hessian(self, w: np.ndarray, dense: np.ndarray) -> np.ndarray:
+        """``dense + H_f(w)`` as a new dense array (``dense`` is not changed)."""
+        out = np.array(dense, dtype=float, order="C")
+        if self.k:
+            out.reshape(-1)[self.h_flat] += self._hessian_values(w)
+        return out
 
 
 @dataclass
 class _Iterate:
-    """One SQP iterate: ``w`` with ``f``, ``grad f``, ``g`` and ``J`` there."""
+    """One SQP iterate: ``w`` with ``f``, ``grad f``, ``g`` and ``J`` (CSR) there."""
 
     w: np.ndarray
     f: float
     grad: np.ndarray
     g: np.ndarray
-    jac: np.ndarray
+    jac: sp.csr_matrix
+    _jac_qp: sp.csc_matrix | None = None
+
+    def jac_qp(self) -> sp.csc_matrix:
+        """``J`` as the QP solvers read it (CSC without explicit zeros), built once."""
+        if self._jac_qp is None:
+            self._jac_qp = _csc_nonzero(self.jac)
+        return self._jac_qp
 
 
 class SqpWaypointSolver(WaypointSolver):
     """Line-search SQP with an l1 merit function, warm-started from ``w0``.
 
     ``solution.info`` holds ``status`` (``"converged"``, ``"max_iter"``, ``"line_search"``,
-    ``"infeasible"``, ``"qp_failed"``, ``"error"`` or, from :meth:`solve_until`,
-    ``"deadline"``), ``qp``, ``hessian``, ``qp_solves``, ``elastic_steps`` and the final
-    ``penalty`` ``nu``.
+    ``"infeasible"``, ``"qp_failed"``, ``"error"`` or, from :meth:`solve_until` and
+    :meth:`solve_within` with a deadline, ``"deadline"``), ``qp``, ``hessian``,
+    ``qp_solves``, ``elastic_steps`` and the final ``penalty`` ``nu``.
 
     Args:
         max_iter: SQP iteration limit (each solves one or two QPs, plus at most one
@@ -386,7 +551,7 @@ class SqpWaypointSolver(WaypointSolver):
 
     def solve(self, problem: WaypointProblem, w0: np.ndarray) -> WaypointSolution:
         """Minimise ``f(w)`` s.t. ``g(w) <= 0`` and the bounds, from ``w0``."""
-        return self._solve(problem, w0, None)
+        return self._solve(problem, w0, _NO_LIMITS)
 
     def solve_until(
         self, problem: WaypointProblem, w0: np.ndarray, deadline: float
@@ -396,10 +561,36 @@ class SqpWaypointSolver(WaypointSolver):
         It stops before any iteration after the first that would start with
         ``time.thread_time() >= deadline`` [s].
         """
-        return self._solve(problem, w0, deadline)
+        return self._solve(problem, w0, SolveLimits(deadline=deadline))
+
+    def solve_within(
+        self, problem: WaypointProblem, w0: np.ndarray, limits: SolveLimits
+    ) -> WaypointSolution:
+        """:meth:`solve` within per-call limits.
+
+        - ``limits.deadline``: as :meth:`solve_until` (status ``"deadline"``,
+          ``finished=False``).
+        - ``limits.max_iter``: at most ``min(limits.max_iter, self.max_iter)`` iterations
+          (status ``"max_iter"``, ``finished=True``).
+        - ``limits.elastic_limit``: stop with status ``"infeasible"`` (``finished=True``;
+          ``success`` is ``False`` unless the last iterate happens to be feasible) once
+          that many iterations in a row had a linearisation without a feasible step (an
+          elastic QP whose slack stayed nonzero), before the line search of the last one.
+
+        With no limit set it is :meth:`solve`; with only a deadline, :meth:`solve_until`.
+
+        Raises:
+            ConfigError: ``limits.max_iter`` or ``limits.elastic_limit`` is set but not an
+                integer >= 1.
+        """
+        if limits.max_iter is not None:
+            integer_param("max_iter", limits.max_iter)
+        if limits.elastic_limit is not None:
+            integer_param("elastic_limit", limits.elastic_limit)
+        return self._solve(problem, w0, limits)
 
     def _solve(
-        self, problem: WaypointProblem, w0: np.ndarray, deadline: float | None
+        self, problem: WaypointProblem, w0: np.ndarray, limits: SolveLimits
     ) -> WaypointSolution:
         n = problem.n
         if n == 0:
@@ -408,7 +599,7 @@ class SqpWaypointSolver(WaypointSolver):
         info: dict[str, Any] = {"qp": self.qp, "hessian": self.hessian}
         iterations = 0
         try:
-            w, iterations, info = self._run(problem, w, info, deadline)
+            w, iterations, info = self._run(problem, w, info, limits)
         except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
             log.debug("SQP failed: %s", exc)
             info["status"] = "error"
@@ -435,13 +626,19 @@ class SqpWaypointSolver(WaypointSolver):
         problem: WaypointProblem,
         w: np.ndarray,
         info: dict[str, Any],
-        deadline: float | None = None,
+        limits: SolveLimits = _NO_LIMITS,
     ) -> tuple[np.ndarray, int, dict[str, Any]]:
         """The SQP loop; returns the last iterate, the iterations and the info dict.
 
-        With a ``deadline`` (a ``time.thread_time()`` value [s]) it stops with status
-        ``"deadline"`` before any iteration after the first that would start past it.
+        With a ``limits.deadline`` (a ``time.thread_time()`` value [s]) it stops with status
+        ``"deadline"`` before any iteration after the first that would start past it; see
+        :meth:`solve_within` for the other limits.
         """
+        deadline = limits.deadline
+        max_iter = self.max_iter
+        if limits.max_iter is not None:
+            max_iter = min(max_iter, int(limits.max_iter))
+        elastic_limit = None if limits.elastic_limit is None else int(limits.elastic_limit)
         model = _Model(problem, w)
         n = problem.n
         lo, hi = problem.lower, problem.upper
@@ -451,19 +648,20 @@ class SqpWaypointSolver(WaypointSolver):
         nu = 1.0
         qp_solves = elastic_steps = 0
         elastic_mode = False
+        elastic_run = 0
         stalled_slack = np.inf
         status = "max_iter"
         iterations = 0
-        while iterations < self.max_iter:
+        while iterations < max_iter:
             if iterations and deadline is not None and time.thread_time() >= deadline:
                 status = "deadline"
                 break
             iterations += 1
-            b = model.objective_hessian(cur.w) + curv if structured else curv
+            b = _Sym(model.plus_objective_hessian(cur.w, curv) if structured else curv)
             dlo = np.maximum(lo - cur.w, -_MAX_STEP)
             dhi = np.minimum(hi - cur.w, _MAX_STEP)
             if not elastic_mode:
-                res = self._qp.solve(b, cur.grad, cur.jac, -cur.g, dlo, dhi)
+                res = self._qp.solve(b, cur.grad, cur.jac_qp(), -cur.g, dlo, dhi)
                 qp_solves += 1
                 if res.status != "solved":
                     elastic_mode = True
@@ -478,6 +676,8 @@ class SqpWaypointSolver(WaypointSolver):
                     break
                 slack = float(np.max(res.x[n:], initial=0.0))
                 elastic_mode = slack > _SLACK_TOL
+            elastic_run = elastic_run + 1 if elastic_mode else 0
+            limited = elastic_limit is not None and elastic_run >= elastic_limit
             d, lam = res.x[:n], res.lam
             lam_max = float(np.max(lam, initial=0.0))
             if nu < 1.1 * lam_max:
@@ -494,12 +694,19 @@ class SqpWaypointSolver(WaypointSolver):
                 if slack <= _SLACK_TOL or viol1 <= 0.0:
                     status = "converged"
                     break
-                if nu >= _NU_MAX or (self.stall_exit and slack >= _STALL * stalled_slack):
+                if (
+                    limited
+                    or nu >= _NU_MAX
+                    or (self.stall_exit and slack >= _STALL * stalled_slack)
+                ):
                     status = "infeasible"
                     break
                 stalled_slack = slack
                 nu *= 100.0
                 continue
+            if limited:
+                status = "infeasible"
+                break
             trial = self._line_search(
                 problem, model, cur, b, d, (phi, dphi, nu), (dlo, dhi, slack > 0.0)
             )
@@ -536,24 +743,35 @@ class SqpWaypointSolver(WaypointSolver):
         return max(float(np.max(np.abs(stat), initial=0.0)), primal, compl)
 
     def _elastic(
-        self, b: np.ndarray, cur: _Iterate, nu: float, dlo: np.ndarray, dhi: np.ndarray
+        self, b: _Sym, cur: _Iterate, nu: float, dlo: np.ndarray, dhi: np.ndarray
     ) -> _QpResult:
-        """The elastic QP in ``(d, t)`` with step bounds ``dlo <= d <= dhi``; ``x = (d, t)``."""
+        """The elastic QP in ``(d, t)`` with step bounds ``dlo <= d <= dhi``; ``x = (d, t)``.
+
+        Its Hessian is ``blkdiag(B, 0)`` and its rows ``[J, -I]``, built sparse from ``J``.
+        """
         n, m = len(cur.w), len(cur.g)
-        p = np.zeros((n + m, n + m))
-        p[:n, :n] = b
         c = np.concatenate([cur.grad, np.full(m, nu)])
-        g = np.hstack([cur.jac, -np.eye(m)])
+        jq = cur.jac_qp()
+        g = sp.csc_matrix(
+            (
+                np.concatenate([jq.data, np.full(m, -1.0)]),
+                np.concatenate([jq.indices, np.arange(m, dtype=jq.indices.dtype)]),
+                np.concatenate(
+                    [jq.indptr, jq.indptr[-1] + np.arange(1, m + 1, dtype=jq.indptr.dtype)]
+                ),
+            ),
+            shape=(m, n + m),
+        )
         xlo = np.concatenate([dlo, np.zeros(m)])
         xhi = np.concatenate([dhi, np.full(m, np.inf)])
-        return self._qp.solve(p, c, g, -cur.g, xlo, xhi)
+        return self._qp.solve(b, c, g, -cur.g, xlo, xhi)
 
     def _line_search(
         self,
         problem: WaypointProblem,
         model: _Model,
         cur: _Iterate,
-        b: np.ndarray,
+        b: _Sym,
         d: np.ndarray,
         merit_data: tuple[float, float, float],
         step_data: tuple[np.ndarray, np.ndarray, bool],
@@ -589,7 +807,7 @@ class SqpWaypointSolver(WaypointSolver):
         if val <= phi + _ARMIJO * dphi:
             return wt, ft, True
         if not elastic and np.all(np.isfinite(gt)):
-            soc = self._qp.solve(b, cur.grad, cur.jac, -(gt - cur.jac @ d), dlo, dhi)
+            soc = self._qp.solve(b, cur.grad, cur.jac_qp(), -(gt - cur.jac @ d), dlo, dhi)
             if soc.status == "solved":
                 ws = np.clip(cur.w + soc.x, lo, hi)
                 val_soc, ft, _ = merit(ws)
@@ -615,7 +833,13 @@ class SqpWaypointSolver(WaypointSolver):
     ) -> np.ndarray:
         """BFGS update of the curvature model from the step ``cur -> new``."""
         s = new.w - cur.w
-        y = (new.jac - cur.jac).T @ lam
+        jd = new.jac
+        y = (
+            sp.csr_matrix(
+                (jd.data - cur.jac.data, jd.indices, jd.indptr), shape=jd.shape, copy=False
+            ).T
+            @ lam
+        )
         if not structured:
             y = y + new.grad - cur.grad
         bs = curv @ s
