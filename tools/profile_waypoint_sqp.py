@@ -27,14 +27,16 @@ solve's status, iterations, QP solves and elastic steps. ``--cprofile`` adds the
 cProfile of the cold solve. ``--curvature-probe`` (sparse model only) solves the QPs of the
 last iteration with ``C_k`` dense and with ``C_k`` cut to the pattern of ``J' J + H_f``, the
 pattern a structured (block-sparse) curvature model would have. ``--module FILE`` profiles
-another version of ``waypoint_sqp.py`` (an A/B comparison on the same cached problems).
+another version of ``waypoint_sqp.py`` (an A/B comparison on the same cached problems);
+``--hessian NAME`` the solver's ``hessian`` model (``structured``, ``partitioned`` or
+``bfgs``) in the solves.
 
 Usage::
 
     OMP_NUM_THREADS=1 python tools/profile_waypoint_sqp.py \
         [--scenarios stacking_50x10,stacking_100x20] [--cycles 2] [--repeats 5] \
         [--cache /tmp/goc_sqp_profile] [--cprofile] [--curvature-probe] \
-        [--module OLD_waypoint_sqp.py] [--out FILE.json]
+        [--module OLD_waypoint_sqp.py] [--hessian structured] [--out FILE.json]
 """
 
 from __future__ import annotations
@@ -172,6 +174,8 @@ INSTRUMENTED = [
     ("elastic", "SqpWaypointSolver", "_elastic"),
     ("line_search", "SqpWaypointSolver", "_line_search"),
     ("curvature", "SqpWaypointSolver", "_update"),
+    ("p_partitioned", "_Partition", "hessian"),
+    ("curvature_part", "_Partition", "update"),
 ]
 """``(key, class, attribute)`` of the functions whose share of a solve is reported (those
 that the installed version of the module has)."""
@@ -212,15 +216,17 @@ def best(fn: Callable[[], Any], repeats: int) -> float:
 def first_qp(solver: Any, problem: WaypointProblem, w0: np.ndarray) -> float:
     """CPU time of the first QP of a solve from ``w0`` (elastic when that one is) [s]."""
     with instrumented() as timers:
-        limited = waypoint_sqp.SqpWaypointSolver(max_iter=1)
+        limited = waypoint_sqp.SqpWaypointSolver(max_iter=1, hessian=solver.hessian)
         limited._qp = solver._qp
         limited.solve(problem, w0)
     return timers.total.get("qp", 0.0) / max(timers.calls.get("qp", 1), 1)
 
 
-def profile_solve(problem: WaypointProblem, w0: np.ndarray, repeats: int) -> dict[str, Any]:
+def profile_solve(
+    problem: WaypointProblem, w0: np.ndarray, repeats: int, hessian: str = "structured"
+) -> dict[str, Any]:
     """The figures of one problem from one start (see the module's docstring)."""
-    solver = waypoint_sqp.SqpWaypointSolver()
+    solver = waypoint_sqp.SqpWaypointSolver(hessian=hessian)
     w = waypoint_sqp._start(problem, w0)
     model = waypoint_sqp._Model(problem, w)
     out: dict[str, Any] = {"n": problem.n, "m": problem.m}
@@ -324,9 +330,11 @@ def curvature_probe(problem: WaypointProblem, w0: np.ndarray, repeats: int) -> d
     return out
 
 
-def cprofile_top(problem: WaypointProblem, w0: np.ndarray, lines: int = 25) -> str:
+def cprofile_top(
+    problem: WaypointProblem, w0: np.ndarray, lines: int = 25, hessian: str = "structured"
+) -> str:
     """The top of a cProfile of one solve, by total and by cumulative time."""
-    solver = waypoint_sqp.SqpWaypointSolver()
+    solver = waypoint_sqp.SqpWaypointSolver(hessian=hessian)
     prof = cProfile.Profile(time.thread_time)
     prof.enable()
     solver.solve(problem, w0)
@@ -374,6 +382,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--cprofile", action="store_true")
     parser.add_argument("--curvature-probe", action="store_true")
     parser.add_argument("--out", type=Path)
+    parser.add_argument("--hessian", default="structured", help="the solver's hessian model")
     parser.add_argument(
         "--module",
         type=Path,
@@ -388,6 +397,7 @@ def main(argv: list[str] | None = None) -> int:
     results: dict[str, Any] = {
         "machine": {"cpu": _cpu(), "python": platform.python_version()},
         "module": str(Path(waypoint_sqp.__file__ or "").resolve()),
+        "hessian": args.hessian,
         "scenarios": {},
     }
     for name in args.scenarios.split(","):
@@ -397,7 +407,7 @@ def main(argv: list[str] | None = None) -> int:
         picks = {"cold": calls[0], "warm": calls[-1]}
         results["scenarios"][name] = {}
         for label, (where, problem, w0) in picks.items():
-            fig = profile_solve(problem, w0, args.repeats)
+            fig = profile_solve(problem, w0, args.repeats, args.hessian)
             fig["where"] = where
             results["scenarios"][name][label] = fig
             _emit(report(name, f"{label} ({where})", fig))
@@ -409,7 +419,7 @@ def main(argv: list[str] | None = None) -> int:
                 _emit(f"   curvature probe ({label}): {json.dumps(probe, default=float)}")
         if args.cprofile:
             _, problem, w0 = calls[0]
-            _emit(cprofile_top(problem, w0))
+            _emit(cprofile_top(problem, w0, hessian=args.hessian))
     if args.out is not None:
         args.out.write_text(json.dumps(results, indent=2, default=float))
     return 0

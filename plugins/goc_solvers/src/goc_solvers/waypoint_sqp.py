@@ -29,7 +29,7 @@ stationary points in a row): a larger penalty only re-solves the same QP at the 
 (the candidates an assignment search rejects are of that kind, and each further elastic QP
 of one costs as much as a whole feasible solve).
 
-The Hessian model ``B_k`` is positive definite. The default (``hessian="structured"``) is::
+The Hessian model ``B_k`` is positive definite. ``hessian="structured"`` is::
 
     B_k = H_f(w_k) + C_k,
 
@@ -43,6 +43,25 @@ secant pairs ``s = w_{k+1} - w_k``, ``y = (J(w_{k+1}) - J(w_k))' lam``, started 
 definite. ``hessian="bfgs"`` instead uses a Powell-damped BFGS model of the whole Lagrangian
 Hessian from the callbacks only (about twice the iterations on these problems).
 
+The default, ``hessian="partitioned"``, keeps ``B_k = H_f(w_k) + C_k`` but partitions ``C_k``
+by terms (Griewank-Toint partitioned BFGS)::
+
+    C_k = 1e-6 I + sum_t E_t' B_t E_t,
+
+summed over the nonlinear terms ``t`` (affine ones have no curvature): ``E_t`` selects the
+term's operand columns of ``w`` (``z_t = E_t w + c_t``, a column read by two operand maps
+selected twice) and ``B_t`` is a dense ``d_t x d_t`` BFGS estimate of the term's
+``sum_{r in t} lam_r Hess_z phi_r``, started at ``1e-6 I`` and updated from its own secant
+pair ``s_t = E_t s``, ``y_t = (J_t(w_{k+1}) - J_t(w_k))' lam_t`` (``J_t = d phi_t / d z_t``,
+``lam_t`` the QP multipliers of the term's rows); a pair with
+``s_t' y_t <= 1e-8 |s_t| |y_t|`` (a concave row, a term with no multiplier or that did not
+move) is skipped, so every ``B_t`` stays positive definite. ``C_k`` then has the sparsity of
+the terms' operand blocks, and ``B_k`` the fixed pattern of ``H_f``, those blocks and the
+diagonal, scattered sparse once per solve (see :class:`_Partition`): the QP solvers factorise
+a sparse ``P`` instead of a dense one. On the planner's problems it reaches the optimum of
+``"structured"`` (objectives within ``4e-11`` relative) in as many iterations, while a QP at
+``n = 400`` costs about 5 ms instead of 50-170 ms once the dense estimate has filled in.
+
 Rows of the constraints whose class declares ``affine = True`` (among the primitives
 ``grasp``, ``at``, ``above``, ``height``, ``tilt``) are evaluated once per problem and then as
 ``A w + b``; the other rows call their constraint. The Jacobian ``J`` is sparse: its
@@ -52,7 +71,8 @@ scattered from the segments' ``4 x 4`` blocks into a fixed sparse structure. The
 get ``J``, the elastic rows ``[J, -I]`` and the upper triangle of ``B_k`` as sparse matrices
 (the values and the structure, explicit zeros left out, that the dense matrices have), so
 the iterates do not depend on this representation beyond rounding in products with ``J``.
-``C_k`` (and so ``B_k``) is dense.
+With ``"structured"`` and ``"bfgs"`` ``C_k`` (and so ``B_k``) is dense; with
+``"partitioned"`` ``B_k`` is sparse (its fixed pattern, explicit zeros kept).
 
 The iteration stops (``"converged"``) when ``|d|_inf <= tol``, when the predicted merit
 decrease ``-Dphi(w_k; d) <= 1e-3 tol (1 + |phi(w_k)|)``, or when after a full step the KKT
@@ -103,9 +123,15 @@ _STALL = 1.0 - 1e-6
 _SLACK_TOL = 1e-8
 _CURV_INIT = 1e-6
 _QP_EPS = 1e-9
+_PART_EPS = 1e-8
+"""Relative curvature ``s_t' y_t > eps |s_t| |y_t|`` a term's secant pair needs (partitioned)."""
+_PART_SCALED_START = False
+"""Whether a term's ``B_t`` is rescaled to ``(y_t' y_t / s_t' y_t) I`` at its first update."""
 _DENSE_MAX_VARS = 48
 """QPs with more variables use PIQP's sparse solver (the elastic QP has ``n + m``)."""
 _NO_LIMITS = SolveLimits()
+_HESSIANS = ("structured", "bfgs", "partitioned")
+"""The Hessian models of :class:`SqpWaypointSolver`."""
 
 
 def _start(problem: WaypointProblem, w0: np.ndarray) -> np.ndarray:
@@ -205,7 +231,7 @@ class _PiqpQp:
 
     def solve(
         self,
-        p: _Sym,
+        p: _Sym | _SparseSym,
         c: np.ndarray,
         g: sp.csc_matrix,
         h: np.ndarray,
@@ -264,7 +290,7 @@ class _ClarabelQp:
 
     def solve(
         self,
-        p: _Sym,
+        p: _Sym | _SparseSym,
         c: np.ndarray,
         g: sp.csc_matrix,
         h: np.ndarray,
@@ -326,6 +352,12 @@ class _Model:
         m: The number of rows.
         g0: ``g(w)`` at the build point.
         j0: ``J(w)`` there (CSR).
+        nonlinear: ``(term, first row, end row, z columns read from w or None: all)`` of
+            every nonlinear term, in row order.
+        nl_wcols: Per nonlinear term, the columns of ``w`` its operand columns ``z_t`` read
+            (in operand order; a column read by two maps appears twice): ``E_t``.
+        nl0: The nonlinear terms' ``d phi_t / d z_t`` at the build point (the layout of
+            :meth:`evaluate`'s ``v``).
     """
 
     def __init__(self, problem: WaypointProblem, w: np.ndarray) -> None:
@@ -338,6 +370,8 @@ class _Model:
         e_nl: list[bool] = []
         ent_vals: list[np.ndarray] = []
         self.nonlinear: list[tuple[Any, int, int, np.ndarray | None]] = []
+        self.nl_wcols: list[np.ndarray] = []
+        nl_vals: list[np.ndarray] = []
         row = 0
         for term in problem.terms:
             z = term.z(w)
@@ -363,10 +397,13 @@ class _Model:
             e_nl.extend([not affine] * (rows * width))
             if not affine:
                 self.nonlinear.append((term, row, row + rows, zc))
+                self.nl_wcols.append(np.asarray(wcols, dtype=np.intp))
+                nl_vals.append(ent_vals[-1])
             values.append(val)
             row += rows
         self.m = m = row
         self.g0 = np.concatenate(values) if values else np.zeros(0)
+        self.nl0 = np.concatenate(nl_vals) if nl_vals else np.zeros(0)
         e_vals = np.concatenate(ent_vals) if ent_vals else np.zeros(0)
         width = max(n, 1)
         keys, pos = np.unique(
@@ -451,6 +488,16 @@ class _Model:
 
     def rows_and_jacobian(self, w: np.ndarray) -> tuple[np.ndarray, sp.csr_matrix]:
         """``(g(w), J(w))``; ``J`` has the model's structure, its values refreshed."""
+        g, jac, _ = self.evaluate(w)
+        return g, jac
+
+    def evaluate(self, w: np.ndarray) -> tuple[np.ndarray, sp.csr_matrix, np.ndarray]:
+        """``(g(w), J(w), v(w))``: :meth:`rows_and_jacobian` and the nonlinear terms' values.
+
+        ``v`` stacks, term by term in the order of :attr:`nonlinear`, each nonlinear term's
+        ``d phi_t / d z_t`` restricted to the operand columns read from ``w`` (those of
+        :attr:`nl_wcols`), row-major: the layout of :attr:`nl0`.
+        """
         g = self.a_lin @ w + self.b_lin
         vals: list[np.ndarray] = []
         for term, r0, r1, zc in self.nonlinear:
@@ -459,9 +506,10 @@ class _Model:
             jz = np.asarray(term.constraint.jacobian(z), dtype=float).reshape(r1 - r0, -1)
             vals.append(jz.ravel() if zc is None else jz[:, zc].ravel())
         data = self.a_data.copy()
+        nl = np.concatenate(vals) if vals else np.zeros(0)
         if vals:
-            np.add.at(data, self.nl_pos, np.concatenate(vals))
-        return g, self.jacobian(data)
+            np.add.at(data, self.nl_pos, nl)
+        return g, self.jacobian(data), nl
 
     def _hessian_values(self, w: np.ndarray) -> np.ndarray:
         """The values of ``H_f(w)`` at the positions ``h_flat`` of its structure."""
@@ -504,6 +552,251 @@ class _Iterate:
         return self._jac_qp
 
 
+def _bfgs_blocks(
+    blocks: np.ndarray,
+    s: np.ndarray,
+    y: np.ndarray,
+    fresh: np.ndarray | None = None,
+    eps: float = _PART_EPS,
+) -> np.ndarray:
+    """BFGS updates of a stack of small symmetric positive definite blocks, in place.
+
+    For every block ``t`` with ``s_t' y_t > eps |s_t| |y_t|`` (and ``s_t' y_t > 0``)::
+
+        B_t <- B_t + y_t y_t' / (s_t' y_t) - (B_t s_t)(B_t s_t)' / (s_t' B_t s_t),
+
+    the others are left as they are (a pair with ``s_t' y_t <= 0`` would make ``B_t``
+    indefinite; a term that did not move or has no multiplier has ``s_t' y_t = 0``). The
+    update keeps ``B_t`` symmetric (both corrections are exact outer products) and, in exact
+    arithmetic, positive definite; an update whose result has a smallest eigenvalue
+    ``<= 0`` in floating point (an ill-conditioned ``B_t``) is discarded as well. A block
+    flagged in ``fresh`` is first replaced by ``(y_t' y_t / s_t' y_t) I`` (the Shanno-Phua
+    scaling of the initial matrix) and the flag cleared.
+
+    Args:
+        blocks: ``(T, d, d)`` symmetric positive definite ``B_t``, changed in place.
+        s: ``(T, d)`` steps ``s_t``.
+        y: ``(T, d)`` gradient differences ``y_t``.
+        fresh: ``(T,)`` flags of the blocks still at their initial value, changed in place
+            (``None``: no scaling).
+        eps: Relative curvature threshold of the skip rule.
+
+    Returns:
+        ``(T,)`` flags of the blocks that were updated.
+    """
+    sy = np.einsum("ti,ti->t", s, y)
+    norms = np.linalg.norm(s, axis=1) * np.linalg.norm(y, axis=1)
+    ok = (sy > eps * norms) & (sy > 0.0)
+    if not np.any(ok):
+        return ok
+    idx = np.flatnonzero(ok)
+    st, yt, syt = s[idx], y[idx], sy[idx]
+    if fresh is not None:
+        scale = idx[fresh[idx]]
+        if len(scale):
+            d = blocks.shape[1]
+            gamma = np.einsum("ti,ti->t", y[scale], y[scale]) / sy[scale]
+            blocks[scale] = gamma[:, None, None] * np.eye(d)
+            fresh[scale] = False
+    bt = blocks[idx]
+    bs = np.einsum("tij,tj->ti", bt, st)
+    sbs = np.einsum("ti,ti->t", st, bs)
+    good = sbs > 0.0
+    bt[good] += (
+        yt[good, :, None] * yt[good, None, :] / syt[good, None, None]
+        - bs[good, :, None] * bs[good, None, :] / sbs[good, None, None]
+    )
+    # rounding can leave an ill-conditioned update indefinite: keep the old block then
+    good &= np.linalg.eigvalsh(bt)[:, 0] > 0.0
+    blocks[idx[good]] = bt[good]
+    ok[idx[~good]] = False
+    return ok
+
+
+class _SparseSym:
+    """A sparse symmetric block ``B`` of the QP Hessian ``P = blkdiag(B, 0)``.
+
+    Given as the upper triangle of ``B`` in CSC form (sorted indices; explicit zeros of its
+    fixed structure are kept), read by the QP solvers as the upper triangle of ``P`` or as
+    the dense ``P`` (the interface of :class:`_Sym`).
+    """
+
+    def __init__(self, upper: sp.csc_matrix) -> None:
+        self._upper = upper
+
+    def upper(self, size: int) -> sp.csc_matrix:
+        """The upper triangle of ``P`` (``size >= len(B)`` variables)."""
+        u = self._upper
+        nb = u.shape[0]
+        if size == nb:
+            return u
+        indptr = np.empty(size + 1, dtype=u.indptr.dtype)
+        indptr[: nb + 1] = u.indptr
+        indptr[nb + 1 :] = u.indptr[-1]
+        return sp.csc_matrix((u.data, u.indices, indptr), shape=(size, size))
+
+    def full(self, size: int) -> np.ndarray:
+        """The dense ``P`` with ``size`` variables."""
+        u = self._upper.tocoo()
+        p = np.zeros((size, size))
+        p[u.col, u.row] = u.data
+        p[u.row, u.col] = u.data
+        return p
+
+
+class _Partition:
+    """Griewank-Toint partitioned BFGS model of the constraint curvature, and ``P``.
+
+    The curvature of the Lagrangian's constraint part ``sum_i lam_i Hess g_i(w)`` is the sum
+    over the nonlinear terms ``t`` of ``E_t' (sum_{r in t} lam_r Hess_z phi_r) E_t``, where
+    ``z_t = E_t w + c_t`` are the term's operand columns read from ``w`` (``E_t`` selects
+    the columns ``w[nl_wcols[t]]``; a column read by two operand maps appears twice) and
+    the affine terms contribute nothing. The model is::
+
+        C = 1e-6 I + sum_t E_t' B_t E_t,
+
+    with ``B_t`` a dense ``d_t x d_t`` BFGS matrix (``d_t = len(nl_wcols[t])``) updated
+    from its own secant pair ``s_t = E_t s``, ``y_t = (J_t(w+) - J_t(w))' lam_t`` (``J_t``
+    the term's rows' ``d phi / d z_t``, ``lam_t`` their multipliers) by :func:`_bfgs_blocks`.
+    Every ``B_t`` starts at ``1e-6 I`` (the start of the dense model of
+    ``hessian="structured"``, so that the two agree until the first update) and, when
+    ``scaled_start``, is rescaled to ``(y_t' y_t / s_t' y_t) I`` at its first accepted pair
+    (Shanno-Phua; off by default: the planner's nonlinear terms are reach spheres, whose
+    ``Hess_z phi = (I - u u') / r`` has rank 2 in a 4-dimensional operand, so a scaled
+    identity puts curvature on the heading and the radial direction, and on the captured
+    planner problems it changed no outcome). Pairs with too little curvature are skipped,
+    not Powell-damped: damping would give a concave row (the hole of a workspace shell)
+    positive curvature it does not have, and it also changed no outcome there.
+
+    ``P = H_f(w) + C`` has the fixed sparse structure (the union of ``H_f``'s, of the blocks
+    ``nl_wcols[t] x nl_wcols[t]`` and of the diagonal), computed once per solve; its upper
+    triangle in CSC order is scattered (summing coincident entries) from ``H_f``'s values,
+    the blocks and the diagonal without dense intermediates.
+
+    Attributes:
+        n: The number of variables.
+        widths: ``d_t`` per nonlinear term, in the order of ``_Model.nonlinear``.
+    """
+
+    def __init__(self, model: _Model, scaled_start: bool | None = None) -> None:
+        if scaled_start is None:
+            scaled_start = _PART_SCALED_START
+        n = model.n
+        self.n = n
+        self.model = model
+        self.widths = [len(wc) for wc in model.nl_wcols]
+        width = np.asarray(self.widths, dtype=np.intp)
+        # element variables (the stacked z_t), grouped by width: group (d, ids) holds the
+        # blocks of the terms ids, its elements are [lo, lo + len(ids) d), term-major
+        order = np.argsort(width, kind="stable")
+        order = order[width[order] > 0]
+        offset = np.zeros(len(width), dtype=np.intp)
+        offset[order] = np.cumsum(width[order]) - width[order]
+        self.size = int(np.sum(width))
+        self.elem_w = (
+            np.concatenate([model.nl_wcols[t] for t in order])
+            if len(order)
+            else np.zeros(0, dtype=np.intp)
+        )
+        self.groups: list[tuple[int, np.ndarray, np.ndarray, np.ndarray]] = []
+        for d in np.unique(width[order]):
+            ids = order[width[order] == d]
+            blocks = np.broadcast_to(_CURV_INIT * np.eye(d), (len(ids), d, d)).copy()
+            self.groups.append((int(d), ids, blocks, np.full(len(ids), scaled_start)))
+        # the entries of Model.evaluate's v: row r of term t, element p -> (r, offset_t + p)
+        r0 = np.asarray([t[1] for t in model.nonlinear], dtype=np.intp)
+        count = (np.asarray([t[2] for t in model.nonlinear], dtype=np.intp) - r0) * width
+        term = np.repeat(np.arange(len(width), dtype=np.intp), count)
+        k = np.arange(len(term), dtype=np.intp) - (np.cumsum(count) - count)[term]
+        self.entry_row = r0[term] + k // width[term]
+        self.entry_elem = offset[term] + k % width[term]
+        self._structure(model)
+
+    def _structure(self, model: _Model) -> None:
+        """The upper-triangle CSC structure of ``P`` and where every source entry lands."""
+        n = self.n
+        h_rows = np.asarray(model.h_rows, dtype=np.intp) if model.k else np.zeros(0, np.intp)
+        h_cols = np.asarray(model.h_cols, dtype=np.intp) if model.k else np.zeros(0, np.intp)
+        self.h_keep = h_rows <= h_cols
+        b_rows: list[np.ndarray] = []
+        b_cols: list[np.ndarray] = []
+        lo = 0
+        for d, ids, _, _ in self.groups:
+            cols = self.elem_w[lo : lo + len(ids) * d].reshape(len(ids), d)
+            b_rows.append(np.broadcast_to(cols[:, :, None], (len(ids), d, d)).ravel())
+            b_cols.append(np.broadcast_to(cols[:, None, :], (len(ids), d, d)).ravel())
+            lo += len(ids) * d
+        br = np.concatenate(b_rows) if b_rows else np.zeros(0, dtype=np.intp)
+        bc = np.concatenate(b_cols) if b_cols else np.zeros(0, dtype=np.intp)
+        self.b_keep = br <= bc
+        diag = np.arange(n, dtype=np.intp)
+        rows = np.concatenate([h_rows[self.h_keep], br[self.b_keep], diag])
+        cols = np.concatenate([h_cols[self.h_keep], bc[self.b_keep], diag])
+        keys, self.pos = np.unique(cols * max(n, 1) + rows, return_inverse=True)
+        self.nnz = len(keys)
+        self.indices = (keys % max(n, 1)).astype(np.int32)
+        self.indptr = np.zeros(n + 1, dtype=np.int32)
+        np.cumsum(np.bincount(keys // max(n, 1), minlength=n), out=self.indptr[1:])
+        self._diag = np.full(n, _CURV_INIT)
+
+    def blocks(self) -> list[np.ndarray]:
+        """``B_t`` per nonlinear term (copies; an empty ``(0, 0)`` block where ``d_t = 0``)."""
+        out = [np.zeros((0, 0)) for _ in self.widths]
+        for _, ids, blocks, _ in self.groups:
+            for t, blk in zip(ids, blocks, strict=True):
+                out[int(t)] = blk.copy()
+        return out
+
+    def set_blocks(self, values: list[np.ndarray]) -> None:
+        """Set every ``B_t`` (symmetric positive definite, ``d_t x d_t``; for tests)."""
+        for _, ids, blocks, fresh in self.groups:
+            for k, t in enumerate(ids):
+                blocks[k] = values[int(t)]
+            fresh[:] = False
+
+    def _block_values(self) -> np.ndarray:
+        """Every ``B_t``'s entries, group by group, term-major, row-major."""
+        parts = [blocks.ravel() for _, _, blocks, _ in self.groups]
+        return np.concatenate(parts) if parts else np.zeros(0)
+
+    def hessian(self, w: np.ndarray) -> _SparseSym:
+        """``P = H_f(w) + 1e-6 I + sum_t E_t' B_t E_t`` (its upper triangle, CSC)."""
+        model = self.model
+        hv = model._hessian_values(w)[self.h_keep] if model.k else np.zeros(0)
+        weights = np.concatenate([hv, self._block_values()[self.b_keep], self._diag])
+        data = np.bincount(self.pos, weights=weights, minlength=self.nnz)
+        n = self.n
+        return _SparseSym(sp.csc_matrix((data, self.indices, self.indptr), shape=(n, n)))
+
+    def update(self, s: np.ndarray, lam: np.ndarray, v_old: np.ndarray, v_new: np.ndarray) -> None:
+        """BFGS-update every ``B_t`` with ``s_t = E_t s`` and ``y_t = (J_t(w+) - J_t(w))' lam_t``.
+
+        Args:
+            s: The step ``w+ - w``.
+            lam: The QP multipliers of the rows.
+            v_old: The terms' ``d phi / d z`` at ``w`` (:meth:`_Model.evaluate`'s ``v``).
+            v_new: The same at ``w+``.
+        """
+        if not self.size:
+            return
+        y = np.bincount(
+            self.entry_elem,
+            weights=(v_new - v_old) * lam[self.entry_row],
+            minlength=self.size,
+        )
+        sz = s[self.elem_w]
+        lo = 0
+        for d, ids, blocks, fresh in self.groups:
+            hi = lo + len(ids) * d
+            _bfgs_blocks(
+                blocks,
+                sz[lo:hi].reshape(len(ids), d),
+                y[lo:hi].reshape(len(ids), d),
+                fresh,
+            )
+            lo = hi
+
+
 class SqpWaypointSolver(WaypointSolver):
     """Line-search SQP with an l1 merit function, warm-started from ``w0``.
 
@@ -519,8 +812,10 @@ class SqpWaypointSolver(WaypointSolver):
             decrease is below ``1e-3 * tol`` relative to the merit.
         feas_tol: Max violation accepted as feasible [m].
         qp: QP backend: ``"piqp"`` (PIQP's dense or sparse solver) or ``"clarabel"``.
-        hessian: ``"structured"`` (exact objective Hessian plus a BFGS constraint-curvature
-            estimate) or ``"bfgs"`` (damped BFGS of the whole Lagrangian Hessian).
+        hessian: ``"partitioned"`` (the default: exact objective Hessian plus a
+            constraint-curvature estimate of one small BFGS block per nonlinear term, a
+            sparse QP Hessian), ``"structured"`` (the same with one dense BFGS estimate)
+            or ``"bfgs"`` (damped BFGS of the whole Lagrangian Hessian).
         stall_exit: Declare local infeasibility when raising the elastic penalty 100-fold
             left the elastic slack ``max(t)`` [m] unchanged (instead of raising it up to
             ``1e8``).
@@ -538,14 +833,14 @@ class SqpWaypointSolver(WaypointSolver):
         tol: float = 1e-7,
         feas_tol: float = 1e-4,
         qp: str = "piqp",
-        hessian: str = "structured",
+        hessian: str = "partitioned",
         stall_exit: bool = True,
     ) -> None:
         self.max_iter = integer_param("max_iter", max_iter)
         self.tol = real_param("tol", tol, low=0.0, strict=True)
         self.feas_tol = real_param("feas_tol", feas_tol, low=0.0, strict=True)
         self.qp = choice_param("qp", qp, _QP_BACKENDS)
-        self.hessian = choice_param("hessian", hessian, ("structured", "bfgs"))
+        self.hessian = choice_param("hessian", hessian, _HESSIANS)
         self.stall_exit = flag_param("stall_exit", stall_exit)
         self._qp = _QP_BACKENDS[qp]()
 
@@ -644,7 +939,12 @@ class SqpWaypointSolver(WaypointSolver):
         lo, hi = problem.lower, problem.upper
         cur = _Iterate(w, problem.objective(w), problem.gradient(w), model.g0, model.j0)
         structured = self.hessian == "structured"
-        curv = _CURV_INIT * np.eye(n) if structured else np.eye(n)
+        part = _Partition(model) if self.hessian == "partitioned" else None
+        v_cur = model.nl0  # the nonlinear terms' d phi / d z at cur.w (partitioned)
+        if part is not None:
+            curv = np.zeros((0, 0))
+        else:
+            curv = _CURV_INIT * np.eye(n) if structured else np.eye(n)
         nu = 1.0
         qp_solves = elastic_steps = 0
         elastic_mode = False
@@ -657,7 +957,11 @@ class SqpWaypointSolver(WaypointSolver):
                 status = "deadline"
                 break
             iterations += 1
-            b = _Sym(model.plus_objective_hessian(cur.w, curv) if structured else curv)
+            b: _Sym | _SparseSym
+            if part is not None:
+                b = part.hessian(cur.w)
+            else:
+                b = _Sym(model.plus_objective_hessian(cur.w, curv) if structured else curv)
             dlo = np.maximum(lo - cur.w, -_MAX_STEP)
             dhi = np.minimum(hi - cur.w, _MAX_STEP)
             if not elastic_mode:
@@ -714,9 +1018,15 @@ class SqpWaypointSolver(WaypointSolver):
                 status = "line_search"
                 break
             wt, ft, full = trial
-            gt, jt = model.rows_and_jacobian(wt)
-            new = _Iterate(wt, ft, problem.gradient(wt), gt, jt)
-            curv = self._update(curv, cur, new, lam, structured)
+            if part is not None:
+                gt, jt, vt = model.evaluate(wt)
+                new = _Iterate(wt, ft, problem.gradient(wt), gt, jt)
+                part.update(new.w - cur.w, lam, v_cur, vt)
+                v_cur = vt
+            else:
+                gt, jt = model.rows_and_jacobian(wt)
+                new = _Iterate(wt, ft, problem.gradient(wt), gt, jt)
+                curv = self._update(curv, cur, new, lam, structured)
             cur = new
             capped = bool(np.max(np.abs(d), initial=0.0) >= 0.999 * _MAX_STEP)
             if (
@@ -743,7 +1053,7 @@ class SqpWaypointSolver(WaypointSolver):
         return max(float(np.max(np.abs(stat), initial=0.0)), primal, compl)
 
     def _elastic(
-        self, b: _Sym, cur: _Iterate, nu: float, dlo: np.ndarray, dhi: np.ndarray
+        self, b: _Sym | _SparseSym, cur: _Iterate, nu: float, dlo: np.ndarray, dhi: np.ndarray
     ) -> _QpResult:
         """The elastic QP in ``(d, t)`` with step bounds ``dlo <= d <= dhi``; ``x = (d, t)``.
 
@@ -771,7 +1081,7 @@ class SqpWaypointSolver(WaypointSolver):
         problem: WaypointProblem,
         model: _Model,
         cur: _Iterate,
-        b: _Sym,
+        b: _Sym | _SparseSym,
         d: np.ndarray,
         merit_data: tuple[float, float, float],
         step_data: tuple[np.ndarray, np.ndarray, bool],
