@@ -230,7 +230,8 @@ class BudgetRun:
 def budget_episode(solver: WaypointSolver, budget: float | None, clock: VirtualClock) -> BudgetRun:
     """Kinematic ``multi_stacking_5x2`` seed 0 with ``solver``, on the virtual ``clock``.
 
-    The timing and horizon solves cost :data:`REST_S` of it per cycle.
+    The search runs in the cycles (``search_workers=0``). The timing and horizon solves
+    cost :data:`REST_S` of it per cycle.
     """
     planner = registry.create(
         "planner",
@@ -239,6 +240,7 @@ def budget_episode(solver: WaypointSolver, budget: float | None, clock: VirtualC
         timing_solver=BusyTiming(clock),
         horizon_solver=BusyHorizon(clock),
         cycle_budget=budget,
+        search_workers=0,  # the search in the cycles, within the budget (a worker: its own tests)
         clocks=clock.clocks,
     )
     searches: list[Candidate | None] = []
@@ -361,9 +363,12 @@ def test_a_candidate_solve_longer_than_the_budget_is_cut_and_resumed() -> None:
     assert cpu[0] <= BUDGET_S + CHUNK_S + REST_S
     assert max(cpu[1:]) <= BUDGET_S + CHUNK_S, f"a cycle took {max(cpu[1:]):.4f} s"
     # here the incumbent's solve costs nothing and a cut solve starts with its cycle, so
-    # every cut solve stops exactly at its deadline: B - e_rest after the cycle began
+    # every cut solve stops exactly at its deadline: B - e_rest after the cycle began (B in
+    # the first cycle, which starts the search before any rest was measured)
     assert solver.slices, "some candidate solves were stopped at their deadline"
-    assert set(solver.slices) == {round((BUDGET_S - REST_S) / CHUNK_S)}
+    first, *later = solver.slices
+    assert first in {round((BUDGET_S - REST_S) / CHUNK_S), round(BUDGET_S / CHUNK_S)}
+    assert set(later) == {round((BUDGET_S - REST_S) / CHUNK_S)}
     # solved whole, a candidate's solve takes a cycle past twice the budget
     assert max(r.cpu["total"] for r in whole.result.records) == DEAR_CHUNKS * CHUNK_S + REST_S
     assert DEAR_CHUNKS * CHUNK_S > 2 * BUDGET_S

@@ -361,7 +361,9 @@ def reassign_observations() -> Iterator[Observation]:
 
 
 def test_reassign_events_match_the_assignment_column(solvers: tuple, tmp_path: Path) -> None:
-    mpc = GocMpc(pick_place(), *solvers, options=CycleOptions(reassign_period=1))
+    # the search in the cycles: a worker's reply would come when its process is up
+    options = CycleOptions(reassign_period=1, search_workers=0)
+    mpc = GocMpc(pick_place(), *solvers, options=options)
     obs = list(reassign_observations())
     mpc.reset(obs[0])
     records: list[CycleRecord] = [mpc.step(o).record for o in obs]

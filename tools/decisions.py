@@ -7,6 +7,11 @@ progress, backtrack, reassignment, infeasibility and disturbance, with its time 
 and the ``assignment`` column of ``cycles.csv`` (run-length encoded). ``record`` writes
 them to the reference file; ``check`` runs the set again and reports every difference.
 
+Numbers inside events compare within :data:`VALUE_TOL` (rounding), everything else
+exactly. Every run has no cycle budget (``planner.cycle_budget=null``): each assignment search then
+runs to its end in the cycle that starts it, in that cycle (no search worker), so the
+decisions do not depend on the machine's speed or load.
+
 Physics and BLAS round differently on different processors, so record and check on the
 same machine; this is why the check is not part of CI.
 
@@ -55,6 +60,15 @@ RUNS: dict[str, list[str]] = {
 }
 """Run name -> ``goc run`` overrides."""
 
+VALUE_TOL = 1e-9
+"""Numbers in events (positions [m], violations) count as the same within this, relative to
+their size or 1: a decision is which event happens in which cycle, with which agents and
+nodes; a backend whose iterates differ only by rounding changes none (times are on the
+cycle grid and compare exactly all the same, to far better than this)."""
+
+UNTIMED = ["planner.cycle_budget=null"]
+"""Added to every run: decisions that do not depend on the machine's speed."""
+
 
 def _goc() -> str:
     exe = Path(sys.executable).with_name("goc")
@@ -74,7 +88,14 @@ def _rle(column: list[str]) -> list[list[Any]]:
 def run_one(name: str, overrides: list[str], work: Path) -> dict[str, Any]:
     """Run one episode and return its decisions."""
     run_dir = work / name
-    cmd = [_goc(), "run", *overrides, f"hydra.run.dir={run_dir}", "progress=false"]
+    cmd = [
+        _goc(),
+        "run",
+        *overrides,
+        *UNTIMED,
+        f"hydra.run.dir={run_dir}",
+        "progress=false",
+    ]
     env = {**os.environ, "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
     proc = subprocess.run(cmd, capture_output=True, text=True, env=env, check=False)
     if proc.returncode != 0:
@@ -129,6 +150,9 @@ def _first_difference(a: Any, b: Any, path: str = "") -> str | None:
         if len(a) != len(b):
             return f"{path}: length {len(a)} != {len(b)}"
         return None
+    if isinstance(a, float) and isinstance(b, float):
+        close = abs(a - b) <= VALUE_TOL * max(1.0, abs(a), abs(b))
+        return None if close else f"{path}: {a!r} != {b!r}"
     return None if a == b else f"{path}: {a!r} != {b!r}"
 
 

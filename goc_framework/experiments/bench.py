@@ -122,10 +122,13 @@ def run_scenario(
     resets: list[tuple[float, float]] = []
     firsts: list[tuple[float, float]] = []
     budget: float | None = None
+    workers = 0
     for seed in seeds:
         planner = planner_factory()
         planner_name = getattr(planner, "name", planner_name)
-        budget = getattr(getattr(planner, "options", None), "cycle_budget", None)
+        options = getattr(planner, "options", None)
+        budget = getattr(options, "cycle_budget", None)
+        workers = int(getattr(options, "workers", 0))
         world = registry.create("env", "kinematic")
         result = run_episode(world, GroundTruth(), planner, task, seed, scenario.max_time)
         successes += bool(result.metrics["success"])
@@ -172,9 +175,23 @@ def run_scenario(
         "first_command_cpu_s": max(f[1] for f in firsts),
         "budget_s": budget,
         "max_cycle_cpu_over_budget": cpu["max_cycle_cpu_s"] / budget if budget else None,
+        "search_workers": workers,
         "baseline_ratio": None,
         "baseline_cpu_ratio": None,
     }
+
+
+def workers_line(rows: Sequence[dict[str, Any]]) -> str:
+    """Which scenarios ran their assignment search in a worker process (another core)."""
+    names = [r["name"] for r in rows if r.get("search_workers")]
+    if not names:
+        return "search workers: none (every search in the control thread's cycles)\n\n"
+    every = len(names) == len(rows)
+    which = "every scenario" if every else ", ".join(names)
+    return (
+        f"search workers: 1 in {which} (the assignment search on a second core; "
+        "the CPU figures are the control thread's)\n\n"
+    )
 
 
 def _medians(samples: dict[str, list[float]]) -> dict[str, float]:
@@ -405,6 +422,7 @@ def bench(names: str | None, seeds: int, out: Path | None, baseline: str | None 
     return (
         unit_line(unit)
         + "\n"
+        + workers_line(rows)
         + table(rows)
         + "\nIn units of u:\n\n"
         + table(rows, unit["unit_s"] if unit["unit_s"] is not None else 0.0)

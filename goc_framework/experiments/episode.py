@@ -167,70 +167,75 @@ def run_episode(
     perception.reset(task)
     truth, obs = obs, perception.observe(obs)
     planner.adopt_margins(world.margins)
-    set_up = stamp()
-    planner.reset(with_workspaces(task, world.workspaces), obs)
-    reset_wall, reset_cpu = time.perf_counter() - set_up[0], time.thread_time() - set_up[1]
-    if viz is not None:
-        viz.on_reset(EpisodeStart(task, world, planner, truth, obs, int(seed)))
-    records: list[CycleRecord] = []
-    events: list[Event] = []
-    tracking = TrackingMonitor(world.tracking_limits, task.num_agents)
-    q_prev = np.asarray(obs.q, float).copy()
-    length = 0.0
-    makespan: float | None = None
-    with frozen_heap():
-        while obs.t < max_time:
-            out = planner.step(obs)
-            records.append(out.record)
-            world.note_cycle(out.record)
-            first_event = len(events)
-            events.extend(out.record.events)
-            before, obs = obs, world.step(out.command)
-            for fault in tracking.update(before, out.command, obs):
-                events.append(fault)
-                log.warning(
-                    "agent %s: arm off its command by %.3f m since t=%.2f s",
-                    task.agents[fault.agent].name,
-                    fault.error,
-                    fault.since,
-                )
-            for trig in triggers:
-                trig.update(out.record)
-                if trig.ready(obs.t):
-                    info = world.disturb(trig.dist.kind, **trig.dist.params)
-                    events.append(DisturbanceEvent(info))
-                    trig.fired = True
-                    log.info("disturbance %s at t=%.2f s", trig.dist.kind, obs.t)
-            if on_observation is not None:
-                on_observation(world, obs)
-            if viz is not None:
-                cycle_solves = solves() if solves is not None else {}
-                viz.on_cycle(
-                    CycleView(
-                        len(records) - 1,
-                        truth,
-                        before,
-                        out.command,
-                        out.record,
-                        events[first_event:],
-                        obs,
-                        planner,
-                        world,
-                        cycle_solves,
+    try:
+        set_up = stamp()
+        planner.reset(with_workspaces(task, world.workspaces), obs)
+        reset_wall, reset_cpu = time.perf_counter() - set_up[0], time.thread_time() - set_up[1]
+        if viz is not None:
+            viz.on_reset(EpisodeStart(task, world, planner, truth, obs, int(seed)))
+        records: list[CycleRecord] = []
+        events: list[Event] = []
+        tracking = TrackingMonitor(world.tracking_limits, task.num_agents)
+        q_prev = np.asarray(obs.q, float).copy()
+        length = 0.0
+        makespan: float | None = None
+        with frozen_heap():
+            while obs.t < max_time:
+                out = planner.step(obs)
+                records.append(out.record)
+                world.note_cycle(out.record)
+                first_event = len(events)
+                events.extend(out.record.events)
+                before, obs = obs, world.step(out.command)
+                for fault in tracking.update(before, out.command, obs):
+                    events.append(fault)
+                    log.warning(
+                        "agent %s: arm off its command by %.3f m since t=%.2f s",
+                        task.agents[fault.agent].name,
+                        fault.error,
+                        fault.since,
                     )
+                for trig in triggers:
+                    trig.update(out.record)
+                    if trig.ready(obs.t):
+                        info = world.disturb(trig.dist.kind, **trig.dist.params)
+                        events.append(DisturbanceEvent(info))
+                        trig.fired = True
+                        log.info("disturbance %s at t=%.2f s", trig.dist.kind, obs.t)
+                if on_observation is not None:
+                    on_observation(world, obs)
+                if viz is not None:
+                    cycle_solves = solves() if solves is not None else {}
+                    viz.on_cycle(
+                        CycleView(
+                            len(records) - 1,
+                            truth,
+                            before,
+                            out.command,
+                            out.record,
+                            events[first_event:],
+                            obs,
+                            planner,
+                            world,
+                            cycle_solves,
+                        )
+                    )
+                truth, obs = obs, perception.observe(obs)
+                length += float(
+                    np.linalg.norm(np.asarray(obs.q)[:, :3] - q_prev[:, :3], axis=1).sum()
                 )
-            truth, obs = obs, perception.observe(obs)
-            length += float(np.linalg.norm(np.asarray(obs.q)[:, :3] - q_prev[:, :3], axis=1).sum())
-            q_prev = np.asarray(obs.q, float).copy()
-            if on_step is not None:
-                on_step(float(obs.t), len(records))
-            if planner.done:
-                makespan = obs.t
-                if planner.status == "done":
-                    world.settle()
-                break
-            if world.episode_over:
-                break
+                q_prev = np.asarray(obs.q, float).copy()
+                if on_step is not None:
+                    on_step(float(obs.t), len(records))
+                if planner.done:
+                    makespan = obs.t
+                    if planner.status == "done":
+                        world.settle()
+                    break
+                if world.episode_over:
+                    break
+    finally:
+        planner.close()
     verdict = world.evaluate()
     reason = verdict.reason
     if planner.status == "infeasible":

@@ -125,6 +125,13 @@ class Planner(ABC):
         """Whether the planner has finished or given up."""
         return self.status != "running"
 
+    def close(self) -> None:  # noqa: B027 - optional
+        """Release what :meth:`reset` started (worker processes, say); the episode is over.
+
+        The episode runner calls it when an episode ends, also on an error or Ctrl-C;
+        ``reset`` may be called again afterwards. The default has nothing to release.
+        """
+
     def adopt_margins(self, margins: Mapping[str, float]) -> None:  # noqa: B027 - optional
         """Raise safety margins to at least a world's margins.
 

@@ -19,8 +19,11 @@ from the stages' values at the end (:func:`~goc_framework.mpc.laps.cycle_record`
 
 from __future__ import annotations
 
+import logging
+
 import numpy as np
 
+from goc_framework.errors import GocError
 from goc_framework.interfaces.events import Event
 from goc_framework.interfaces.planner import SYSTEM_CLOCKS, Clocks, CycleOutput, Stamp, stamp
 from goc_framework.interfaces.world import Observation
@@ -31,17 +34,21 @@ from goc_framework.mpc.horizon_stage import hold_command, horizon_stage, referen
 from goc_framework.mpc.laps import Lap, cycle_record, lap
 from goc_framework.mpc.options import CycleOptions
 from goc_framework.mpc.phases import Graph, backtrack, progress
-from goc_framework.mpc.search_schedule import SearchHook, SearchSchedule
+from goc_framework.mpc.search_schedule import CANDIDATE_LIMITS, SearchHook, SearchSchedule
+from goc_framework.mpc.search_worker import SearchWorker
 from goc_framework.mpc.timing_stage import Timed, timing_stage
 from goc_framework.mpc.waypoint_stage import WaypointStage, waypoint_context, waypoint_stage
 from goc_framework.planning.agent_rows import RowPlan, RowSettings, plan_rows, still_lifting
 from goc_framework.planning.assignment.candidates import Candidate, SearchOptions
-from goc_framework.planning.assignment.search import SearchJob, StepCosts, search
+from goc_framework.planning.assignment.reachability import PinMonitor
+from goc_framework.planning.assignment.search import SearchJob, StepCosts, model_first
 from goc_framework.planning.observed import KeypointMemory
 from goc_framework.planning.problems.waypoint import WaypointOptions, tightened
 from goc_framework.planning.slots import HorizonSolver, TimingSolver, WaypointSolver
 
 __all__ = ["GocMpc"]
+
+log = logging.getLogger(__name__)
 
 
 class GocMpc:
@@ -89,11 +96,13 @@ class GocMpc:
     def reset(self, obs: Observation) -> None:
         """Start a new episode from the first observation.
 
-        With a budget, cycles leave the search what their own solves do not use; before the
-        first there is no plan to follow meanwhile, so the first assignment and its
-        waypoints are searched to the end here (a robot loop calls ``reset`` before it
-        starts; the episode reports its time, not a cycle).
+        With a budget, the first plan is the cost model's best assignment solved once
+        (:func:`~goc_framework.planning.assignment.search.model_first`), and the first cycle
+        starts the full search (in the worker, or within the cycles' budget) while the
+        agents already follow it. Without a budget the first cycle searches to the end.
+        A previous episode's search worker is stopped first.
         """
+        self.close()
         state = EpisodeState.start(self.task, obs)
         opts, costs, searched = self.opts, StepCosts(), -1
         self.row_settings = RowSettings(
@@ -108,6 +117,9 @@ class GocMpc:
         if opts.cycle_budget is not None:
             searched = self._first_plan(state, obs, costs)
         self.state = state
+        self.pins = PinMonitor()
+        """The episode's unreachable-node check (run again when its inputs change)."""
+        worker = self._worker() if opts.workers else None
         self.schedule = SearchSchedule(
             self.waypoint_solver,
             self.search_options,
@@ -116,19 +128,40 @@ class GocMpc:
             self.clocks.cpu,
             costs,
             searched,
+            worker,
         )
 
+    def _worker(self) -> SearchWorker | None:
+        """The episode's search worker (``search_workers=auto``: none if it cannot start).
+
+        Raises:
+            GocError: ``search_workers=1`` and the worker cannot start.
+        """
+        try:
+            return SearchWorker(self.waypoint_solver, self.search_options, CANDIDATE_LIMITS)
+        except GocError as exc:
+            if self.opts.search_workers != "auto":
+                raise
+            log.warning("%s: the assignment search runs in the cycles", exc)
+            return None
+
+    def close(self) -> None:
+        """Stop the episode's search worker, if any (``reset`` and the episode's end do)."""
+        schedule: SearchSchedule | None = getattr(self, "schedule", None)
+        if schedule is not None:
+            schedule.close()
+
     def _first_plan(self, state: EpisodeState, obs: Observation, costs: StepCosts) -> int:
-        """Search the first assignment to its end and adopt it; its steps teach ``costs``.
+        """Adopt the cost model's best assignment, solved once; its solve teaches ``costs``.
 
         Returns:
-            The ``R`` epoch the search was made for, or ``-1`` when it found no feasible
-            assignment (the first cycle then starts a search).
+            ``-1``: the first cycle starts the search (also when the model's choice has no
+            feasible plan: the first cycle then searches until it has one).
         """
         ctx = waypoint_context(
             self.plan_task, state, state.observe(obs, self.task), self.wp_options
         )
-        best, _ = search(
+        best = model_first(
             ctx,
             self.waypoint_solver,
             state.assign,
@@ -136,12 +169,12 @@ class GocMpc:
             self.search_options,
             costs,
             self.clocks.cpu,
+            CANDIDATE_LIMITS,
         )
-        if best is None:
-            return -1
-        state.adopt(best)
-        state.searched_once = True
-        return state.epoch
+        if best is not None:
+            state.adopt(best)
+            state.searched_once = True
+        return -1
 
     def step(self, obs: Observation) -> CycleOutput:
         """Run one cycle on an observation and return the command and its record.
@@ -160,7 +193,14 @@ class GocMpc:
         t0 = stamp(clocks)
         ctx = waypoint_context(self.plan_task, state, obs, self.wp_options)
         slot1 = waypoint_stage(  # lines 7-10
-            self.schedule, ctx, state, obs.t, opts.infeasible_patience, start[1], self.on_search
+            self.schedule,
+            ctx,
+            state,
+            obs.t,
+            opts.infeasible_patience,
+            start[1],
+            self.on_search,
+            self.pins,
         )
         assign = state.assign
         state.apply_waypoints(slot1)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass
 
 from goc_framework.errors import ConfigError
@@ -16,6 +17,8 @@ MAX_COUNT = 10_000
 """Largest valid ``horizon_steps``, ``reassign_period``, ``infeasible_patience`` and
 ``solve_top`` (a larger horizon only costs memory and time; the others never need it)."""
 
+SEARCH_WORKERS = (0, 1, "auto")
+"""Valid ``search_workers`` values."""
 DEFAULT_CYCLE_BUDGET = 0.025
 """``cycle_budget`` [s]: three quarters of a 30 Hz camera frame (33 ms), which leaves room
 for what the budget does not bound (the incumbent's own solves, a step dearer than its
@@ -119,6 +122,7 @@ class CycleOptions:
     balance: float = 0.5
     hysteresis: float = 0.02
     cycle_budget: float | None = DEFAULT_CYCLE_BUDGET
+    search_workers: int | str = "auto"
 
     def __post_init__(self) -> None:
         check_options(
@@ -163,3 +167,27 @@ class CycleOptions:
                 f"planner.cycle_budget={budget!r}; valid: a finite number > 0 [s], "
                 "or null (every search runs to its end in one cycle)"
             )
+        workers = self.search_workers
+        if not (workers == "auto" or (type(workers) is int and workers in SEARCH_WORKERS)):
+            raise ConfigError(
+                f"planner.search_workers={workers!r}; valid: "
+                f"{', '.join(repr(v) for v in SEARCH_WORKERS)} "
+                "(more than one worker is not supported)"
+            )
+
+    @property
+    def workers(self) -> int:
+        """The search workers this episode runs: 0 without a budget; see ``search_workers``."""
+        if self.cycle_budget is None:
+            return 0
+        if self.search_workers == "auto":
+            return 1 if available_cores() >= 2 else 0
+        return int(self.search_workers)
+
+
+def available_cores() -> int:
+    """The cores this process may run on (its CPU affinity, else ``os.cpu_count()``)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        return os.cpu_count() or 1

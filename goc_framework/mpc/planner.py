@@ -80,7 +80,8 @@ class GocMpcPlanner(Planner):
             self.options = dataclasses.replace(self.options, **raised)
 
     def reset(self, task: TaskGraph, obs: Observation) -> None:
-        """Build the controller for ``task`` and reset its state."""
+        """Build the controller for ``task`` and reset its state (the previous one closed)."""
+        self.close()
         self.mpc = GocMpc(task, *self.solvers, options=self.options, clocks=self.clocks)
         self.mpc.reset(obs)
         self.status, self.reason = "running", ""
@@ -91,6 +92,11 @@ class GocMpcPlanner(Planner):
         out = self.mpc.step(obs)
         self.status, self.reason = self.mpc.status, self.mpc.reason
         return out
+
+    def close(self) -> None:
+        """Stop the controller's search worker, if any."""
+        if self.mpc is not None:
+            self.mpc.close()
 
 
 def _limits(value: Any) -> Any:

@@ -20,8 +20,13 @@ from goc_framework.interfaces.events import Infeasible, Reassign
 from goc_framework.interfaces.world import Observation
 from goc_framework.model.graph import TaskGraph
 from goc_framework.mpc.search_schedule import Incumbent, SearchHook, SearchSchedule
-from goc_framework.planning.assignment.candidates import Candidate, WaypointContext, candidate
-from goc_framework.planning.assignment.reachability import Pin, unreachable_pin
+from goc_framework.planning.assignment.candidates import (
+    Candidate,
+    WaypointContext,
+    candidate,
+    solve_from,
+)
+from goc_framework.planning.assignment.reachability import Pin, PinMonitor, unreachable_pin
 from goc_framework.planning.problems.waypoint import WaypointOptions
 
 
@@ -85,6 +90,7 @@ def waypoint_stage(
     patience: int,
     cpu0: float,
     on_search: SearchHook | None,
+    pins: PinMonitor | None = None,
 ) -> WaypointStage:
     """Lines 7-10: the candidate to follow this cycle.
 
@@ -96,8 +102,11 @@ def waypoint_stage(
         patience: Cycles without a feasible candidate before the controller gives up.
         cpu0: The CPU clock's reading when the cycle began [s].
         on_search: Called when a search finishes.
+        pins: The episode's pin check (checks again only when its inputs changed); ``None``:
+            :func:`~goc_framework.planning.assignment.reachability.unreachable_pin` itself.
     """
-    pin = unreachable_pin(ctx.task, ctx.remaining, state.assign, ctx.keypoints, ctx.offsets)
+    check = unreachable_pin if pins is None else pins.check
+    pin = check(ctx.task, ctx.remaining, state.assign, ctx.keypoints, ctx.offsets)
     if pin is not None:
         return _unreachable(ctx, state, pin, t)
     inc = Incumbent(state.assign, state.cand, state.warm, state.epoch)
@@ -147,7 +156,10 @@ def _failure(
     if fallback is None:
         fallback = candidate(ctx, state.assign)
         if fallback is not None:
-            fallback.solution = schedule.solver.solve(fallback.problem, fallback.problem.w_guess)
+            w0 = fallback.problem.w_guess
+            fallback.solution = solve_from(
+                schedule.solver, fallback.problem, w0, None, schedule.candidate_limits
+            )
     return WaypointStage(
         fallback,
         None,

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import itertools
 from collections.abc import Iterable, Iterator, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -22,7 +22,7 @@ from goc_framework.planning.problems.waypoint import (
     WaypointProblem,
     build_waypoint_problem,
 )
-from goc_framework.planning.slots import WaypointSolution, WaypointSolver
+from goc_framework.planning.slots import SolveLimits, WaypointSolution, WaypointSolver
 from goc_framework.planning.traversal import AgentPaths, agent_paths, sequence_holds
 
 
@@ -101,6 +101,7 @@ def solve_candidate(
     warm: Mapping[tuple[int, str], np.ndarray] | None,
     by_node: bool = False,
     deadline: float | None = None,
+    limits: SolveLimits | None = None,
 ) -> Candidate:
     """Solve a candidate's problem from the warm start (per agent and node) or its guess.
 
@@ -114,6 +115,9 @@ def solve_candidate(
         deadline: Stop the solve at this reading of the planner's CPU clock [s]
             (``time.thread_time()`` by default;
             :meth:`~goc_framework.planning.slots.WaypointSolver.solve_until`).
+        limits: The solve's other bounds (an iteration cap, an early infeasible exit;
+            :meth:`~goc_framework.planning.slots.WaypointSolver.solve_within`); their
+            ``deadline`` is replaced by ``deadline``.
     """
     w0 = cand.problem.w_guess.copy()
     if warm:
@@ -123,14 +127,24 @@ def solve_candidate(
                 w0[s : s + 4] = warm[(j, v)]
             elif v in nodes:
                 w0[s : s + 4] = nodes[v]
-    cand.solution = solve_from(solver, cand.problem, w0, deadline)
+    cand.solution = solve_from(solver, cand.problem, w0, deadline, limits)
     return cand
 
 
 def solve_from(
-    solver: WaypointSolver, problem: WaypointProblem, w0: np.ndarray, deadline: float | None
+    solver: WaypointSolver,
+    problem: WaypointProblem,
+    w0: np.ndarray,
+    deadline: float | None,
+    limits: SolveLimits | None = None,
 ) -> WaypointSolution:
-    """``solver.solve`` from ``w0``, or ``solve_until`` the CPU clock's ``deadline`` [s]."""
+    """``problem`` solved from ``w0``, within the CPU clock's ``deadline`` [s] and ``limits``.
+
+    ``solver.solve`` without either, ``solve_until`` with a deadline only, ``solve_within``
+    (with that deadline) when ``limits`` bound anything else.
+    """
+    if limits is not None and (limits.max_iter is not None or limits.elastic_limit is not None):
+        return solver.solve_within(problem, w0, replace(limits, deadline=deadline))
     if deadline is None:
         return solver.solve(problem, w0)
     return solver.solve_until(problem, w0, deadline)

@@ -155,6 +155,15 @@ class AssignmentCostModel:
             prev = self._end_of[u.k]
         return total
 
+    def forbid(self, j: int, k: int) -> None:
+        """Count unit ``k`` as out of agent ``j``'s reach (an NLP found it so)."""
+        unit = self.units.get(k)
+        if unit is None or not unit.reachable[j]:
+            return
+        unit.reachable[j] = False
+        self._penalty[(j, k)] = UNREACHABLE
+        self._lengths = {key: v for key, v in self._lengths.items() if key[0] != j}
+
     def feasible(self, assign: Sequence[int]) -> bool:
         """Whether every unit's agent can reach it."""
         return all(u.reachable[assign[k]] for k, u in self.units.items())

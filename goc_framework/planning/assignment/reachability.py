@@ -21,7 +21,7 @@ such node so that the planner can say so at once instead of stalling.
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -298,4 +298,102 @@ def _allowed(
     return tuple(range(task.num_agents))
 
 
-__all__ = ["PIN_SLACK", "REACH_SLACK", "Pin", "excess", "reaches", "unreachable_pin"]
+PIN_MOVED = 1e-3
+"""A :class:`PinMonitor` checks again when a keypoint its last check read moved more than
+this [m] (far inside :data:`PIN_SLACK`)."""
+
+
+class _Reads(Mapping[str, np.ndarray]):
+    """A keypoint mapping that notes which keys were read."""
+
+    def __init__(self, inner: Mapping[str, np.ndarray]) -> None:
+        self.inner = inner
+        self.read: set[str] = set()
+
+    def __getitem__(self, key: str) -> np.ndarray:
+        self.read.add(key)
+        return self.inner[key]
+
+    def __contains__(self, key: object) -> bool:
+        if isinstance(key, str):
+            self.read.add(key)
+        return key in self.inner
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self.inner)
+
+    def __len__(self) -> int:
+        return len(self.inner)
+
+
+class PinMonitor:
+    """:func:`unreachable_pin` once per change of what it depends on (the hot path's form).
+
+    The check is run again when ``R``, the assignment or the set of held keypoints changed,
+    when a grasp offset changed, or when a keypoint the last check read moved more than
+    :data:`PIN_MOVED` (or appeared or vanished); otherwise the last verdict stands. At
+    (50, 10) the check costs about as much as a warm waypoint solve.
+    """
+
+    def __init__(self) -> None:
+        self._key: tuple[object, ...] | None = None
+        self._seen: dict[str, np.ndarray | None] = {}
+        self._offsets: dict[str, np.ndarray] = {}
+        self._verdict: Pin | None = None
+        self.checks = 0
+        """How many times the check ran."""
+
+    def check(
+        self,
+        task: TaskGraph,
+        remaining: Sequence[str],
+        assign: Sequence[int],
+        keypoints: Mapping[str, np.ndarray],
+        offsets: Mapping[str, np.ndarray],
+    ) -> Pin | None:
+        """:func:`unreachable_pin` of these arguments (its last verdict while they hold)."""
+        key = (tuple(remaining), tuple(int(a) for a in assign), tuple(sorted(offsets)))
+        if key == self._key and self._holds(keypoints, offsets):
+            return self._verdict
+        reads = _Reads(keypoints)
+        self._verdict = unreachable_pin(task, remaining, assign, reads, offsets)
+        self._key = key
+        self._seen = {
+            k: (np.array(keypoints[k], float) if k in keypoints else None) for k in reads.read
+        }
+        self._offsets = {k: np.array(r, float) for k, r in offsets.items()}
+        self.checks += 1
+        return self._verdict
+
+    def _holds(
+        self, keypoints: Mapping[str, np.ndarray], offsets: Mapping[str, np.ndarray]
+    ) -> bool:
+        """Whether the keypoints read and the offsets are where the last check saw them."""
+        for k, r in offsets.items():
+            if not np.array_equal(np.asarray(r, float), self._offsets[k]):
+                return False
+        for k, seen in self._seen.items():
+            now = keypoints.get(k)
+            if (now is None) != (seen is None):
+                return False
+            moved = now is not None and seen is not None and _moved(now, seen)
+            if moved:
+                return False
+        return True
+
+
+def _moved(now: np.ndarray, seen: np.ndarray) -> bool:
+    """Whether a keypoint is further than :data:`PIN_MOVED` [m] (per axis) from ``seen``."""
+    return float(np.max(np.abs(np.asarray(now, float) - seen))) > PIN_MOVED
+
+
+__all__ = [
+    "PIN_MOVED",
+    "PIN_SLACK",
+    "REACH_SLACK",
+    "Pin",
+    "PinMonitor",
+    "excess",
+    "reaches",
+    "unreachable_pin",
+]

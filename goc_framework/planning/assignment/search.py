@@ -35,6 +35,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from goc_framework.model.constraints.primitives import Reach, ReachHole
+from goc_framework.model.graph import TaskGraph
 from goc_framework.planning.assignment.candidates import (
     Candidate,
     SearchOptions,
@@ -49,7 +51,7 @@ from goc_framework.planning.assignment.candidates import (
     solve_from,
 )
 from goc_framework.planning.assignment.cost_model import AssignmentCostModel
-from goc_framework.planning.slots import WaypointSolver
+from goc_framework.planning.slots import SolveLimits, WaypointSolver
 
 __all__ = [
     "STEP_KINDS",
@@ -59,6 +61,7 @@ __all__ = [
     "StepCosts",
     "WaypointContext",
     "candidate",
+    "model_first",
     "score",
     "search",
     "solve_candidate",
@@ -70,6 +73,9 @@ STEP_KINDS = ("build", "solve", "model", "descent")
 """The kinds of step a job asks leave for: build a candidate's problem, solve one, set up
 the cost model (and score a chunk of assignments with it), or make one move of its local
 search."""
+FIRST_REPAIRS = 3
+""":func:`model_first` re-runs the greedy assignment this many times at most, each time
+without the agent-subtask pairs the last solve found out of reach."""
 ENUMERATE_CHUNK = 256
 """Assignments scored by the cost model per ``model`` step while it enumerates them."""
 
@@ -146,6 +152,8 @@ class SearchJob:
         solver: The waypoint slot backend.
         warm_by_node: Start a candidate's node that the warm start has only under another
             agent from that agent's waypoint.
+        limits: Bounds of every candidate's solve besides the step deadline (with a cycle
+            budget: an early exit for a candidate that cannot be made feasible).
     """
 
     def __init__(
@@ -155,6 +163,7 @@ class SearchJob:
         options: SearchOptions,
         solver: WaypointSolver,
         warm_by_node: bool = False,
+        limits: SolveLimits | None = None,
     ) -> None:
         self.incumbent = tuple(int(a) for a in incumbent)
         self.current = self.incumbent
@@ -167,6 +176,7 @@ class SearchJob:
         (:func:`~goc_framework.planning.assignment.candidates.solve_candidate`)."""
         self.options = options
         self.solver = solver
+        self.limits = limits
         self.ctx = ctx
         self.started = ctx.remaining
         """``R`` when the job started."""
@@ -381,10 +391,17 @@ class SearchJob:
             cand.problem.refresh(self.ctx.q0, self.ctx.keypoints)
         deadline = None if self._deadline is None else self._deadline()
         if resume and cand.solution is not None:
-            cand.solution = solve_from(self.solver, cand.problem, cand.solution.w, deadline)
+            cand.solution = solve_from(
+                self.solver, cand.problem, cand.solution.w, deadline, self.limits
+            )
         else:
             solve_candidate(
-                cand, self.solver, self.warm, by_node=self.warm_by_node, deadline=deadline
+                cand,
+                self.solver,
+                self.warm,
+                by_node=self.warm_by_node,
+                deadline=deadline,
+                limits=self.limits,
             )
         self.solves += 1
         assert cand.solution is not None
@@ -470,3 +487,109 @@ def search(
     job.update(ctx, main, warm, built_now=True)
     job.run(lambda kind: True, costs, clock=clock)
     return job.result, job.solves + (main is not None)
+
+
+def model_first(
+    ctx: WaypointContext,
+    solver: WaypointSolver,
+    incumbent: Sequence[int],
+    warm: Mapping[tuple[int, str], np.ndarray] | None,
+    options: SearchOptions,
+    costs: StepCosts | None = None,
+    clock: Clock = time.thread_time,
+    limits: SolveLimits | None = None,
+) -> Candidate | None:
+    """The cost model's best assignment, solved once: a first plan for a fraction of a search.
+
+    The model's best are its ``options.solve_top`` cheapest assignments while there are at
+    most ``options.enumerate_below``, else its greedy assignment (each free subtask, in
+    topological order, to the agent it adds least to), given again up to
+    :data:`FIRST_REPAIRS` times without the pairs a solve left out of reach
+    (:func:`out_of_reach`; the model's reach test is a guess); then the incumbent. Their
+    NLPs are solved in that order until one is feasible: one solve where the model is right.
+
+    Args:
+        ctx: The cycle's problem data.
+        solver: The waypoint slot backend.
+        incumbent: The current assignment (locked subtasks keep their agent).
+        warm: Previous waypoints per ``(agent, node)``.
+        options: Search settings.
+        costs: Where the solve's measured CPU time is recorded (a ``solve`` step).
+        clock: The CPU clock it is timed with [s].
+        limits: The bounds of each solve.
+
+    Returns:
+        The first feasible candidate, or ``None`` when none is (the first cycle then
+        searches until it has one).
+    """
+    inc = tuple(int(a) for a in incumbent)
+    free, _ = free_subtasks(ctx.task, ctx.remaining)
+    m = ctx.task.num_agents
+    spread = list(inc)
+    for i, k in enumerate(free):
+        spread[k] = i % m
+    positions = reference_positions(candidate(ctx, a) for a in (inc, tuple(spread)))
+    if positions is None:
+        return None
+    model = AssignmentCostModel(ctx.task, ctx.remaining, ctx.q0, positions, options.balance)
+
+    def solved(assign: tuple[int, ...]) -> Candidate | None:
+        cand = candidate(ctx, assign)
+        if cand is None:
+            return None
+        t0 = clock()
+        solve_candidate(cand, solver, warm, limits=limits)
+        if costs is not None:
+            costs.record("solve", clock() - t0)
+        return cand
+
+    tried: set[tuple[int, ...]] = set()
+    if m ** len(free) <= options.enumerate_below:
+        pool = sorted((model.cost(a), a) for a in assignments(inc, free, m) if model.feasible(a))
+        for _, a in pool[: options.solve_top]:
+            tried.add(a)
+            if (cand := solved(a)) is not None and np.isfinite(cand.cost):
+                return cand
+    else:
+        for _ in range(FIRST_REPAIRS + 1):
+            a = tuple(model.greedy(inc, free))
+            if a in tried or not model.feasible(a):
+                break
+            tried.add(a)
+            cand = solved(a)
+            if cand is None:
+                break
+            if np.isfinite(cand.cost):
+                return cand
+            out = out_of_reach(cand, ctx.task)
+            if not out:
+                break
+            for j, k in out:
+                model.forbid(j, k)
+    if inc not in tried and (cand := solved(inc)) is not None and np.isfinite(cand.cost):
+        return cand
+    return None
+
+
+def out_of_reach(cand: Candidate, task: TaskGraph, tol: float = 1e-4) -> set[tuple[int, int]]:
+    """``(agent, subtask)`` pairs whose waypoints a solve left outside the agent's reach.
+
+    A reach or workspace row of ``cand``'s problem violated by more than ``tol`` [m] at its
+    solution names the agent and the node of its waypoint; the node's subtasks are the ones
+    the agent cannot do (the cost model's reach test is a generous guess).
+    """
+    if cand.solution is None:
+        return set()
+    w = cand.solution.w
+    at = {s: key for key, s in cand.problem.index.items()}
+    out: set[tuple[int, int]] = set()
+    for term in cand.problem.terms:
+        if not isinstance(term.constraint, Reach | ReachHole) or len(term.maps) != 1:
+            continue
+        key = at.get(term.maps[0].start)
+        if key is None:
+            continue
+        if float(np.max(term.constraint.value(term.z(w)))) > tol:
+            j, v = key
+            out.update((j, k) for k in task.subtasks_of(task.nodes[v]))
+    return out
