@@ -457,6 +457,7 @@ def test_the_model_search_is_within_one_percent_of_exhaustive(task_name: str, se
         registry.create("waypoint", "sqp"),  # the run's defaults (goc run, goc bench)
         registry.create("timing", "varpro"),
         registry.create("horizon", "piqp"),
+        CycleOptions(search_workers=0),  # the searches in this process, where the hook sees them
     )
     assert mpc.search_options.strategy == "model"
     ratios: list[float] = []

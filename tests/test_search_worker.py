@@ -120,6 +120,23 @@ def test_a_worker_chooses_what_the_search_in_the_thread_chooses() -> None:
     assert set(reply.warm) == set(candidate(ctx, reply.assign).problem.index)  # type: ignore[union-attr]
 
 
+def test_an_urgent_search_sends_its_first_feasible_candidate_before_its_choice() -> None:
+    ctx = start_context("multi_stacking_20x6", seed=1)  # 6^20: greedy (feasible), then descent
+    inc = (0,) * len(ctx.task.subtasks)
+    worker = SearchWorker(registry.create("waypoint", "sqp"), SearchOptions(), CANDIDATE_LIMITS)
+    try:
+        worker.start(ctx, inc, {}, 0, urgent=True)
+        first = wait_reply(worker)
+        assert not first.final and worker.busy, "the search goes on after its first plan"
+        assert first.assign is not None and np.isfinite(first.score)
+        last = wait_reply(worker)
+    finally:
+        worker.close()
+    assert last.final and not worker.busy
+    assert last.assign is not None and last.score <= first.score * (1 + 1e-9)
+    assert last.solves > first.solves
+
+
 def after_first_grasp(ctx: WaypointContext) -> WaypointContext:
     """``ctx`` with its first node complete (its subtask now locked to its agent)."""
     first = ctx.remaining[0]
@@ -232,7 +249,9 @@ def gated_episode(solver: GatedSolver, actions: dict[int, Any], task: str) -> tu
 def test_a_slow_worker_never_delays_a_cycle(tmp_path: Path) -> None:
     solver = GatedSolver(tmp_path)
     held = 40
-    result, gates = gated_episode(solver, {held: lambda p: solver.open()}, "multi_stacking_5x2")
+    # 3^8 assignments: reset plans with the cost model alone and the first cycle starts the
+    # search in the worker
+    result, gates = gated_episode(solver, {held: lambda p: solver.open()}, "multi_stacking_8x3")
     assert not solver.timed_out, "a cycle waited for the worker"
     assert all(gates.busy[1:held]), "the worker was at its first search all along"
     assert not any(r.failures for r in result.records[:held]), "the incumbent drove the arms"
@@ -275,10 +294,14 @@ def test_a_bad_worker_count_is_named(bad: object) -> None:
         CycleOptions(search_workers=bad)  # type: ignore[arg-type]
 
 
+def test_no_worker_by_default() -> None:
+    assert CycleOptions().workers == 0
+
+
 @pytest.mark.parametrize(("cores", "budget", "want"), [(2, 0.025, 1), (1, 0.025, 0), (2, None, 0)])
 def test_auto_takes_a_worker_where_there_is_a_second_core(
     monkeypatch: pytest.MonkeyPatch, cores: int, budget: float | None, want: int
 ) -> None:
     monkeypatch.setattr(options_module, "available_cores", lambda: cores)
-    assert CycleOptions(cycle_budget=budget).workers == want
+    assert CycleOptions(cycle_budget=budget, search_workers="auto").workers == want
     assert CycleOptions(cycle_budget=budget, search_workers=0).workers == 0

@@ -170,6 +170,12 @@ def _bench(args: list[str]) -> int:
         "--baseline", default="rekep", help="planner for baseline_ratio ('none': skip it)"
     )
     parser.add_argument(
+        "--search-workers",
+        default="auto",
+        choices=("auto", "0", "1"),
+        help="GoC-MPC's planner.search_workers (default auto: the search on a second core)",
+    )
+    parser.add_argument(
         "--assignment-gap",
         action="store_true",
         help="measure each assignment search against exhaustive search instead",
@@ -185,7 +191,8 @@ def _bench(args: list[str]) -> int:
         sys.stdout.write(assignment_gap(ns.scenarios, ns.seeds))
     else:
         baseline = None if ns.baseline == "none" else ns.baseline
-        sys.stdout.write(bench(ns.scenarios, ns.seeds, ns.out, baseline))
+        workers = ns.search_workers if ns.search_workers == "auto" else int(ns.search_workers)
+        sys.stdout.write(bench(ns.scenarios, ns.seeds, ns.out, baseline, workers))
     return 0
 
 

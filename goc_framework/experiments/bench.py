@@ -354,7 +354,13 @@ def check_seeds(seeds: int) -> None:
         raise ConfigError(f"--seeds must be an integer >= 1, got {seeds!r}")
 
 
-def bench(names: str | None, seeds: int, out: Path | None, baseline: str | None = "rekep") -> str:
+def bench(
+    names: str | None,
+    seeds: int,
+    out: Path | None,
+    baseline: str | None = "rekep",
+    search_workers: int | str = "auto",
+) -> str:
     """Run the selected scenarios and return the tables (and write JSON to ``out``).
 
     The unit ``u`` is the median cycle CPU time of :data:`UNIT_SCENARIO` in this run: of
@@ -373,6 +379,9 @@ def bench(names: str | None, seeds: int, out: Path | None, baseline: str | None 
         baseline: Planner whose average cycle over ours is ``baseline_ratio`` (wall) and
             ``baseline_cpu_ratio`` (CPU), measured on the same scenarios and seeds in this
             run; ``None`` (or not installed): no ratios.
+        search_workers: GoC-MPC's ``planner.search_workers`` (``"auto"``: the assignment
+            search in a worker process where there is a second core; the CPU figures are
+            the control thread's).
 
     Returns:
         The line saying what ``u`` is, the table in ms and the same table in units of ``u``
@@ -392,7 +401,8 @@ def bench(names: str | None, seeds: int, out: Path | None, baseline: str | None 
     rows = []
     t0 = time.perf_counter()
     for sc in scenarios:
-        row = run_scenario(sc, range(seeds))
+        ours = functools.partial(make_planner, search_workers=search_workers)
+        row = run_scenario(sc, range(seeds), ours)
         if baseline is not None:
             base = run_scenario(sc, range(seeds), functools.partial(make_planner, baseline))
             row["baseline_ratio"] = base["avg_cycle_s"] / row["avg_cycle_s"]

@@ -39,9 +39,9 @@ from goc_framework.mpc.search_worker import SearchWorker
 from goc_framework.mpc.timing_stage import Timed, timing_stage
 from goc_framework.mpc.waypoint_stage import WaypointStage, waypoint_context, waypoint_stage
 from goc_framework.planning.agent_rows import RowPlan, RowSettings, plan_rows, still_lifting
-from goc_framework.planning.assignment.candidates import Candidate, SearchOptions
+from goc_framework.planning.assignment.candidates import Candidate, SearchOptions, free_subtasks
 from goc_framework.planning.assignment.reachability import PinMonitor
-from goc_framework.planning.assignment.search import SearchJob, StepCosts, model_first
+from goc_framework.planning.assignment.search import SearchJob, StepCosts, model_first, search
 from goc_framework.planning.observed import KeypointMemory
 from goc_framework.planning.problems.waypoint import WaypointOptions, tightened
 from goc_framework.planning.slots import HorizonSolver, TimingSolver, WaypointSolver
@@ -96,9 +96,11 @@ class GocMpc:
     def reset(self, obs: Observation) -> None:
         """Start a new episode from the first observation.
 
-        With a budget, the first plan is the cost model's best assignment solved once
-        (:func:`~goc_framework.planning.assignment.search.model_first`), and the first cycle
-        starts the full search (in the worker, or within the cycles' budget) while the
+        With a budget, the first plan is made here (:meth:`_first_plan`): the whole first
+        search while the cost model enumerates the assignments, else the cost model's best
+        assignment solved once
+        (:func:`~goc_framework.planning.assignment.search.model_first`), the first cycle
+        starting the full search (in the worker, or within the cycles' budget) while the
         agents already follow it. Without a budget the first cycle searches to the end.
         A previous episode's search worker is stopped first.
         """
@@ -152,29 +154,33 @@ class GocMpc:
             schedule.close()
 
     def _first_plan(self, state: EpisodeState, obs: Observation, costs: StepCosts) -> int:
-        """Adopt the cost model's best assignment, solved once; its solve teaches ``costs``.
+        """The first assignment and its waypoints, adopted; the solves teach ``costs``.
+
+        Where the cost model enumerates the assignments (at most ``enumerate_below``), the
+        whole first search runs here (it costs a few solves); beyond, the cost model's best
+        assignment is solved once (:func:`model_first`) and the first cycle starts the
+        search while the agents follow it.
 
         Returns:
-            ``-1``: the first cycle starts the search (also when the model's choice has no
-            feasible plan: the first cycle then searches until it has one).
+            The ``R`` epoch the search was made for, or ``-1`` when the first cycle starts
+            one (after the cost model's plan, or when nothing feasible was found).
         """
         ctx = waypoint_context(
             self.plan_task, state, state.observe(obs, self.task), self.wp_options
         )
-        best = model_first(
-            ctx,
-            self.waypoint_solver,
-            state.assign,
-            state.warm,
-            self.search_options,
-            costs,
-            self.clocks.cpu,
-            CANDIDATE_LIMITS,
-        )
-        if best is not None:
-            state.adopt(best)
-            state.searched_once = True
-        return -1
+        free, _ = free_subtasks(ctx.task, ctx.remaining)
+        args = (ctx, self.waypoint_solver, state.assign, state.warm, self.search_options, costs)
+        if self.task.num_agents ** len(free) <= self.search_options.enumerate_below:
+            best, _ = search(*args, self.clocks.cpu)
+            searched = state.epoch
+        else:
+            best = model_first(*args, self.clocks.cpu, CANDIDATE_LIMITS)
+            searched = -1
+        if best is None:
+            return -1
+        state.adopt(best)
+        state.searched_once = True
+        return searched
 
     def step(self, obs: Observation) -> CycleOutput:
         """Run one cycle on an observation and return the command and its record.

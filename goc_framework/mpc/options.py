@@ -122,7 +122,7 @@ class CycleOptions:
     balance: float = 0.5
     hysteresis: float = 0.02
     cycle_budget: float | None = DEFAULT_CYCLE_BUDGET
-    search_workers: int | str = "auto"
+    search_workers: int | str = 0
 
     def __post_init__(self) -> None:
         check_options(

@@ -55,14 +55,15 @@ RESOLVE_MAX_ITER = 10
 """With a budget, the incumbent's warm re-solve stops after this many SQP iterations (a warm
 re-solve converges in a few; one that does not is cut here and, when its last iterate is
 infeasible, the previous plan is kept)."""
-ELASTIC_LIMIT = 3
+ELASTIC_LIMIT = 8
 """With a budget, a candidate's solve gives up after this many iterations in a row without
 a feasible linearised step (instead of raising the elastic penalty to its end: such
 candidates are rejected anyway, and each further elastic QP costs a whole solve)."""
 CANDIDATE_LIMITS = SolveLimits(elastic_limit=ELASTIC_LIMIT)
-"""The bounds of a solve from a cold or rebuilt start with a budget (a candidate's, the
-incumbent's after an event, the first plan's), besides a search step's deadline."""
-INCUMBENT_LIMITS = SolveLimits(max_iter=RESOLVE_MAX_ITER, elastic_limit=ELASTIC_LIMIT)
+"""The bounds of a search candidate's solve with a budget (in the cycles or in the worker),
+of the first plan's and of the fallback solved when nothing is feasible, besides a search
+step's deadline."""
+INCUMBENT_LIMITS = SolveLimits(max_iter=RESOLVE_MAX_ITER)
 """The bounds of the incumbent's warm re-solve with a budget."""
 
 MAX_WORKER_LOSSES = 3
@@ -107,11 +108,6 @@ class Planned:
     solves: int
 
 
-def _fits(cand: Candidate | None, ctx: WaypointContext) -> bool:
-    """Whether ``cand`` plans exactly the nodes of ``ctx`` (the cycle can go on following it)."""
-    return cand is not None and set(cand.problem.paths.order) == set(ctx.remaining)
-
-
 class SearchSchedule:
     """The assignment search of one episode, scheduled across cycles: :meth:`plan`.
 
@@ -154,8 +150,8 @@ class SearchSchedule:
         """NLP solves the worker's searches reported (not counted in any cycle's)."""
         self.worker_losses = 0
         """Workers lost so far."""
-        self.rescued = -1
-        """The last ``R`` epoch whose lack of a plan the in-thread search tried to mend."""
+        self.urgent = -1
+        """The last ``R`` epoch whose lack of a feasible plan restarted the worker."""
         bounded = budget is not None
         self.candidate_limits = CANDIDATE_LIMITS if bounded else None
         self.incumbent_limits = INCUMBENT_LIMITS if bounded else None
@@ -180,10 +176,15 @@ class SearchSchedule:
         self.cycles_since_search += 1
         if self.worker is not None and self.job is None:
             planned = self._plan_with_worker(ctx, inc)
-            if planned.best is not None or _fits(inc.cand, ctx) or self.rescued == inc.epoch:
-                return planned  # (no feasible plan: the previous one is followed meanwhile)
-            # no plan for this R: once, the in-thread search works past the budget for one
-            self.rescued = inc.epoch
+            if planned.best is not None:
+                return planned
+            if self.urgent != inc.epoch:  # the worker starts again, greedy first
+                self.urgent, self.searched_epoch, self.cycles_since_search = inc.epoch, inc.epoch, 0
+                self._send(lambda w: w.start(ctx, inc.assign, dict(inc.warm), inc.epoch, True))
+            if inc.cand is not None:
+                return planned  # the stage follows the previous plan, or the incumbent's
+            # no plan ever (the first plan failed): the in-thread search works past the
+            # budget until it has one
             self.failed = False
             self.job = self._job(ctx, inc)
             found, n = self._work(ctx, None, inc, True, cpu0, on_search)
@@ -265,7 +266,7 @@ class SearchSchedule:
         except WorkerLostError as exc:
             self._replace_worker(exc)
             return None
-        if reply is not None:
+        if reply is not None and reply.final:
             self.worker_solves += reply.solves
         return reply
 
@@ -326,7 +327,7 @@ class SearchSchedule:
         t1 = self.cpu()
         if main is None:
             return None
-        solve_candidate(main, self.solver, inc.warm, limits=self.candidate_limits)
+        solve_candidate(main, self.solver, inc.warm)
         self.costs.record("build", t1 - t0)
         return main
 

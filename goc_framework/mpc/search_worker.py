@@ -118,12 +118,16 @@ class SearchRequest:
         data: The data of the cycle that starts the search.
         incumbent: The current assignment.
         warm: Previous waypoints per ``(agent, node)``.
+        urgent: The incumbent has no feasible plan: the cost model's greedy assignment is
+            solved first and the first feasible candidate is sent at once (a reply with
+            ``final=False``), before the search goes on to its end.
     """
 
     job: int
     data: CycleData
     incumbent: tuple[int, ...]
     warm: Warm
+    urgent: bool = False
 
 
 @dataclass(frozen=True)
@@ -146,7 +150,9 @@ class SearchReply:
         remaining: ``R`` of the data it was chosen on.
         warm: Its waypoints per ``(agent, node)`` [m, rad].
         score: Its score on those data.
-        solves: Waypoint NLP solves the search made.
+        solves: Waypoint NLP solves the search made (so far).
+        final: The search's choice (``False``: an urgent search's first feasible
+            candidate; the choice follows).
     """
 
     job: int
@@ -155,6 +161,7 @@ class SearchReply:
     warm: Warm
     score: float
     solves: int
+    final: bool = True
 
 
 def waypoints_of(cand: Candidate) -> Warm:
@@ -214,12 +221,20 @@ class SearchWorker:
         self._task: TaskGraph | None = None
 
     def start(
-        self, ctx: WaypointContext, incumbent: tuple[int, ...], warm: Warm, epoch: int
+        self,
+        ctx: WaypointContext,
+        incumbent: tuple[int, ...],
+        warm: Warm,
+        epoch: int,
+        urgent: bool = False,
     ) -> None:
-        """Start a search on ``ctx`` (the worker drops one it is still at work on)."""
+        """Start a search on ``ctx`` (the worker drops one it is still at work on).
+
+        ``urgent``: the incumbent has no feasible plan (see :class:`SearchRequest`).
+        """
         self.job += 1
         self._send_task(ctx.task)
-        self._send(SearchRequest(self.job, CycleData.of(ctx), incumbent, warm))
+        self._send(SearchRequest(self.job, CycleData.of(ctx), incumbent, warm, urgent))
         self.busy, self.epoch = True, epoch
 
     def update(
@@ -250,7 +265,7 @@ class SearchWorker:
             while self._conn.poll():
                 reply = self._conn.recv()
                 if isinstance(reply, SearchReply) and reply.job == self.job:
-                    self.busy = False
+                    self.busy = not reply.final
                     return reply
         except (EOFError, OSError) as exc:
             raise WorkerLostError(f"the search worker's pipe broke: {exc}") from exc
@@ -344,10 +359,15 @@ class _Server:
         main = _solved_incumbent(ctx, req.incumbent, solver, req.warm)
         job = SearchJob(ctx, req.incumbent, self.options, solver, True, self.limits)
         job.update(ctx, main, req.warm, built_now=True)
+        job.wants_plan = req.urgent
         inbox: list[object] = []
+        early = [not req.urgent]  # whether the early reply has gone (or is not wanted)
 
         def allow(kind: str) -> bool:
             del kind
+            if not early[0] and (found := job.provisional()) is not None:
+                conn.send(_reply(req.job, found, job, final=False))
+                early[0] = True
             try:
                 if conn.poll():
                     inbox.append(conn.recv())
@@ -368,7 +388,7 @@ class _Server:
                     job.update(now, main, message.warm, built_now=False)
             else:
                 return message
-        conn.send(_reply(req.job, job))
+        conn.send(_reply(req.job, job.result, job))
         return None
 
 
@@ -382,11 +402,12 @@ def _solved_incumbent(
     return main
 
 
-def _reply(number: int, job: SearchJob) -> SearchReply:
-    """The finished job's choice as a reply."""
-    chosen = job.result
+def _reply(
+    number: int, chosen: Candidate | None, job: SearchJob, final: bool = True
+) -> SearchReply:
+    """``chosen`` (a job's choice, or its first feasible candidate) as a reply."""
     if chosen is None or not np.isfinite(chosen.cost):
-        return SearchReply(number, None, job.ctx.remaining, {}, float("inf"), job.solves)
+        return SearchReply(number, None, job.ctx.remaining, {}, float("inf"), job.solves, final)
     return SearchReply(
         number,
         chosen.assign,
@@ -394,4 +415,5 @@ def _reply(number: int, job: SearchJob) -> SearchReply:
         waypoints_of(chosen),
         score(chosen, job.options.balance),
         job.solves,
+        final,
     )
