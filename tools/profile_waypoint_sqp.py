@@ -64,7 +64,7 @@ import scipy.sparse as sp
 from goc_solvers import waypoint_sqp
 
 from goc_framework import registry
-from goc_framework.experiments.bench import SCENARIOS
+from goc_framework.experiments.bench import SCENARIOS, machine
 from goc_framework.model.graph import with_workspaces
 from goc_framework.model.task_file import load_task
 from goc_framework.perception.sources import GroundTruth
@@ -395,7 +395,7 @@ def main(argv: list[str] | None = None) -> int:
     if os.environ.get("OMP_NUM_THREADS") != "1":
         _emit("warning: OMP_NUM_THREADS is not 1", sys.stderr)
     results: dict[str, Any] = {
-        "machine": {"cpu": _cpu(), "python": platform.python_version()},
+        "machine": {"cpu": machine()["cpu"], "python": platform.python_version()},
         "module": str(Path(waypoint_sqp.__file__ or "").resolve()),
         "hessian": args.hessian,
         "scenarios": {},
@@ -440,16 +440,6 @@ def _use_module(path: Path) -> None:
 def _emit(text: str, stream: TextIO = sys.stdout) -> None:
     """Write one block of the script's output."""
     print(text, file=stream, flush=True)
-
-
-def _cpu() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
 
 
 if __name__ == "__main__":

@@ -10,7 +10,6 @@ positive definiteness and the secant equation, and the solver to the optimum tha
 from __future__ import annotations
 
 from collections.abc import Callable
-from functools import cache
 from typing import Any
 
 import numpy as np
@@ -25,39 +24,11 @@ from goc_solvers.waypoint_sqp import (
     _Partition,
     _start,
 )
+from test_waypoint_sqp_sparse import stacking_8x2
 
-from goc_framework import registry
 from goc_framework.errors import ConfigError
-from goc_framework.model.graph import with_workspaces
-from goc_framework.model.task_file import load_task
-from goc_framework.planning.assignment.candidates import WaypointContext, candidate
-from goc_framework.planning.problems.waypoint import WaypointOptions, WaypointProblem
+from goc_framework.planning.problems.waypoint import WaypointProblem
 from goc_framework.testing import waypoint_problems as ref
-
-
-@cache
-def stacking_8x2() -> WaypointProblem:
-    """``multi_stacking_8x2`` in the kinematic world (seed 0), all nodes remaining.
-
-    Every block goes to the agent whose base is nearest (feasible, ``n = 64``: PIQP's
-    sparse solver).
-    """
-    task = load_task("multi_stacking_8x2")
-    world = registry.create("env", "kinematic")
-    obs = world.reset(task, 0)
-    task = with_workspaces(task, world.workspaces)
-    keypoints = {k: np.asarray(v, float) for k, v in obs.keypoints.items()}
-    ctx = WaypointContext(
-        task, tuple(task.order), np.asarray(obs.q, float), keypoints, {}, WaypointOptions()
-    )
-    bases = np.array([a.base for a in task.agents])[:, :2]
-    assign = tuple(
-        int(np.argmin(np.linalg.norm(bases - keypoints[s.removeprefix("move_")][:2], axis=1)))
-        for s in task.subtasks
-    )
-    cand = candidate(ctx, assign)
-    assert cand is not None
-    return cand.problem
 
 
 def problems() -> list[WaypointProblem]:
