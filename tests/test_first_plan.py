@@ -12,7 +12,7 @@ from test_workspace_infeasible import _move_task
 
 from goc_framework import registry
 from goc_framework.model.task_file import load_task
-from goc_framework.mpc.cycle import GocMpc
+from goc_framework.mpc.cycle import FIRST_SEARCH_MAX, GocMpc
 from goc_framework.mpc.options import CycleOptions
 from goc_framework.planning.assignment.candidates import (
     SearchOptions,
@@ -52,7 +52,7 @@ def test_the_first_plan_is_one_feasible_solve_where_the_model_is_right() -> None
 
 
 def test_reset_with_a_budget_adopts_the_first_plan_and_leaves_the_search_to_the_cycles() -> None:
-    task = load_task("multi_stacking_20x6")  # 6^20 assignments: the greedy branch
+    task = load_task("multi_stacking_20x6")  # 20 x 6 > FIRST_SEARCH_MAX: the greedy branch
     solver = Counting()
     mpc = GocMpc(
         task,
@@ -101,3 +101,18 @@ def test_a_forbidden_pair_is_unreachable_in_the_model() -> None:
     assert not model.feasible((0,)) and model.feasible((1,))
     assert model.cost((0,)) == before + UNREACHABLE * (1 + model.balance)
     assert model.greedy((0,), free) == [1]
+
+
+def test_a_small_team_gets_the_whole_first_search_in_reset() -> None:
+    task = load_task("multi_stacking_5x2")  # 5 free subtasks x 2 agents <= FIRST_SEARCH_MAX
+    assert len(task.subtasks) * task.num_agents <= FIRST_SEARCH_MAX
+    mpc = GocMpc(
+        task,
+        registry.create("waypoint", "sqp"),
+        registry.create("timing", "varpro"),
+        registry.create("horizon", "piqp"),
+        CycleOptions(search_workers=0),
+    )
+    mpc.reset(registry.create("env", "kinematic").reset(task, 0))
+    assert mpc.cand is not None and np.isfinite(mpc.cand.cost)
+    assert mpc.schedule.searched_epoch == mpc.state.epoch, "no search left for the first cycle"

@@ -248,12 +248,12 @@ def gated_episode(solver: GatedSolver, actions: dict[int, Any], task: str) -> tu
 
 def test_a_slow_worker_never_delays_a_cycle(tmp_path: Path) -> None:
     solver = GatedSolver(tmp_path)
-    held = 40
-    # 3^8 assignments: reset plans with the cost model alone and the first cycle starts the
-    # search in the worker
-    result, gates = gated_episode(solver, {held: lambda p: solver.open()}, "multi_stacking_8x3")
+    held = 60  # the gate opens before this cycle
+    result, gates = gated_episode(solver, {held: lambda p: solver.open()}, "multi_stacking_5x2")
     assert not solver.timed_out, "a cycle waited for the worker"
-    assert all(gates.busy[1:held]), "the worker was at its first search all along"
+    first = gates.busy.index(True)  # the first search sent to the worker (an event, a period)
+    assert first <= held - 20, "the worker had a search for 20 cycles at least"
+    assert all(gates.busy[first:held]), "the worker was at that search all along"
     assert not any(r.failures for r in result.records[:held]), "the incumbent drove the arms"
     assert result.metrics["success"]
 

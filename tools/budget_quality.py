@@ -7,7 +7,11 @@ to its end in the cycle that starts it: the reference), single-threaded, and pri
 Markdown table per cell: successes, mean makespan and mean total path length of each, and
 their ratios. ``docs/performance.md`` carries its output.
 
-Usage: ``OMP_NUM_THREADS=1 python tools/budget_quality.py [--seeds 5] [--out FILE.json]``
+``--search-workers 1`` runs the budgeted mode with the assignment search in a worker process
+(``planner.search_workers``).
+
+Usage: ``OMP_NUM_THREADS=1 python tools/budget_quality.py [--seeds 5] [--search-workers 0|1]
+[--out FILE.json]``
 """
 
 from __future__ import annotations
@@ -31,11 +35,12 @@ MODES: dict[str, dict[str, Any]] = {"budget": {}, "null": {"cycle_budget": None}
 """Planner options of each mode: the default budget, and none (the reference)."""
 
 
-def run_cell(n: int, m: int, seeds: Sequence[int]) -> dict[str, Any]:
+def run_cell(n: int, m: int, seeds: Sequence[int], workers: int = 0) -> dict[str, Any]:
     """Both modes on one cell: per mode, successes, makespans [s], path lengths [m]."""
     task = load_task(f"multi_stacking_{n}x{m}")
     out: dict[str, Any] = {"cell": f"{n}x{m}"}
-    for mode, options in MODES.items():
+    for mode, given in MODES.items():
+        options = {**given, "search_workers": workers} if mode == "budget" else given
         runs = []
         for seed in seeds:
             world = registry.create("env", "kinematic")
@@ -76,10 +81,11 @@ def main() -> None:
     """Run every cell and print the table (and write the rows as JSON with ``--out``)."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, default=5)
+    parser.add_argument("--search-workers", type=int, choices=(0, 1), default=0)
     parser.add_argument("--out", default=None)
     ns = parser.parse_args()
     seeds = list(range(ns.seeds))
-    rows = [run_cell(n, m, seeds) for n, m in CELLS]
+    rows = [run_cell(n, m, seeds, ns.search_workers) for n, m in CELLS]
     if ns.out:
         with open(ns.out, "w") as f:
             json.dump({"cycle_budget_s": DEFAULT_CYCLE_BUDGET, "rows": rows}, f, indent=1)

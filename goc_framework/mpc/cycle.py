@@ -46,7 +46,13 @@ from goc_framework.planning.observed import KeypointMemory
 from goc_framework.planning.problems.waypoint import WaypointOptions, tightened
 from goc_framework.planning.slots import HorizonSolver, TimingSolver, WaypointSolver
 
-__all__ = ["GocMpc"]
+__all__ = ["FIRST_SEARCH_MAX", "GocMpc"]
+
+FIRST_SEARCH_MAX = 100
+"""With a budget, ``reset`` runs the whole first search while the free subtasks times the
+agents are at most this ((15, 4): 60; (20, 6): 120); beyond, the cost model's plan alone.
+A first plan of the cost model's alone made makespans up to 10 % longer at (11, 2) and
+(5, 4), the search's choice coming cycles later."""
 
 log = logging.getLogger(__name__)
 
@@ -97,8 +103,7 @@ class GocMpc:
         """Start a new episode from the first observation.
 
         With a budget, the first plan is made here (:meth:`_first_plan`): the whole first
-        search while the cost model enumerates the assignments, else the cost model's best
-        assignment solved once
+        search for small teams, else the cost model's best assignment solved once
         (:func:`~goc_framework.planning.assignment.search.model_first`), the first cycle
         starting the full search (in the worker, or within the cycles' budget) while the
         agents already follow it. Without a budget the first cycle searches to the end.
@@ -156,10 +161,10 @@ class GocMpc:
     def _first_plan(self, state: EpisodeState, obs: Observation, costs: StepCosts) -> int:
         """The first assignment and its waypoints, adopted; the solves teach ``costs``.
 
-        Where the cost model enumerates the assignments (at most ``enumerate_below``), the
-        whole first search runs here (it costs a few solves); beyond, the cost model's best
-        assignment is solved once (:func:`model_first`) and the first cycle starts the
-        search while the agents follow it.
+        Up to :data:`FIRST_SEARCH_MAX` free subtasks times agents the whole first search
+        runs here (0.1 s of CPU at (11, 4)); beyond, the cost model's best assignment is
+        solved once (:func:`model_first`) and the first cycle starts the search while the
+        agents follow it (the whole search took 8.9 s at (50, 10)).
 
         Returns:
             The ``R`` epoch the search was made for, or ``-1`` when the first cycle starts
@@ -170,7 +175,7 @@ class GocMpc:
         )
         free, _ = free_subtasks(ctx.task, ctx.remaining)
         args = (ctx, self.waypoint_solver, state.assign, state.warm, self.search_options, costs)
-        if self.task.num_agents ** len(free) <= self.search_options.enumerate_below:
+        if self.task.num_agents * len(free) <= FIRST_SEARCH_MAX:
             best, _ = search(*args, self.clocks.cpu)
             searched = state.epoch
         else:
