@@ -47,6 +47,7 @@ from goc_framework.experiments.safe_io import FileReadError, open_regular, size_
 from goc_framework.planning.slots import (
     HorizonSolution,
     HorizonSolver,
+    SolveLimits,
     TimingSolution,
     TimingSolver,
     WaypointSolution,
@@ -509,6 +510,10 @@ class _Waypoint(WaypointSolver):
     def solve_until(self, problem: Any, w0: np.ndarray, deadline: float) -> WaypointSolution:
         self.sink.append((copy.deepcopy(problem), np.array(w0, copy=True)))
         return self.inner.solve_until(problem, w0, deadline)
+
+    def solve_within(self, problem: Any, w0: np.ndarray, limits: SolveLimits) -> WaypointSolution:
+        self.sink.append((copy.deepcopy(problem), np.array(w0, copy=True)))
+        return self.inner.solve_within(problem, w0, limits)
 
 
 class _Timing(TimingSolver):

@@ -22,6 +22,7 @@ from goc_framework.interfaces.viz import Solve, Visualizer
 from goc_framework.planning.slots import (
     HorizonSolution,
     HorizonSolver,
+    SolveLimits,
     TimingSolution,
     TimingSolver,
     WaypointSolution,
@@ -64,6 +65,11 @@ class _Waypoint(WaypointSolver):
 
     def solve_until(self, problem: Any, w0: np.ndarray, deadline: float) -> WaypointSolution:
         sol = self.inner.solve_until(problem, w0, deadline)
+        self.sink.append((problem, sol))
+        return sol
+
+    def solve_within(self, problem: Any, w0: np.ndarray, limits: SolveLimits) -> WaypointSolution:
+        sol = self.inner.solve_within(problem, w0, limits)
         self.sink.append((problem, sol))
         return sol
 

@@ -18,8 +18,11 @@ the worker process and the control thread solves only the incumbent. When the wo
 choice comes back, the cycle builds it on its own data and solves it warm from the
 worker's waypoints in place of the incumbent's re-solve (the incumbent keeps its previous
 plan for that cycle), and adopts it when it beats the incumbent by the hysteresis there.
-A cycle without a feasible incumbent plan falls back to the in-thread search, past the
-budget, as above. A worker that dies is replaced and its search started again.
+The first cycle of an ``R`` without a feasible incumbent plan restarts the worker with an
+urgent search (the greedy assignment first, its first feasible candidate sent back at once);
+the cycles follow the previous plan meanwhile, and only when there has never been a plan
+does the in-thread search work past the budget until it has one. A worker that dies is
+replaced and its search started again.
 """
 
 from __future__ import annotations
@@ -38,8 +41,7 @@ from goc_framework.planning.assignment.candidates import (
     SearchOptions,
     WaypointContext,
     candidate,
-    free_subtasks,
-    score,
+    keep_locked,
     select,
     solve_candidate,
 )
@@ -146,8 +148,6 @@ class SearchSchedule:
         self.warned_starved = False
         self.worker = worker
         """The search worker, if any."""
-        self.worker_solves = 0
-        """NLP solves the worker's searches reported (not counted in any cycle's)."""
         self.worker_losses = 0
         """Workers lost so far."""
         self.urgent = -1
@@ -175,21 +175,7 @@ class SearchSchedule:
         """
         self.cycles_since_search += 1
         if self.worker is not None and self.job is None:
-            planned = self._plan_with_worker(ctx, inc)
-            if planned.best is not None:
-                return planned
-            if self.urgent != inc.epoch:  # the worker starts again, greedy first
-                self.urgent, self.searched_epoch, self.cycles_since_search = inc.epoch, inc.epoch, 0
-                self._send(lambda w: w.start(ctx, inc.assign, dict(inc.warm), inc.epoch, True))
-            if inc.cand is not None:
-                return planned  # the stage follows the previous plan, or the incumbent's
-            # no plan ever (the first plan failed): the in-thread search works past the
-            # budget until it has one
-            self.failed = False
-            self.job = self._job(ctx, inc)
-            found, n = self._work(ctx, None, inc, True, cpu0, on_search)
-            self.failed = found is None
-            return Planned(found, planned.solves + n)
+            return self._worker_cycle(ctx, inc, cpu0, on_search)
         # an event while a search works does not throw its work away: the search goes on
         # (on the new R, see SearchJob._candidate) and the next one starts when it is done
         need = self.failed or inc.epoch != self.searched_epoch
@@ -219,6 +205,26 @@ class SearchSchedule:
             warm_by_node=self.budget is not None,
             limits=self.candidate_limits,
         )
+
+    def _worker_cycle(
+        self, ctx: WaypointContext, inc: Incumbent, cpu0: float, on_search: SearchHook | None
+    ) -> Planned:
+        """:meth:`plan` with the search in the worker (see the module)."""
+        planned = self._plan_with_worker(ctx, inc)
+        if planned.best is not None:
+            return planned
+        if self.urgent != inc.epoch:  # the worker starts again, greedy first
+            self.urgent, self.searched_epoch, self.cycles_since_search = inc.epoch, inc.epoch, 0
+            self._send(lambda w: w.start(ctx, inc.assign, dict(inc.warm), inc.epoch, True))
+        if inc.cand is not None:
+            return planned  # the stage follows the previous plan, or the incumbent's
+        # no plan ever (the first plan failed): the in-thread search works past the budget
+        # until it has one
+        self.failed = False
+        self.job = self._job(ctx, inc)
+        found, n = self._work(ctx, None, inc, True, cpu0, on_search)
+        self.failed = found is None
+        return Planned(found, planned.solves + n)
 
     def _plan_with_worker(self, ctx: WaypointContext, inc: Incumbent) -> Planned:
         """Lines 7-10 with the search in the worker: the incumbent, or the worker's choice."""
@@ -266,8 +272,6 @@ class SearchSchedule:
         except WorkerLostError as exc:
             self._replace_worker(exc)
             return None
-        if reply is not None and reply.final:
-            self.worker_solves += reply.solves
         return reply
 
     def _replace_worker(self, exc: WorkerLostError) -> None:
@@ -299,22 +303,14 @@ class SearchSchedule:
         """
         if reply.assign is None or reply.remaining != ctx.remaining:
             return None
-        _, locked = free_subtasks(ctx.task, ctx.remaining)
-        assign = tuple(inc.assign[k] if k in locked else a for k, a in enumerate(reply.assign))
+        assign = keep_locked(ctx.task, ctx.remaining, reply.assign, inc.assign)
         if assign == inc.assign:
             return None
         cand = candidate(ctx, assign)
         if cand is None:
             return None
         warm = {**inc.warm, **reply.warm}
-        solve_candidate(cand, self.solver, warm, by_node=True, limits=self.incumbent_limits)
-        log.debug(
-            "search worker: %s scored %.4f there, %.4f here",
-            assign,
-            reply.score,
-            score(cand, self.options.balance),
-        )
-        return cand
+        return solve_candidate(cand, self.solver, warm, by_node=True, limits=self.incumbent_limits)
 
     def _built(self, ctx: WaypointContext, inc: Incumbent) -> Candidate | None:
         """The incumbent's candidate built from ``ctx`` and solved warm.

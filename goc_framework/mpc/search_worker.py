@@ -61,8 +61,7 @@ Warm = dict[tuple[int, str], np.ndarray]
 """Waypoints per ``(agent, node)`` [m, rad]."""
 
 _BOOT = "import sys; from goc_framework.mpc.search_worker import main; main(int(sys.argv[1]))"
-"""The worker process's program: a fresh interpreter (no fork of the control process, whose
-other threads may hold locks; no re-run of its main script, as multiprocessing's spawn does)."""
+"""The worker process's program, run by a fresh interpreter (see the module)."""
 
 STOP = "stop"
 """The message that ends a worker."""
@@ -273,11 +272,6 @@ class SearchWorker:
         if code is not None:
             raise WorkerLostError(f"the search worker exited (exit code {code})")
         return None
-
-    @property
-    def alive(self) -> bool:
-        """Whether the worker process is running."""
-        return self.process.poll() is None
 
     def close(self) -> None:
         """Stop the worker; terminate it if it does not stop within :data:`JOIN_TIMEOUT_S`."""

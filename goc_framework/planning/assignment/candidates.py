@@ -162,6 +162,14 @@ def free_subtasks(task: TaskGraph, remaining: Sequence[str]) -> tuple[list[int],
     return sorted(active - locked), locked
 
 
+def keep_locked(
+    task: TaskGraph, remaining: Sequence[str], assign: Sequence[int], current: Sequence[int]
+) -> tuple[int, ...]:
+    """``assign`` with each subtask locked in ``remaining`` on its agent of ``current``."""
+    _, locked = free_subtasks(task, remaining)
+    return tuple(int(current[k]) if k in locked else int(a) for k, a in enumerate(assign))
+
+
 def score(cand: Candidate, balance: float) -> float:
     """``sum_j L_j + balance * max_j L_j`` of a solved candidate (``inf`` if infeasible)."""
     if not np.isfinite(cand.cost):

@@ -44,6 +44,7 @@ from goc_framework.planning.assignment.candidates import (
     assignments,
     candidate,
     free_subtasks,
+    keep_locked,
     reference_positions,
     score,
     select,
@@ -373,8 +374,7 @@ class SearchJob:
         """``assign`` with every subtask locked in the current ``R`` on its current agent."""
         if self.ctx.remaining == self.started:
             return assign
-        _, locked = free_subtasks(self.ctx.task, self.ctx.remaining)
-        return tuple(self.current[k] if k in locked else a for k, a in enumerate(assign))
+        return keep_locked(self.ctx.task, self.ctx.remaining, assign, self.current)
 
     def _solve(self, cand: Candidate, resume: bool = False, last: bool = True) -> bool:
         """Solve ``cand`` on this cycle's data; keep its score beside the incumbent's.
